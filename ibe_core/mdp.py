@@ -1,0 +1,188 @@
+"""Tabular MDPs and the source/target shift problem, validated at construction."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from ibe_core.checks import as_float_array, check_gamma, check_kernel, check_rewards
+
+
+def _freeze(arr: np.ndarray) -> np.ndarray:
+    arr = np.array(arr, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class TabularMDP:
+    """A finite discounted MDP.
+
+    Parameters
+    ----------
+    P : ndarray of shape (S, A, S)
+        Transition kernel; every row ``P[s, a]`` nonnegative and summing to 1.
+    R : ndarray of shape (S, A)
+        Rewards ``R[s, a]``.
+    gamma : float
+        Discount in [0, 1).
+    name : str
+        Label for display.
+
+    Arrays are copied and made read-only, so an MDP never changes after it
+    has been validated.
+    """
+
+    P: np.ndarray
+    R: np.ndarray
+    gamma: float
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        P = check_kernel(self.P, "P")
+        R = check_rewards(self.R, P.shape[0], P.shape[1], "R")
+        object.__setattr__(self, "P", _freeze(P))
+        object.__setattr__(self, "R", _freeze(R))
+        object.__setattr__(self, "gamma", check_gamma(self.gamma))
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.P.shape[1]
+
+    def with_kernel(self, P: np.ndarray, name: str | None = None) -> "TabularMDP":
+        """The same rewards and discount with another kernel."""
+        return TabularMDP(P, self.R, self.gamma, self.name if name is None else name)
+
+
+@dataclass(frozen=True, eq=False)
+class Layout:
+    """How to draw the states of an environment on a 2-D grid.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        Grid size ``(n_rows, n_cols)``.
+    cells : ndarray of shape (S, 2), int
+        ``cells[s] = (row, col)`` of state ``s``.  Several states may share a
+        cell (Taxi's passenger status, the hidden dimensions of a control
+        problem); the app then aggregates or slices them.
+    labels : ndarray of shape (n_rows, n_cols), str
+        One character per cell (``S F H P G`` style, ``""`` where none).
+    action_names : tuple of str, length A
+    action_arrows : ndarray of shape (A, 2)
+        ``(d_row, d_col)`` drawn for each action; ``(0, 0)`` for actions that
+        are not moves (pick-up, drop-off, torques are drawn as text).
+    axis_names : (str, str)
+        What the rows and columns stand for.
+    """
+
+    shape: tuple[int, int]
+    cells: np.ndarray
+    labels: np.ndarray
+    action_names: tuple[str, ...]
+    action_arrows: np.ndarray
+    axis_names: tuple[str, str] = ("row", "column")
+
+    def __post_init__(self) -> None:
+        rows, cols = (int(v) for v in self.shape)
+        cells = np.asarray(self.cells, dtype=np.int64)
+        if cells.ndim != 2 or cells.shape[1] != 2:
+            raise ValueError(f"layout cells must have shape (S, 2), got {cells.shape}")
+        if (cells < 0).any() or (cells[:, 0] >= rows).any() or (cells[:, 1] >= cols).any():
+            raise ValueError(f"layout cells must lie inside the {rows}x{cols} grid")
+        labels = np.asarray(self.labels, dtype=object)
+        if labels.shape != (rows, cols):
+            raise ValueError(f"layout labels must have shape {(rows, cols)}, got {labels.shape}")
+        arrows = as_float_array(self.action_arrows, "action_arrows", ndim=2)
+        if arrows.shape != (len(self.action_names), 2):
+            raise ValueError("action_arrows must have shape (A, 2) matching action_names")
+        object.__setattr__(self, "shape", (rows, cols))
+        object.__setattr__(self, "cells", _freeze(cells))
+        object.__setattr__(self, "labels", _freeze(labels))
+        object.__setattr__(self, "action_names", tuple(self.action_names))
+        object.__setattr__(self, "action_arrows", _freeze(arrows))
+
+    @property
+    def n_states(self) -> int:
+        return self.cells.shape[0]
+
+
+@dataclass(frozen=True, eq=False)
+class ShiftProblem:
+    """A known source MDP and a target MDP that differs only in its kernel.
+
+    Parameters
+    ----------
+    source, target : TabularMDP
+        Same shape, same rewards, same discount.
+    features : ndarray of shape (S, M)
+        State features Φ for moment side information.
+    layout : Layout or None
+        How the app draws the states; ``None`` if there is no grid picture.
+    name : str
+        Environment name (``envs.names()``).
+    feature_names : tuple of str, length M
+    params : mapping
+        The keyword arguments that built the problem (for display and caching).
+    """
+
+    source: TabularMDP
+    target: TabularMDP
+    features: np.ndarray
+    layout: Layout | None = None
+    name: str = ""
+    feature_names: tuple[str, ...] = ()
+    params: Mapping[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        src, tgt = self.source, self.target
+        if not isinstance(src, TabularMDP) or not isinstance(tgt, TabularMDP):
+            raise ValueError("source and target must be TabularMDP instances")
+        if src.P.shape != tgt.P.shape:
+            raise ValueError(
+                f"source kernel has shape {src.P.shape} but target has {tgt.P.shape}; they must match"
+            )
+        if not np.array_equal(src.R, tgt.R):
+            s, a = (int(i) for i in np.argwhere(src.R != tgt.R)[0])
+            raise ValueError(
+                f"R[{s}, {a}] is {src.R[s, a]} in the source but {tgt.R[s, a]} in the target; "
+                "source and target must share their rewards"
+            )
+        if src.gamma != tgt.gamma:
+            raise ValueError(f"source gamma {src.gamma} differs from target gamma {tgt.gamma}")
+        feats = as_float_array(self.features, "features", ndim=2)
+        if feats.shape[0] != src.n_states or feats.shape[1] == 0:
+            raise ValueError(
+                f"features has shape {feats.shape}; expected (S, M) with S = {src.n_states} and M >= 1"
+            )
+        object.__setattr__(self, "features", _freeze(feats))
+        names = tuple(self.feature_names) or tuple(f"phi{m}" for m in range(feats.shape[1]))
+        if len(names) != feats.shape[1]:
+            raise ValueError(f"{len(names)} feature names for {feats.shape[1]} features")
+        object.__setattr__(self, "feature_names", names)
+        if self.layout is not None and self.layout.n_states != src.n_states:
+            raise ValueError(
+                f"layout places {self.layout.n_states} states but the MDP has {src.n_states}"
+            )
+        object.__setattr__(self, "params", dict(self.params))
+
+    @property
+    def n_states(self) -> int:
+        return self.source.n_states
+
+    @property
+    def n_actions(self) -> int:
+        return self.source.n_actions
+
+    @property
+    def R(self) -> np.ndarray:
+        return self.source.R
+
+    @property
+    def gamma(self) -> float:
+        return self.source.gamma
