@@ -1,0 +1,1 @@
+"""Plotly figure builders: pure functions, no Streamlit, used by the pages and the CLI."""
