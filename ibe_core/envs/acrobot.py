@@ -1,0 +1,73 @@
+"""Discretised Acrobot with the Table-4 shift (paper, Appendix D.2).
+
+Observation ``(cos theta1, cos theta2, V_theta1, V_theta2)`` on
+``[-1, 1] x [-1, 1] x [-4 pi, 4 pi] x [-9 pi, 9 pi]`` cut into
+``6 x 6 x 2 x 2 = 144`` states (C order).  Three actions: torques
+``-1, 0, +1`` Nm.  Defaults ``r_s = 0.6``, ``r_t = 0.7``, ``alpha = 0.2``; the
+random states of Table 4 come from ``seed``.
+
+Rewards (evaluated at the bin centres)
+--------------------------------------
+With ``phi = -cos(theta1) - cos(theta1 + theta2)`` (the height of the free
+end): ``20`` for ``phi >= 1``, ``15`` for ``0.5 <= phi < 1``, ``10`` for
+``0.25 <= phi < 0.5``, ``5`` for ``0 <= phi < 0.25``.
+
+Modelling choices (the paper is silent)
+---------------------------------------
+- ``cos(theta1 + theta2)`` needs the sines, which the discretised state does
+  not hold; we take ``theta_i = arccos(cos theta_i) in [0, pi]``, i.e. both
+  sines nonnegative.
+- At a shared boundary the higher tier wins; ``phi < 0`` earns ``0``.
+- ``R[s, a]`` is the reward of the current state for every action.
+- Drawn as cos theta1 (rows) x cos theta2 (columns).
+- Discount ``gamma = 0.9`` (the paper gives none).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ibe_core.envs.control import ControlSpec, Dimension, make_control
+from ibe_core.mdp import ShiftProblem
+
+NAME = "acrobot"
+
+
+def reward(centres: np.ndarray) -> np.ndarray:
+    """State rewards from bin centres of shape ``(S, 4)``; returns ``(S,)``."""
+    theta1, theta2 = np.arccos(centres[:, 0]), np.arccos(centres[:, 1])
+    phi = -np.cos(theta1) - np.cos(theta1 + theta2)
+    return np.select([phi >= 1.0, phi >= 0.5, phi >= 0.25, phi >= 0.0], [20.0, 15.0, 10.0, 5.0], 0.0)
+
+
+SPEC = ControlSpec(
+    env=NAME,
+    title="Acrobot 6x6x2x2",
+    dims=(
+        Dimension("cos theta1", -1.0, 1.0, 6),
+        Dimension("cos theta2", -1.0, 1.0, 6),
+        Dimension("V theta1", -4 * np.pi, 4 * np.pi, 2),
+        Dimension("V theta2", -9 * np.pi, 9 * np.pi, 2),
+    ),
+    action_names=("torque -1", "torque 0", "torque +1"),
+    reward=reward,
+    layout_dims=(0, 1),
+)
+
+
+def make(r_s: float = 0.6, r_t: float = 0.7, alpha: float = 0.2, gamma: float = 0.9, seed: int = 0) -> ShiftProblem:
+    """Build the Acrobot shift problem (144 states, 3 actions).
+
+    Parameters
+    ----------
+    r_s, r_t, alpha : float in [0, 1]
+        Table-4 shift parameters.
+    gamma : float in [0, 1)
+    seed : int >= 0
+        Draws the two random next states of every pair.
+
+    Returns
+    -------
+    ShiftProblem
+        Features ``(144, 4)``: the bin centres scaled to [0, 1].
+    """
+    return make_control(SPEC, r_s, r_t, alpha, gamma, seed)

@@ -1,0 +1,190 @@
+"""Target-domain samples and their count tensor (paper, Section 5).
+
+The paper's sampling procedure: draw ``n`` state-action pairs uniformly over
+all ``S * A`` pairs and, for each draw, one next state ``s' ~ P[s, a]``.
+The next states are drawn by inversion: with ``u ~ U[0, 1)`` and the
+cumulative row ``F[j] = sum_{i <= j} P[s, a, i]``, ``s'`` is the smallest
+``j`` with ``F[j] > u``.  A vectorised binary search over all samples at
+once finds it in ``ceil(log2 S)`` sweeps, so ``n = 10**4`` samples on a
+``240 x 5`` kernel take well under a millisecond beyond building ``F``.
+
+Generator use is fixed: first ``rng.integers(0, S * A, size=n)`` for the
+pairs (pair ``k`` is ``(k // A, k % A)``), then ``rng.random(n)`` for the
+inversion, so a seed gives the same sample whatever the caller.
+"""
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from ibe_core.checks import check_kernel, check_rng
+
+MAX_SAMPLES = 10**7
+
+
+@dataclass(frozen=True, eq=False)
+class Transitions:
+    """``n`` observed transitions ``(s, a, s_next)``.
+
+    Parameters
+    ----------
+    s, a, s_next : ndarray of shape (n,), int
+        Stored as read-only int64 copies.
+    """
+
+    s: np.ndarray
+    a: np.ndarray
+    s_next: np.ndarray
+
+    def __post_init__(self) -> None:
+        arrays = {}
+        for field in ("s", "a", "s_next"):
+            arr = np.asarray(getattr(self, field))
+            if arr.ndim != 1:
+                raise ValueError(f"Transitions.{field} must be one-dimensional, got shape {arr.shape}")
+            if arr.size and not np.issubdtype(arr.dtype, np.integer):
+                raise ValueError(f"Transitions.{field} must hold integers, got dtype {arr.dtype}")
+            arr = np.array(arr, dtype=np.int64)
+            arr.setflags(write=False)
+            arrays[field] = arr
+        lengths = {field: arr.shape[0] for field, arr in arrays.items()}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"Transitions arrays must have the same length, got {lengths}")
+        for field, arr in arrays.items():
+            object.__setattr__(self, field, arr)
+
+    def __len__(self) -> int:
+        return self.s.shape[0]
+
+
+def check_sample_size(n) -> int:
+    """An integer in ``[0, MAX_SAMPLES]`` (bools rejected)."""
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+        raise ValueError(f"n must be an integer in [0, {MAX_SAMPLES}], got {n!r}")
+    if not (0 <= n <= MAX_SAMPLES):
+        raise ValueError(f"n = {n}; the number of samples must lie in [0, {MAX_SAMPLES}]")
+    return int(n)
+
+
+def cumulative_rows(P: np.ndarray) -> np.ndarray:
+    """Cumulative sums of the rows, each rescaled so its last entry is exactly 1.
+
+    Parameters
+    ----------
+    P : ndarray of shape (S, A, S)
+        A checked kernel (rows sum to 1 within ``checks.ROW_SUM_TOL``).
+
+    Returns
+    -------
+    ndarray of shape (S * A, S)
+        Row ``k = s * A + a`` is the CDF of ``P[s, a]``; the last entry is
+        exactly 1 (``x / x == 1`` in floating point), so ``u < 1`` always
+        finds a next state.
+    """
+    F = np.cumsum(P.reshape(-1, P.shape[2]), axis=1)
+    return F / F[:, -1:]
+
+
+def inverse_cdf(F: np.ndarray, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Smallest ``j`` with ``F[rows[i], j] > u[i]``, for every ``i`` at once.
+
+    Parameters
+    ----------
+    F : ndarray of shape (K, S)
+        Nondecreasing rows with last entry 1.
+    rows : ndarray of shape (n,), int
+    u : ndarray of shape (n,), values in [0, 1)
+
+    Returns
+    -------
+    ndarray of shape (n,), int64
+        Never an index ``j`` with ``P[j] = F[j] - F[j-1] = 0``: the strict
+        ``>`` skips flat steps of the CDF.
+    """
+    S = F.shape[1]
+    flat = F.ravel()
+    base = rows.astype(np.int64) * S
+    lo = np.zeros(rows.shape[0], dtype=np.int64)
+    hi = np.full(rows.shape[0], S - 1, dtype=np.int64)
+    # invariant: the answer lies in [lo, hi]; F[row, S-1] = 1 > u guarantees one exists
+    while (lo < hi).any():
+        mid = (lo + hi) // 2
+        above = flat[base + mid] > u
+        hi = np.where(above, mid, hi)
+        lo = np.where(above, lo, mid + 1)
+    return lo
+
+
+def sample_transitions(P, n, rng) -> Transitions:
+    """Draw ``n`` transitions: pairs uniform over ``S * A``, ``s' ~ P[s, a]``.
+
+    Parameters
+    ----------
+    P : array_like of shape (S, A, S)
+        The (target) kernel.
+    n : int in [0, 10**7]
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    Transitions
+        Arrays ``s, a, s_next`` of shape ``(n,)``.
+    """
+    P = check_kernel(P, "P")
+    n = check_sample_size(n)
+    rng = check_rng(rng)
+    S, A = P.shape[:2]
+    pairs = rng.integers(0, S * A, size=n)
+    u = rng.random(n)
+    s_next = inverse_cdf(cumulative_rows(P), pairs, u)
+    s, a = np.divmod(pairs, A)
+    return Transitions(s, a, s_next)
+
+
+def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int) -> np.ndarray:
+    """Count tensor of a set of transitions.
+
+    Parameters
+    ----------
+    tr : Transitions
+    n_states, n_actions : int >= 1
+
+    Returns
+    -------
+    ndarray of shape (S, A, S), int64
+        ``counts[s, a, s']`` = number of transitions ``(s, a, s')``.
+    """
+    if not isinstance(tr, Transitions):
+        raise ValueError(f"tr must be a sampling.Transitions, got {type(tr).__name__}")
+    S = _check_positive_int(n_states, "n_states")
+    A = _check_positive_int(n_actions, "n_actions")
+    for field, upper in (("s", S), ("a", A), ("s_next", S)):
+        arr = getattr(tr, field)
+        bad = (arr < 0) | (arr >= upper)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"tr.{field}[{i}] = {arr[i]} is out of range; it must lie in [0, {upper})")
+    flat = (tr.s * A + tr.a) * S + tr.s_next
+    return np.bincount(flat, minlength=S * A * S).astype(np.int64).reshape(S, A, S)
+
+
+def sample_counts(P, n, rng) -> np.ndarray:
+    """Counts of ``n`` sampled transitions; equals
+    ``counts_from_transitions(sample_transitions(P, n, rng), S, A)``.
+
+    Returns
+    -------
+    ndarray of shape (S, A, S), int64
+        Sums to ``n``.
+    """
+    tr = sample_transitions(P, n, rng)
+    P_shape = np.shape(P)
+    return counts_from_transitions(tr, P_shape[0], P_shape[1])
+
+
+def _check_positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
