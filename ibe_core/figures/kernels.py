@@ -1,0 +1,254 @@
+"""Pictures of transition kernels, side information and estimator information.
+
+Pure plotly builders (no Streamlit): next-state distributions side by side,
+the TV gap between two kernels per pair, the Cramér–Rao diagonals of Thm 3 and
+the FIM-trace program of Appendix E.3, and bar charts for the robust page.
+"""
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+# One colour per named distribution or policy, stable across pages.
+SERIES_COLORS: dict[str, str] = {
+    "source": "#1f77b4",
+    "target": "#d62728",
+    "vanilla": "#7f7f7f",
+    "estimate": "#2ca02c",
+    "constrained": "#2ca02c",
+}
+_PALETTE = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#ff7f0e", "#393b79", "#637939")
+
+
+def series_color(name: str, index: int = 0) -> str:
+    """Colour for a series: a fixed one for the named kinds, else a palette colour."""
+    key = name.split(" ")[0].lower()
+    return SERIES_COLORS.get(key, _PALETTE[index % len(_PALETTE)])
+
+
+def shown_states(dists: Mapping[str, np.ndarray], max_states: int = 24, min_mass: float = 1e-3) -> np.ndarray:
+    """Next states worth drawing: those carrying mass in some distribution.
+
+    Parameters
+    ----------
+    dists : mapping name -> ndarray of shape (S,)
+    max_states : int
+        At most this many states (the heaviest, by their largest probability).
+    min_mass : float
+        States below this probability in every distribution are left out.
+
+    Returns
+    -------
+    ndarray of int, sorted state indices (at least one).
+    """
+    stacked = np.vstack([np.asarray(p, dtype=float) for p in dists.values()])
+    peak = stacked.max(axis=0)
+    keep = np.flatnonzero(peak >= min_mass)
+    if keep.size == 0:
+        keep = np.array([int(np.argmax(peak))])
+    if keep.size > max_states:
+        keep = keep[np.argsort(-peak[keep], kind="stable")[:max_states]]
+    return np.sort(keep)
+
+
+def distribution_bars(
+    dists: Mapping[str, np.ndarray],
+    state_labels: Sequence[str],
+    title: str = "",
+    max_states: int = 24,
+) -> go.Figure:
+    """Grouped bars of next-state distributions ``p[s']``, one colour per distribution.
+
+    Parameters
+    ----------
+    dists : mapping name -> ndarray of shape (S,)
+        E.g. ``{"source": Ps[s, a], "target": Pt[s, a]}``.
+    state_labels : sequence of str, length S
+    title : str
+    max_states : int
+        Only the heaviest next states are drawn; the others are summed into the
+        caption so nothing is hidden silently.
+    """
+    keep = shown_states(dists, max_states=max_states)
+    x = [state_labels[j] for j in keep]
+    fig = go.Figure()
+    for i, (name, p) in enumerate(dists.items()):
+        p = np.asarray(p, dtype=float)
+        fig.add_trace(
+            go.Bar(
+                x=x, y=p[keep], name=name, marker_color=series_color(name, i),
+                hovertemplate="next state %{x}<br>" + name + " probability %{y:.4f}<extra></extra>",
+            )
+        )
+    hidden = {name: 1.0 - float(np.asarray(p, dtype=float)[keep].sum()) for name, p in dists.items()}
+    note = ", ".join(f"{k} {v:.3f}" for k, v in hidden.items() if v > 5e-4)
+    fig.update_layout(
+        barmode="group", title=title, yaxis_title="probability", xaxis_title="next state s'",
+        margin={"l": 50, "r": 10, "t": 50, "b": 90}, height=360,
+        legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
+    )
+    if note:
+        fig.add_annotation(
+            text=f"mass on states not drawn: {note}", xref="paper", yref="paper", x=0, y=-0.35,
+            showarrow=False, font={"size": 11, "color": "#666"}, xanchor="left",
+        )
+    return fig
+
+
+def tv_heatmap(
+    tv: np.ndarray,
+    action_names: Sequence[str],
+    state_labels: Sequence[str],
+    title: str = "TV(Ps[s,a], Pt[s,a]) per pair",
+) -> go.Figure:
+    """Heat map of a per-pair distance, actions down the side and states along the bottom.
+
+    Parameters
+    ----------
+    tv : ndarray of shape (S, A)
+    action_names : sequence of str, length A
+    state_labels : sequence of str, length S
+    """
+    tv = np.asarray(tv, dtype=float)
+    fig = go.Figure(
+        go.Heatmap(
+            z=tv.T, x=list(state_labels), y=list(action_names), colorscale="Blues", zmin=0,
+            colorbar={"title": {"text": "TV"}},
+            hovertemplate="state %{x}<br>action %{y}<br>TV %{z:.4f}<extra></extra>",
+        )
+    )
+    fig.update_layout(
+        title=title, xaxis={"title": "state s", "showticklabels": tv.shape[0] <= 40},
+        yaxis={"title": "action a", "autorange": "reversed"},
+        margin={"l": 80, "r": 10, "t": 50, "b": 60}, height=180 + 28 * tv.shape[1],
+    )
+    return fig
+
+
+def cramer_rao_figure(
+    diagonals: Mapping[str, np.ndarray],
+    state_labels: Sequence[str],
+    title: str = "Cramér–Rao lower bound per next state",
+) -> go.Figure:
+    """Bars of Cramér–Rao variance lower bounds ``C_ii`` per next state (Thm 3).
+
+    Parameters
+    ----------
+    diagonals : mapping name -> ndarray of shape (k,)
+        E.g. ``{"simplex only": ..., "with moment constraint": ...}``.
+    state_labels : sequence of str, length k
+    """
+    fig = go.Figure()
+    for i, (name, c) in enumerate(diagonals.items()):
+        c = np.asarray(c, dtype=float)
+        fig.add_trace(
+            go.Bar(
+                x=list(state_labels), y=c, name=f"{name} (trace {c.sum():.3g})",
+                marker_color=_PALETTE[i % len(_PALETTE)],
+                hovertemplate="next state %{x}<br>variance bound %{y:.3g}<extra></extra>",
+            )
+        )
+    fig.update_layout(
+        barmode="group", title=title, yaxis_title="lower bound on Var(p̂ⱼ)", xaxis_title="next state j",
+        margin={"l": 60, "r": 10, "t": 50, "b": 60}, height=340,
+        legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
+    )
+    return fig
+
+
+def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure:
+    """Worst-case FIM trace vs sample size (left) and its inverse (right), log axes (Fig. 11).
+
+    Parameters
+    ----------
+    sizes : ndarray of shape (K,)
+        Sample sizes n.
+    traces : mapping name -> ndarray of shape (K,)
+        Optimal values of the App. E.3 program, e.g. ``{"without prior": ..., "with prior": ...}``.
+    """
+    sizes = np.asarray(sizes, dtype=float)
+    fig = make_subplots(rows=1, cols=2, subplot_titles=["trace J (information)", "1 / trace J"])
+    for i, (name, t) in enumerate(traces.items()):
+        t = np.asarray(t, dtype=float)
+        color = _PALETTE[i % len(_PALETTE)]
+        for col, y in ((1, t), (2, 1.0 / t)):
+            fig.add_trace(
+                go.Scatter(
+                    x=sizes, y=y, name=name, mode="lines+markers", line={"color": color},
+                    legendgroup=name, showlegend=col == 1,
+                    hovertemplate="n = %{x}<br>%{y:.4g}<extra>" + name + "</extra>",
+                ),
+                row=1, col=col,
+            )
+    fig.update_xaxes(type="log", title_text="sample size n")
+    fig.update_yaxes(type="log")
+    fig.update_layout(
+        height=340, margin={"l": 60, "r": 10, "t": 50, "b": 50},
+        legend={"orientation": "h", "y": 1.12, "x": 1, "xanchor": "right"},
+    )
+    return fig
+
+
+def value_bars(
+    labels: Sequence[str],
+    values: Sequence[float],
+    title: str = "",
+    axis_title: str = "robust target value (state average)",
+    reference: float | None = None,
+    reference_label: str = "",
+) -> go.Figure:
+    """Horizontal bars, one per policy, with an optional reference line (e.g. the optimum)."""
+    values = np.asarray(values, dtype=float)
+    fig = go.Figure(
+        go.Bar(
+            x=values, y=list(labels), orientation="h", name="value",
+            marker_color=[_PALETTE[i % len(_PALETTE)] for i in range(len(labels))],
+            text=[f"{v:.3f}" for v in values], textposition="auto",
+            hovertemplate="%{y}<br>%{x:.4f}<extra></extra>",
+        )
+    )
+    if reference is not None:
+        fig.add_vline(
+            x=float(reference), line_dash="dash", line_color="#d62728",
+            annotation_text=reference_label, annotation_position="top",
+        )
+    fig.update_layout(
+        title=title, xaxis_title=axis_title, yaxis={"autorange": "reversed"},
+        margin={"l": 10, "r": 10, "t": 60, "b": 50}, height=90 + 34 * len(labels), showlegend=False,
+    )
+    return fig
+
+
+def error_bound_bars(
+    labels: Sequence[str],
+    errors: Sequence[float],
+    bounds: Sequence[float],
+    title: str = "Evaluation error and its bound",
+) -> go.Figure:
+    """Grouped bars of an evaluation error beside its bound, log scale (Fig. 9–10).
+
+    A missing bound (``nan``) draws no bar for that policy.
+    """
+    errors = np.asarray(errors, dtype=float)
+    bounds = np.asarray(bounds, dtype=float)
+    fig = go.Figure(
+        [
+            go.Bar(
+                x=list(labels), y=errors, name="evaluation error ‖V^π − V*‖∞", marker_color="#1f77b4",
+                hovertemplate="%{x}<br>error %{y:.4g}<extra></extra>",
+            ),
+            go.Bar(
+                x=list(labels), y=bounds, name="bound 2γ·maxTV·span(R)/(1−γ)²", marker_color="#ff7f0e",
+                hovertemplate="%{x}<br>bound %{y:.4g}<extra></extra>",
+            ),
+        ]
+    )
+    fig.update_layout(
+        barmode="group", title=title, yaxis={"type": "log", "title": "value units (log scale)"},
+        margin={"l": 60, "r": 10, "t": 60, "b": 80}, height=380,
+        legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
+    )
+    return fig
