@@ -237,6 +237,12 @@ def test_frozen_lake_wall_moves_merge_weights():
     np.testing.assert_array_equal(prob.source.P[1, UP], prob.source.P[1, DOWN])
 
 
+def test_frozen_lake_default_map_is_the_papers():
+    labels = "".join(envs.make("frozen_lake").layout.labels.ravel())
+    # 4x4: a start, an end state, two holes, one prize
+    assert len(labels) == 16 and [labels.count(c) for c in "SGHP"] == [1, 1, 2, 1]
+
+
 def test_frozen_lake_rewards_of_the_intended_cell():
     prob = envs.make("frozen_lake")          # SFFF / FHFF / FFFH / PFFG
     R = prob.R
@@ -318,7 +324,8 @@ def test_taxi_moves_keep_status_and_features():
     n_cells = 36
     s = 2 * n_cells + 1 * 6 + 2               # delivered, taxi at (1, 2)
     heaviest = prob.source.P[s, DOWN].argsort()[::-1][:2]
-    assert heaviest.tolist() == [2 * n_cells + 2 * 6 + 2, 2 * n_cells + 0 * 6 + 2]   # (2,2) intended, (0,2) opposite
+    # intended (2, 2), then opposite (0, 2), both still delivered
+    assert heaviest.tolist() == [2 * n_cells + 2 * 6 + 2, 2 * n_cells + 0 * 6 + 2]
     np.testing.assert_allclose(prob.features[s], [1 / 5, 2 / 5, 1.0])
     assert prob.feature_names == ("row", "column", "passenger")
     assert tuple(prob.layout.cells[s]) == (1, 2)
@@ -342,7 +349,8 @@ def test_taxi_custom_map_with_walls():
          r"row 2 has 5 characters, row 0 has 4; all rows must have the same length"),
         ("frozen_lake", ["SFFF", "FHFX", "FFFH", "HFFG"],
          r"unknown character 'X' at row 1, col 3; allowed: S \(start\), F \(frozen\), H \(hole\), P \(prize\), G"),
-        ("frozen_lake", ["SFFS", "FFFG"], r"desc has 2 start cells 'S' at \(row 0, col 0\), \(row 0, col 3\); exactly one"),
+        ("frozen_lake", ["SFFS", "FFFG"],
+         r"desc has 2 start cells 'S' at \(row 0, col 0\), \(row 0, col 3\); exactly one"),
         ("frozen_lake", ["FFFF", "FFFG"], r"desc has 0 start cells 'S'; exactly one is required"),
         ("frozen_lake", ["SFFF", "FFFH"], r"desc has no goal cell 'G'; at least one is required"),
         ("frozen_lake", ["S" + "F" * 30 + "G"], r"desc is 1x32; maps may have at most 30 rows and 30 columns"),
@@ -351,7 +359,8 @@ def test_taxi_custom_map_with_walls():
         ("frozen_lake", "SFFG", r"desc must be a list of strings, one per map row"),
         ("frozen_lake", ["SF", 12], r"desc row 1 is a int; every row must be a string"),
         ("frozen_lake", ["", ""], r"desc row 0 is empty"),
-        ("cliff_walking", ["SHG"], r"unknown character 'H' at row 0, col 1; allowed: S \(start\), F \(free\), C \(cliff\)"),
+        ("cliff_walking", ["SHG"],
+         r"unknown character 'H' at row 0, col 1; allowed: S \(start\), F \(free\), C \(cliff\)"),
         ("cliff_walking", ["FFF", "CCG"], r"desc has 0 start cells 'S'"),
         ("taxi", ["PFF", "FFF"], r"desc has 0 drop-off cells 'D'; exactly one is required"),
         ("taxi", ["PFP", "FFD"], r"desc has 2 pick-up cells 'P'"),
@@ -519,3 +528,16 @@ def test_extreme_shift_parameters_stay_stochastic(name):
     prob = envs.make(name, r_s=1.0, r_t=0.0, alpha=1.0)
     np.testing.assert_allclose(prob.source.P.sum(axis=2), 1.0, atol=1e-12)
     np.testing.assert_allclose(prob.target.P.sum(axis=2), 1.0, atol=1e-12)
+
+
+open_unit = st.floats(0.01, 0.99)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from(list(PAPER)), open_unit, st.floats(0.0, 1.0), open_unit, st.floats(0.0, 0.99))
+def test_random_shift_parameters(name, r_s, r_t, alpha, gamma):
+    prob = envs.make(name, r_s=r_s, r_t=r_t, alpha=alpha, gamma=gamma)
+    np.testing.assert_allclose(prob.target.P.sum(axis=2), 1.0, atol=1e-12)
+    # r_s < 1 and 0 < alpha < 1 keep every source entry positive (density ratios stay finite)
+    assert (prob.source.P > 0).all()
+    assert prob.params["alpha"] == alpha and prob.gamma == gamma

@@ -54,7 +54,9 @@ SPEC = ControlSpec(
 )
 
 
-def make(r_s: float = 0.6, r_t: float = 0.7, alpha: float = 0.2, gamma: float = 0.9, seed: int = 0) -> ShiftProblem:
+def make(
+    r_s: float = 0.6, r_t: float = 0.7, alpha: float = 0.2, gamma: float = 0.9, seed: int = 0
+) -> ShiftProblem:
     """Build the Acrobot shift problem (144 states, 3 actions).
 
     Parameters
