@@ -5,8 +5,8 @@ all ``S * A`` pairs and, for each draw, one next state ``s' ~ P[s, a]``.
 The next states are drawn by inversion: with ``u ~ U[0, 1)`` and the
 cumulative row ``F[j] = sum_{i <= j} P[s, a, i]``, ``s'`` is the smallest
 ``j`` with ``F[j] > u``.  A vectorised binary search over all samples at
-once finds it in ``ceil(log2 S)`` sweeps, so ``n = 10**4`` samples on a
-``240 x 5`` kernel take well under a millisecond beyond building ``F``.
+once finds it in ``ceil(log2 S)`` sweeps (``n = 10**4`` samples on a
+``240 x 5`` kernel: about 4 ms including validation and the count tensor).
 
 Generator use is fixed: first ``rng.integers(0, S * A, size=n)`` for the
 pairs (pair ``k`` is ``(k // A, k % A)``), then ``rng.random(n)`` for the
@@ -22,6 +22,7 @@ import numpy as np
 from ibe_core.checks import check_kernel, check_rng
 
 MAX_SAMPLES = 10**7
+_CHUNK = 2**20
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,7 +139,12 @@ def sample_transitions(P, n, rng) -> Transitions:
     S, A = P.shape[:2]
     pairs = rng.integers(0, S * A, size=n)
     u = rng.random(n)
-    s_next = inverse_cdf(cumulative_rows(P), pairs, u)
+    F = cumulative_rows(P)
+    s_next = np.empty(n, dtype=np.int64)
+    # chunks bound the search's temporaries; the generator was used above, so results do not depend on them
+    for start in range(0, n, _CHUNK):
+        stop = start + _CHUNK
+        s_next[start:stop] = inverse_cdf(F, pairs[start:stop], u[start:stop])
     s, a = np.divmod(pairs, A)
     return Transitions(s, a, s_next)
 
