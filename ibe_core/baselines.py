@@ -1,0 +1,510 @@
+"""The paper's baselines (Section 5): model-free learners and planners around the source.
+
+Every baseline returns a deterministic policy ``(S,)`` that is then judged on
+the true target exactly like the IBE policies.
+
+Model-free learners, trained on sampled transitions ``(s, a, s')`` with the
+known reward table ``R[s, a]``:
+
+- :func:`q_learning` -- offline tabular Q-learning on the target transitions
+  only.  ``passes`` sweeps over the data set, each in a fresh random order;
+  the ``k``-th update of pair ``(s, a)`` (counted over all passes) uses the
+  rescaled linear step size ``alpha_k = (H + 1) / (H + k)`` with horizon
+  ``H = 1 / (1 - gamma)`` (Jin et al., 2018): the first visit sets
+  ``Q(s, a)`` to its target, and the weights decay slowly enough for values
+  to propagate over the horizon (``1/k`` averaging would need exponentially
+  many passes in ``H``).  ``Q`` starts at 0.
+- :func:`fqi` -- fitted Q-iteration (Ernst et al., 2005) with extremely
+  randomised trees (scikit-learn's ``ExtraTreesRegressor``) on the inputs
+  ``[phi(s), onehot(a)]``; ``Q_0 = 0`` and
+  ``Q_{k+1} = fit({(s, a) -> R[s, a] + gamma max_a' Q_k(s', a')})``.
+- :func:`iwfqi` -- importance-weighted FQI (Tirinzoni et al., 2018): the same
+  regression on target *and* source transitions, each source transition
+  weighted by the true density ratio ``Pt[s, a, s'] / Ps[s, a, s']`` (the
+  paper uses the true weights, the best case for the method).
+
+Why the regression runs on one row per observed pair
+----------------------------------------------------
+The inputs of FQI depend on ``(s, a)`` only, so rows of one pair can never be
+separated by a split.  For squared loss the weighted sum of squares of a node
+splits into a between-pair part and a within-pair part, and the within-pair
+part is the same for every candidate split; the leaf values are weighted
+means.  Replacing the rows of a pair by one row carrying their weighted mean
+target and their total weight therefore leaves the split ranking and the
+leaf values unchanged (``backend="pairs"``, the default), while the cost no
+longer grows with ``n``.  When, in addition, every pair is observed and
+``min_samples_leaf=1``, each fully grown tree interpolates its targets, so
+the fitted backups are exactly the empirical Bellman backups and are
+computed as such (:func:`_interpolating_backups`), skipping the forests.  ``backend="rows"`` fits on every transition -- the
+obviously-correct twin; with ``min_samples_leaf=1`` both give the same
+``Q`` on observed pairs (a test compares them).  ``min_samples_leaf``
+counts distinct pairs under ``backend="pairs"`` and transitions under
+``backend="rows"``; the default 1 makes the two identical.
+
+Planners around the source (no target samples):
+
+- :func:`dro_policy` -- TV-robust value iteration around the *source* kernel
+  with radius ``R`` (DRO).
+- :func:`over_conservative_radius` / :func:`over_conservative_dro_policy` --
+  the same with the per-pair radius ``R + TV(Ps[s, a], Pt[s, a])``, large
+  enough that every ball contains the target (Section 5.3).
+- :func:`source_optimal_policy`, :func:`target_optimal_policy` -- the
+  (robust) optimum of the source / target kernel; the floor and ceiling lines
+  of the figures.
+
+"Vanilla + source prior" is the estimator ``estimation.estimate(counts, Ps,
+None, prior="source")`` (method ``"vanilla_source"``), planned like the IBE
+estimates, so it needs no function here.
+"""
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from ibe_core import planning
+from ibe_core.checks import (
+    as_float_array,
+    check_choice,
+    check_gamma,
+    check_kernel,
+    check_radius,
+    check_rng,
+)
+
+FQI_BACKENDS = ("pairs", "rows")
+
+
+@dataclass(frozen=True)
+class QLearningConfig:
+    """Hyper-parameters of offline Q-learning.
+
+    Parameters
+    ----------
+    passes : int
+        Sweeps over the data set (each in a fresh random order); the step
+        size of the k-th update of a pair is ``(H + 1) / (H + k)``,
+        ``H = 1 / (1 - gamma)``.
+    """
+
+    passes: int = 20
+
+    def __post_init__(self) -> None:
+        _check_positive_int(self.passes, "passes")
+
+
+@dataclass(frozen=True)
+class FQIConfig:
+    """Hyper-parameters of (importance-weighted) fitted Q-iteration.
+
+    Parameters
+    ----------
+    n_estimators : int
+        Trees per regression.
+    iterations : int
+        Fitted Bellman backups ``K``; with ``gamma = 0.9``, ``gamma**30 ~ 0.04``.
+    min_samples_leaf : int
+        Minimum rows per leaf (rows are observed pairs under
+        ``backend="pairs"``; see the module docstring).
+    backend : {"pairs", "rows"}
+        One regression row per observed pair (fast) or per transition (twin).
+    """
+
+    n_estimators: int = 30
+    iterations: int = 30
+    min_samples_leaf: int = 1
+    backend: str = "pairs"
+
+    def __post_init__(self) -> None:
+        _check_positive_int(self.n_estimators, "n_estimators")
+        _check_positive_int(self.iterations, "iterations")
+        _check_positive_int(self.min_samples_leaf, "min_samples_leaf")
+        check_choice(self.backend, FQI_BACKENDS, "FQI backend")
+
+
+def _check_positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} = {value!r}; it must be an integer >= 1")
+    return int(value)
+
+
+def check_transitions(transitions, n_states: int, n_actions: int, name: str = "transitions"):
+    """Validate sampled transitions (an object with int arrays ``s, a, s_next``).
+
+    Returns
+    -------
+    (s, a, s_next) : three int64 arrays of shape (n,)
+    """
+    try:
+        arrays = [np.asarray(getattr(transitions, f)) for f in ("s", "a", "s_next")]
+    except AttributeError:
+        raise ValueError(
+            f"{name} must have integer arrays s, a and s_next (e.g. sampling.Transitions), "
+            f"got {type(transitions).__name__}"
+        ) from None
+    out = []
+    for field, arr, bound in zip(("s", "a", "s_next"), arrays, (n_states, n_actions, n_states)):
+        if arr.ndim != 1 or not (np.issubdtype(arr.dtype, np.integer) or arr.size == 0):
+            raise ValueError(f"{name}.{field} must be a 1-D integer array, got dtype {arr.dtype} shape {arr.shape}")
+        arr = arr.astype(np.int64)
+        if arr.size and (arr.min() < 0 or arr.max() >= bound):
+            i = int(np.argwhere((arr < 0) | (arr >= bound))[0, 0])
+            raise ValueError(f"{name}.{field}[{i}] = {arr[i]}; it must lie in [0, {bound})")
+        out.append(arr)
+    if not (len(out[0]) == len(out[1]) == len(out[2])):
+        raise ValueError(
+            f"{name}.s, .a, .s_next have lengths {len(out[0])}, {len(out[1])}, {len(out[2])}; they must match"
+        )
+    return tuple(out)
+
+
+def greedy_policy(Q: np.ndarray) -> np.ndarray:
+    """``argmax_a Q[s, a]`` per state (first maximiser on ties) -> (S,) int64."""
+    return np.argmax(Q, axis=1).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- Q-learning
+
+
+def q_learning_values(transitions, R, gamma, rng, config: QLearningConfig = QLearningConfig()) -> np.ndarray:
+    """Offline Q-learning on a fixed batch of transitions.
+
+    Parameters
+    ----------
+    transitions : sampling.Transitions
+        Target transitions ``s, a, s_next``, each (n,).
+    R : ndarray of shape (S, A)
+    gamma : float in [0, 1)
+    rng : numpy.random.Generator
+        Orders the passes.
+    config : QLearningConfig
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+        ``Q``; pairs never seen keep 0.
+    """
+    R = as_float_array(R, "R", ndim=2)
+    S, A = R.shape
+    gamma = check_gamma(gamma)
+    rng = check_rng(rng)
+    s, a, s_next = check_transitions(transitions, S, A)
+    # Plain Python lists: a sequential update loop on scalars is several times
+    # faster on lists than on numpy element access.
+    Q = [[0.0] * A for _ in range(S)]
+    visits = [[0] * A for _ in range(S)]
+    rewards = R.tolist()
+    sl, al, tl = s.tolist(), a.tolist(), s_next.tolist()
+    H = 1.0 / (1.0 - gamma)
+    for _ in range(config.passes):
+        for i in rng.permutation(len(sl)).tolist():
+            si, ai = sl[i], al[i]
+            k = visits[si][ai] + 1
+            visits[si][ai] = k
+            q = Q[si]
+            q[ai] += (H + 1.0) / (H + k) * (rewards[si][ai] + gamma * max(Q[tl[i]]) - q[ai])
+    return np.array(Q, dtype=np.float64).reshape(S, A)
+
+
+def q_learning(transitions, R, gamma, rng, config: QLearningConfig = QLearningConfig()) -> np.ndarray:
+    """Greedy policy of :func:`q_learning_values` -> (S,) int64."""
+    return greedy_policy(q_learning_values(transitions, R, gamma, rng, config))
+
+
+# --------------------------------------------------------------------------- FQI / IWFQI
+
+
+def pair_inputs(features, n_actions: int) -> np.ndarray:
+    """Regression inputs for every pair, row ``s * A + a`` = ``[phi(s), onehot(a)]``.
+
+    Parameters
+    ----------
+    features : ndarray of shape (S, M)
+        State features.  If two states share a feature row the trees could not
+        tell them apart, so the state index is appended as one more column.
+    n_actions : int
+
+    Returns
+    -------
+    ndarray of shape (S * A, M' + A)
+    """
+    phi = as_float_array(features, "features", ndim=2)
+    S = phi.shape[0]
+    if np.unique(phi, axis=0).shape[0] < S:
+        phi = np.hstack([phi, np.arange(S, dtype=np.float64)[:, None]])
+    onehot = np.eye(n_actions)
+    return np.hstack([np.repeat(phi, n_actions, axis=0), np.tile(onehot, (S, 1))])
+
+
+def importance_weights(transitions, Ps, Pt) -> np.ndarray:
+    """True density ratios ``Pt[s, a, s'] / Ps[s, a, s']`` of source transitions.
+
+    Parameters
+    ----------
+    transitions : sampling.Transitions
+        Transitions drawn from the source kernel.
+    Ps, Pt : ndarray of shape (S, A, S)
+
+    Returns
+    -------
+    ndarray of shape (n,)
+    """
+    Ps = check_kernel(Ps, "Ps")
+    Pt = check_kernel(Pt, "Pt")
+    if Ps.shape != Pt.shape:
+        raise ValueError(f"Ps has shape {Ps.shape} but Pt has {Pt.shape}; they must match")
+    s, a, s_next = check_transitions(transitions, Ps.shape[0], Ps.shape[1], "source transitions")
+    ps = Ps[s, a, s_next]
+    if (ps <= 0).any():
+        i = int(np.argwhere(ps <= 0)[0, 0])
+        raise ValueError(
+            f"source transition {i} ({s[i]}, {a[i]}) -> {s_next[i]} has Ps = 0; "
+            "source transitions must be possible under Ps"
+        )
+    return Pt[s, a, s_next] / ps
+
+
+def _fit_forest(X, y, w, config: FQIConfig, seed: int):
+    from sklearn.ensemble import ExtraTreesRegressor  # heavy import, only when fitting
+
+    forest = ExtraTreesRegressor(
+        n_estimators=config.n_estimators,
+        min_samples_leaf=config.min_samples_leaf,
+        random_state=seed,
+        n_jobs=1,
+    )
+    return forest.fit(X, y, sample_weight=w)
+
+
+def fitted_q_values(s, a, s_next, weights, R, gamma, features, rng, config: FQIConfig = FQIConfig()) -> np.ndarray:
+    """Weighted fitted Q-iteration on validated transition arrays.
+
+    Parameters
+    ----------
+    s, a, s_next : int ndarrays of shape (n,)
+    weights : ndarray of shape (n,)
+        Nonnegative regression weight of each transition.
+    R : ndarray of shape (S, A)
+    gamma : float
+    features : ndarray of shape (S, M)
+    rng : numpy.random.Generator
+        Seeds the forest of every iteration.
+    config : FQIConfig
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+        ``Q_K`` predicted at every pair (0 everywhere if no transition has
+        positive weight).
+    """
+    S, A = R.shape
+    X_all = pair_inputs(features, A)
+    keep = weights > 0
+    s, a, s_next, weights = s[keep], a[keep], s_next[keep], weights[keep]
+    Q = np.zeros((S, A))
+    if s.size == 0:
+        return Q
+    if config.backend == "pairs":
+        pair = s * A + a
+        groups, inverse = np.unique(pair, return_inverse=True)
+        # W[g, s'] = total weight of transitions of group g landing in s'
+        W = np.zeros((groups.size, S))
+        np.add.at(W, (inverse, s_next), weights)
+        w_group = W.sum(axis=1)
+        X, r = X_all[groups], R.reshape(-1)[groups]
+    else:
+        X, r = X_all[s * A + a], R[s, a]
+    seeds = rng.integers(0, 2**31 - 1, size=config.iterations)
+    if config.backend == "pairs" and groups.size == S * A and config.min_samples_leaf == 1:
+        return _interpolating_backups(W / w_group[:, None], R, gamma, config.iterations)
+    for k in range(config.iterations):
+        v_next = Q.max(axis=1)
+        if config.backend == "pairs":
+            y, w = r + gamma * (W @ v_next) / w_group, w_group
+        else:
+            y, w = r + gamma * v_next[s_next], weights
+        Q = _fit_forest(X, y, w, config, int(seeds[k])).predict(X_all).reshape(S, A)
+    return Q
+
+
+def _interpolating_backups(P_hat: np.ndarray, R: np.ndarray, gamma: float, iterations: int) -> np.ndarray:
+    """FQI when every pair is observed and leaves may hold one row.
+
+    A fully grown tree (``min_samples_leaf=1``) splits every node holding
+    distinct inputs with different targets, so it reproduces its training
+    targets exactly at the training inputs, and so does the mean of such
+    trees.  With one row per pair covering all ``S * A`` pairs, the forest's
+    prediction at every pair is the regression target itself, whatever the
+    trees' randomness, and each fitted backup is the empirical Bellman backup
+    ``Q <- R + gamma P_hat max_a Q``.
+
+    Parameters
+    ----------
+    P_hat : ndarray of shape (S * A, S)
+        Weighted empirical next-state distribution of every pair (row ``s * A + a``).
+    R : ndarray of shape (S, A)
+    gamma : float
+    iterations : int
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+    """
+    S, A = R.shape
+    Q = np.zeros((S, A))
+    r = R.reshape(-1)
+    for _ in range(iterations):
+        Q = (r + gamma * (P_hat @ Q.max(axis=1))).reshape(S, A)
+    return Q
+
+
+def _check_learning_inputs(R, gamma, features, rng):
+    R = as_float_array(R, "R", ndim=2)
+    gamma = check_gamma(gamma)
+    rng = check_rng(rng)
+    phi = as_float_array(features, "features", ndim=2)
+    if phi.shape[0] != R.shape[0]:
+        raise ValueError(f"features has {phi.shape[0]} rows but R has {R.shape[0]} states; they must match")
+    return R, gamma, phi, rng
+
+
+def fqi_values(transitions, R, gamma, features, rng, config: FQIConfig = FQIConfig()) -> np.ndarray:
+    """FQI on target transitions only -> ``Q`` of shape (S, A).
+
+    Parameters
+    ----------
+    transitions : sampling.Transitions
+    R : ndarray of shape (S, A)
+    gamma : float in [0, 1)
+    features : ndarray of shape (S, M)
+    rng : numpy.random.Generator
+    config : FQIConfig
+    """
+    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng)
+    s, a, s_next = check_transitions(transitions, *R.shape)
+    return fitted_q_values(s, a, s_next, np.ones(s.size), R, gamma, phi, rng, config)
+
+
+def fqi(transitions, R, gamma, features, rng, config: FQIConfig = FQIConfig()) -> np.ndarray:
+    """Greedy policy of :func:`fqi_values` -> (S,) int64."""
+    return greedy_policy(fqi_values(transitions, R, gamma, features, rng, config))
+
+
+def iwfqi_values(
+    target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config: FQIConfig = FQIConfig()
+) -> np.ndarray:
+    """Importance-weighted FQI on target and source transitions -> ``Q`` (S, A).
+
+    Target transitions get weight 1; a source transition ``(s, a, s')`` gets
+    ``Pt[s, a, s'] / Ps[s, a, s']`` (:func:`importance_weights`).  Both sets
+    draw their pairs uniformly, so the ratio of the joint densities is the
+    ratio of the kernels.
+
+    Parameters
+    ----------
+    target_transitions, source_transitions : sampling.Transitions
+    Ps, Pt : ndarray of shape (S, A, S)
+    R : ndarray of shape (S, A)
+    gamma : float in [0, 1)
+    features : ndarray of shape (S, M)
+    rng : numpy.random.Generator
+    config : FQIConfig
+    """
+    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng)
+    w_source = importance_weights(source_transitions, Ps, Pt)
+    if Ps.shape[:2] != R.shape:
+        raise ValueError(f"Ps has shape {np.shape(Ps)} but R has {R.shape}; expected (S, A, S) with (S, A) = R.shape")
+    st, at, tt = check_transitions(target_transitions, *R.shape)
+    ss, as_, ts = check_transitions(source_transitions, *R.shape, "source transitions")
+    s = np.concatenate([st, ss])
+    a = np.concatenate([at, as_])
+    s_next = np.concatenate([tt, ts])
+    weights = np.concatenate([np.ones(st.size), w_source])
+    return fitted_q_values(s, a, s_next, weights, R, gamma, phi, rng, config)
+
+
+def iwfqi(
+    target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config: FQIConfig = FQIConfig()
+) -> np.ndarray:
+    """Greedy policy of :func:`iwfqi_values` -> (S,) int64."""
+    return greedy_policy(iwfqi_values(target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config))
+
+
+# --------------------------------------------------------------------------- planners
+
+
+def _check_pair(Ps, Pt):
+    Ps = check_kernel(Ps, "Ps")
+    Pt = check_kernel(Pt, "Pt")
+    if Ps.shape != Pt.shape:
+        raise ValueError(f"Ps has shape {Ps.shape} but Pt has {Pt.shape}; they must match")
+    return Ps, Pt
+
+
+def tv_per_pair(P, Q) -> np.ndarray:
+    """``TV(P[s, a], Q[s, a]) = 1/2 ||P[s, a] - Q[s, a]||_1`` -> (S, A)."""
+    return 0.5 * np.abs(np.asarray(P) - np.asarray(Q)).sum(axis=2)
+
+
+def dro_policy(Ps, R, gamma, radius) -> np.ndarray:
+    """TV-robust optimal policy around the source kernel -> (S,) int64.
+
+    Parameters
+    ----------
+    Ps : ndarray of shape (S, A, S)
+    R : ndarray of shape (S, A)
+    gamma : float in [0, 1)
+    radius : float or ndarray of shape (S, A)
+        TV radius of the ball around every ``Ps[s, a]``.
+    """
+    return np.asarray(planning.solve(Ps, R, gamma, radius=radius).policy, dtype=np.int64)
+
+
+def over_conservative_radius(Ps, Pt, radius) -> np.ndarray:
+    """Per-pair radius ``radius + TV(Ps[s, a], Pt[s, a])`` -> (S, A).
+
+    Every ball around ``Ps[s, a]`` then contains the whole radius-``radius``
+    ball around ``Pt[s, a]`` (triangle inequality).
+    """
+    Ps, Pt = _check_pair(Ps, Pt)
+    r = check_radius(radius, Ps.shape[0], Ps.shape[1])
+    return r + tv_per_pair(Ps, Pt)
+
+
+def over_conservative_dro_policy(Ps, Pt, R, gamma, radius) -> np.ndarray:
+    """Robust policy around the source with :func:`over_conservative_radius` -> (S,) int64."""
+    return dro_policy(Ps, R, gamma, over_conservative_radius(Ps, Pt, radius))
+
+
+def source_optimal_policy(Ps, R, gamma, radius=0.0) -> np.ndarray:
+    """(Robust) optimal policy of the source kernel, deployed on the target -> (S,) int64."""
+    return dro_policy(Ps, R, gamma, radius)
+
+
+def target_optimal_policy(Pt, R, gamma, radius=0.0) -> np.ndarray:
+    """(Robust) optimal policy of the true target kernel (the ceiling) -> (S,) int64."""
+    return dro_policy(Pt, R, gamma, radius)
+
+
+__all__ = [
+    "FQIConfig",
+    "QLearningConfig",
+    "check_transitions",
+    "dro_policy",
+    "fitted_q_values",
+    "fqi",
+    "fqi_values",
+    "greedy_policy",
+    "importance_weights",
+    "iwfqi",
+    "iwfqi_values",
+    "over_conservative_dro_policy",
+    "over_conservative_radius",
+    "pair_inputs",
+    "q_learning",
+    "q_learning_values",
+    "source_optimal_policy",
+    "target_optimal_policy",
+    "tv_per_pair",
+]
