@@ -1,0 +1,399 @@
+"""Headless reproduction of the paper's figures: ``python -m ibe_core ...``.
+
+Commands
+--------
+``reproduce --figure N``
+    Runs the sweep behind figure N of the paper (2, 3, 4, 7, 8, 9, 10) or the
+    FIM-trace program (11) and writes ``figN.csv`` (one row per cell),
+    ``figN_summary.csv`` (mean and 95 % t-interval per method and n) and
+    ``figN.html`` (interactive plotly figure) into ``--out``.
+``sweep``
+    Any grid: environments x methods x settings x sizes x runs, same outputs
+    (``sweep.csv``, ``sweep_summary.csv``, and ``sweep.html`` if ``--metric``).
+``methods``
+    Lists the method names with their display names.
+
+Finished cells are cached (``--cache``, default ``.ibe_cache``), so a
+repeated command reloads at once and an interrupted one resumes.  Bad
+arguments print one line ``error: ...`` and exit with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ibe_core import envs
+from ibe_core.experiments import (
+    DEFAULT_RADIUS,
+    DEFAULT_RUNS,
+    DEFAULT_SIZES,
+    ESTIMATOR_METHODS,
+    METHOD_NAMES,
+    REGISTRY,
+    SETTINGS,
+    summarize,
+    sweep,
+)
+
+TOY_TEXT = ("frozen_lake", "cliff_walking", "taxi")
+CONTROL = ("cart_pole", "acrobot", "pendulum")
+DEFAULT_CACHE = ".ibe_cache"
+FIM_SIZES = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
+
+_PERFORMANCE_METHODS = (*ESTIMATOR_METHODS, "q_learning", "fqi", "iwfqi", "dro", "source_optimal", "target_optimal")
+_ROBUST_METHODS = (*ESTIMATOR_METHODS, "q_learning", "fqi", "iwfqi", "dro_conservative",
+                   "source_optimal", "target_optimal")
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """What one paper figure shows.
+
+    Attributes
+    ----------
+    number : int
+    caption : str
+    envs : tuple of str
+        Default panels.
+    setting : str
+    metric : str
+        Column drawn (``"bound"``: error and bound panels; ``"fim"``: Fig. 11).
+    methods : tuple of str
+    references : tuple of str
+        Methods drawn as horizontal lines.
+    """
+
+    number: int
+    caption: str
+    envs: tuple[str, ...]
+    setting: str
+    metric: str
+    methods: tuple[str, ...]
+    references: tuple[str, ...] = ("source_optimal", "target_optimal")
+
+
+FIGURES = {
+    2: FigureSpec(2, "Mean TV distance between the estimated and the target kernels (toy text)",
+                  TOY_TEXT, "nonrobust", "tv_error",
+                  tuple(m for m in ESTIMATOR_METHODS if m != "vanilla_source") + ("source_optimal",),
+                  references=("source_optimal",)),
+    3: FigureSpec(3, "Target performance, non-robust setting (toy text)", TOY_TEXT, "nonrobust",
+                  "performance", _PERFORMANCE_METHODS),
+    4: FigureSpec(4, f"Robust target performance, robust setting R = {DEFAULT_RADIUS} (toy text)", TOY_TEXT,
+                  "robust", "robust_performance", _ROBUST_METHODS),
+    7: FigureSpec(7, "Target performance, non-robust setting (classic control)", CONTROL, "nonrobust",
+                  "performance", _PERFORMANCE_METHODS),
+    8: FigureSpec(8, f"Robust target performance, robust setting R = {DEFAULT_RADIUS} (classic control)",
+                  CONTROL, "robust", "robust_performance", _ROBUST_METHODS),
+    9: FigureSpec(9, "Evaluation error and its bound, non-robust setting (Frozen Lake)", ("frozen_lake",),
+                  "nonrobust", "bound", ESTIMATOR_METHODS, references=()),
+    10: FigureSpec(10, "Evaluation error and its bound, robust setting (Frozen Lake)", ("frozen_lake",),
+                   "robust", "bound", ESTIMATOR_METHODS, references=()),
+    11: FigureSpec(11, "Trace of the Fisher information vs n, without and with a moment prior (App. E.3)",
+                   (), "nonrobust", "fim", ()),
+}
+
+
+class CLIError(ValueError):
+    """A bad command line (reported as ``error: ...``, exit status 2)."""
+
+
+# --------------------------------------------------------------------------- progress bar
+
+
+class ProgressBar:
+    """``progress(done, total)`` callback drawing a one-line bar on a text stream.
+
+    Parameters
+    ----------
+    label : str
+    stream : file-like, default ``sys.stderr``
+    width : int
+        Characters of the bar itself.
+    """
+
+    def __init__(self, label: str, stream=None, width: int = 30) -> None:
+        self.label = label
+        self.stream = sys.stderr if stream is None else stream
+        self.width = width
+        self._start = time.perf_counter()
+        self._last = -1.0
+        self._first_done: int | None = None
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if self._first_done is None:
+            self._first_done = done  # cached cells arrive at once; do not count them in the rate
+        if done < total and now - self._last < 0.2:
+            return
+        self._last = now
+        frac = done / total if total else 1.0
+        filled = int(round(frac * self.width))
+        elapsed = now - self._start
+        fresh = done - self._first_done
+        eta = ""
+        if 0 < fresh and done < total:
+            eta = f" eta {elapsed / fresh * (total - done):.0f}s"
+        line = f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {done}/{total} cells {elapsed:.0f}s{eta}"
+        self.stream.write(line.ljust(len(line) + 8))
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+# --------------------------------------------------------------------------- argument parsing
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a list of integers (e.g. 10,100,1000)") from None
+    if not values:
+        raise argparse.ArgumentTypeError("give at least one integer")
+    return values
+
+
+def _name_list(text: str) -> list[str]:
+    return [v for v in text.replace(",", " ").split() if v]
+
+
+def _param(text: str) -> tuple[str, object]:
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (e.g. r_t=0.9)")
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return key.strip(), value
+
+
+def _flatten(lists) -> list:
+    return [v for chunk in (lists or []) for v in chunk]
+
+
+def _add_run_options(p: argparse.ArgumentParser, runs_default: int = DEFAULT_RUNS) -> None:
+    g = p.add_argument_group("grid")
+    g.add_argument("--sizes", type=_int_list, nargs="+", metavar="N",
+                   help="sample sizes n (numbers of target transitions), space- or comma-separated; "
+                        f"default: {','.join(map(str, DEFAULT_SIZES))}")
+    g.add_argument("--runs", type=int, default=runs_default, metavar="K",
+                   help=f"independent runs per sample size (default {runs_default})")
+    g.add_argument("--radius", type=float, default=DEFAULT_RADIUS, metavar="R",
+                   help=f"TV radius of the robust setting and of robust performance (default {DEFAULT_RADIUS})")
+    g.add_argument("--seed", type=int, default=0, help="base seed; each cell derives its own (default 0)")
+    g.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
+                   help="environment parameter passed to envs.make, repeatable (e.g. --param r_t=0.9); "
+                        "values are read as JSON when possible")
+    x = p.add_argument_group("execution")
+    x.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
+    x.add_argument("--jobs", type=int, default=-1, metavar="N",
+                   help="worker processes (joblib); 1 runs in this process, -1 uses all cores (default)")
+    x.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster instead, e.g. tcp://127.0.0.1:8786")
+    x.add_argument("--cache", default=DEFAULT_CACHE, metavar="DIR",
+                   help=f"per-cell cache directory (default {DEFAULT_CACHE}); finished cells are reused")
+    x.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    x.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    figures = ", ".join(f"{k}" for k in FIGURES)
+    parser = argparse.ArgumentParser(
+        prog="python -m ibe_core",
+        description="Reproduce the experiments of 'Robust Policy Adaptation in MDPs under Environmental "
+                    "Shift' headless: sweeps of estimators and baselines over sample sizes and runs, "
+                    "written as tidy CSV and interactive HTML figures.",
+        epilog="examples:\n"
+               "  python -m ibe_core reproduce --figure 3\n"
+               "  python -m ibe_core reproduce --figure 2 --env taxi --runs 5 --sizes 10,100,1000\n"
+               "  python -m ibe_core sweep --env frozen_lake --methods vanilla,density_local,fqi "
+               "--setting both --metric performance\n"
+               "  python -m ibe_core reproduce --figure 8 --scheduler tcp://127.0.0.1:8786",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    rep = sub.add_parser(
+        "reproduce", help="reproduce one figure of the paper",
+        description="Run the sweep behind one figure of the paper and write figN.csv (one row per "
+                    "cell), figN_summary.csv (means and 95%% intervals) and figN.html.\n\n"
+                    + "\n".join(f"  {k:>2}: {s.caption}" for k, s in FIGURES.items()),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    rep.add_argument("--figure", type=int, required=True, choices=sorted(FIGURES), metavar="N",
+                     help=f"figure number, one of {figures}")
+    rep.add_argument("--env", type=_name_list, nargs="+", metavar="ENV",
+                     help="environments (default: the figure's own); one of " + ", ".join(envs.names()))
+    _add_run_options(rep)
+
+    sw = sub.add_parser(
+        "sweep", help="run an arbitrary grid",
+        description="Run environments x methods x settings x sample sizes x runs and write "
+                    "sweep.csv, sweep_summary.csv and, with --metric, sweep.html.",
+    )
+    sw.add_argument("--env", type=_name_list, nargs="+", required=True, metavar="ENV",
+                    help="environments: " + ", ".join(envs.names()))
+    sw.add_argument("--methods", type=_name_list, nargs="+", metavar="M",
+                    help="methods (default: all); see 'python -m ibe_core methods'")
+    sw.add_argument("--setting", choices=(*SETTINGS, "both"), default="nonrobust",
+                    help="plan with radius 0 (nonrobust), with --radius (robust), or both (default nonrobust)")
+    sw.add_argument("--metric", choices=("tv_error", "max_tv", "performance", "robust_performance",
+                                         "eval_error", "eval_bound", "seconds"),
+                    help="also draw this column against n into sweep.html")
+    sw.add_argument("--name", default="sweep", help="file name stem of the outputs (default 'sweep')")
+    _add_run_options(sw)
+
+    sub.add_parser("methods", help="list the method names and what they are")
+    return parser
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _check_envs(names) -> list[str]:
+    allowed = envs.names()
+    for e in names:
+        if e not in allowed:
+            raise CLIError(f"unknown environment {e!r}; allowed: {', '.join(allowed)}")
+    return list(dict.fromkeys(names))
+
+
+def _run_grid(args, env_names, methods, settings, label: str) -> pd.DataFrame:
+    sizes = _flatten(args.sizes) or list(DEFAULT_SIZES)
+    cache = None if args.no_cache else args.cache
+    frames = []
+    for env in env_names:
+        bar = None if args.quiet else ProgressBar(f"{label} {env}")
+        frames.append(sweep(env, methods, sample_sizes=sizes, runs=args.runs, setting=list(settings),
+                            radius=args.radius, seed=args.seed, n_jobs=args.jobs,
+                            env_params=dict(args.param) or None, cache_dir=cache, progress=bar,
+                            scheduler=args.scheduler))
+    return pd.concat(frames, ignore_index=True)
+
+
+def _write(out: Path, stem: str, rows: pd.DataFrame, figs: dict) -> list[Path]:
+    """Write ``stem.csv``, ``stem_summary.csv`` (sweeps) and one HTML file per figure.
+
+    ``figs`` maps a file stem to a plotly figure.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{stem}.csv"]
+    rows.to_csv(paths[0], index=False)
+    if "method" in rows.columns:
+        paths.append(out / f"{stem}_summary.csv")
+        summarize(rows).to_csv(paths[-1], index=False)
+    for name, fig in figs.items():
+        paths.append(out / f"{name}.html")
+        # self-contained: the page must open without network access
+        fig.write_html(paths[-1], include_plotlyjs=True, full_html=True)
+    return paths
+
+
+def fim_rows(sizes) -> pd.DataFrame:
+    """Fig. 11 data: ``theory.fim_trace`` per ``n``, without and with the default moment prior.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``n, prior, trace, inverse_trace``.
+    """
+    from ibe_core import theory
+
+    out = []
+    for n in sizes:
+        for prior, kwargs in FIM_PRIORS:
+            trace = float(theory.fim_trace(int(n), **kwargs))
+            out.append({"n": int(n), "prior": prior, "trace": trace, "inverse_trace": 1.0 / trace})
+    return pd.DataFrame(out)
+
+
+#: The two scenarios of App. E.3: no constraint, and bounds on the first moments.
+FIM_PRIORS = (("without prior", {}), ("with prior", {"moments_bound": (0.5, 0.3)}))
+
+
+def _reproduce(args) -> list[Path]:
+    spec = FIGURES[args.figure]
+    out = Path(args.out)
+    if spec.metric == "fim":
+        from ibe_core.figures.kernels import fim_figure
+
+        sizes = _flatten(args.sizes) or list(FIM_SIZES)
+        if any(n < 1 for n in sizes):
+            raise CLIError("--sizes for figure 11 must be integers >= 1")
+        rows = fim_rows(sizes)
+        traces = {p: rows.loc[rows["prior"] == p, "trace"].to_numpy() for p, _ in FIM_PRIORS}
+        fig = fim_figure(np.array(sorted(set(sizes))), traces)
+        fig.update_layout(title=f"Figure 11: {spec.caption}")
+        return _write(out, "fig11", rows, {"fig11": fig})
+    env_names = _check_envs(_flatten(args.env)) if args.env else list(spec.envs)
+    rows = _run_grid(args, env_names, spec.methods, (spec.setting,), f"fig{spec.number}")
+    title = f"Figure {spec.number}: {spec.caption}"
+    stem = f"fig{spec.number}"
+    if spec.metric == "bound":
+        from ibe_core.figures.curves import bound_curves_figure
+
+        # one file per environment (each figure has a panel per method)
+        figs = {(stem if i == 0 else f"{stem}_{e}"): bound_curves_figure(
+                    rows[rows["env"] == e], methods=list(spec.methods), title=f"{title} — {e}")
+                for i, e in enumerate(env_names)}
+    else:
+        from ibe_core.figures.curves import curves_figure
+
+        curve_methods = [m for m in spec.methods if m not in spec.references]
+        figs = {stem: curves_figure(rows, spec.metric, methods=curve_methods, envs=env_names,
+                                    references=spec.references, title=title)}
+    return _write(out, stem, rows, figs)
+
+
+def _sweep(args) -> list[Path]:
+    env_names = _check_envs(_flatten(args.env))
+    methods = _flatten(args.methods) or None
+    settings = SETTINGS if args.setting == "both" else (args.setting,)
+    rows = _run_grid(args, env_names, methods, settings, args.name)
+    figs = {}
+    if args.metric is not None:
+        from ibe_core.figures.curves import curves_figure
+
+        setting = settings[-1] if args.metric == "robust_performance" else settings[0]
+        figs[args.name] = curves_figure(rows, args.metric, envs=env_names, setting=setting,
+                                        title=f"{args.metric} ({setting} setting)")
+    return _write(Path(args.out), args.name, rows, figs)
+
+
+def _methods() -> None:
+    for name, info in REGISTRY.items():
+        print(f"{name:<18} {info.label:<26} {info.kind}")
+
+
+def main(argv=None) -> int:
+    """Entry point; returns the exit status (0 ok, 2 bad arguments, 130 interrupted)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "methods":
+            _methods()
+            return 0
+        if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+            raise CLIError(f"--out {args.out!r} exists and is not a directory")
+        if args.scheduler is not None and args.jobs != -1:
+            print("note: --jobs is ignored with --scheduler", file=sys.stderr)
+        paths = _reproduce(args) if args.command == "reproduce" else _sweep(args)
+    except ValueError as exc:  # bad values found by the library: one clear line, no traceback
+        print(f"{parser.prog} {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted; finished cells are in the cache and a rerun resumes", file=sys.stderr)
+        return 130
+    for p in paths:
+        print(os.fspath(p))
+    return 0

@@ -1,0 +1,48 @@
+"""Sweeps of the paper's experiments (Section 5, Appendix E).
+
+>>> from ibe_core import experiments
+>>> rows = experiments.sweep("frozen_lake", ["vanilla", "density_local", "q_learning"],
+...                          sample_sizes=[10, 100], runs=3, setting=["nonrobust", "robust"])
+>>> table = experiments.summarize(rows)          # mean and 95 % t-interval per (env, method, setting, n)
+
+Modules: :mod:`.registry` (method names, labels, colours), :mod:`.cells`
+(what a cell computes; the columns), :mod:`.engine` (the sweep, joblib and
+Dask back ends), :mod:`.cache` (per-cell on-disk cache), :mod:`.summary`.
+"""
+from __future__ import annotations
+
+from ibe_core.experiments.cache import CODE_VERSION, CellCache
+from ibe_core.experiments.cells import METRICS, ROW_COLUMNS, SETTINGS, SweepConfig
+from ibe_core.experiments.engine import DEFAULT_RADIUS, DEFAULT_RUNS, DEFAULT_SIZES, sweep
+from ibe_core.experiments.registry import (
+    ESTIMATOR_METHODS,
+    METHOD_NAMES,
+    REFERENCE_METHODS,
+    REGISTRY,
+    MethodInfo,
+    check_methods,
+    method_info,
+)
+from ibe_core.experiments.summary import SUMMARY_COLUMNS, summarize
+
+__all__ = [
+    "CODE_VERSION",
+    "CellCache",
+    "DEFAULT_RADIUS",
+    "DEFAULT_RUNS",
+    "DEFAULT_SIZES",
+    "ESTIMATOR_METHODS",
+    "METHOD_NAMES",
+    "METRICS",
+    "MethodInfo",
+    "REFERENCE_METHODS",
+    "REGISTRY",
+    "ROW_COLUMNS",
+    "SETTINGS",
+    "SUMMARY_COLUMNS",
+    "SweepConfig",
+    "check_methods",
+    "method_info",
+    "summarize",
+    "sweep",
+]

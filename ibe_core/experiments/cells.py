@@ -1,0 +1,328 @@
+"""What one sweep cell computes: a policy per method, judged on the true target.
+
+A *cell* is ``(env, method, setting, n, run)``; its row holds
+
+``tv_error``
+    ``(1 / SA) sum_{s,a} TV(P_hat[s, a], Pt[s, a])`` for the kernel the method
+    plans on (paper, Fig. 2): the estimate for an estimator, the source kernel
+    (the centre of the ball) for DRO, over-conservative DRO and the source
+    policy, the target for the target policy.  NaN for the model-free
+    learners (Q-learning, FQI, IWFQI): they have no kernel ("not applicable").
+``max_tv``
+    ``max_{s,a} TV(P_hat[s, a], Pt[s, a])`` (the quantity in the bounds); NaN
+    as above.
+``performance``
+    ``(1/S) sum_s V^pi_{Pt}(s)``: exact value of the policy on the target.
+``robust_performance``
+    ``(1/S) sum_s`` of its robust value over the TV ball of radius ``R``
+    around ``Pt`` (Algorithm 2).
+``eval_error``
+    ``||V^pi - V^*||_inf`` on the target, non-robust values in the
+    ``"nonrobust"`` setting and robust values (radius ``R``) in the
+    ``"robust"`` one (paper, Thm 5 / Cor. 7b, Fig. 9/10).  ``V^*`` is the value
+    of the target's optimal policy evaluated the same way, so the target
+    policy's error is exactly 0.
+``eval_bound``
+    ``theory.evaluation_bound(P_hat, Pt, gamma, R)``.  It holds for a policy
+    that is optimal (robustly at the setting's radius) for ``P_hat``: the
+    estimators, the source and target policies, and DRO in the robust
+    setting.  NaN where it does not apply (model-free learners,
+    over-conservative DRO, DRO in the non-robust setting).
+``seconds``
+    Wall time of the cell as if computed alone: fitting (estimation or
+    learning), planning and the two evaluations.  Work shared by the two
+    settings of one method (the estimate, a model-free policy) counts in
+    both rows.  Planner rows do not depend on ``n`` or the run; they are
+    computed once per sweep and their one-off time is repeated.
+
+Settings.  ``"nonrobust"`` plans with radius 0, ``"robust"`` with the sweep's
+radius ``R`` (paper: ``R = 0.1``, Algorithm 1).  The model-free learners have
+no robust variant; they learn the same policy in both settings.  In the
+robust setting DRO and the source policy coincide (both plan robustly on the
+source kernel with radius ``R``).
+
+Randomness.  Every cell of ``(env, n, run)`` draws from generators built
+from ``SeedSequence(seed, spawn_key=(env_id, n, run, ...))``: one stream
+samples the target transitions (shared by every method of that ``(n, run)``,
+common random numbers), one stream per method (keyed by a CRC of its name)
+drives the learner.  Nothing depends on the worker that runs the cell.
+
+IWFQI gets ``iwfqi_source_per_pair * S * A`` source transitions per cell (10
+per pair by default), drawn from ``Ps`` with pairs uniform like the target
+sample.
+"""
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from ibe_core import baselines, envs, estimation, planning, sampling, theory
+from ibe_core.baselines import FQIConfig, QLearningConfig
+from ibe_core.checks import check_choice
+
+SETTINGS = ("nonrobust", "robust")
+
+ROW_COLUMNS = (
+    "env", "method", "setting", "radius", "n", "run", "seed",
+    "tv_error", "max_tv", "performance", "robust_performance",
+    "eval_error", "eval_bound", "seconds",
+)
+METRICS = ("tv_error", "max_tv", "performance", "robust_performance", "eval_error", "eval_bound")
+
+_MODEL_FREE = ("q_learning", "fqi", "iwfqi")
+_PLANNERS = ("dro", "dro_conservative", "source_optimal", "target_optimal")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Hyper-parameters that determine cells beyond the grid.
+
+    Parameters
+    ----------
+    q_learning : baselines.QLearningConfig
+    fqi : baselines.FQIConfig
+        Used by FQI and IWFQI.
+    iwfqi_source_per_pair : int
+        IWFQI's source sample size per state-action pair.
+    estimation_backend : str
+        Passed to ``estimation.estimate_method``.
+    """
+
+    q_learning: QLearningConfig = QLearningConfig()
+    fqi: FQIConfig = FQIConfig()
+    iwfqi_source_per_pair: int = 10
+    estimation_backend: str = "fast"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.q_learning, QLearningConfig):
+            raise ValueError("q_learning must be a baselines.QLearningConfig")
+        if not isinstance(self.fqi, FQIConfig):
+            raise ValueError("fqi must be a baselines.FQIConfig")
+        v = self.iwfqi_source_per_pair
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"iwfqi_source_per_pair = {v!r}; it must be an integer >= 0")
+
+    def method_params(self, method: str) -> dict:
+        """The hyper-parameters of ``method`` (part of its cache key)."""
+        if method == "q_learning":
+            return {"passes": self.q_learning.passes, "step_size": "(H+1)/(H+k)"}
+        if method in ("fqi", "iwfqi"):
+            f = self.fqi
+            out = {"n_estimators": f.n_estimators, "iterations": f.iterations,
+                   "min_samples_leaf": f.min_samples_leaf, "backend": f.backend}
+            if method == "iwfqi":
+                out["source_per_pair"] = self.iwfqi_source_per_pair
+            return out
+        if method in estimation.METHODS:
+            return {"backend": self.estimation_backend}
+        return {}
+
+
+def setting_radius(setting: str, radius: float) -> float:
+    """Planning radius of a setting: 0 (non-robust) or ``radius`` (robust)."""
+    return 0.0 if check_choice(setting, SETTINGS, "setting") == "nonrobust" else float(radius)
+
+
+def stable_id(text: str) -> int:
+    """A 32-bit id of ``text`` that is the same in every process (CRC-32)."""
+    return zlib.crc32(text.encode("utf-8"))
+
+
+def cell_generator(seed: int, env_id: int, n: int, run: int, *stream: int) -> np.random.Generator:
+    """Generator of one stream of cell ``(env, n, run)``, independent of worker order."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(env_id, n, run, *stream)))
+
+
+def mean_tv(P, Q) -> float:
+    """``(1 / SA) sum_{s,a} TV(P[s, a], Q[s, a])``."""
+    return float(baselines.tv_per_pair(P, Q).mean())
+
+
+@dataclass(frozen=True, eq=False)
+class EnvContext:
+    """Everything a worker needs for the cells of one environment (picklable).
+
+    Attributes
+    ----------
+    env : str
+    env_id : int
+        Stable id of the environment and its parameters (seeds the cells).
+    problem : ShiftProblem
+    radius : float
+    seed : int
+    config : SweepConfig
+    v_star : mapping setting -> ndarray (S,)
+        Value of the target-optimal policy, evaluated as in that setting.
+    planned : mapping (method, setting) -> dict
+        Finished metrics of the planner methods (independent of ``n``, run).
+    """
+
+    env: str
+    env_id: int
+    problem: object
+    radius: float
+    seed: int
+    config: SweepConfig
+    v_star: Mapping[str, np.ndarray] = field(default_factory=dict)
+    planned: Mapping[tuple, dict] = field(default_factory=dict)
+
+
+class _Evaluator:
+    """Evaluations of policies on the true target, memoised within one task."""
+
+    def __init__(self, ctx: EnvContext) -> None:
+        self.ctx = ctx
+        self._memo: dict = {}
+
+    def value(self, pi: np.ndarray, robust: bool) -> tuple[np.ndarray, float]:
+        """``(V, seconds)``: target value of ``pi`` (robust over radius ``R`` if asked)."""
+        key = (np.asarray(pi, dtype=np.int64).tobytes(), robust)
+        if key not in self._memo:
+            prob = self.ctx.problem
+            t0 = time.perf_counter()
+            V = planning.evaluate(pi, prob.target.P, prob.R, prob.gamma,
+                                  radius=self.ctx.radius if robust else 0.0)
+            self._memo[key] = (V, time.perf_counter() - t0)
+        return self._memo[key]
+
+    def metrics(self, setting: str, pi, P_hat, plug_in: bool) -> tuple[dict, float]:
+        """Metrics of one row (see the module docstring) and the evaluation time."""
+        prob = self.ctx.problem
+        V_nom, t_nom = self.value(pi, robust=False)
+        V_rob, t_rob = self.value(pi, robust=True)
+        V_set = V_rob if setting == "robust" else V_nom
+        out = {
+            "performance": planning.performance(V_nom),
+            "robust_performance": planning.performance(V_rob),
+            "eval_error": float(np.abs(V_set - self.ctx.v_star[setting]).max()),
+            "tv_error": math.nan,
+            "max_tv": math.nan,
+            "eval_bound": math.nan,
+        }
+        if P_hat is not None:
+            out["tv_error"] = mean_tv(P_hat, prob.target.P)
+            out["max_tv"] = float(theory.max_tv(P_hat, prob.target.P))
+            if plug_in:
+                out["eval_bound"] = float(theory.evaluation_bound(P_hat, prob.target.P, prob.gamma, prob.R))
+        return out, t_nom + t_rob
+
+
+def _plan(P, prob, radius) -> tuple[np.ndarray, float]:
+    t0 = time.perf_counter()
+    pi = np.asarray(planning.solve(P, prob.R, prob.gamma, radius=radius).policy, dtype=np.int64)
+    return pi, time.perf_counter() - t0
+
+
+def build_context(env: str, env_params: Mapping, radius: float, seed: int, config: SweepConfig,
+                  env_id: int, needed: set) -> EnvContext:
+    """Build the problem, the target optima and the planner rows a set of cells needs.
+
+    Parameters
+    ----------
+    needed : set of (method, setting)
+        The missing cells' methods and settings (planner rows are computed
+        only for these).
+    """
+    prob = envs.make(env, **dict(env_params))
+    settings = sorted({s for _, s in needed}, key=SETTINGS.index)
+    v_star, target_pi = {}, {}
+    for setting in settings:
+        target_pi[setting] = _plan(prob.target.P, prob, setting_radius(setting, radius))
+        pi = target_pi[setting][0]
+        v_star[setting] = planning.evaluate(pi, prob.target.P, prob.R, prob.gamma,
+                                            radius=radius if setting == "robust" else 0.0)
+    ctx = EnvContext(env, env_id, prob, float(radius), int(seed), config, MappingProxyType(v_star))
+    evaluator = _Evaluator(ctx)
+    planned = {}
+    Ps, Pt = prob.source.P, prob.target.P
+    for method, setting in sorted(needed):
+        if method not in _PLANNERS:
+            continue
+        r_set = setting_radius(setting, radius)
+        if method == "target_optimal":
+            pi, t_plan = target_pi[setting]  # the very policy behind v_star: error exactly 0
+            kernel, plug_in = Pt, True
+        elif method == "source_optimal":
+            pi, t_plan = _plan(Ps, prob, r_set)
+            kernel, plug_in = Ps, True
+        elif method == "dro":
+            pi, t_plan = _plan(Ps, prob, radius)
+            kernel, plug_in = Ps, setting == "robust"
+        else:  # dro_conservative
+            pi, t_plan = _plan(Ps, prob, baselines.over_conservative_radius(Ps, Pt, radius))
+            kernel, plug_in = Ps, False
+        metrics, t_eval = evaluator.metrics(setting, pi, kernel, plug_in)
+        planned[(method, setting)] = {**metrics, "seconds": t_plan + t_eval}
+    return EnvContext(env, env_id, prob, float(radius), int(seed), config,
+                      MappingProxyType(v_star), MappingProxyType(planned))
+
+
+def _learn_model_free(ctx: EnvContext, method: str, tr, rng) -> np.ndarray:
+    prob, cfg = ctx.problem, ctx.config
+    if method == "q_learning":
+        return baselines.q_learning(tr, prob.R, prob.gamma, rng, cfg.q_learning)
+    if method == "fqi":
+        return baselines.fqi(tr, prob.R, prob.gamma, prob.features, rng, cfg.fqi)
+    n_source = cfg.iwfqi_source_per_pair * prob.n_states * prob.n_actions
+    source_tr = sampling.sample_transitions(prob.source.P, n_source, rng)
+    return baselines.iwfqi(tr, source_tr, prob.source.P, prob.target.P, prob.R, prob.gamma,
+                           prob.features, rng, cfg.fqi)
+
+
+def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
+    """Compute the rows of the cells ``(method, setting) in wanted`` for one ``(n, run)``.
+
+    Parameters
+    ----------
+    ctx : EnvContext
+    n : int
+        Number of target transitions.
+    run : int
+    wanted : tuple of (method, setting)
+
+    Returns
+    -------
+    list of dict
+        One row per wanted cell, with the columns :data:`ROW_COLUMNS`.
+    """
+    prob = ctx.problem
+    S, A = prob.n_states, prob.n_actions
+    evaluator = _Evaluator(ctx)
+    methods = list(dict.fromkeys(m for m, _ in wanted))
+    need_sample = any(m not in _PLANNERS for m in methods)
+    if need_sample:
+        tr = sampling.sample_transitions(prob.target.P, n, cell_generator(ctx.seed, ctx.env_id, n, run, 0))
+        counts = sampling.counts_from_transitions(tr, S, A)
+    rows = []
+    for method in methods:
+        settings = [s for m, s in wanted if m == method]
+        fitted = None  # (kernel or None, policy or None, seconds)
+        if method in estimation.METHODS:
+            t0 = time.perf_counter()
+            P_hat = estimation.estimate_method(method, counts, prob.source.P, prob.target.P,
+                                               features=prob.features, backend=ctx.config.estimation_backend)
+            fitted = (P_hat, None, time.perf_counter() - t0)
+        elif method in _MODEL_FREE:
+            rng = cell_generator(ctx.seed, ctx.env_id, n, run, 1, stable_id(method))
+            t0 = time.perf_counter()
+            pi = _learn_model_free(ctx, method, tr, rng)
+            fitted = (None, pi, time.perf_counter() - t0)
+        for setting in settings:
+            if method in _PLANNERS:
+                metrics = dict(ctx.planned[(method, setting)])
+            else:
+                P_hat, pi, seconds = fitted
+                if P_hat is not None:
+                    pi, t_plan = _plan(P_hat, prob, setting_radius(setting, ctx.radius))
+                    seconds += t_plan
+                metrics, t_eval = evaluator.metrics(setting, pi, P_hat, plug_in=P_hat is not None)
+                metrics["seconds"] = seconds + t_eval
+            rows.append({"env": ctx.env, "method": method, "setting": setting, "radius": ctx.radius,
+                         "n": int(n), "run": int(run), "seed": ctx.seed, **metrics})
+    return rows

@@ -1,0 +1,268 @@
+"""The sweep engine: env x method x setting x sample size x run -> tidy DataFrame.
+
+:func:`sweep` enumerates the cells, takes finished ones from the on-disk cache
+(:mod:`.cache`), groups the missing ones by ``(n, run)`` -- one task draws the
+target sample once and serves every method and setting of that pair -- and
+runs the tasks in-process (``n_jobs=1``), on joblib worker processes
+(``n_jobs != 1``) or on a ``dask.distributed`` cluster (``scheduler=``).
+Every finished cell is written to the cache as soon as it arrives, so an
+interrupted sweep resumes where it stopped.  Rows are identical for any
+``n_jobs`` or backend (only ``seconds`` is a measurement): each cell's
+randomness comes from ``SeedSequence(seed, spawn_key=(env_id, n, run, ...))``.
+"""
+from __future__ import annotations
+
+import json
+import numbers
+from typing import Callable, Iterator, Mapping
+
+import pandas as pd
+
+from ibe_core import envs
+from ibe_core.checks import check_choice
+from ibe_core.experiments.cache import CellCache, canonical, cell_key
+from ibe_core.experiments.cells import (
+    ROW_COLUMNS,
+    SETTINGS,
+    SweepConfig,
+    build_context,
+    run_task,
+    stable_id,
+)
+from ibe_core.experiments.registry import check_methods
+
+#: The paper's grid {1, 5, 10, 50, 100, 150, ..., 10^4}, filled in with 500, 1000 and 5000.
+DEFAULT_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
+DEFAULT_RUNS = 20
+DEFAULT_RADIUS = 0.1
+
+Progress = Callable[[int, int], object]
+
+
+def check_sizes(sample_sizes) -> tuple[int, ...]:
+    """Validate sample sizes: a non-empty list of integers >= 1 (sorted, repeats dropped)."""
+    if isinstance(sample_sizes, numbers.Integral) and not isinstance(sample_sizes, bool):
+        sample_sizes = [sample_sizes]
+    try:
+        sizes = list(sample_sizes)
+    except TypeError:
+        raise ValueError(f"sample_sizes must be a list of integers >= 1, got {sample_sizes!r}") from None
+    if not sizes:
+        raise ValueError("sample_sizes is empty; give at least one sample size >= 1")
+    for n in sizes:
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1 or n > 10**7:
+            raise ValueError(f"sample size {n!r} is not allowed; sample sizes must be integers in [1, 10^7]")
+    return tuple(sorted({int(n) for n in sizes}))
+
+
+def _check_int(value, name: str, low: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+        raise ValueError(f"{name} = {value!r}; {what}")
+    return int(value)
+
+
+def check_settings(setting) -> tuple[str, ...]:
+    """``"nonrobust"``, ``"robust"``, or a list of them -> tuple in :data:`SETTINGS` order."""
+    settings = [setting] if isinstance(setting, str) else list(setting)
+    if not settings:
+        raise ValueError(f"setting is empty; allowed: {', '.join(SETTINGS)}")
+    for s in settings:
+        check_choice(s, SETTINGS, "setting")
+    return tuple(s for s in SETTINGS if s in settings)
+
+
+def check_sweep_radius(radius) -> float:
+    """A TV radius in [0, 1]."""
+    if isinstance(radius, bool) or not isinstance(radius, numbers.Real) or not (0.0 <= float(radius) <= 1.0):
+        raise ValueError(f"radius = {radius!r}; the TV radius of a sweep must be a number in [0, 1]")
+    return float(radius)
+
+
+def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
+    """Defaults of ``env`` updated by ``env_params``, checked by building the problem once."""
+    check_choice(env, envs.names(), "environment")
+    if env_params is None:
+        env_params = {}
+    if not isinstance(env_params, Mapping):
+        raise ValueError(f"env_params must be a mapping of keyword -> value, got {type(env_params).__name__}")
+    envs.make(env, **dict(env_params))  # raises ValueError on a bad parameter
+    return canonical({**envs.parameters(env), **dict(env_params)})
+
+
+def _check_n_jobs(n_jobs) -> int:
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, numbers.Integral) or n_jobs == 0:
+        raise ValueError(f"n_jobs = {n_jobs!r}; use a positive number of workers, or -1 for all cores")
+    return int(n_jobs)
+
+
+def _execute_sequential(ctx, tasks) -> Iterator[list[dict]]:
+    for n, run, wanted in tasks:
+        yield run_task(ctx, n, run, wanted)
+
+
+def _execute_joblib(ctx, tasks, n_jobs: int) -> Iterator[list[dict]]:
+    from joblib import Parallel, delayed
+
+    results = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(
+        delayed(run_task)(ctx, n, run, wanted) for n, run, wanted in tasks
+    )
+    try:
+        yield from results
+    finally:
+        results.close()
+
+
+def _dask_client(scheduler):
+    from dask.distributed import Client
+
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    if not isinstance(scheduler, str) or "://" not in scheduler:
+        raise ValueError(
+            f"scheduler = {scheduler!r}; give a Dask scheduler address such as 'tcp://127.0.0.1:8786' "
+            "(or a dask.distributed.Client)"
+        )
+    try:
+        return Client(scheduler, timeout="10s", set_as_default=False), True
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+
+
+def _execute_dask(ctx, tasks, scheduler) -> Iterator[list[dict]]:
+    from dask.distributed import as_completed
+
+    client, owned = _dask_client(scheduler)
+    futures = []
+    try:
+        ctx_future = client.scatter(ctx, broadcast=True)
+        futures = [client.submit(run_task, ctx_future, n, run, wanted, pure=False) for n, run, wanted in tasks]
+        for future in as_completed(futures, loop=client.loop):
+            yield future.result()
+    finally:
+        if futures:
+            client.cancel(futures)
+        if owned:
+            client.close()
+
+
+def sweep(
+    env: str,
+    methods=None,
+    sample_sizes=DEFAULT_SIZES,
+    runs: int = DEFAULT_RUNS,
+    setting="nonrobust",
+    radius: float = DEFAULT_RADIUS,
+    seed: int = 0,
+    n_jobs: int = 1,
+    env_params: Mapping | None = None,
+    cache_dir=None,
+    progress: Progress | None = None,
+    scheduler=None,
+    config: SweepConfig | None = None,
+) -> pd.DataFrame:
+    """Run every cell of a grid and return one row per cell.
+
+    Parameters
+    ----------
+    env : str
+        One of ``envs.names()``.
+    methods : list of str, optional
+        Names from ``experiments.METHOD_NAMES`` (default: all of them).
+    sample_sizes : list of int >= 1
+        Numbers of target transitions ``n`` (default :data:`DEFAULT_SIZES`).
+    runs : int >= 1
+        Independent repetitions per sample size (default 20).
+    setting : {"nonrobust", "robust"} or a list of both
+        Planning radius 0 or ``radius`` (see :mod:`.cells`); a list runs both
+        and shares the sample and the model-free policies between them.
+    radius : float in [0, 1]
+        TV radius ``R`` of the robust setting and of ``robust_performance``.
+    seed : int >= 0
+    n_jobs : int
+        1 runs in this process; otherwise joblib worker processes (-1: all
+        cores).  Ignored when ``scheduler`` is given.
+    env_params : mapping, optional
+        Keyword arguments of ``envs.make(env, ...)``.
+    cache_dir : str or Path, optional
+        Directory of the per-cell cache (no caching if ``None``).
+    progress : callable(done, total), optional
+        Called with the number of finished cells (cached ones count at once).
+        If it raises, the sweep stops; finished cells stay in the cache.
+    scheduler : str or dask.distributed.Client, optional
+        Run the tasks on this Dask cluster (address like ``"tcp://host:8786"``).
+    config : SweepConfig, optional
+        Hyper-parameters of the baselines.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`ROW_COLUMNS`, one row per ``(method, setting, n, run)``,
+        sorted in that order (methods in the order given).
+    """
+    params = resolved_env_params(env, env_params)
+    methods = check_methods(methods)
+    sizes = check_sizes(sample_sizes)
+    runs = _check_int(runs, "runs", 1, "the number of runs must be an integer >= 1")
+    settings = check_settings(setting)
+    radius = check_sweep_radius(radius)
+    seed = _check_int(seed, "seed", 0, "the seed must be an integer >= 0")
+    n_jobs = _check_n_jobs(n_jobs)
+    config = SweepConfig() if config is None else config
+    if not isinstance(config, SweepConfig):
+        raise ValueError(f"config must be an experiments.SweepConfig, got {type(config).__name__}")
+    cache = CellCache(cache_dir) if cache_dir is not None else None
+    env_id = stable_id(json.dumps({"env": env, "env_params": params}, sort_keys=True))
+
+    cells = [(m, s, n, r) for m in methods for s in settings for n in sizes for r in range(runs)]
+    descriptors = {
+        c: {"env": env, "env_params": params, "method": c[0], "setting": c[1], "radius": radius,
+            "n": c[2], "run": c[3], "seed": seed, "method_params": config.method_params(c[0])}
+        for c in cells
+    }
+    keys = {c: cell_key(d) for c, d in descriptors.items()} if cache is not None else {}
+    rows: dict[tuple, dict] = {}
+    if cache is not None:
+        for c in cells:
+            row = cache.load(keys[c], ROW_COLUMNS)
+            if row is not None:
+                rows[c] = row
+    total = len(cells)
+    if progress is not None:
+        progress(len(rows), total)
+
+    missing = [c for c in cells if c not in rows]
+    if missing:
+        ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing})
+        by_pair: dict[tuple, list] = {}
+        for m, s, n, r in missing:
+            by_pair.setdefault((n, r), []).append((m, s))
+        # heavy (large-n) tasks first, so the workers finish together
+        tasks = [(n, r, tuple(w)) for (n, r), w in sorted(by_pair.items(), key=lambda kv: (-kv[0][0], kv[0][1]))]
+        if scheduler is not None:
+            results = _execute_dask(ctx, tasks, scheduler)
+        elif n_jobs == 1:
+            results = _execute_sequential(ctx, tasks)
+        else:
+            results = _execute_joblib(ctx, tasks, n_jobs)
+        try:
+            for task_rows in results:
+                for row in task_rows:
+                    c = (row["method"], row["setting"], row["n"], row["run"])
+                    if cache is not None:
+                        cache.store(keys[c], row, descriptors[c])
+                    rows[c] = row
+                if progress is not None:
+                    progress(len(rows), total)
+        finally:
+            results.close()
+    return _frame([rows[c] for c in cells])
+
+
+def _frame(rows: list[dict]) -> pd.DataFrame:
+    df = pd.DataFrame(rows, columns=list(ROW_COLUMNS))
+    for col in ("n", "run", "seed"):
+        df[col] = df[col].astype("int64")
+    for col in ROW_COLUMNS:
+        if col not in ("env", "method", "setting", "n", "run", "seed"):
+            df[col] = df[col].astype("float64")
+    return df.reset_index(drop=True)
