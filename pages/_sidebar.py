@@ -1,0 +1,169 @@
+"""Shared settings: their defaults (one place), the sidebar that edits them, and a reader.
+
+Every setting lives in ``st.session_state`` under the key of the widget that
+edits it.  ``init_state`` fills in the defaults once and, on every run,
+re-assigns the values it already holds, which keeps a page's choices when
+the visitor goes to another page and back (Streamlit otherwise forgets the
+state of widgets that were not drawn in a run).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import streamlit as st
+
+from ibe_core import service
+from pages import _cache
+
+# Defaults of every setting, shared (sidebar) and per page.  Environment
+# parameters (``param_<name>``) come from ``envs.parameters`` of the chosen
+# environment instead, see ``_env_param_defaults``.
+DEFAULTS: dict[str, object] = {
+    "env": "frozen_lake",
+    "seed": 0,
+    "n": 500,
+    # Environment and Side-information pages: the pair (s, a) looked at.
+    "pair_state": 0,
+    "pair_action": 0,
+    # Side-information page.
+    "si_kind": "distance",
+    "si_feature_map": service.ALL_FEATURES,
+    "si_mode": "oracle",
+    "si_slack": 0.2,
+    "si_factor": 0.5,
+    # Estimation page (small by default so the page answers in seconds).
+    "est_methods": ["vanilla", "vanilla_source", "distance", "moment", "density_global", "density_local"],
+    "est_sizes": [10, 50, 100, 500, 1000],
+    "est_runs": 5,
+    "crb_n": 100,
+    # Policy page.
+    "policy_method": "density_local",
+    "policy_slice": 0,
+    # Robust page: the paper's experiments use R = R' = 0.1.
+    "robust_train_radius": 0.1,
+    "robust_eval_radius": 0.1,
+    # Experiments page.
+    "exp_figure": 2,
+    "exp_methods": service.figure_methods(2)[1],
+    "exp_runs": 3,
+    "exp_sizes": [10, 100, 1000],
+    "exp_radius": 0.1,
+}
+
+# The shift parameters shown first; any other keyword of envs.make goes under "More".
+MAIN_PARAMS = ("r_s", "r_t", "alpha", "gamma")
+PARAM_LABELS = {
+    "r_s": "r_s — source concentration",
+    "r_t": "r_t — target concentration",
+    "alpha": "α — intended/opposite split",
+    "gamma": "γ — discount",
+    "seed": "kernel seed (random states of Table 4)",
+    "desc": "map (one row per line)",
+}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What every page needs from the sidebar, in hashable form."""
+
+    env: str
+    params: service.Params
+    seed: int
+    n: int
+
+
+def pretty(env: str) -> str:
+    """``frozen_lake`` -> ``Frozen Lake``."""
+    return env.replace("_", " ").title()
+
+
+def _env_param_defaults(env: str) -> dict[str, object]:
+    """Widget values for the environment's default parameters (maps as text)."""
+    return {
+        f"param_{name}": service.format_map(value) if name == "desc" else value
+        for name, value in _cache.default_params(env)
+    }
+
+
+def reset_env_params() -> None:
+    """Put the chosen environment's parameters back to the paper's values."""
+    for key, value in _env_param_defaults(st.session_state["env"]).items():
+        st.session_state[key] = value
+    st.session_state["pair_state"] = 0
+    st.session_state["pair_action"] = 0
+    st.session_state["policy_slice"] = 0
+
+
+def init_state() -> None:
+    """Defaults for missing settings; keep the others alive across pages."""
+    state = st.session_state
+    for key, value in DEFAULTS.items():
+        state[key] = state[key] if key in state else (list(value) if isinstance(value, list) else value)
+    for key, value in _env_param_defaults(state["env"]).items():
+        state[key] = state[key] if key in state else value
+
+
+def _param_widget(name: str, default: object) -> None:
+    key = f"param_{name}"
+    label = PARAM_LABELS.get(name, name.replace("_", " "))
+    if name == "desc":
+        st.text_area(label, key=key, height=130,
+                     help="S start, F frozen, H hole, P prize, G goal (Frozen Lake); "
+                          "the page shows the core's message if a map is not valid.")
+    elif isinstance(default, bool):
+        st.checkbox(label, key=key)
+    elif isinstance(default, int):
+        st.number_input(label, key=key, step=1)
+    else:
+        st.number_input(label, key=key, step=0.05, format="%.3f")
+
+
+def render() -> None:
+    """The shared sidebar: environment, its parameters, seed and sample budget."""
+    with st.sidebar:
+        st.selectbox("Environment", _cache.env_names(), key="env", format_func=pretty,
+                     on_change=reset_env_params)
+        defaults = dict(_cache.default_params(st.session_state["env"]))
+        main = [name for name in MAIN_PARAMS if name in defaults]
+        for name in main:
+            _param_widget(name, defaults[name])
+        if "desc" in defaults:
+            _param_widget("desc", defaults["desc"])
+        rest = [name for name in defaults if name not in main and name != "desc"]
+        if rest:
+            with st.expander("More environment parameters"):
+                for name in rest:
+                    _param_widget(name, defaults[name])
+        st.button("Reset to the paper's values", key="reset_params", on_click=reset_env_params)
+        st.divider()
+        st.number_input("Sampling seed", key="seed", step=1,
+                        help="Seeds the target samples; the same seed gives the same samples on every page.")
+        st.number_input("Sample budget n (target transitions)", key="n", step=100,
+                        help="n pairs (s, a) drawn uniformly, one next state each from the target.")
+
+
+def settings() -> Settings:
+    """Read the shared settings; a malformed map raises ``ValueError`` (shown by the page)."""
+    state = st.session_state
+    env = state["env"]
+    values = {}
+    for name, _ in _cache.default_params(env):
+        value = state[f"param_{name}"]
+        values[name] = service.parse_map(value) if name == "desc" else value
+    return Settings(env=env, params=service.params_key(values), seed=int(state["seed"]), n=state["n"])
+
+
+def reset_sweep_methods() -> None:
+    """A newly chosen figure starts from its own default methods."""
+    st.session_state["exp_methods"] = service.figure_methods(st.session_state["exp_figure"])[1]
+
+
+def keep_valid(key: str, options: list) -> None:
+    """Drop stored multiselect choices that are no longer among the options."""
+    st.session_state[key] = [v for v in st.session_state.get(key, []) if v in options]
+
+
+def clamp(key: str, options: list) -> None:
+    """Keep a stored choice valid when the options change (e.g. a smaller map)."""
+    if st.session_state.get(key) not in options:
+        st.session_state[key] = options[0]

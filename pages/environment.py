@@ -1,0 +1,64 @@
+"""Environment page: the map, one pair's source vs target next-state law, and the TV gap per pair."""
+from __future__ import annotations
+
+import streamlit as st
+
+from ibe_core.figures import grid, kernels
+from pages import _cache, _sidebar
+
+st.title("🗺️ Environment")
+st.markdown(
+    "A **source** world is known exactly; the **target** world has the same cells, actions and rewards "
+    "but moves the agent differently, and we only see a few of its transitions. In the toy-text worlds an "
+    "action reaches the intended cell, the opposite cell or any other cell; source and target swap the "
+    "weights α and 1 − α of the first two, and r_s, r_t set how concentrated each kernel is. The gap "
+    "between the two worlds at a state–action pair is the total-variation distance:"
+)
+st.latex(r"\mathrm{TV}\big(P_s(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|")
+
+with _cache.user_errors():
+    cfg = _sidebar.settings()
+    view = _cache.environment_view(cfg.env, cfg.params)
+
+cols = st.columns(5)
+cols[0].metric("states |S|", view["n_states"])
+cols[1].metric("actions |A|", view["n_actions"])
+cols[2].metric("discount γ", f"{view['gamma']:.3g}")
+cols[3].metric("mean TV(Ps, Pt)", f"{view['mean_tv']:.3f}")
+cols[4].metric("rewards", f"{view['reward_min']:g} … {view['reward_max']:g}")
+
+left, right = st.columns([1, 1])
+with left:
+    if view["layout"] is not None:
+        st.plotly_chart(grid.map_figure(view["layout"], title="Map", meanings=view["meanings"]), key="env_map")
+    else:
+        st.info("This environment has no grid picture.")
+with right:
+    st.subheader("One pair: where does the agent go next?")
+    states = list(range(view["n_states"]))
+    actions = list(range(view["n_actions"]))
+    _sidebar.clamp("pair_state", states)
+    _sidebar.clamp("pair_action", actions)
+    c1, c2 = st.columns(2)
+    s = c1.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
+    a = c2.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
+    with _cache.user_errors():
+        rows = _cache.kernel_rows(cfg.env, cfg.params, s, a)
+    st.plotly_chart(
+        kernels.distribution_bars(
+            {"source Ps(·|s,a)": rows["source"], "target Pt(·|s,a)": rows["target"]},
+            view["state_labels"],
+            title=f"{view['state_labels'][s]}, action {view['action_names'][a]}: TV = {rows['tv']:.3f}",
+        ),
+        key="env_kernel",
+    )
+    st.caption(f"Reward R(s, a) = {rows['reward']:g}, the same in both worlds.")
+
+st.plotly_chart(
+    kernels.tv_heatmap(view["tv"], view["action_names"], view["state_labels"]),
+    key="env_tv",
+)
+st.caption(
+    f"Largest gap {view['max_tv']:.3f}. A policy planned on the source alone is judged on the target; "
+    "the other pages show how a few target samples plus side information close this gap."
+)

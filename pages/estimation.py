@@ -1,0 +1,77 @@
+"""Estimation page: TV error vs sample size per estimator (Fig. 2) and the Cramér–Rao / FIM view."""
+from __future__ import annotations
+
+import streamlit as st
+
+from ibe_core import service
+from ibe_core.figures import curves, kernels
+from pages import _cache, _sidebar
+
+SIZE_CHOICES = [1, 5, 10, 50, 100, 500, 1000, 5000, 10000]
+
+st.title("📈 Estimation")
+st.markdown(
+    "How close does each estimator get to the true target kernel as target samples accumulate? For every "
+    "sample budget n and independent run we draw n transitions, estimate the kernel and average the "
+    "total-variation error over all state–action pairs; the band is the 95 % confidence interval over "
+    "runs (paper, Fig. 2). The dashed line is the source kernel itself, i.e. ignoring the samples."
+)
+st.latex(r"\overline{\mathrm{TV}}(n)=\frac{1}{|S||A|}\sum_{s,a}\mathrm{TV}\big(\hat P_n(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)")
+
+with _cache.user_errors():
+    cfg = _sidebar.settings()
+    view = _cache.environment_view(cfg.env, cfg.params)
+
+c1, c2, c3 = st.columns([2, 2, 1])
+methods = c1.multiselect("estimators", list(service.ESTIMATORS), key="est_methods",
+                         format_func=service.method_label)
+sizes = c2.multiselect("sample budgets n", SIZE_CHOICES, key="est_sizes")
+runs = c3.slider("runs", 1, 20, key="est_runs")
+
+bar = st.progress(0.0, text="estimating…")
+with _cache.user_errors():
+    rows = _cache.tv_error_runs(cfg.env, cfg.params, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
+                                _progress=lambda frac, text: bar.progress(frac, text=text))
+bar.empty()
+
+with _cache.user_errors():
+    fig = curves.curves_figure(rows, "tv_error", methods=methods, setting="nonrobust",
+                               title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
+st.plotly_chart(fig, key="est_curves")
+st.download_button("Download these runs (CSV)", rows.to_csv(index=False), file_name=f"tv_error_{cfg.env}.csv",
+                   mime="text/csv", key="est_csv")
+
+st.header("How much can side information help? (Cramér–Rao)")
+st.markdown(
+    "No unbiased estimator of p = Pt(·|s, a) from n samples can have variances below the Cramér–Rao bound. "
+    "Knowing a moment of the next-state law (here: the mean of the first feature) lowers that bound "
+    "(paper, Thm 3):"
+)
+st.latex(r"C_{ii}=\tfrac1n\big(p_i-p_i^2\big)\ \ \text{(simplex only)}\qquad"
+         r"C_{ii}=\tfrac1n\big(p_i-v_i\,p_i^2\big),\ v_i\ge 1\ \ \text{(with a known mean)}")
+states = list(range(view["n_states"]))
+actions = list(range(view["n_actions"]))
+_sidebar.clamp("pair_state", states)
+_sidebar.clamp("pair_action", actions)
+d1, d2, d3 = st.columns(3)
+s = d1.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
+a = d2.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
+n_crb = d3.select_slider("samples n of this pair", [1, 10, 100, 1000, 10000], key="crb_n")
+with _cache.user_errors():
+    crb = _cache.cramer_rao_view(cfg.env, cfg.params, s, a, n_crb)
+left, right = st.columns(2)
+with left:
+    st.plotly_chart(
+        kernels.cramer_rao_figure(
+            {"simplex only": crb["plain"], f"known mean of '{crb['feature']}'": crb["moment"]}, crb["states"],
+        ),
+        key="est_crb",
+    )
+    st.caption(f"Trace (sum of variance bounds): {crb['trace_plain']:.4g} without, "
+               f"{crb['trace_moment']:.4g} with the moment.")
+with right:
+    with _cache.user_errors():
+        fim = _cache.fim_view(tuple(SIZE_CHOICES))
+    st.plotly_chart(kernels.fim_figure(fim["sizes"], {k: v for k, v in fim.items() if k != "sizes"}), key="est_fim")
+    st.caption("Worst-case Fisher information min trace J(p) over next-state laws, without and with bounds "
+               "on the first moments (App. E.3, Fig. 11): the prior raises the information available.")

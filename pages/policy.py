@@ -1,0 +1,62 @@
+"""Policy page: greedy-action arrows over the target value, for an estimator's policy and two references."""
+from __future__ import annotations
+
+import streamlit as st
+
+from ibe_core import service
+from ibe_core.figures import grid
+from pages import _cache, _sidebar
+
+st.title("🎯 Policy")
+st.markdown(
+    "Plan on the estimated kernel P̂, then deploy the policy in the **true target** world. Each arrow is "
+    "the action the policy takes in that cell; the colour is the policy's value there on the target "
+    "(green good, red bad). Beside it: the best possible policy (planned on the true target) and the "
+    "policy planned on the source alone. The score of a policy is its state-average target value:"
+)
+st.latex(r"\pi_{\hat P}(s)=\arg\max_a\Big[R(s,a)+\gamma\sum_{s'}\hat P(s'\mid s,a)\,V_{\hat P}(s')\Big],"
+         r"\qquad \mathrm{perf}(\pi)=\frac1{|S|}\sum_s V^{\pi}_{P_t}(s)")
+
+with _cache.user_errors():
+    cfg = _sidebar.settings()
+    view = _cache.environment_view(cfg.env, cfg.params)
+
+methods = list(service.ESTIMATORS)
+c1, c2 = st.columns([1, 1])
+method = c1.selectbox("estimator", methods, key="policy_method", format_func=service.method_label)
+slices = view["slices"]
+slice_index = 0
+if len(slices) > 1:
+    _sidebar.clamp("policy_slice", list(range(len(slices))))
+    slice_index = c2.select_slider("states shown (other state dimensions fixed at)", list(range(len(slices))),
+                                   key="policy_slice", format_func=lambda k: slices[k])
+
+with _cache.user_errors():
+    res = _cache.policy_view(cfg.env, cfg.params, method, cfg.n, cfg.seed)
+
+panels = res["panels"]
+labels = list(panels)
+cols = st.columns(len(labels) + 1)
+best = panels["Target-optimal"]["performance"]
+for col, label in zip(cols, labels):
+    perf = panels[label]["performance"]
+    col.metric(f"target performance — {label}", f"{perf:.3f}",
+               delta=None if label == "Target-optimal" else f"{perf - best:+.3f} vs optimum")
+cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
+                help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")
+
+if view["layout"] is None:
+    st.info("This environment has no grid picture; the metrics above still compare the policies.")
+else:
+    fig = grid.policy_figure(
+        view["layout"],
+        [{"title": label, **panels[label]} for label in labels],
+        slice_index=slice_index,
+        meanings=view["meanings"],
+    )
+    st.plotly_chart(fig, key="policy_grid")
+    st.caption(
+        f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value. "
+        + (f"Showing the states with {slices[slice_index]}. " if len(slices) > 1 else "")
+        + "Change the budget n in the sidebar to see the estimator's policy approach the optimal one."
+    )

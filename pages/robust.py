@@ -1,0 +1,63 @@
+"""Robust page: robust policies of every estimator and of the DRO baselines, judged on a TV ball."""
+from __future__ import annotations
+
+import streamlit as st
+
+from ibe_core.figures import kernels
+from pages import _cache, _sidebar
+
+st.title("🛡️ Robust")
+st.markdown(
+    "A robust policy plans against the worst kernel within total-variation distance **R′** of its model "
+    "(training), and is judged against the worst kernel within **R** of the true target (evaluation). "
+    "DRO plans around the *source* instead; the over-conservative DRO widens its ball by the source–target "
+    "gap so that it surely contains the target, and pays for that caution. The paper's theorem bounds how "
+    "far the plug-in policy can fall short of the robust optimum:"
+)
+st.latex(
+    r"\big\|V^{\pi_n}_{\mathcal P_R}-V^{*}_{\mathcal P_R}\big\|_\infty\le"
+    r"\frac{2\gamma\,\max_{s,a}\mathrm{TV}(\hat P^{s,a},P_t^{s,a})\,\mathrm{span}(R)}{(1-\gamma)^2}"
+)
+st.caption("The paper states it for rewards in [0, 1]; here it is scaled by the reward span, and it covers R′ = R.")
+
+with _cache.user_errors():
+    cfg = _sidebar.settings()
+
+c1, c2 = st.columns(2)
+r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius", step=0.01)
+r_eval = c2.slider("evaluation radius R", 0.0, 0.5, key="robust_eval_radius", step=0.01)
+
+with _cache.user_errors():
+    table = _cache.robust_evaluation(cfg.env, cfg.params, cfg.n, cfg.seed, r_train, r_eval)
+
+best = table.iloc[0]
+ours = table.iloc[1:]
+top = ours.loc[ours["value"].idxmax()]
+m = st.columns(3)
+m[0].metric("robust optimum on the target", f"{best['value']:.3f}")
+m[1].metric(f"best trained policy: {top['policy']}", f"{top['value']:.3f}",
+            delta=f"{top['value'] - best['value']:+.3f} vs optimum")
+checked = ours.dropna(subset=["within_bound"])
+m[2].metric("evaluation error within bound", f"{int(checked['within_bound'].sum())} of {len(checked)}")
+
+left, right = st.columns([1, 1])
+with left:
+    st.plotly_chart(
+        kernels.value_bars(list(ours["policy"]), list(ours["value"]),
+                           title=f"Robust target value at R = {r_eval:.2f} (policies trained at R′ = {r_train:.2f})",
+                           reference=float(best["value"]), reference_label="robust optimum"),
+        key="robust_values",
+    )
+with right:
+    st.plotly_chart(
+        kernels.error_bound_bars(list(checked["policy"]), list(checked["error"]), list(checked["bound"])),
+        key="robust_bound",
+    )
+if abs(r_train - r_eval) > 1e-12:
+    st.warning("R′ ≠ R: the bound is proved for R′ = R, so an error above it here is not a contradiction.")
+st.dataframe(
+    table.rename(columns={"policy": "policy", "value": "robust target value", "error": "evaluation error",
+                          "bound": "bound", "within_bound": "error ≤ bound"}),
+    hide_index=True, key="robust_table",
+)
+st.caption(f"n = {cfg.n} target samples (seed {cfg.seed}). Values are state averages, as in the paper's Fig. 4.")

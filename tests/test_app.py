@@ -1,0 +1,332 @@
+"""Every page in Streamlit's AppTest: renders from defaults, reacts to a widget, shows bad input as an error.
+
+Figures are checked on the plotly spec the page sends; numbers on the
+metrics.  Budgets are kept small (through the same session-state keys the
+widgets use) so the whole file runs in well under a minute.
+"""
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import streamlit as st
+from streamlit.runtime import pages_manager
+from streamlit.testing.v1 import AppTest
+
+APP = str(Path(__file__).resolve().parents[1] / "app.py")
+
+
+@pytest.fixture(autouse=True)
+def _navigation_only(monkeypatch):
+    """Run the app the way the server does after its first run.
+
+    AppTest resets Streamlit's "this app has a pages/ folder" flag before
+    every run, so each rerun would execute the selected page file on its own
+    (the old folder-based multipage mode) instead of ``app.py`` with its
+    sidebar; a real server clears the flag for good once ``st.navigation``
+    is called.  We clear it after AppTest sets it.
+    """
+    original = pages_manager.PagesManager.__init__
+
+    def init(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        pages_manager.PagesManager.uses_pages_directory = False
+
+    monkeypatch.setattr(pages_manager.PagesManager, "__init__", init)
+    st.cache_data.clear()
+    yield
+
+
+def start(page: str | None = None, **state) -> AppTest:
+    """The app after one run (on ``pages/<page>.py`` if given), with ``state`` preset."""
+    at = AppTest.from_file(APP, default_timeout=120)
+    for key, value in state.items():
+        at.session_state[key] = value
+    at.run()
+    assert not at.exception, at.exception
+    if page is not None:
+        at.switch_page(f"pages/{page}.py").run()
+        assert not at.exception, at.exception
+    return at
+
+
+def figure(at: AppTest, key: str) -> dict:
+    return json.loads(at.get_by_key(key).proto.spec)
+
+
+def array(x) -> np.ndarray:
+    """A plotly array from the spec: plain list, or plotly >= 6's base64 typed array."""
+    if isinstance(x, dict) and "bdata" in x:
+        out = np.frombuffer(base64.b64decode(x["bdata"]), dtype=x["dtype"])
+        if "shape" in x:
+            shape = x["shape"]
+            shape = [int(v) for v in shape.split(",")] if isinstance(shape, str) else shape
+            out = out.reshape(shape)
+        return out
+    return np.asarray(x, dtype=float)
+
+
+def metric(at: AppTest, label: str) -> str:
+    found = [m.value for m in at.metric if m.label.startswith(label)]
+    assert found, f"no metric {label!r} among {[m.label for m in at.metric]}"
+    return found[0]
+
+
+def errors(at: AppTest) -> list[str]:
+    return [e.value for e in at.error]
+
+
+def assert_fine(at: AppTest) -> None:
+    assert not at.exception, at.exception
+    assert not errors(at), errors(at)
+
+
+# --------------------------------------------------------------------------- Environment
+def test_environment_page_from_defaults():
+    at = start()
+    assert_fine(at)
+    assert at.title[0].value.endswith("Environment")
+    assert at.latex, "teaching formula missing"
+    assert metric(at, "states") == "16"
+    heat = figure(at, "env_map")["data"][0]
+    assert array(heat["z"]).shape == (4, 4)
+
+
+def test_environment_choice_changes_map_and_kernel_and_holds_across_pages():
+    at = start()
+    before = array(figure(at, "env_kernel")["data"][1]["y"])
+    at.selectbox(key="pair_action").set_value(2).run()
+    assert_fine(at)
+    assert not np.allclose(array(figure(at, "env_kernel")["data"][1]["y"]), before)
+    at.selectbox(key="env").set_value("taxi").run()
+    assert_fine(at)
+    assert metric(at, "states") == "108"
+    assert array(figure(at, "env_map")["data"][0]["z"]).shape == (6, 6)
+    at.switch_page("pages/policy.py").run()
+    assert_fine(at)
+    at.switch_page("pages/environment.py").run()
+    assert at.selectbox(key="env").value == "taxi"
+    assert metric(at, "states") == "108"
+
+
+def test_shift_parameter_moves_the_tv_gap():
+    at = start()
+    gap = metric(at, "mean TV")
+    at.number_input(key="param_alpha").set_value(0.5).run()
+    assert_fine(at)
+    assert metric(at, "mean TV") != gap
+
+
+def test_custom_map_is_drawn():
+    at = start()
+    at.text_area(key="param_desc").set_value("SFH\nFFG").run()
+    assert_fine(at)
+    assert metric(at, "states") == "6"
+    assert array(figure(at, "env_map")["data"][0]["z"]).shape == (2, 3)
+
+
+def test_malformed_map_shows_the_cores_message_and_the_page_recovers():
+    at = start()
+    at.text_area(key="param_desc").set_value("SFX\nFFG").run()
+    assert not at.exception
+    assert any("unknown character 'X'" in e for e in errors(at))
+    at.button(key="reset_params").click().run()
+    assert_fine(at)
+    assert metric(at, "states") == "16"
+
+
+def test_out_of_range_shift_parameter_is_an_error_not_a_traceback():
+    at = start()
+    at.number_input(key="param_alpha").set_value(1.5).run()
+    assert not at.exception
+    assert any("alpha = 1.5" in e for e in errors(at))
+
+
+# --------------------------------------------------------------------------- Side information
+def test_side_information_page_from_defaults():
+    at = start("side_information")
+    assert_fine(at)
+    assert metric(at, "true target inside") == "yes"
+    names = [t["name"] for t in figure(at, "si_bars")["data"]]
+    assert names == ["target", "source", "vanilla estimate", "constrained estimate"]
+
+
+def test_mis_specified_side_information_leaves_the_target_outside():
+    at = start("side_information")
+    constrained = array(figure(at, "si_bars")["data"][3]["y"])
+    at.radio(key="si_mode").set_value("mis-specified").run()
+    at.slider(key="si_factor").set_value(0.5).run()
+    assert_fine(at)
+    assert metric(at, "true target inside") == "no"
+    assert not np.allclose(array(figure(at, "si_bars")["data"][3]["y"]), constrained)
+
+
+def test_infeasible_side_information_is_an_error():
+    at = start("side_information")
+    at.selectbox(key="si_kind").set_value("density_global").run()
+    at.radio(key="si_mode").set_value("mis-specified").run()
+    at.slider(key="si_factor").set_value(0.1).run()
+    assert not at.exception
+    assert errors(at), "an infeasible density bound must be reported"
+    # Still usable: back to the oracle.
+    at.radio(key="si_mode").set_value("oracle").run()
+    assert_fine(at)
+
+
+# --------------------------------------------------------------------------- Estimation
+QUICK_EST = {"est_sizes": [10, 100], "est_runs": 2, "est_methods": ["vanilla", "distance", "density_local"]}
+
+
+def test_estimation_page_from_defaults():
+    at = start("estimation")
+    assert_fine(at)
+    names = {t.get("name") for t in figure(at, "est_curves")["data"]}
+    assert {"Vanilla IBE", "Density IBE (local)", "Source"} <= names
+    assert figure(at, "est_fim")["data"] and figure(at, "est_crb")["data"]
+
+
+def test_estimation_methods_choose_the_curves():
+    at = start("estimation", **QUICK_EST)
+    assert_fine(at)
+    curves = lambda: {t.get("name") for t in figure(at, "est_curves")["data"] if t.get("mode")}  # noqa: E731
+    assert "Distance IBE" in curves()
+    at.multiselect(key="est_methods").unselect("distance").run()
+    assert_fine(at)
+    assert "Distance IBE" not in curves() and "Vanilla IBE" in curves()
+
+
+def test_estimation_without_sizes_is_an_error():
+    at = start("estimation", **QUICK_EST)
+    at.multiselect(key="est_sizes").unselect(10).unselect(100).run()
+    assert not at.exception
+    assert any("0 sample sizes" in e for e in errors(at))
+
+
+# --------------------------------------------------------------------------- Policy
+def test_policy_page_from_defaults_draws_three_panels():
+    at = start("policy")
+    assert_fine(at)
+    heats = [t for t in figure(at, "policy_grid")["data"] if t["type"] == "heatmap"]
+    assert len(heats) == 3
+    assert float(metric(at, "Target-optimal")) >= float(metric(at, "Source-optimal"))
+    assert "→" in np.asarray(heats[1]["text"]).ravel() or "←" in np.asarray(heats[1]["text"]).ravel()
+
+
+def test_policy_follows_the_estimator_and_the_budget():
+    at = start("policy")
+    first = figure(at, "policy_grid")["data"][0]
+    at.sidebar.number_input(key="n").set_value(5).run()
+    assert_fine(at)
+    assert figure(at, "policy_grid")["data"][0] != first
+    at.selectbox(key="policy_method").set_value("vanilla").run()
+    assert_fine(at)
+    assert any(label.startswith("Vanilla IBE") for label in (m.label for m in at.metric))
+
+
+def test_policy_taxi_slices():
+    at = start("policy", env="taxi")
+    assert_fine(at)
+    z0 = array(figure(at, "policy_grid")["data"][0]["z"])
+    at.select_slider(key="policy_slice").set_value(1).run()
+    assert_fine(at)
+    assert not np.allclose(array(figure(at, "policy_grid")["data"][0]["z"]), z0, equal_nan=True)
+
+
+def test_control_policy_uses_the_layouts_two_dimensions():
+    at = start("policy", env="cart_pole")
+    assert_fine(at)
+    heat = figure(at, "policy_grid")["data"][0]
+    assert array(heat["z"]).shape == (5, 4)
+    assert figure(at, "policy_grid")["layout"]["yaxis"]["title"]["text"] == "pole angle (deg)"
+
+
+def test_absurd_budget_is_an_error():
+    at = start("policy")
+    at.sidebar.number_input(key="n").set_value(10**9).run()
+    assert not at.exception
+    assert any("sample budget n = 1000000000" in e for e in errors(at))
+
+
+# --------------------------------------------------------------------------- Robust
+def test_robust_page_from_defaults():
+    at = start("robust")
+    assert_fine(at)
+    assert metric(at, "evaluation error within bound").endswith(" of 7")
+    assert len(figure(at, "robust_values")["data"][0]["y"]) == 8
+
+
+def test_radius_sliders_change_values():
+    at = start("robust")
+    optimum = metric(at, "robust optimum")
+    bars = array(figure(at, "robust_values")["data"][0]["x"])
+    at.slider(key="robust_eval_radius").set_value(0.3).run()
+    assert_fine(at)
+    assert float(metric(at, "robust optimum")) < float(optimum)
+    assert np.all(array(figure(at, "robust_values")["data"][0]["x"]) <= bars + 1e-9)
+    assert at.warning, "R' != R must be flagged"
+    at.slider(key="robust_train_radius").set_value(0.3).run()
+    assert_fine(at)
+    assert not at.warning
+
+
+def test_radius_choice_survives_a_visit_elsewhere():
+    at = start("robust")
+    at.slider(key="robust_eval_radius").set_value(0.25).run()
+    at.switch_page("pages/policy.py").run()
+    at.switch_page("pages/robust.py").run()
+    assert_fine(at)
+    assert at.slider(key="robust_eval_radius").value == pytest.approx(0.25)
+
+
+def test_robust_bad_budget_is_an_error():
+    at = start("robust")
+    at.sidebar.number_input(key="n").set_value(0).run()
+    assert not at.exception
+    assert any("sample budget" in e for e in errors(at))
+
+
+# --------------------------------------------------------------------------- Experiments
+QUICK_EXP = {"exp_sizes": [10, 100], "exp_runs": 2}
+
+
+def test_experiments_page_from_defaults():
+    at = start("experiments")
+    assert_fine(at)
+    names = {t.get("name") for t in figure(at, "exp_curves")["data"]}
+    assert "Density IBE (local)" in names
+    assert at.get("download_button")
+
+
+def test_experiments_figure_choice_changes_the_metric():
+    at = start("experiments", **QUICK_EXP)
+    at.selectbox(key="exp_figure").set_value(3).run()
+    at.multiselect(key="exp_methods").set_value(["vanilla", "dro"]).run()
+    assert_fine(at)
+    fig = figure(at, "exp_curves")
+    assert "performance" in fig["layout"]["yaxis"]["title"]["text"]
+    names = {t.get("name") for t in fig["data"]}
+    assert {"Vanilla IBE", "DRO (source)", "Target"} <= names
+
+
+def test_experiments_without_methods_is_an_error():
+    at = start("experiments", **QUICK_EXP)
+    at.multiselect(key="exp_methods").set_value([]).run()
+    assert not at.exception
+    assert any("at least one method" in e for e in errors(at))
+
+
+# --------------------------------------------------------------------------- caching
+def test_returning_to_a_page_does_not_recompute(monkeypatch):
+    from ibe_core import service
+
+    calls = []
+    real = service.policy_view
+    monkeypatch.setattr(service, "policy_view", lambda *a: calls.append(a) or real(*a))
+    at = start("policy")
+    at.switch_page("pages/environment.py").run()
+    at.switch_page("pages/policy.py").run()
+    assert_fine(at)
+    assert len(calls) == 1

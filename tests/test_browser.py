@@ -1,0 +1,122 @@
+"""End to end in a real headless Chromium: every page renders, the radius slider changes the value.
+
+Starts ``streamlit run app.py`` on a free loopback port, drives Debian's
+``chromium`` through Playwright with every non-loopback request blocked, and
+saves one screenshot per page to a temporary folder (printed with ``-s``).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = shutil.which("chromium")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Experiments"]
+IDLE = ('[data-testid="stApp"][data-test-connection-state="CONNECTED"]'
+        '[data-test-script-state="notRunning"]')
+LOOPBACK = ("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    if CHROMIUM is None:
+        pytest.skip("Debian chromium is not installed (apt-get install -y chromium); the browser test needs it")
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+    port = _free_port()
+    cmd = [sys.executable, "-m", "streamlit", "run", "app.py", "--server.headless", "true",
+           "--server.port", str(port), "--server.address", "127.0.0.1",
+           "--browser.gatherUsageStats", "false", "--server.fileWatcherType", "none"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(f"{url}/_stcore/health", timeout=1) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                err = proc.stderr.read().decode(errors="replace") if proc.poll() is not None else ""
+                pytest.fail(f"streamlit did not become healthy on {url}: {err[-2000:]}")
+            time.sleep(0.2)
+        yield url
+    finally:
+        # Stop exactly the server we started (its own session, so its children too).
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+
+
+def _wait_idle(page, timeout: float = 120_000) -> None:
+    # A rerun first flips the state to "running"; give it a moment to do so.
+    page.wait_for_timeout(300)
+    page.wait_for_selector(IDLE, timeout=timeout)
+
+
+def _metric_value(page, label: str) -> str:
+    metric = page.locator('[data-testid="stMetric"]').filter(has_text=label).first
+    return metric.locator('[data-testid="stMetricValue"]').inner_text()
+
+
+def test_every_page_and_the_radius_slider(server, tmp_path_factory):
+    from playwright.sync_api import sync_playwright
+
+    shots = tmp_path_factory.mktemp("screenshots")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+            page.goto(server)
+            _wait_idle(page)
+            nav = page.locator('[data-testid="stSidebarNav"]')
+            for title in PAGES:
+                nav.get_by_role("link", name=title, exact=True).click()
+                _wait_idle(page)
+                assert page.locator('[data-testid="stException"]').count() == 0, f"exception on {title}"
+                assert page.locator("h1").filter(has_text=title).count() == 1, f"no title on {title}"
+                page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
+                page.screenshot(path=str(shots / f"{title.lower().replace(' ', '_')}.png"), full_page=True)
+
+            nav.get_by_role("link", name="Robust", exact=True).click()
+            _wait_idle(page)
+            before = _metric_value(page, "robust optimum on the target")
+            slider = page.get_by_role("slider").nth(1)  # the evaluation radius R
+            slider.focus()
+            for _ in range(10):
+                page.keyboard.press("ArrowRight")
+            _wait_idle(page)
+            after = _metric_value(page, "robust optimum on the target")
+            page.screenshot(path=str(shots / "robust_moved.png"), full_page=True)
+            assert before != after, f"the robust value stayed at {before} after moving R"
+        finally:
+            browser.close()
+    print(f"screenshots in {shots}")
