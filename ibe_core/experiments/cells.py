@@ -278,6 +278,10 @@ def _learn_model_free(ctx: EnvContext, method: str, tr, rng) -> np.ndarray:
 def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     """Compute the rows of the cells ``(method, setting) in wanted`` for one ``(n, run)``.
 
+    BLAS runs single-threaded inside a task: the linear algebra is small, and
+    on a shared machine threaded BLAS in several workers at once was measured
+    10-100x slower than one thread each.
+
     Parameters
     ----------
     ctx : EnvContext
@@ -291,6 +295,13 @@ def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     list of dict
         One row per wanted cell, with the columns :data:`ROW_COLUMNS`.
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _run_task(ctx, n, run, wanted)
+
+
+def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     prob = ctx.problem
     S, A = prob.n_states, prob.n_actions
     evaluator = _Evaluator(ctx)

@@ -37,6 +37,8 @@ DEFAULT_RUNS = 20
 DEFAULT_RADIUS = 0.1
 
 Progress = Callable[[int, int], object]
+#: How long to wait for a Dask scheduler before giving up.
+DASK_CONNECT_TIMEOUT = "10s"
 
 
 def check_sizes(sample_sizes) -> tuple[int, ...]:
@@ -112,18 +114,25 @@ def _execute_joblib(ctx, tasks, n_jobs: int) -> Iterator[list[dict]]:
         results.close()
 
 
+def check_scheduler(scheduler):
+    """``None``, a ``dask.distributed.Client``, or an address ``"protocol://host:port"``."""
+    if scheduler is None or (isinstance(scheduler, str) and "://" in scheduler):
+        return scheduler
+    if type(scheduler).__name__ == "Client" and hasattr(scheduler, "submit"):
+        return scheduler
+    raise ValueError(
+        f"scheduler = {scheduler!r}; give a Dask scheduler address such as 'tcp://127.0.0.1:8786' "
+        "(or a dask.distributed.Client)"
+    )
+
+
 def _dask_client(scheduler):
     from dask.distributed import Client
 
     if isinstance(scheduler, Client):
         return scheduler, False
-    if not isinstance(scheduler, str) or "://" not in scheduler:
-        raise ValueError(
-            f"scheduler = {scheduler!r}; give a Dask scheduler address such as 'tcp://127.0.0.1:8786' "
-            "(or a dask.distributed.Client)"
-        )
     try:
-        return Client(scheduler, timeout="10s", set_as_default=False), True
+        return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False), True
     except (OSError, TimeoutError) as exc:
         raise ValueError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
 
@@ -207,6 +216,7 @@ def sweep(
     radius = check_sweep_radius(radius)
     seed = _check_int(seed, "seed", 0, "the seed must be an integer >= 0")
     n_jobs = _check_n_jobs(n_jobs)
+    scheduler = check_scheduler(scheduler)
     config = SweepConfig() if config is None else config
     if not isinstance(config, SweepConfig):
         raise ValueError(f"config must be an experiments.SweepConfig, got {type(config).__name__}")
@@ -232,7 +242,10 @@ def sweep(
 
     missing = [c for c in cells if c not in rows]
     if missing:
-        ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing})
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):  # small solves: threaded BLAS only adds contention
+            ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing})
         by_pair: dict[tuple, list] = {}
         for m, s, n, r in missing:
             by_pair.setdefault((n, r), []).append((m, s))

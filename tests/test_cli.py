@@ -1,0 +1,135 @@
+"""The command line: tiny grids end to end, outputs, help, clear errors with exit status 2."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ibe_core import cli, experiments
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--runs", "2", "--sizes", "5,50", "--jobs", "1", "--quiet"]
+
+
+def run(argv, capsys):
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_reproduce_figure_writes_csv_summary_and_html(tmp_path, capsys):
+    code, out, err = run(["reproduce", "--figure", "3", "--env", "frozen_lake", "--out", str(tmp_path),
+                          "--no-cache", *TINY], capsys)
+    assert code == 0, err
+    rows = pd.read_csv(tmp_path / "fig3.csv")
+    assert list(rows.columns) == list(experiments.ROW_COLUMNS)
+    assert set(rows["method"]) == set(cli.FIGURES[3].methods)
+    assert set(rows["setting"]) == {"nonrobust"} and sorted(set(rows["n"])) == [5, 50]
+    assert len(rows) == len(cli.FIGURES[3].methods) * 2 * 2
+    summary = pd.read_csv(tmp_path / "fig3_summary.csv")
+    assert list(summary.columns) == list(experiments.SUMMARY_COLUMNS)
+    html = (tmp_path / "fig3.html").read_text()
+    assert "plotly" in html.lower() and "Density IBE (local)" in html and "Frozen Lake" in html
+    assert str(tmp_path / "fig3.csv") in out
+
+
+def test_reproduce_robust_and_bound_figures(tmp_path, capsys):
+    code, _, err = run(["reproduce", "--figure", "10", "--out", str(tmp_path), "--no-cache", *TINY], capsys)
+    assert code == 0, err
+    rows = pd.read_csv(tmp_path / "fig10.csv")
+    assert set(rows["env"]) == {"frozen_lake"} and set(rows["setting"]) == {"robust"}
+    assert (rows["eval_error"] <= rows["eval_bound"] + 1e-6).all()
+    assert "EV error" in (tmp_path / "fig10.html").read_text()
+
+
+def test_sweep_command_both_settings_with_cache_and_progress(tmp_path, capsys):
+    argv = ["sweep", "--env", "frozen_lake", "--methods", "vanilla,q_learning", "--setting", "both",
+            "--metric", "performance", "--param", "r_t=0.7", "--out", str(tmp_path / "o"),
+            "--cache", str(tmp_path / "cache"), "--runs", "2", "--sizes", "10", "100", "--jobs", "1"]
+    code, _, err = run(argv, capsys)
+    assert code == 0, err
+    assert "cells" in err and "16/16" in err  # progress bar on stderr
+    rows = pd.read_csv(tmp_path / "o" / "sweep.csv")
+    assert len(rows) == 2 * 2 * 2 * 2 and set(rows["setting"]) == {"nonrobust", "robust"}
+    assert (tmp_path / "o" / "sweep.html").exists()
+    assert list((tmp_path / "cache").glob("*/*.json"))
+    code, _, _ = run(argv, capsys)  # second run reloads from the cache
+    again = pd.read_csv(tmp_path / "o" / "sweep.csv")
+    pd.testing.assert_frame_equal(rows, again)
+
+
+def test_methods_command_lists_the_registry(capsys):
+    code, out, _ = run(["methods"], capsys)
+    assert code == 0
+    for name in experiments.METHOD_NAMES:
+        assert name in out
+    assert "Over-conservative DRO" in out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["reproduce", "--figure", "3", "--sizes", "0,10"], "sample size 0 is not allowed"),
+        (["reproduce", "--figure", "3", "--env", "mars"], "unknown environment 'mars'; allowed: frozen_lake"),
+        (["reproduce", "--figure", "3", "--runs", "0"], "runs = 0"),
+        (["reproduce", "--figure", "3", "--radius", "2"], "radius = 2.0"),
+        (["reproduce", "--figure", "3", "--env", "taxi", "--param", "r_t=3"], "r_t = 3.0; it must lie in [0, 1]"),
+        (["sweep", "--env", "taxi", "--methods", "magic"], "Unknown method 'magic'"),
+        (["sweep", "--env", "taxi", "--scheduler", "nowhere"], "give a Dask scheduler address"),
+    ],
+)
+def test_bad_values_exit_2_with_one_clear_line(argv, message, tmp_path, capsys):
+    code, _, err = run([*argv, "--out", str(tmp_path), "--no-cache", "--quiet"], capsys)
+    assert code == 2
+    assert message in err and "Traceback" not in err
+    assert err.strip().count("\n") == 0
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["reproduce", "--figure", "5"], "invalid choice: 5"),
+        (["reproduce"], "the following arguments are required: --figure"),
+        (["reproduce", "--figure", "3", "--sizes", "ten"], "is not a list of integers"),
+        (["sweep", "--env", "taxi", "--param", "r_t"], "is not KEY=VALUE"),
+        (["fly"], "invalid choice: 'fly'"),
+    ],
+)
+def test_bad_syntax_is_an_argparse_error(argv, message, capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv)
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_out_must_be_a_directory(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("")
+    code, _, err = run(["reproduce", "--figure", "2", "--out", str(f), *TINY], capsys)
+    assert code == 2 and "is not a directory" in err
+
+
+def test_module_entry_point_help_and_errors():
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    help_ = subprocess.run([sys.executable, "-m", "ibe_core", "reproduce", "--help"], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert help_.returncode == 0
+    for word in ("--figure", "--runs", "--sizes", "--scheduler", "--jobs", "--out", "Robust target performance"):
+        assert word in help_.stdout
+    bad = subprocess.run([sys.executable, "-m", "ibe_core", "reproduce", "--figure", "3", "--sizes", "-4",
+                          "--no-cache"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "sample size -4 is not allowed" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_progress_bar_draws_one_line(capsys):
+    import io
+
+    stream = io.StringIO()
+    bar = cli.ProgressBar("fig2 taxi", stream=stream, width=10)
+    bar(0, 4)
+    bar(4, 4)
+    text = stream.getvalue()
+    assert "[##########] 4/4 cells" in text and text.endswith("\n")
