@@ -1,0 +1,598 @@
+r"""Planning in (TV-robust) tabular MDPs: Bellman operators, solvers, evaluation.
+
+The robust Bellman optimality equation (paper, Appendix C) is
+
+.. math::
+
+    V(s) = \max_a \{ R[s, a] + \gamma\, \sigma_{s,a}(V) \},\qquad
+    \sigma_{s,a}(V) = \min \{ q \cdot V : q \in \Delta(\mathcal S),\
+    \tfrac12 \|q - P[s, a]\|_1 \le \rho[s, a] \},
+
+with the non-robust case ``rho = 0`` giving ``sigma = P[s, a] . V``.  The
+set is (s, a)-rectangular, so the minimum is taken per pair.  The worst case
+has a closed form: move up to ``rho`` of probability mass away from the
+highest-valued next states, highest first, onto a lowest-valued one.  One
+sort of ``V`` serves every pair (:func:`worst_case_tv`).
+
+Solver (:func:`solve`).  Robust policy iteration (Iyengar 2005, Sec. 4;
+the Hoffman--Karp scheme for the max--min game):
+
+1. *Evaluate* the current policy robustly.  For a fixed ``V`` the adversary's
+   worst kernel is fixed by the order of ``V`` and the radius, so the robust
+   evaluation is itself policy iteration on the adversary: solve the linear
+   system ``(I - gamma Q_pi) V = r_pi`` for the current worst kernel
+   ``Q_pi``, recompute the worst kernel at the new ``V``, repeat until the
+   robust evaluation residual vanishes.  Each step lowers ``V`` and there are
+   finitely many worst kernels, so this ends after a few exact solves.
+2. *Improve*: ``pi <- argmax_a q(V)``, keeping the current action unless
+   another is better by more than a small tie margin (so rounding cannot make
+   the loop cycle between equally good actions).
+
+The non-robust problem is the same loop with ``Q_pi = P_pi`` (plain policy
+iteration, Howard 1960).
+
+Stopping rule.  Whatever the path, the answer is certified by the Bellman
+residual: the Bellman operator ``T`` is a ``gamma``-contraction in the sup
+norm, so for any ``V``
+
+.. math::
+
+    \|V - V^*\|_\infty \le \frac{\|T V - V\|_\infty}{1 - \gamma}.
+
+:func:`solve` returns only when ``||T V - V||_inf <= tol (1 - gamma)``,
+which guarantees ``||values - V*||_inf <= tol``.  If policy iteration stalls
+(a cycle, a value that does not improve, an evaluation that does not settle)
+the solver falls back to plain (robust) value iteration from the current
+iterate -- Algorithm 1 of the paper -- under the same certificate.  If
+``max_iter`` is exhausted first, it warns (``RuntimeWarning``) and returns
+``converged=False``.
+
+References
+----------
+Puterman, M. L. (1994). *Markov Decision Processes*, Sec. 6.2-6.5.
+Iyengar, G. N. (2005). Robust dynamic programming. *Math. Oper. Res.* 30(2).
+Nilim, A. and El Ghaoui, L. (2005). Robust control of Markov decision
+processes with uncertain transition matrices. *Oper. Res.* 53(5).
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from ibe_core.checks import (
+    as_float_array,
+    check_gamma,
+    check_kernel,
+    check_policy,
+    check_radius,
+    check_rewards,
+)
+
+# Policy iteration factorises an S x S system per evaluation; past this size
+# value iteration (S*A*S per sweep, no factorisation) is the better deal.
+_MAX_STATES_FOR_SOLVES = 2000
+# An evaluation that has not settled after this many adversary steps is
+# treated as stalled (typically 2-4 are needed).
+_MAX_ADVERSARY_STEPS = 50
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """Result of :func:`solve` or :func:`value_iteration`; unpacks as ``V, pi``.
+
+    Attributes
+    ----------
+    values : ndarray of shape (S,)
+        Optimal (robust) values, within ``tol`` of the true ones when
+        ``converged``.
+    policy : ndarray of shape (S,), int
+        A policy greedy with respect to ``values`` (first maximiser, or the
+        policy-iteration incumbent among actions tied within rounding).
+    iterations : int
+        Policy-improvement steps (each with an exact evaluation) plus any
+        value-iteration sweeps.
+    converged : bool
+        Whether the residual certificate ``residual <= tol (1 - gamma)`` was met.
+    residual : float
+        ``||T V - V||_inf`` for the returned values; ``residual / (1 - gamma)``
+        bounds the error ``||values - V*||_inf``.
+    sweeps : int
+        Full Bellman sweeps over all ``(s, a)`` pairs.
+    solves : int
+        Linear solves ``(I - gamma Q_pi) V = r_pi``.
+    """
+
+    values: np.ndarray
+    policy: np.ndarray
+    iterations: int
+    converged: bool
+    residual: float = float("nan")
+    sweeps: int = 0
+    solves: int = 0
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        yield self.values
+        yield self.policy
+
+
+# --------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------
+
+
+def _check_mdp(P, R, gamma, radius):
+    P = check_kernel(P, "P")
+    S, A, _ = P.shape
+    R = check_rewards(R, S, A, "R")
+    gamma = check_gamma(gamma)
+    rho = check_radius(radius, S, A)
+    return P, R, gamma, rho
+
+
+def _check_values(V, n_states: int, name: str = "V") -> np.ndarray:
+    V = as_float_array(V, name, ndim=1)
+    if V.shape != (n_states,):
+        raise ValueError(f"{name} has shape {V.shape}; expected (S,) = ({n_states},)")
+    return V
+
+
+def _check_stopping(tol, max_iter) -> tuple[float, int]:
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating, np.integer)):
+        raise ValueError(f"tol must be a positive real number, got {tol!r}")
+    tol = float(tol)
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol = {tol}; the tolerance must be a positive finite number")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)):
+        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    if max_iter < 1:
+        raise ValueError(f"max_iter = {max_iter}; at least one iteration is needed (max_iter >= 1)")
+    return tol, int(max_iter)
+
+
+def _bisect(pred, lo: int, hi: int) -> int:
+    """Smallest ``k`` in ``[lo, hi]`` with ``pred(k)``, for ``pred`` monotone (False...True) and ``pred(hi)``."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if pred(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return hi
+
+
+# --------------------------------------------------------------------------
+# The TV worst case, in solver layout
+# --------------------------------------------------------------------------
+
+
+class _TVModel:
+    """A validated MDP in the layout the sweeps want, with reusable buffers.
+
+    ``PT`` holds the kernel next-state-major, ``PT[s', s*A + a] = P[s, a, s']``,
+    so that "the next states in V order" is a gather of contiguous rows and the
+    running mass over them is a sum of contiguous rows.
+    """
+
+    def __init__(self, P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray):
+        S, A, _ = P.shape
+        self.S, self.A = S, A
+        self.P2 = P.reshape(S * A, S)
+        self.R = R
+        self.r_flat = R.reshape(S * A)
+        self.gamma = gamma
+        # A TV ball of radius >= 1 is the whole simplex.
+        self.rho = np.minimum(rho.reshape(S * A), 1.0)
+        self.robust = bool((self.rho > 0).any())
+        # Rows 0..S-1 hold the kernel next-state-major; below them the sweep
+        # writes the running masses of the top ranks and a row of radii.
+        self._stack = np.empty((2 * S + 1 if self.robust else S, S * A))
+        self._stack[:S] = self.P2.T
+        self.PT = self._stack[:S]
+        self._coef = np.empty(2 * S + 1)
+        # Ranks needed last time: the next sweep starts there (V's order and
+        # hence the needed depth change little between iterates).
+        self._k_hint = min(S, 16)
+        self._k0_hint = 0
+
+    # -- worst case over the TV ball ------------------------------------------------
+
+    def _top_mass(self, V, PT_rows, rho, buf, k_start, k_free=0):
+        """Running mass ``C[k, i]`` of row ``i`` over its ``k + 1`` highest-valued next states.
+
+        Only as many ranks ``K`` are gathered as it takes for every row's
+        running mass to reach its radius (or all ``S``): the worst case never
+        looks deeper.  Gathering starts with ``k_start`` ranks and doubles until
+        the rows are covered.  If ``k_free > 0`` the caller only needs
+        ``C[k]`` for ``k >= k_free - 1`` (the first ``k_free`` ranks are summed
+        in one reduction); the guess is dropped if some row already reaches its
+        radius within them.
+
+        Returns
+        -------
+        order : (S,) int, next states by decreasing value (stable: ties by index)
+        C : (K, n) view into ``buf``, ``K`` the shallowest covering depth
+        k0 : int, number of leading ranks where no row exceeds its radius
+            (``C[k] <= rho`` for all ``k < k0``), at least ``k_free`` if used
+        """
+        S = self.S
+        order = np.argsort(-V, kind="stable")
+        K, target = 0, min(S, max(k_start, k_free + 1, 1))
+        start = 1
+        np.take(PT_rows, order[:target], axis=0, out=buf[:target], mode="clip")
+        if 1 < k_free < target:
+            head = buf[:k_free].sum(axis=0)
+            if (head <= rho).all():
+                buf[k_free - 1] = head
+                start = k_free
+            else:
+                k_free = 0
+        else:
+            k_free = 0
+        while True:
+            if K > 0:
+                np.take(PT_rows, order[K:target], axis=0, out=buf[K:target], mode="clip")
+            # A Python loop over rank rows beats np.cumsum (no SIMD) here.
+            for k in range(max(K, start), target):
+                np.add(buf[k], buf[k - 1], out=buf[k])
+            K = target
+            if K == S or (buf[K - 1] >= rho).all():
+                break
+            target = min(S, 2 * K)
+        # Running mass is nondecreasing in k, so covering depths form an
+        # interval [K*, K] and uncapped depths an interval [0, k0): bisect.
+        # Shrink towards K* only when 3/4 of K already covers (one cheap test
+        # in the common case).
+        if K > 4 and (buf[(3 * K) // 4 - 1] >= rho).all():
+            K = _bisect(lambda k: bool((buf[k - 1] >= rho).all()), 1, (3 * K) // 4)
+        lo = max(k_free, 1)
+        if not (buf[lo - 1] <= rho).all():
+            k0 = 0
+        else:
+            k0 = _bisect(lambda k: not (buf[k - 1] <= rho).all(), lo + 1, K + 1) - 1
+        return order, buf[:K], k0
+
+    def sigma(self, V: np.ndarray) -> np.ndarray:
+        r"""``sigma[s*A + a]``: worst-case expected next value of every pair, shape (S*A,).
+
+        With ranks ``k = 0..K-1`` in decreasing value ``u_k`` and running mass
+        ``C_k``, the adversary removes ``w_k = min(C_k, rho) - min(C_{k-1}, rho)``
+        from rank ``k`` and puts ``sum_k w_k`` on the lowest value ``u_min``.
+        Summation by parts turns the value it removes into
+        ``sum_{k<K} min(C_k, rho) (u_k - u_{k+1}) + rho (u_K - u_min)``
+        (the last term only if ``K < S``, and then every row has
+        ``C_{K-1} >= rho``; for ``K = S`` the last difference is 0).  On the
+        leading ranks ``k < k0`` no row is capped, ``min(C_k, rho) = C_k``,
+        and their part telescopes to ``sum_{i<k0} p_i (u_i - u_{k0})``: the
+        top ``k0`` states simply count at value ``u_{k0}``.  So ``sigma`` is
+        ``P V'`` (``V'`` = ``V`` with the top ``k0`` values lowered to
+        ``u_{k0}``) minus one short product over the capped ranks.
+        """
+        S = self.S
+        if not self.robust:
+            return V @ self.PT
+        stack, coef = self._stack, self._coef
+        order, C, k0 = self._top_mass(V, self.PT, self.rho, stack[S:], self._k_hint, self._k0_hint)
+        K = C.shape[0]
+        self._k_hint, self._k0_hint = K, k0
+        u = V[order]
+        coef[:S] = V
+        coef[order[:k0]] = u[min(k0, S - 1)]
+        base = coef[:S] @ self.PT
+        # Capped ranks k0..K-1 and the tail row: coefficients u_k - u_{k+1}.
+        np.subtract(u[k0 : K - 1], u[k0 + 1 : K], out=coef[S + k0 : S + K - 1])
+        if K < S:
+            coef[S + K - 1] = u[K - 1] - u[K]
+            coef[S + K] = u[K] - u[-1]
+            stack[S + K] = self.rho
+            n = S + K + 1
+        else:
+            coef[S + K - 1] = 0.0  # rank S is the lowest value itself
+            n = S + K
+        if n > S + k0:
+            M = stack[S + k0 : S + K]
+            np.minimum(M, self.rho, out=M)
+            base -= coef[S + k0 : n] @ stack[S + k0 : n]
+        return base
+
+    def q(self, V: np.ndarray) -> np.ndarray:
+        """Robust action values ``R + gamma sigma(V)``, shape (S, A)."""
+        return (self.r_flat + self.gamma * self.sigma(V)).reshape(self.S, self.A)
+
+    # -- worst kernel of a policy ---------------------------------------------------
+
+    def policy_kernel(self, V: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """The adversary's best reply to ``V`` under policy ``pi``: ``Q_pi`` of shape (S, S).
+
+        ``pi`` is (S, A) action probabilities; a one-hot policy needs only its
+        ``S`` rows of the kernel.
+        """
+        S, A = self.S, self.A
+        det = (pi == 1.0).sum(axis=1) == 1
+        if det.all():
+            rows = np.arange(S) * A + pi.argmax(axis=1)
+            return self._worst_rows(V, rows)
+        Q_rows = self._worst_rows(V, np.arange(S * A)).reshape(S, A, S)
+        return np.einsum("sa,sat->st", pi, Q_rows)
+
+    def _worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Worst-case next-state distributions of the pairs ``rows``, shape (len(rows), S)."""
+        Q = self.P2[rows]
+        rho = self.rho[rows]
+        if not (rho > 0).any():
+            return Q
+        PT_rows = np.ascontiguousarray(Q.T)
+        buf = np.empty((self.S, rows.size))
+        order, C, _ = self._top_mass(V, PT_rows, rho, buf, self._k_hint)
+        K = C.shape[0]
+        G = PT_rows[order[:K]]  # (K, n) masses in V order
+        # w_k = min(p_k, max(0, rho - C_{k-1})): the clipped form is exact
+        # (w_k == p_k when a rank is emptied), so rows stay nonnegative.
+        W = np.clip(rho - (C - G), 0.0, G)
+        Q[:, order[:K]] -= W.T
+        Q[:, order[-1]] += W.sum(axis=0)
+        return Q
+
+
+# --------------------------------------------------------------------------
+# Public operators
+# --------------------------------------------------------------------------
+
+
+def worst_case_tv(P, V, radius) -> np.ndarray:
+    r"""Worst-case expected value over a TV ball around every row of ``P``.
+
+    .. math:: \sigma[s, a] = \min\{q \cdot V : q \in \Delta,\ \tfrac12\|q - P[s,a]\|_1 \le \rho[s,a]\}
+
+    Parameters
+    ----------
+    P : array_like of shape (S, A, S)
+    V : array_like of shape (S,)
+    radius : float or array_like of shape (S, A)
+        TV radius; 0 gives ``P[s, a] . V``, ``>= 1`` gives ``min V``.
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+    """
+    P = check_kernel(P, "P")
+    S, A, _ = P.shape
+    V = _check_values(V, S)
+    rho = check_radius(radius, S, A)
+    model = _TVModel(P, np.zeros((S, A)), 0.0, rho)
+    return model.sigma(V).reshape(S, A)
+
+
+def q_values(P, R, gamma, V, radius=0.0) -> np.ndarray:
+    """Robust action values ``R[s, a] + gamma * sigma[s, a](V)``, shape (S, A)."""
+    P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
+    V = _check_values(V, P.shape[0])
+    return _TVModel(P, R, gamma, rho).q(V)
+
+
+def bellman_operator(P, R, gamma, V, radius=0.0) -> np.ndarray:
+    """The (robust) Bellman optimality operator ``(T V)(s) = max_a q(V)[s, a]``, shape (S,)."""
+    return q_values(P, R, gamma, V, radius).max(axis=1)
+
+
+def greedy_policy(P, R, gamma, V, radius=0.0) -> np.ndarray:
+    """A policy greedy for ``V`` (first maximising action), shape (S,) int."""
+    return q_values(P, R, gamma, V, radius).argmax(axis=1)
+
+
+def performance(V) -> float:
+    """State-average value ``(1/S) sum_s V(s)``, the paper's target performance."""
+    V = as_float_array(V, "V", ndim=1)
+    if V.size == 0:
+        raise ValueError("V is empty; it needs one value per state")
+    return float(V.mean())
+
+
+# --------------------------------------------------------------------------
+# Solvers
+# --------------------------------------------------------------------------
+
+
+def _residual(q: np.ndarray, V: np.ndarray) -> float:
+    return float(np.abs(q.max(axis=1) - V).max())
+
+
+def _improve(q: np.ndarray, pi: np.ndarray, margin: float) -> np.ndarray:
+    """Greedy policy that keeps the incumbent action unless beaten by more than ``margin``."""
+    best = q.argmax(axis=1)
+    idx = np.arange(q.shape[0])
+    keep = q[idx, pi] >= q[idx, best] - margin
+    return np.where(keep, pi, best)
+
+
+def _evaluate_exact(model: _TVModel, pi: np.ndarray, V0: np.ndarray, eps: float):
+    """Robust value of policy ``pi`` ((S, A) probabilities) by adversary policy iteration.
+
+    Starts from the adversary's best reply to ``V0``.  Returns
+    ``(V, residual, solves)`` with ``residual = ||T_pi V - V||_inf``; without
+    robustness a single exact solve is the answer.
+    """
+    r_pi = (pi * model.R).sum(axis=1)
+    eye = np.eye(model.S)
+    Q = model.policy_kernel(V0, pi)
+    for solves in range(1, _MAX_ADVERSARY_STEPS + 1):
+        V = np.linalg.solve(eye - model.gamma * Q, r_pi)
+        if not model.robust:
+            return V, 0.0, solves
+        Q_next = model.policy_kernel(V, pi)
+        residual = float(np.abs(r_pi + model.gamma * (Q_next @ V) - V).max())
+        # Settled, or the adversary's reply no longer changes (rounding floor).
+        if residual <= eps or np.array_equal(Q_next, Q):
+            break
+        Q = Q_next
+    return V, residual, solves
+
+
+def _value_iteration(model: _TVModel, V: np.ndarray, eps: float, budget: int):
+    """Algorithm 1 from ``V``: sweep until ``||T V - V|| <= eps`` or ``budget`` sweeps.
+
+    Returns ``(V, q(V), residual, sweeps)``.
+    """
+    q = model.q(V)
+    residual = _residual(q, V)
+    sweeps = 1
+    while residual > eps and sweeps < budget:
+        V = q.max(axis=1)
+        q = model.q(V)
+        residual = _residual(q, V)
+        sweeps += 1
+    return V, q, residual, sweeps
+
+
+def _warn_not_converged(residual: float, tol: float, gamma: float, max_iter: int) -> None:
+    warnings.warn(
+        f"planning stopped after max_iter = {max_iter} iterations with Bellman residual "
+        f"{residual:.3g} > tol (1 - gamma) = {tol * (1 - gamma):.3g}; the values may be off by "
+        f"more than tol -- increase max_iter (or tol)",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+
+
+def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) -> PlanResult:
+    """Optimal (TV-robust) values and a greedy policy, certified to ``tol``.
+
+    Parameters
+    ----------
+    P : array_like of shape (S, A, S)
+    R : array_like of shape (S, A)
+    gamma : float in [0, 1)
+    radius : float or array_like of shape (S, A)
+        TV radius of the uncertainty set around each ``P[s, a]``; 0 is the
+        ordinary MDP.
+    tol : float > 0
+        When ``converged``, ``||values - V*||_inf <= tol`` is guaranteed
+        (``residual <= tol (1 - gamma)``).
+    max_iter : int >= 1
+        Budget of policy-improvement steps plus fallback sweeps.
+
+    Returns
+    -------
+    PlanResult
+        ``values`` (S,), ``policy`` (S,) int, ``iterations``, ``converged``,
+        ``residual``, ``sweeps``, ``solves``.
+    """
+    P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
+    tol, max_iter = _check_stopping(tol, max_iter)
+    model = _TVModel(P, R, gamma, rho)
+    eps = tol * (1.0 - gamma)
+    V = np.zeros(model.S)
+    if model.S > _MAX_STATES_FOR_SOLVES:
+        V, q, residual, sweeps = _value_iteration(model, V, eps, max_iter)
+        return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
+    return _policy_iteration(model, V, eps, tol, max_iter)
+
+
+def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, max_iter: int) -> PlanResult:
+    """Robust (Hoffman--Karp) policy iteration from ``V``, value iteration if it stalls."""
+    gamma, eye_A = model.gamma, np.eye(model.A)
+    # Switch actions only for a gain that cannot be rounding, yet small enough
+    # that "no switch" already implies the certificate.
+    margin = eps / 4.0
+    q = model.q(V)
+    pi = q.argmax(axis=1)
+    seen = {pi.tobytes()}
+    sweeps, solves, iterations = 1, 0, 0
+    while iterations < max_iter:
+        iterations += 1
+        V_next, eval_residual, n = _evaluate_exact(model, eye_A[pi], V, margin)
+        solves += n
+        q = model.q(V_next)
+        sweeps += 1
+        residual = _residual(q, V_next)
+        # Robust PI never lowers the value; if it does, rounding or an
+        # unsettled evaluation has taken over.
+        slack = max(eps, 1e-12 * float(np.abs(V).max()))
+        regressed = iterations > 1 and bool((V_next < V - slack).any())
+        V = V_next
+        if residual <= eps:
+            return _finish(V, _improve(q, pi, margin), residual, iterations, sweeps, solves,
+                           eps, tol, gamma, max_iter)
+        pi = _improve(q, pi, margin)
+        if regressed or eval_residual > margin or pi.tobytes() in seen:
+            break  # stalled: let value iteration finish from the current iterate
+        seen.add(pi.tobytes())
+    budget = max_iter - iterations
+    if budget > 0:
+        V, q, residual, n = _value_iteration(model, V, eps, budget)
+        iterations += n
+        sweeps += n
+        pi = q.argmax(axis=1)
+    return _finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter)
+
+
+def _finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter) -> PlanResult:
+    converged = residual <= eps
+    if not converged:
+        _warn_not_converged(residual, tol, gamma, max_iter)
+    return PlanResult(np.array(V, dtype=np.float64), np.asarray(pi, dtype=np.int64), int(iterations),
+                      bool(converged), float(residual), int(sweeps), int(solves))
+
+
+def value_iteration(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) -> PlanResult:
+    """Plain (robust) value iteration from ``V = 0`` -- the paper's Algorithm 1.
+
+    Same inputs, certificate and result as :func:`solve`; kept as the simple
+    reference solver (one sweep per iteration, about
+    ``log(tol (1 - gamma) / span) / log(gamma)`` sweeps).
+    """
+    P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
+    tol, max_iter = _check_stopping(tol, max_iter)
+    model = _TVModel(P, R, gamma, rho)
+    eps = tol * (1.0 - gamma)
+    V, q, residual, sweeps = _value_iteration(model, np.zeros(model.S), eps, max_iter)
+    return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
+
+
+def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int = 100_000) -> np.ndarray:
+    """Value of a policy: exact linear solve, or its robust value over the TV ball.
+
+    Parameters
+    ----------
+    policy : array_like of shape (S,) int, or (S, A) action probabilities
+    P : array_like of shape (S, A, S)
+    R : array_like of shape (S, A)
+    gamma : float in [0, 1)
+    radius : float or array_like of shape (S, A)
+        0: ``V = (I - gamma P_pi)^{-1} r_pi``.  Otherwise the robust value
+        ``V = r_pi + gamma sum_a pi(a|s) sigma[s, a](V)`` (the paper's
+        Algorithm 2), computed by adversary policy iteration and certified by
+        ``||T_pi V - V||_inf <= tol (1 - gamma)``; value iteration takes over
+        if that stalls.
+    tol : float > 0
+        Bound on the error of the robust value (the linear solve is exact).
+    max_iter : int >= 1
+        Sweep budget of the fallback iteration.
+
+    Returns
+    -------
+    ndarray of shape (S,)
+    """
+    P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
+    tol, max_iter = _check_stopping(tol, max_iter)
+    S, A = P.shape[:2]
+    pi = check_policy(policy, S, A)
+    model = _TVModel(P, R, gamma, rho)
+    eps = tol * (1.0 - gamma)
+    if S <= _MAX_STATES_FOR_SOLVES:
+        V, residual, _ = _evaluate_exact(model, pi, np.zeros(S), eps)
+        if residual <= eps:
+            return V
+    else:
+        V, residual = np.zeros(S), np.inf
+    r_pi = (pi * R).sum(axis=1)
+    for _ in range(max_iter):
+        V_next = r_pi + gamma * (pi * model.sigma(V).reshape(S, A)).sum(axis=1)
+        residual = float(np.abs(V_next - V).max())
+        V = V_next
+        if residual <= eps:
+            return V
+    _warn_not_converged(residual, tol, gamma, max_iter)
+    return V
