@@ -56,6 +56,8 @@ processes with uncertain transition matrices. *Oper. Res.* 53(5).
 """
 from __future__ import annotations
 
+import contextlib
+import functools
 import warnings
 from dataclasses import dataclass
 from typing import Iterator
@@ -116,6 +118,29 @@ class PlanResult:
     def __iter__(self) -> Iterator[np.ndarray]:
         yield self.values
         yield self.policy
+
+
+@functools.cache
+def _blas_controller():
+    """Read-only handle on the loaded BLAS libraries (None without threadpoolctl)."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
+        return None
+    return ThreadpoolController()
+
+
+def _single_threaded_blas(n_states: int):
+    """Run small dense algebra on one BLAS thread.
+
+    The systems here are at most a few thousand wide: threading them gains
+    little, and on a busy machine an oversubscribed BLAS makes a 100 x 100
+    solve 100 times slower (measured: 13 ms instead of 0.1 ms).
+    """
+    controller = _blas_controller()
+    if controller is None or n_states > _MAX_STATES_FOR_SOLVES:
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")
 
 
 # --------------------------------------------------------------------------
@@ -484,10 +509,11 @@ def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) ->
     model = _TVModel(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
     V = np.zeros(model.S)
-    if model.S > _MAX_STATES_FOR_SOLVES:
-        V, q, residual, sweeps = _value_iteration(model, V, eps, max_iter)
-        return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
-    return _policy_iteration(model, V, eps, tol, max_iter)
+    with _single_threaded_blas(model.S):
+        if model.S > _MAX_STATES_FOR_SOLVES:
+            V, q, residual, sweeps = _value_iteration(model, V, eps, max_iter)
+            return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
+        return _policy_iteration(model, V, eps, tol, max_iter)
 
 
 def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, max_iter: int) -> PlanResult:
@@ -547,7 +573,8 @@ def value_iteration(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 
     tol, max_iter = _check_stopping(tol, max_iter)
     model = _TVModel(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
-    V, q, residual, sweeps = _value_iteration(model, np.zeros(model.S), eps, max_iter)
+    with _single_threaded_blas(model.S):
+        V, q, residual, sweeps = _value_iteration(model, np.zeros(model.S), eps, max_iter)
     return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
 
 
@@ -580,6 +607,12 @@ def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int 
     S, A = P.shape[:2]
     pi = check_policy(policy, S, A)
     model = _TVModel(P, R, gamma, rho)
+    with _single_threaded_blas(S):
+        return _evaluate(model, pi, tol, max_iter)
+
+
+def _evaluate(model: _TVModel, pi: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
+    S, A, gamma = model.S, model.A, model.gamma
     eps = tol * (1.0 - gamma)
     if S <= _MAX_STATES_FOR_SOLVES:
         V, residual, _ = _evaluate_exact(model, pi, np.zeros(S), eps)
@@ -587,7 +620,7 @@ def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int 
             return V
     else:
         V, residual = np.zeros(S), np.inf
-    r_pi = (pi * R).sum(axis=1)
+    r_pi = (pi * model.R).sum(axis=1)
     for _ in range(max_iter):
         V_next = r_pi + gamma * (pi * model.sigma(V).reshape(S, A)).sum(axis=1)
         residual = float(np.abs(V_next - V).max())

@@ -1,0 +1,333 @@
+r"""Error bounds (paper Thm 4, 5, Cor. 7), Cramér–Rao bounds (Thm 3) and the FIM-trace program (App. E.3).
+
+Value bounds
+------------
+For any policy ``pi`` and kernels ``P_hat``, ``P`` with the same rewards
+``R`` and discount ``gamma``,
+
+.. math::
+
+    \|V^\pi_{\hat P} - V^\pi_P\|_\infty \le
+    \frac{\gamma\, \max_{s,a} TV(\hat P_{s,a}, P_{s,a})\, \operatorname{span}(R)}{(1-\gamma)^2}.
+
+Derivation (non-robust).  ``V_hat - V = gamma (P_hat_pi V_hat - P_pi V)
+= gamma P_hat_pi (V_hat - V) + gamma (P_hat_pi - P_pi) V``, so
+``||V_hat - V|| <= gamma ||V_hat - V|| + gamma max_s |(p_hat - p) . V|``.
+Because ``p_hat`` and ``p`` both sum to one, ``(p_hat - p) . V =
+(p_hat - p) . (V - c)`` for every constant ``c``; with ``c`` the midpoint
+of ``V``'s range, ``|(p_hat - p) . V| <= ||p_hat - p||_1 span(V) / 2 =
+TV(p_hat, p) span(V)``.  Every value lies in ``[min R, max R] / (1 - gamma)``,
+so ``span(V) <= span(R) / (1 - gamma)``; solving for ``||V_hat - V||`` gives
+the bound.
+
+Robust case (TV balls of the same radius ``rho`` around ``P_hat`` and ``P``).
+The worst case has the dual form (paper eq. 34) ``sigma_p(V) =
+max_tau { p . min(V, tau) - rho (tau - min V) }`` over ``tau`` in
+``[min V, max V]`` (the maximiser is where the mass above ``tau`` equals
+``rho``), so ``|sigma_p_hat(V) - sigma_p(V)| <= max_tau |(p_hat - p) .
+min(V, tau)| <= TV(p_hat, p) span(V)``: moving the centre shifts the worst
+case by at most ``TV span(V)``.  ``sigma`` is also 1-Lipschitz in ``V``
+(the robust Bellman operator is a ``gamma``-contraction), and robust values
+lie in the same range, so the same recursion gives the same bound.
+
+Training error ``| max_pi V^pi_hat - max_pi V^pi |`` is at most that bound
+(``|max f - max g| <= max |f - g|``); the evaluation error of the plug-in
+policy, ``V^*_P - V^{pi_hat}_P <= (V^{pi*}_P - V^{pi*}_hat) + (V^{pi_hat}_hat -
+V^{pi_hat}_P)``, is at most twice it.
+
+How this differs from the paper.  Thm 4/5 and Cor. 7 assume rewards in
+``[0, 1]`` and write ``max TV / (1 - gamma)^2``.  We (i) make the reward range
+explicit, ``span(R)`` (the paper's environments pay -100..+50, so the unit
+bound does not apply to them), and (ii) keep the factor ``gamma``: the
+paper's own recursion (eq. 37) sums ``gamma^t / (1 - gamma)`` from ``t = 1``,
+which is ``gamma / (1 - gamma)^2``, and the last equality there drops the
+``gamma``.  With ``span(R) = 1`` our bound is ``gamma`` times the paper's,
+hence tighter and still valid.
+
+Cramér–Rao bounds
+-----------------
+With ``n`` i.i.d. draws from ``p`` (``k`` outcomes) the Fisher information is
+``J = n diag(1 / p)`` (Lemma 2).  Under equality constraints with gradient
+matrix ``F`` (``k x M``), the constrained CRB is (Marzetta 1993; paper eq. 27)
+
+.. math:: C = J^{-1} - J^{-1} F (F^T J^{-1} F)^{-1} F^T J^{-1}.
+
+``F = 1`` (the simplex) gives ``C_ii = (p_i - p_i^2) / n``.  ``F = [1, s]``
+(simplex and a known mean ``E_p[s] = mu``) gives
+
+.. math::
+
+    C_{ii} = \frac{1}{n}\left(p_i - v_i p_i^2\right), \qquad
+    v_i = \frac{m_2 - 2\mu s_i + s_i^2}{m_2 - \mu^2}
+        = 1 + \frac{(s_i - \mu)^2}{m_2 - \mu^2},
+
+with ``m_2 = sum_i p_i s_i^2``.  *Discrepancy*: Thm 3 prints
+``v_i = (m_2 - s_i^2 - mu s_i) / (m_2 - mu^2)``, which contradicts the
+paper's own intermediate ``h_ii = m_2 - 2 mu s_i + s_i^2`` (App. B.3, eq. 30)
+and the direct evaluation of eq. 27 (it can even be negative, while eq. 8
+claims ``v_i >= 1``).  We implement the value that eq. 27 gives, checked
+against the matrix formula in the tests.  The claim ``v_i >= 1`` (eq. 8)
+holds for it: the moment prior never increases the bound.
+
+FIM-trace program (App. E.3)
+----------------------------
+``min_{p in simplex} trace J(p) = n sum_j 1 / p_j`` s.t. ``E_p[x^m] <= c_m``,
+``m = 1..M``: the least information ``n`` draws can carry when the first
+moments are known to be bounded.  Without constraints the minimiser is
+uniform, with value ``n k^2``.
+
+References
+----------
+Marzetta, T. L. (1993). A simple derivation of the constrained multiple
+parameter Cramér–Rao bound. *IEEE Trans. Signal Processing* 41(6).
+"""
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_gamma, check_kernel
+
+#: Default support of the App. E.3 program (the paper does not give one).
+DEFAULT_SUPPORT = np.linspace(0.0, 1.0, 10)
+
+
+# --------------------------------------------------------------------------
+# Value bounds
+# --------------------------------------------------------------------------
+
+
+def max_tv(P_hat, P) -> float:
+    """``max_{s,a} TV(P_hat[s, a], P[s, a])`` with ``TV = 1/2 L1``.
+
+    Parameters
+    ----------
+    P_hat, P : array_like of shape (S, A, S)
+    """
+    P_hat = check_kernel(P_hat, "P_hat")
+    P = check_kernel(P, "P")
+    if P_hat.shape != P.shape:
+        raise ValueError(f"P_hat has shape {P_hat.shape} but P has shape {P.shape}; they must match")
+    return float(0.5 * np.abs(P_hat - P).sum(axis=2).max())
+
+
+def reward_span(R) -> float:
+    """``max R - min R`` over all pairs (0 for constant rewards)."""
+    R = as_float_array(R, "R")
+    if R.size == 0:
+        raise ValueError("R is empty; it needs one reward per (s, a) pair")
+    return float(R.max() - R.min())
+
+
+def training_bound(P_hat, P, gamma, R) -> float:
+    """Bound on ``||V^pi_{P_hat} - V^pi_P||_inf`` for every policy, hence on the training error.
+
+    ``gamma * max_tv(P_hat, P) * span(R) / (1 - gamma)^2``; valid for the
+    non-robust values and for robust values over TV balls of any common radius.
+
+    Parameters
+    ----------
+    P_hat, P : array_like of shape (S, A, S)
+    gamma : float in [0, 1)
+    R : array_like of shape (S, A)
+    """
+    gamma = check_gamma(gamma)
+    P = check_kernel(P, "P")
+    R = as_float_array(R, "R", ndim=2)
+    if R.shape != P.shape[:2]:
+        raise ValueError(f"R has shape {R.shape}; expected (S, A) = {P.shape[:2]}")
+    return gamma * max_tv(P_hat, P) * reward_span(R) / (1.0 - gamma) ** 2
+
+
+def evaluation_bound(P_hat, P, gamma, R) -> float:
+    """Bound on ``||V^*_P - V^{pi_hat}_P||_inf`` for ``pi_hat`` optimal on ``P_hat``: twice :func:`training_bound`."""
+    return 2.0 * training_bound(P_hat, P, gamma, R)
+
+
+# --------------------------------------------------------------------------
+# Cramér–Rao bounds
+# --------------------------------------------------------------------------
+
+
+def _check_distribution(p) -> np.ndarray:
+    p = as_float_array(p, "p", ndim=1)
+    if p.size == 0:
+        raise ValueError("p is empty; it needs one probability per outcome")
+    if (p < 0).any():
+        j = int(np.argmax(p < 0))
+        raise ValueError(f"p[{j}] = {p[j]:.6g}; probabilities must be nonnegative")
+    if abs(p.sum() - 1.0) > ROW_SUM_TOL:
+        raise ValueError(f"p sums to {p.sum():.10g}; a distribution must sum to 1")
+    return p
+
+
+def _check_n(n) -> float:
+    if isinstance(n, bool) or not isinstance(n, numbers.Real) or not np.isfinite(n) or n <= 0:
+        raise ValueError(f"n = {n!r}; the sample size must be a positive number")
+    return float(n)
+
+
+def constrained_crb(p, n, F) -> np.ndarray:
+    """Constrained Cramér–Rao bound, paper eq. 27, for ``n`` draws from ``p``.
+
+    ``C = J^-1 - J^-1 F (F^T J^-1 F)^+ F^T J^-1`` with ``J^-1 = diag(p) / n``.
+    Written with ``J^-1`` (finite where ``p_j = 0``) and a pseudo-inverse, so
+    a redundant constraint (e.g. a feature constant on the support) is simply
+    inactive.
+
+    Parameters
+    ----------
+    p : array_like of shape (k,)
+        A probability vector.
+    n : float > 0
+    F : array_like of shape (k, M)
+        Gradients of the ``M`` equality constraints (column of ones for the simplex).
+
+    Returns
+    -------
+    ndarray of shape (k, k)
+    """
+    p = _check_distribution(p)
+    n = _check_n(n)
+    F = as_float_array(F, "F")
+    if F.ndim == 1:
+        F = F[:, None]
+    if F.ndim != 2 or F.shape[0] != p.size:
+        raise ValueError(f"F has shape {F.shape}; expected (k, M) with k = {p.size}")
+    J_inv = np.diag(p) / n
+    JF = J_inv @ F
+    return J_inv - JF @ np.linalg.pinv(F.T @ JF, hermitian=True) @ JF.T
+
+
+def cramer_rao_diagonal(p, n, features=None) -> np.ndarray:
+    """Diagonal of the CRB for estimating ``p`` from ``n`` draws (paper Thm 3).
+
+    Parameters
+    ----------
+    p : array_like of shape (k,)
+        The true distribution (e.g. ``Pt[s, a]``).
+    n : float > 0
+        Number of draws.
+    features : None, array_like of shape (k,) or (k, M)
+        None: the simplex only, ``(p - p^2) / n``.  A scalar feature ``s``
+        (shape (k,)): simplex and known mean ``E_p[s]``, the closed form
+        ``(p - v p^2) / n`` with ``v_i = 1 + (s_i - mu)^2 / Var_p(s)``
+        (see the module docstring for the correction to the paper's printed
+        ``v_i``).  Several features (k, M): the diagonal of
+        :func:`constrained_crb` with ``F = [1, features]``.
+
+    Returns
+    -------
+    ndarray of shape (k,)
+    """
+    p = _check_distribution(p)
+    n = _check_n(n)
+    if features is None:
+        return (p - p**2) / n
+    s = as_float_array(features, "features")
+    if s.shape[0] != p.size or s.ndim not in (1, 2):
+        raise ValueError(f"features has shape {s.shape}; expected ({p.size},) or ({p.size}, M)")
+    if s.ndim == 2:
+        F = np.column_stack([np.ones(p.size), s])
+        return np.clip(np.diag(constrained_crb(p, n, F)), 0.0, None)
+    mu = p @ s
+    var = p @ (s - mu) ** 2
+    # A feature constant on the support of p adds nothing to the simplex.
+    if var <= 1e-15 * max(1.0, p @ s**2):
+        return (p - p**2) / n
+    v = 1.0 + (s - mu) ** 2 / var
+    # C is positive semidefinite, so p_i v_i <= 1; clip rounding only.
+    return np.clip((p - v * p**2) / n, 0.0, None)
+
+
+# --------------------------------------------------------------------------
+# FIM trace (App. E.3)
+# --------------------------------------------------------------------------
+
+
+def fim_trace_unconstrained(n, k: int) -> float:
+    """``min_p n sum_j 1/p_j`` over the simplex on ``k`` points: ``n k^2`` (at the uniform ``p``)."""
+    n = _check_n(n)
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+        raise ValueError(f"k = {k!r}; the support needs a whole number k >= 1 of points")
+    return n * float(k) ** 2
+
+
+def fim_trace(n, moments_bound=None, support=None) -> float:
+    """Minimum trace of the Fisher information over the simplex, with moment bounds (App. E.3).
+
+    .. math:: \\min_{p \\in \\Delta_k} n \\sum_j 1/p_j \\quad
+              \\text{s.t.}\\ \\sum_j p_j x_j^m \\le c_m,\\ m = 1..M
+
+    Parameters
+    ----------
+    n : float > 0
+        Number of draws.
+    moments_bound : None or sequence of M floats
+        ``c_1..c_M``, bounds on the first ``M`` raw moments; None means no
+        prior (the value is then ``n k^2``).
+    support : None or array_like of shape (k,)
+        The outcomes ``x_j``; default :data:`DEFAULT_SUPPORT`, 10 equally
+        spaced points on ``[0, 1]`` (the paper does not say).
+
+    Returns
+    -------
+    float
+        The minimum; ``n k^2`` exactly whenever the uniform distribution meets
+        the bounds (it is then the unconstrained minimiser), otherwise the
+        optimum of the convex program solved with cvxpy (``inv_pos``).
+    """
+    n = _check_n(n)
+    x = DEFAULT_SUPPORT if support is None else as_float_array(support, "support", ndim=1)
+    if x.size == 0:
+        raise ValueError("support is empty; it needs at least one point")
+    c = _check_moments(moments_bound)
+    k = x.size
+    if c is None or _meets(np.full(k, 1.0 / k), x, c):
+        return fim_trace_unconstrained(n, k)
+    return _fim_program(n, x, c)
+
+
+def _check_moments(moments_bound):
+    if moments_bound is None:
+        return None
+    c = as_float_array(moments_bound, "moments_bound", ndim=1)
+    if c.size == 0:
+        raise ValueError("moments_bound is empty; give None or at least one bound c_1")
+    return c
+
+
+def _moment_matrix(x: np.ndarray, M: int) -> np.ndarray:
+    """``X[m - 1, j] = x_j^m`` for ``m = 1..M``."""
+    return np.vstack([x ** (m + 1) for m in range(M)])
+
+
+def _meets(p, x, c) -> bool:
+    return bool((_moment_matrix(x, c.size) @ p <= c).all())
+
+
+def _fim_program(n: float, x: np.ndarray, c: np.ndarray | None) -> float:
+    """Solve the App. E.3 program with cvxpy (CLARABEL, SCS on failure)."""
+    import cvxpy as cp
+
+    k = x.size
+    p = cp.Variable(k)
+    cons = [cp.sum(p) == 1, p >= 0]
+    if c is not None:
+        cons.append(_moment_matrix(x, c.size) @ p <= c)
+    prob = cp.Problem(cp.Minimize(n * cp.sum(cp.inv_pos(p))), cons)
+    for solver in ("CLARABEL", "SCS"):
+        try:
+            prob.solve(solver=solver)
+        except cp.SolverError:
+            continue
+        if prob.status in ("optimal", "optimal_inaccurate"):
+            return float(prob.value)
+        if prob.status in ("infeasible", "infeasible_inaccurate"):
+            break
+    bounds = ", ".join(f"E[x^{m + 1}] <= {cm:g}" for m, cm in enumerate(c if c is not None else []))
+    raise ValueError(
+        f"no distribution on the support [{x.min():g}, {x.max():g}] with {k} points has every entry "
+        f"positive and meets {bounds}; loosen moments_bound"
+    )
