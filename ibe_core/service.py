@@ -61,6 +61,10 @@ def method_label(method: str) -> str:
     return experiments.method_info(method).label
 
 
+def _color(method: str) -> str:
+    return experiments.method_info(method).color
+
+
 # --------------------------------------------------------------------------- environments
 def env_names() -> list[str]:
     """The registered environments, as ``envs.names()``."""
@@ -442,22 +446,25 @@ def cramer_rao_view(env: str, params: Params, s: int, a: int, n: int, max_states
     }
 
 
-def fim_view(sizes: Sequence[int]) -> dict:
-    """App. E.3 / Fig. 11: worst-case FIM trace vs n, without and with the moment prior.
+def fim_view(sizes: Sequence[int], mean_bound: float, second_moment_bound: float | None = None) -> dict:
+    """App. E.3 / Fig. 11: worst-case FIM trace vs n, without and with a moment prior.
 
-    The two scenarios are the CLI's (``cli.FIM_PRIORS``), so the page and
-    ``python -m ibe_core reproduce --figure 11`` draw the same curves.
+    The next state takes ``theory.DEFAULT_SUPPORT`` (10 points on [0, 1]); the
+    prior says ``E[x] <= mean_bound`` (and ``E[x^2] <= second_moment_bound``).
+    The uniform law has ``E[x] = 0.5``, so bounds below that bind.
 
     Returns
     -------
-    dict with ``sizes`` (ndarray (K,)) and one ndarray (K,) of traces per scenario name.
+    dict with ``sizes`` (ndarray (K,)), ``without prior`` and ``with prior``
+    (ndarray (K,): optimal values of the program at each n) and ``gain``
+    (float: their ratio, the same for every n since both grow like n).
     """
     sizes = check_sizes(sizes)
-    rows = cli.fim_rows(sizes)
-    out = {"sizes": np.array(sizes, dtype=float)}
-    for prior, _ in cli.FIM_PRIORS:
-        out[prior] = rows.loc[rows["prior"] == prior].sort_values("n")["trace"].to_numpy()
-    return out
+    bounds = (mean_bound,) if second_moment_bound is None else (mean_bound, second_moment_bound)
+    without = np.array([theory.fim_trace(n) for n in sizes])
+    with_prior = np.array([theory.fim_trace(n, moments_bound=bounds) for n in sizes])
+    return {"sizes": np.array(sizes, dtype=float), "without prior": without, "with prior": with_prior,
+            "gain": float(with_prior[0] / without[0])}
 
 
 # --------------------------------------------------------------------------- policies
@@ -487,7 +494,7 @@ def policy_view(env: str, params: Params, method: str, n: int, seed: int) -> dic
     counts = target_counts(prob, n, seed)
     P_hat = estimation.estimate_method(method, counts, prob.source.P, prob.target.P, features=prob.features)
     panels = {
-        f"{method_label(method)} (n = {n})": _plan_and_judge(prob, P_hat),
+        f"{method_label(method)}, n = {n}": _plan_and_judge(prob, P_hat),
         "Target-optimal": _plan_and_judge(prob, prob.target.P),
         "Source-optimal": _plan_and_judge(prob, prob.source.P),
     }
@@ -520,7 +527,7 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
 
     Returns
     -------
-    dict label -> {``policy`` (S,) int, ``bound`` float or nan}, where ``bound`` is
+    dict label -> {``policy`` (S,) int, ``color`` str, ``bound`` float or nan}, where ``bound`` is
     the reward-scaled evaluation bound ``theory.evaluation_bound(P̂, Pt, γ, R)``
     (for DRO the source plays P̂; none for the over-conservative radius).
     """
@@ -532,11 +539,12 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
     for m in estimation.METHODS:
         P_hat = estimation.estimate_method(m, counts, Ps, Pt, features=prob.features)
         pol = planning.solve(P_hat, R, gamma, radius=r_train).policy
-        out[method_label(m)] = {"policy": np.asarray(pol), "bound": float(theory.evaluation_bound(P_hat, Pt, gamma, R))}
-    out[DRO] = {"policy": baselines.dro_policy(Ps, R, gamma, r_train),
+        out[method_label(m)] = {"policy": np.asarray(pol), "color": _color(m),
+                                "bound": float(theory.evaluation_bound(P_hat, Pt, gamma, R))}
+    out[DRO] = {"policy": baselines.dro_policy(Ps, R, gamma, r_train), "color": _color("dro"),
                 "bound": float(theory.evaluation_bound(Ps, Pt, gamma, R))}
     out[OVER_CONSERVATIVE] = {"policy": baselines.over_conservative_dro_policy(Ps, Pt, R, gamma, r_train),
-                              "bound": float("nan")}
+                              "color": _color("dro_conservative"), "bound": float("nan")}
     return out
 
 
@@ -553,20 +561,21 @@ def robust_evaluation(env: str, params: Params, training: Mapping[str, Mapping],
     DataFrame, one row per policy (plus the robust target optimum), columns
     ``policy``, ``value`` (state-average robust target value), ``error``
     (‖V^π_R − V*_R‖∞ on the target ball), ``bound`` (nan where none applies),
-    ``within_bound`` (bool or None).
+    ``within_bound`` (bool or None), ``color`` (the method's colour in every figure).
     """
     prob = problem(env, params)
     r_eval = _check_radius(eval_radius, "evaluation radius R")
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
     v_star = np.asarray(planning.solve(Pt, R, gamma, radius=r_eval).values)
-    rows = [(TARGET_OPTIMAL, float(planning.performance(v_star)), 0.0, float("nan"), None)]
+    rows = [(TARGET_OPTIMAL, float(planning.performance(v_star)), 0.0, float("nan"), None,
+             _color("target_optimal"))]
     for label, item in training.items():
         values = np.asarray(planning.evaluate(item["policy"], Pt, R, gamma, radius=r_eval))
         error = float(np.max(np.abs(values - v_star)))
         bound = float(item["bound"])
         within = None if np.isnan(bound) else bool(error <= bound + 1e-9)
-        rows.append((label, float(planning.performance(values)), error, bound, within))
-    return pd.DataFrame(rows, columns=["policy", "value", "error", "bound", "within_bound"])
+        rows.append((label, float(planning.performance(values)), error, bound, within, item["color"]))
+    return pd.DataFrame(rows, columns=["policy", "value", "error", "bound", "within_bound", "color"])
 
 
 def robust_view(env: str, params: Params, n: int, seed: int, train_radius: float, eval_radius: float) -> pd.DataFrame:

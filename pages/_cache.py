@@ -64,8 +64,8 @@ def cramer_rao_view(env, params, s, a, n) -> dict:
 
 
 @_data
-def fim_view(sizes) -> dict:
-    return service.fim_view(sizes)
+def fim_view(sizes, mean_bound, second_moment_bound=None) -> dict:
+    return service.fim_view(sizes, mean_bound, second_moment_bound)
 
 
 @_data

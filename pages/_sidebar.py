@@ -36,6 +36,7 @@ DEFAULTS: dict[str, object] = {
     "est_sizes": [10, 50, 100, 500, 1000],
     "est_runs": 5,
     "crb_n": 100,
+    "fim_mean_bound": 0.3,
     # Policy page.
     "policy_method": "density_local",
     "policy_slice": 0,

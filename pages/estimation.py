@@ -47,7 +47,7 @@ st.markdown(
     "Knowing a moment of the next-state law (here: the mean of the first feature) lowers that bound "
     "(paper, Thm 3):"
 )
-st.latex(r"C_{ii}=\tfrac1n\big(p_i-p_i^2\big)\ \ \text{(simplex only)}\qquad"
+st.latex(r"C_{ii}=\tfrac1n\big(p_i-p_i^2\big)\ \ \text{(simplex only)}\qquad "
          r"C_{ii}=\tfrac1n\big(p_i-v_i\,p_i^2\big),\ v_i\ge 1\ \ \text{(with a known mean)}")
 states = list(range(view["n_states"]))
 actions = list(range(view["n_actions"]))
@@ -70,8 +70,16 @@ with left:
     st.caption(f"Trace (sum of variance bounds): {crb['trace_plain']:.4g} without, "
                f"{crb['trace_moment']:.4g} with the moment.")
 with right:
+    c_1 = st.slider("prior: mean of the next state x ∈ [0, 1] is at most", 0.05, 0.5, key="fim_mean_bound",
+                    step=0.05, help="The uniform law has mean 0.5, so smaller bounds carry information.")
     with _cache.user_errors():
-        fim = _cache.fim_view(tuple(SIZE_CHOICES))
-    st.plotly_chart(kernels.fim_figure(fim["sizes"], {k: v for k, v in fim.items() if k != "sizes"}), key="est_fim")
-    st.caption("Worst-case Fisher information min trace J(p) over next-state laws, without and with bounds "
-               "on the first moments (App. E.3, Fig. 11): the prior raises the information available.")
+        fim = _cache.fim_view(tuple(SIZE_CHOICES), c_1)
+    st.metric("information gained from the prior", f"× {fim['gain']:.2f}",
+              help="trace J with the prior divided by trace J without; the same for every n")
+    st.plotly_chart(
+        kernels.fim_figure(fim["sizes"], {"without prior": fim["without prior"], "with prior": fim["with prior"]}),
+        key="est_fim",
+    )
+    st.caption("Worst-case Fisher information min trace J(p) = min n Σ 1/p_j over laws p on 10 points, "
+               "without and with the bound on the mean (App. E.3, Fig. 11). More information means a "
+               "lower achievable variance.")

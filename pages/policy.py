@@ -36,11 +36,12 @@ with _cache.user_errors():
 
 panels = res["panels"]
 labels = list(panels)
+st.subheader("Target performance: average value over all states, in the true target")
 cols = st.columns(len(labels) + 1)
 best = panels["Target-optimal"]["performance"]
 for col, label in zip(cols, labels):
     perf = panels[label]["performance"]
-    col.metric(f"target performance — {label}", f"{perf:.3f}",
+    col.metric(label, f"{perf:.3f}",
                delta=None if label == "Target-optimal" else f"{perf - best:+.3f} vs optimum")
 cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
                 help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")

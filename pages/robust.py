@@ -45,7 +45,8 @@ with left:
     st.plotly_chart(
         kernels.value_bars(list(ours["policy"]), list(ours["value"]),
                            title=f"Robust target value at R = {r_eval:.2f} (policies trained at R′ = {r_train:.2f})",
-                           reference=float(best["value"]), reference_label="robust optimum"),
+                           reference=float(best["value"]), reference_label="robust optimum",
+                           colors=list(ours["color"])),
         key="robust_values",
     )
 with right:
@@ -53,11 +54,16 @@ with right:
         kernels.error_bound_bars(list(checked["policy"]), list(checked["error"]), list(checked["bound"])),
         key="robust_bound",
     )
+st.caption(
+    "Left: higher is better; the dashed line is the best any policy can do on the target ball. Right: the "
+    "gap to that optimum in the worst state (blue) never exceeds the theorem's guarantee (orange), which is "
+    "a worst case and therefore loose. The over-conservative DRO has no such bound: its radius is not R′."
+)
 if abs(r_train - r_eval) > 1e-12:
     st.warning("R′ ≠ R: the bound is proved for R′ = R, so an error above it here is not a contradiction.")
 st.dataframe(
-    table.rename(columns={"policy": "policy", "value": "robust target value", "error": "evaluation error",
-                          "bound": "bound", "within_bound": "error ≤ bound"}),
+    table.drop(columns="color").rename(columns={"value": "robust target value", "error": "evaluation error",
+                                                "within_bound": "error ≤ bound"}),
     hide_index=True, key="robust_table",
 )
 st.caption(f"n = {cfg.n} target samples (seed {cfg.seed}). Values are state averages, as in the paper's Fig. 4.")

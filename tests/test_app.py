@@ -198,6 +198,14 @@ def test_estimation_methods_choose_the_curves():
     assert "Distance IBE" not in curves() and "Vanilla IBE" in curves()
 
 
+def test_a_tighter_moment_prior_gains_more_information():
+    at = start("estimation", **QUICK_EST)
+    gain = float(metric(at, "information gained").lstrip("× "))
+    at.slider(key="fim_mean_bound").set_value(0.1).run()
+    assert_fine(at)
+    assert float(metric(at, "information gained").lstrip("× ")) > gain > 1.0
+
+
 def test_estimation_without_sizes_is_an_error():
     at = start("estimation", **QUICK_EST)
     at.multiselect(key="est_sizes").unselect(10).unselect(100).run()

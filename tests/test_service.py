@@ -227,11 +227,19 @@ def test_sweep_rows_runs_the_sweep_with_its_references():
         service.sweep_rows(*LAKE, 2, [], [10], 1, 0)
 
 
-def test_fim_view_has_both_scenarios():
-    fim = service.fim_view([1, 10])
-    assert set(fim) == {"sizes", "without prior", "with prior"}
+def test_fim_view_prior_raises_the_worst_case_information():
+    fim = service.fim_view([1, 10], 0.3)
+    np.testing.assert_allclose(fim["without prior"], [100.0, 1000.0])  # n k^2 on 10 points
     # The prior constrains the minimisation, so the worst-case information can only grow.
-    assert np.all(fim["with prior"] >= fim["without prior"] - 1e-6)
+    assert np.all(fim["with prior"] > fim["without prior"])
+    assert fim["gain"] == pytest.approx(fim["with prior"][1] / fim["without prior"][1], rel=1e-6)
+    # A bound the uniform law meets carries no information.
+    assert service.fim_view([5], 0.5)["gain"] == pytest.approx(1.0)
+
+
+def test_fim_view_infeasible_prior():
+    with pytest.raises(ValueError):
+        service.fim_view([5], -0.1)
 
 
 def test_cramer_rao_view_traces():

@@ -173,14 +173,14 @@ def curves_figure(
             fig.add_trace(_reference_line((sizes[0], sizes[-1]), float(t["mean"].mean()), method,
                                           method not in shown), row=1, col=col)
             shown.add(method)
-    fig.update_xaxes(type="log", title_text=SAMPLE_AXIS)
+    fig.update_xaxes(type="log", dtick=1, title_text=SAMPLE_AXIS)  # ticks at powers of 10 only
     fig.update_yaxes(title_text=METRIC_TITLES.get(metric, metric), row=1, col=1)
     if log_y:
         fig.update_yaxes(type="log")
     fig.update_layout(
-        title=title, height=430, width=max(520, 430 * len(envs)), template="plotly_white",
-        margin={"l": 70, "r": 20, "t": 80, "b": 60},
-        legend={"orientation": "h", "y": -0.2, "x": 0.5, "xanchor": "center", "yanchor": "top"},
+        title=title, height=480, width=max(520, 430 * len(envs)), template="plotly_white",
+        margin={"l": 70, "r": 20, "t": 80, "b": 120},
+        legend={"orientation": "h", "y": -0.32, "x": 0.5, "xanchor": "center", "yanchor": "top"},
     )
     return fig
 

@@ -153,8 +153,8 @@ def cramer_rao_figure(
         )
     fig.update_layout(
         barmode="group", title=title, yaxis_title="lower bound on Var(p̂ⱼ)", xaxis_title="next state j",
-        margin={"l": 60, "r": 10, "t": 50, "b": 60}, height=340,
-        legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
+        margin={"l": 60, "r": 10, "t": 50, "b": 60}, height=400,
+        legend={"orientation": "h", "y": -0.45, "x": 0, "xanchor": "left", "yanchor": "top"},
     )
     return fig
 
@@ -186,8 +186,8 @@ def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure
     fig.update_xaxes(type="log", title_text="sample size n")
     fig.update_yaxes(type="log")
     fig.update_layout(
-        height=340, margin={"l": 60, "r": 10, "t": 50, "b": 50},
-        legend={"orientation": "h", "y": 1.12, "x": 1, "xanchor": "right"},
+        height=380, margin={"l": 60, "r": 10, "t": 50, "b": 50},
+        legend={"orientation": "h", "y": -0.25, "x": 0, "xanchor": "left", "yanchor": "top"},
     )
     return fig
 
@@ -199,13 +199,18 @@ def value_bars(
     axis_title: str = "robust target value (state average)",
     reference: float | None = None,
     reference_label: str = "",
+    colors: Sequence[str] | None = None,
 ) -> go.Figure:
-    """Horizontal bars, one per policy, with an optional reference line (e.g. the optimum)."""
+    """Horizontal bars, one per policy, with an optional reference line (e.g. the optimum).
+
+    ``colors`` (one per bar) keeps a method's colour the same as in the curves.
+    """
     values = np.asarray(values, dtype=float)
+    if colors is None:
+        colors = [_PALETTE[i % len(_PALETTE)] for i in range(len(labels))]
     fig = go.Figure(
         go.Bar(
-            x=values, y=list(labels), orientation="h", name="value",
-            marker_color=[_PALETTE[i % len(_PALETTE)] for i in range(len(labels))],
+            x=values, y=list(labels), orientation="h", name="value", marker_color=list(colors),
             text=[f"{v:.3f}" for v in values], textposition="auto",
             hovertemplate="%{y}<br>%{x:.4f}<extra></extra>",
         )
