@@ -317,8 +317,9 @@ def fim_rows(sizes) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-#: The two scenarios of App. E.3: no constraint, and bounds on the first moments.
-FIM_PRIORS = (("without prior", {}), ("with prior", {"moments_bound": (0.5, 0.3)}))
+#: The two scenarios of App. E.3: no constraint, and bounds on the first two moments of the next
+#: state on theory.DEFAULT_SUPPORT (the paper gives no values; E[x] <= 0.4 binds, uniform has 0.5).
+FIM_PRIORS = (("without prior", {}), ("with prior", {"moments_bound": (0.4, 0.25)}))
 
 
 def _reproduce(args) -> list[Path]:

@@ -133,3 +133,17 @@ def test_progress_bar_draws_one_line(capsys):
     bar(4, 4)
     text = stream.getvalue()
     assert "[##########] 4/4 cells" in text and text.endswith("\n")
+
+
+def test_reproduce_figure_11_fim_trace(tmp_path, capsys):
+    code, _, err = run(["reproduce", "--figure", "11", "--sizes", "1,10,100", "--out", str(tmp_path), "--quiet"],
+                       capsys)
+    assert code == 0, err
+    rows = pd.read_csv(tmp_path / "fig11.csv")
+    assert list(rows.columns) == ["n", "prior", "trace", "inverse_trace"]
+    assert len(rows) == 6
+    without = rows[rows["prior"] == "without prior"].set_index("n")["trace"]
+    with_prior = rows[rows["prior"] == "with prior"].set_index("n")["trace"]
+    assert without[10] == pytest.approx(10 * 10**2)  # n k^2 on the 10-point support
+    assert (with_prior > without).all()  # the prior raises the worst-case information
+    assert (tmp_path / "fig11.html").exists()

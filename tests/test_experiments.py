@@ -332,3 +332,13 @@ def test_bound_figure_has_error_and_bound_per_method(all_rows):
     default = bound_curves_figure(all_rows, setting="nonrobust")
     titles = [a.text for a in default.layout.annotations]
     assert "FQI" not in titles and "Vanilla IBE" in titles  # only methods with a bound
+
+
+def test_markdown_table(all_rows):
+    text = experiments.markdown_table(all_rows, sizes=(5, 200), metrics=("tv_error", "performance"))
+    assert text.startswith("### frozen_lake")
+    assert "| method | tv_error (n=5) | tv_error (n=200) | performance (n=5) | performance (n=200) |" in text
+    fqi = next(line for line in text.splitlines() if line.startswith("| FQI |"))
+    assert fqi.split(" | ")[1] == "–" and "±" in fqi.split(" | ")[3]
+    with pytest.raises(ValueError, match="sample size 1000 is not in the rows"):
+        experiments.markdown_table(all_rows, sizes=(1000,))

@@ -23,7 +23,7 @@ from ibe_core.experiments.registry import (
     check_methods,
     method_info,
 )
-from ibe_core.experiments.summary import SUMMARY_COLUMNS, summarize
+from ibe_core.experiments.summary import SUMMARY_COLUMNS, markdown_table, summarize
 
 __all__ = [
     "CODE_VERSION",
@@ -42,6 +42,7 @@ __all__ = [
     "SUMMARY_COLUMNS",
     "SweepConfig",
     "check_methods",
+    "markdown_table",
     "method_info",
     "summarize",
     "sweep",

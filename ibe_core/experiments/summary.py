@@ -75,3 +75,59 @@ def summarize(rows: pd.DataFrame, metrics=None, level: float = 0.95) -> pd.DataF
     out["ci_low"] = out["mean"] - out["ci_half"]
     out["ci_high"] = out["mean"] + out["ci_half"]
     return out[list(SUMMARY_COLUMNS)].reset_index(drop=True)
+
+
+def _cell(mean: float, half: float) -> str:
+    if not np.isfinite(mean):
+        return "–"
+    digits = 3 if abs(mean) < 10 else 2
+    if not np.isfinite(half):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {half:.{digits}f}"
+
+
+def markdown_table(rows: pd.DataFrame, sizes=(100, 1000), metrics=("tv_error", "performance"),
+                   setting: str = "nonrobust", methods=None, level: float = 0.95) -> str:
+    """A markdown table per environment: ``mean ± half-width`` of metrics at chosen sizes.
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        Sweep rows.
+    sizes : list of int
+        Sample sizes (columns); each must be in ``rows``.
+    metrics : list of str
+    setting : str
+    methods : list of str, optional
+        Row order (default: order of appearance).
+    level : float
+
+    Returns
+    -------
+    str
+        One ``### env`` section per environment; "–" where a metric does not apply.
+    """
+    from ibe_core.experiments.registry import method_info
+
+    rows = rows[rows["setting"] == setting]
+    if rows.empty:
+        raise ValueError(f"rows hold no cells of setting {setting!r}")
+    for n in sizes:
+        if n not in set(rows["n"]):
+            raise ValueError(f"sample size {n} is not in the rows; available: {sorted(set(rows['n']))}")
+    table = summarize(rows[rows["n"].isin(list(sizes))], metrics=list(metrics), level=level)
+    methods = list(dict.fromkeys(rows["method"])) if methods is None else list(methods)
+    out = []
+    for env in dict.fromkeys(rows["env"]):
+        t = table[table["env"] == env].set_index(["method", "metric", "n"])
+        head = ["method"] + [f"{m} (n={n})" for m in metrics for n in sizes]
+        lines = [f"### {env}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for method in methods:
+            cells = []
+            for m in metrics:
+                for n in sizes:
+                    key = (method, m, n)
+                    cells.append(_cell(t.loc[key, "mean"], t.loc[key, "ci_half"]) if key in t.index else "–")
+            lines.append("| " + " | ".join([method_info(method).label, *cells]) + " |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out) + "\n"
