@@ -59,8 +59,8 @@ from __future__ import annotations
 import contextlib
 import functools
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
@@ -177,6 +177,18 @@ def _check_stopping(tol, max_iter) -> tuple[float, int]:
     return tol, int(max_iter)
 
 
+def _depth_tests(buf: np.ndarray, rho: np.ndarray):
+    """Predicates on running masses ``buf[k - 1]`` (depth ``k``): every row reached / none exceeded its radius."""
+    if rho.size and rho.min() == rho.max():
+        r = float(rho[0])  # one radius for all: a reduction instead of a compare + all
+        return (lambda k: buf[k - 1].min() >= r), (lambda k: buf[k - 1].max() <= r)
+    return (lambda k: bool((buf[k - 1] >= rho).all())), (lambda k: bool((buf[k - 1] <= rho).all()))
+
+
+def _covers(C_k: np.ndarray, rho: np.ndarray) -> bool:
+    return bool((C_k >= rho).all())
+
+
 def _bisect(pred, lo: int, hi: int) -> int:
     """Smallest ``k`` in ``[lo, hi]`` with ``pred(k)``, for ``pred`` monotone (False...True) and ``pred(hi)``."""
     while lo < hi:
@@ -211,12 +223,12 @@ class _TVModel:
         # A TV ball of radius >= 1 is the whole simplex.
         self.rho = np.minimum(rho.reshape(S * A), 1.0)
         self.robust = bool((self.rho > 0).any())
-        # Rows 0..S-1 hold the kernel next-state-major; below them the sweep
-        # writes the running masses of the top ranks and a row of radii.
-        self._stack = np.empty((2 * S + 1 if self.robust else S, S * A))
-        self._stack[:S] = self.P2.T
-        self.PT = self._stack[:S]
-        self._coef = np.empty(2 * S + 1)
+        self.PT = np.ascontiguousarray(self.P2.T)
+        # Running masses of the top ranks (and a row of radii): grown on
+        # demand, rarely past a few dozen rows.
+        self._buf = np.empty((min(S, 64) + 1, S * A)) if self.robust else None
+        self._coef = np.empty(S + 1)
+        self._w = np.empty((2, S))
         # Ranks needed last time: the next sweep starts there (V's order and
         # hence the needed depth change little between iterates).
         self._k_hint = min(S, 16)
@@ -224,60 +236,64 @@ class _TVModel:
 
     # -- worst case over the TV ball ------------------------------------------------
 
-    def _top_mass(self, V, PT_rows, rho, buf, k_start, k_free=0):
-        """Running mass ``C[k, i]`` of row ``i`` over its ``k + 1`` highest-valued next states.
+    def _top_mass(self, order, PT_rows, rho, buf, k_start, k_free=0, head=None):
+        """Running masses ``buf[k, i] = C_k`` of row ``i`` over its ``k + 1`` highest-valued next states.
 
-        Only as many ranks ``K`` are gathered as it takes for every row's
+        Only as many ranks ``K`` are summed as it takes for every row's
         running mass to reach its radius (or all ``S``): the worst case never
-        looks deeper.  Gathering starts with ``k_start`` ranks and doubles until
-        the rows are covered.  If ``k_free > 0`` the caller only needs
-        ``C[k]`` for ``k >= k_free - 1`` (the first ``k_free`` ranks are summed
-        in one reduction); the guess is dropped if some row already reaches its
-        radius within them.
+        looks deeper.  The sum first runs to ``k_start`` ranks and then
+        doubles until the rows are covered.  With ``k_free > 0`` the caller
+        passes ``head = C_{k_free - 1}`` and only ``buf[k_free - 1:K]`` is
+        filled.
+
+        Parameters
+        ----------
+        order : (S,) int, next states by decreasing value
+        PT_rows : (S, n) masses, next-state-major
+        rho : (n,) radii
+        buf : (m, n) buffer; replaced by a larger one if ``K + 1 > m``
 
         Returns
         -------
-        order : (S,) int, next states by decreasing value (stable: ties by index)
-        C : (K, n) view into ``buf``, ``K`` the shallowest covering depth
-        k0 : int, number of leading ranks where no row exceeds its radius
-            (``C[k] <= rho`` for all ``k < k0``), at least ``k_free`` if used
+        buf : the buffer used
+        K : int, the shallowest covering depth (``C_{K-1} >= rho`` for every
+            row) or ``S``
+        k0 : int, the deepest uncapped depth (``C_k <= rho`` for all ``k < k0``)
         """
         S = self.S
-        order = np.argsort(-V, kind="stable")
-        K, target = 0, min(S, max(k_start, k_free + 1, 1))
-        start = 1
-        np.take(PT_rows, order[:target], axis=0, out=buf[:target], mode="clip")
-        if 1 < k_free < target:
-            head = buf[:k_free].sum(axis=0)
-            if (head <= rho).all():
-                buf[k_free - 1] = head
-                start = k_free
-            else:
-                k_free = 0
+        if k_free > 0:
+            buf[k_free - 1] = head
         else:
-            k_free = 0
+            buf[0] = PT_rows[order[0]]
+        K = max(k_free, 1)
+        target = min(S, max(k_start, K + 1))
         while True:
-            if K > 0:
-                np.take(PT_rows, order[K:target], axis=0, out=buf[K:target], mode="clip")
-            # A Python loop over rank rows beats np.cumsum (no SIMD) here.
-            for k in range(max(K, start), target):
-                np.add(buf[k], buf[k - 1], out=buf[k])
+            if target + 1 > buf.shape[0]:
+                grown = np.empty((min(S, 2 * target) + 1, buf.shape[1]))
+                grown[:K] = buf[:K]
+                buf = grown
+            # Summing row by row straight from the kernel beats a gather plus
+            # np.cumsum (which has no SIMD path) by about 3x here.
+            for k in range(K, target):
+                np.add(buf[k - 1], PT_rows[order[k]], out=buf[k])
             K = target
-            if K == S or (buf[K - 1] >= rho).all():
+            if K == S or _covers(buf[K - 1], rho):
                 break
             target = min(S, 2 * K)
-        # Running mass is nondecreasing in k, so covering depths form an
-        # interval [K*, K] and uncapped depths an interval [0, k0): bisect.
-        # Shrink towards K* only when 3/4 of K already covers (one cheap test
-        # in the common case).
-        if K > 4 and (buf[(3 * K) // 4 - 1] >= rho).all():
-            K = _bisect(lambda k: bool((buf[k - 1] >= rho).all()), 1, (3 * K) // 4)
+        covered, uncapped = _depth_tests(buf, rho)
+        # Running mass is nondecreasing in k, so the covering depths form an
+        # interval [K*, K] and the uncapped ones an interval [1, k0]: bisect,
+        # after one test at the boundary (enough when the hints were right).
         lo = max(k_free, 1)
-        if not (buf[lo - 1] <= rho).all():
+        if K > lo and covered(K - 1):
+            K = _bisect(covered, lo, K - 1)
+        if k_free == 0 and not uncapped(1):
             k0 = 0
+        elif lo >= K or not uncapped(lo + 1):
+            k0 = min(lo, K)
         else:
-            k0 = _bisect(lambda k: not (buf[k - 1] <= rho).all(), lo + 1, K + 1) - 1
-        return order, buf[:K], k0
+            k0 = _bisect(lambda k: not uncapped(k), lo + 2, K + 1) - 1
+        return buf, K, k0
 
     def sigma(self, V: np.ndarray) -> np.ndarray:
         r"""``sigma[s*A + a]``: worst-case expected next value of every pair, shape (S*A,).
@@ -286,40 +302,52 @@ class _TVModel:
         ``C_k``, the adversary removes ``w_k = min(C_k, rho) - min(C_{k-1}, rho)``
         from rank ``k`` and puts ``sum_k w_k`` on the lowest value ``u_min``.
         Summation by parts turns the value it removes into
+
         ``sum_{k<K} min(C_k, rho) (u_k - u_{k+1}) + rho (u_K - u_min)``
+
         (the last term only if ``K < S``, and then every row has
-        ``C_{K-1} >= rho``; for ``K = S`` the last difference is 0).  On the
-        leading ranks ``k < k0`` no row is capped, ``min(C_k, rho) = C_k``,
-        and their part telescopes to ``sum_{i<k0} p_i (u_i - u_{k0})``: the
-        top ``k0`` states simply count at value ``u_{k0}``.  So ``sigma`` is
-        ``P V'`` (``V'`` = ``V`` with the top ``k0`` values lowered to
-        ``u_{k0}``) minus one short product over the capped ranks.
+        ``C_{K-1} >= rho``; for ``K = S`` the last difference is 0).  On
+        leading ranks ``k < f`` where no row is capped, ``min(C_k, rho) = C_k``
+        and their part telescopes to ``sum_{i<f} p_i (u_i - u_f)``: the top
+        ``f`` states simply count at value ``u_f``.  So
+        ``sigma = P V' - (short product over the capped ranks)``, ``V'`` being
+        ``V`` with its top ``f`` values lowered to ``u_f``; ``P V'`` and
+        ``C_{f-1}`` come from one pass over the kernel.  ``f`` is guessed from
+        the previous call and checked (``C_{f-1} <= rho``).
         """
-        S = self.S
+        S, PT, rho = self.S, self.PT, self.rho
         if not self.robust:
-            return V @ self.PT
-        stack, coef = self._stack, self._coef
-        order, C, k0 = self._top_mass(V, self.PT, self.rho, stack[S:], self._k_hint, self._k0_hint)
-        K = C.shape[0]
-        self._k_hint, self._k0_hint = K, k0
+            return V @ PT
+        coef, W = self._coef, self._w
+        order = np.argsort(-V, kind="stable")
         u = V[order]
-        coef[:S] = V
-        coef[order[:k0]] = u[min(k0, S - 1)]
-        base = coef[:S] @ self.PT
-        # Capped ranks k0..K-1 and the tail row: coefficients u_k - u_{k+1}.
-        np.subtract(u[k0 : K - 1], u[k0 + 1 : K], out=coef[S + k0 : S + K - 1])
+        f = min(self._k0_hint, S - 1)
+        base = head = None
+        if f > 1:
+            top = order[:f]
+            W[0] = V
+            W[0, top] = u[f]
+            W[1] = 0.0
+            W[1, top] = 1.0
+            both = W @ PT
+            base, head = both[0], both[1]
+            if not (head <= rho).all():
+                f = 0
+        if f <= 1:
+            f = 0
+            base = V @ PT
+        buf, K, k0 = self._top_mass(order, PT, rho, self._buf, self._k_hint, f, head)
+        self._buf, self._k_hint, self._k0_hint = buf, K, k0
+        # coefficients u_k - u_{k+1} of the capped ranks f..K-1, then the tail
+        np.subtract(u[f : K - 1], u[f + 1 : K], out=coef[f : K - 1])
+        coef[K - 1] = u[K - 1] - u[K] if K < S else 0.0  # rank S is the lowest value itself
+        n = K
         if K < S:
-            coef[S + K - 1] = u[K - 1] - u[K]
-            coef[S + K] = u[K] - u[-1]
-            stack[S + K] = self.rho
-            n = S + K + 1
-        else:
-            coef[S + K - 1] = 0.0  # rank S is the lowest value itself
-            n = S + K
-        if n > S + k0:
-            M = stack[S + k0 : S + K]
-            np.minimum(M, self.rho, out=M)
-            base -= coef[S + k0 : n] @ stack[S + k0 : n]
+            buf[K] = rho
+            coef[K] = u[K] - u[-1]
+            n = K + 1
+        np.minimum(buf[f:K], rho, out=buf[f:K])
+        base -= coef[f:n] @ buf[f:n]
         return base
 
     def q(self, V: np.ndarray) -> np.ndarray:
@@ -349,9 +377,10 @@ class _TVModel:
         if not (rho > 0).any():
             return Q
         PT_rows = np.ascontiguousarray(Q.T)
-        buf = np.empty((self.S, rows.size))
-        order, C, _ = self._top_mass(V, PT_rows, rho, buf, self._k_hint)
-        K = C.shape[0]
+        order = np.argsort(-V, kind="stable")
+        buf = np.empty((min(self.S, self._k_hint) + 1, rows.size))
+        buf, K, _ = self._top_mass(order, PT_rows, rho, buf, self._k_hint)
+        C = buf[:K]
         G = PT_rows[order[:K]]  # (K, n) masses in V order
         # w_k = min(p_k, max(0, rho - C_{k-1})): the clipped form is exact
         # (w_k == p_k when a rank is emptied), so rows stay nonnegative.

@@ -110,10 +110,19 @@ def robust_eval_lp(pi, P, R, gamma, rho):
     pairs = [(s, a) for s in range(S) for a in range(A) if pi[s, a] > 0]
     n = len(pairs)
     nv = S + n * S + 2 * n
-    iv = lambda: slice(0, S)  # noqa: E731
-    imu = lambda k: slice(S + k * S, S + (k + 1) * S)  # noqa: E731
-    it = lambda k: S + n * S + k  # noqa: E731
-    ib = lambda k: S + n * S + n + k  # noqa: E731
+
+    def iv():
+        return slice(0, S)
+
+    def imu(k):
+        return slice(S + k * S, S + (k + 1) * S)
+
+    def it(k):
+        return S + n * S + k
+
+    def ib(k):
+        return S + n * S + n + k
+
     rows, rhs = [], []
     # V(s) - gamma sum_k pi [p.(V - mu_k) - rho (t_k - b_k)] <= r_pi(s)
     for s in range(S):
@@ -398,24 +407,24 @@ def _good():
 @pytest.mark.parametrize(
     "change, match",
     [
-        (dict(P=np.full((3, 2, 3), 0.3)), r"P\[0, 0\] sums to 0.9; each row must sum to 1"),
-        (dict(P=np.ones((3, 2, 4)) / 4), "a kernel must have shape"),
-        (dict(R=np.zeros((2, 2))), r"expected \(S, A\) = \(3, 2\)"),
-        (dict(R=np.full((3, 2), np.nan)), "must be finite"),
-        (dict(gamma=1.0), r"the discount must lie in \[0, 1\)"),
-        (dict(gamma="0.9"), "gamma must be a real number"),
-        (dict(radius=-0.1), "a TV radius must be nonnegative"),
-        (dict(radius=np.zeros((2, 2))), "it must be a scalar or an"),
-        (dict(tol=0.0), "the tolerance must be a positive finite number"),
-        (dict(tol="small"), "tol must be a positive real number"),
-        (dict(max_iter=0), r"max_iter >= 1"),
-        (dict(max_iter=2.5), "max_iter must be an integer"),
+        ({"P": np.full((3, 2, 3), 0.3)}, r"P\[0, 0\] sums to 0.9; each row must sum to 1"),
+        ({"P": np.ones((3, 2, 4)) / 4}, "a kernel must have shape"),
+        ({"R": np.zeros((2, 2))}, r"expected \(S, A\) = \(3, 2\)"),
+        ({"R": np.full((3, 2), np.nan)}, "must be finite"),
+        ({"gamma": 1.0}, r"the discount must lie in \[0, 1\)"),
+        ({"gamma": "0.9"}, "gamma must be a real number"),
+        ({"radius": -0.1}, "a TV radius must be nonnegative"),
+        ({"radius": np.zeros((2, 2))}, "it must be a scalar or an"),
+        ({"tol": 0.0}, "the tolerance must be a positive finite number"),
+        ({"tol": "small"}, "tol must be a positive real number"),
+        ({"max_iter": 0}, r"max_iter >= 1"),
+        ({"max_iter": 2.5}, "max_iter must be an integer"),
     ],
 )
 @pytest.mark.parametrize("func", ["solve", "value_iteration", "evaluate"])
 def test_validation_messages(func, change, match):
     P, R = _good()
-    args = dict(P=P, R=R, gamma=0.9, radius=0.1, tol=1e-8, max_iter=100) | change
+    args = {"P": P, "R": R, "gamma": 0.9, "radius": 0.1, "tol": 1e-8, "max_iter": 100} | change
     with pytest.raises(ValueError, match=match):
         if func == "evaluate":
             planning.evaluate(np.zeros(3, dtype=int), **args)
@@ -445,3 +454,36 @@ def test_operator_validation_messages():
         planning.performance(np.zeros(0))
     with pytest.raises(ValueError, match="must have 1 dimensions"):
         planning.performance(np.zeros((2, 2)))
+
+
+# ---------------------------------------------------------------------------
+# fallback paths stay exact
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.2])
+def test_value_iteration_path_for_large_state_spaces(monkeypatch, rho):
+    rng = np.random.default_rng(9)
+    P, R = random_mdp(rng, 12, 3)
+    expected = planning.solve(P, R, 0.9, rho).values
+    pi = rng.integers(0, 3, 12)
+    expected_eval = planning.evaluate(pi, P, R, 0.9, rho)
+    monkeypatch.setattr(planning, "_MAX_STATES_FOR_SOLVES", 5)  # pretend 12 states is large
+    res = planning.solve(P, R, 0.9, rho)
+    assert res.converged and res.solves == 0 and res.sweeps == res.iterations
+    np.testing.assert_allclose(res.values, expected, atol=2e-8)
+    np.testing.assert_allclose(planning.evaluate(pi, P, R, 0.9, rho), expected_eval, atol=1e-9)
+
+
+def test_stalled_policy_iteration_falls_back_to_value_iteration(monkeypatch):
+    rng = np.random.default_rng(10)
+    P, R = random_mdp(rng, 25, 4)
+    expected = robust_vi_twin(P, R, 0.9, 0.3)
+    # One adversary step per evaluation cannot settle it: PI must hand over to VI.
+    monkeypatch.setattr(planning, "_MAX_ADVERSARY_STEPS", 1)
+    res = planning.solve(P, R, 0.9, 0.3)
+    assert res.converged and res.sweeps > 10
+    np.testing.assert_allclose(res.values, expected, atol=1e-8)
+    pi = rng.dirichlet(np.ones(4), 25)
+    np.testing.assert_allclose(planning.evaluate(pi, P, R, 0.9, 0.3), robust_eval_twin(pi, P, R, 0.9, 0.3),
+                               atol=1e-9)
