@@ -31,6 +31,16 @@ the Hoffman--Karp scheme for the max--min game):
 The non-robust problem is the same loop with ``Q_pi = P_pi`` (plain policy
 iteration, Howard 1960).
 
+The robust sweep.  ``sigma`` for all pairs costs one pass over the kernel
+(as a plain sweep ``P V``) plus work on the top ``K`` next states in ``V``
+order only, ``K`` being the depth at which every row's running mass reaches
+its radius (about ``rho S`` for dense rows; found by doubling from the last
+depth and bisecting down).  Ranks above the first one where some row is
+capped are folded into the pass over the kernel (see ``_TVModel.sigma``).
+For 240 x 5 random dense kernels and ``rho = 0.1`` this is 2.5-3 plain
+sweeps; kernels whose rows are mostly thin uniform mass need a deeper ``K``
+(Pendulum: 80 of 240, about 5 plain sweeps).
+
 Stopping rule.  Whatever the path, the answer is certified by the Bellman
 residual: the Bellman operator ``T`` is a ``gamma``-contraction in the sup
 norm, so for any ``V``
