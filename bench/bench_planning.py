@@ -12,7 +12,8 @@ which are what an idle machine shows):
 
 - a plain sweep ``P.reshape(S*A, S) @ V``;
 - a robust sweep (``worst_case_tv`` for every pair, the solver's inner
-  kernel) and its ratio to the plain sweep;
+  kernel) and its ratio to the plain sweep, beside a careful full-depth
+  numpy robust sweep (sort once, gather all ``S`` next states, cumsum, cap);
 - the whole robust solve (:func:`planning.solve`) with its improvement
   steps, sweeps and linear solves, against plain robust value iteration
   (:func:`planning.value_iteration`, the paper's Algorithm 1) in the same run;
@@ -56,6 +57,20 @@ def random_dense_mdp(rng: np.random.Generator, S: int = 240, A: int = 5):
     return P, rng.random((S, A))
 
 
+def numpy_robust_sweep(PT: np.ndarray, V: np.ndarray, rho: float) -> np.ndarray:
+    """A careful full-depth numpy TV worst case: gather all next states in V order, cumsum, cap, one product.
+
+    ``PT`` is the kernel next-state-major, shape (S, S*A).  Summation by parts:
+    the removed value is ``sum_k min(C_k, rho) (u_k - u_{k+1})``.
+    """
+    order = np.argsort(-V)
+    u = V[order]
+    C = np.cumsum(PT[order], axis=0)
+    np.minimum(C, rho, out=C)
+    du = np.append(u[:-1] - u[1:], 0.0)
+    return V @ PT - du @ C
+
+
 def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: int) -> dict:
     S, A, _ = P.shape
     robust = planning.solve(P, R, gamma, RADIUS, tol=TOL)
@@ -77,6 +92,9 @@ def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: i
         t2 = time.perf_counter()
         plain_t.append((t1 - t0) / batch)
         robust_t.append((t2 - t1) / batch)
+    PT = np.ascontiguousarray(P2.T)
+    assert np.allclose(numpy_robust_sweep(PT, V, RADIUS), model.sigma(V), atol=1e-12)
+    numpy_t = _times(lambda: numpy_robust_sweep(PT, V, RADIUS), repeats)
     vi = planning.value_iteration(P, R, gamma, RADIUS, tol=TOL)
     solve_t = _times(lambda: planning.solve(P, R, gamma, RADIUS, tol=TOL), repeats)
     vi_t = _times(lambda: planning.value_iteration(P, R, gamma, RADIUS, tol=TOL), max(3, repeats // 5))
@@ -91,6 +109,7 @@ def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: i
         "robust_sweep_min_us": float(np.min(robust_t) * 1e6),
         "sweep_ratio": float(np.median(robust_t) / np.median(plain_t)),
         "depth_K": int(model._k_hint),
+        "numpy_sweep_us": numpy_t[0] * 1e6,
         "robust_solve_ms": solve_t[0] * 1e3,
         "robust_solve_min_ms": solve_t[1] * 1e3,
         "robust_iterations": robust.iterations,
@@ -138,6 +157,7 @@ def _print(r: dict) -> None:
     print(f"  plain sweep   {r['plain_sweep_us']:8.1f} us   (min {r['plain_sweep_min_us']:.1f})")
     print(f"  robust sweep  {r['robust_sweep_us']:8.1f} us   (min {r['robust_sweep_min_us']:.1f})  "
           f"= {r['sweep_ratio']:.2f} x plain   [depth K = {r['depth_K']} of {r['S']}]")
+    print(f"  numpy sweep   {r['numpy_sweep_us']:8.1f} us   (full-depth numpy sweep, for reference)")
     print(f"  robust solve  {r['robust_solve_ms']:8.2f} ms   (min {r['robust_solve_min_ms']:.2f})  "
           f"{r['robust_iterations']} improvements, {r['robust_sweeps']} sweeps, {r['robust_linear_solves']} solves")
     print(f"  robust VI     {r['robust_vi_ms']:8.2f} ms   {r['robust_vi_sweeps']} sweeps  "
