@@ -487,3 +487,24 @@ def test_stalled_policy_iteration_falls_back_to_value_iteration(monkeypatch):
     pi = rng.dirichlet(np.ones(4), 25)
     np.testing.assert_allclose(planning.evaluate(pi, P, R, 0.9, 0.3), robust_eval_twin(pi, P, R, 0.9, 0.3),
                                atol=1e-9)
+
+
+@pytest.mark.parametrize("radius", [0.1, "per-pair"])
+def test_sweep_hints_never_change_the_answer(radius):
+    # One model reused across very different V (as in value iteration): the depth
+    # hints from one call must be re-checked, not trusted, on the next.
+    rng = np.random.default_rng(11)
+    S, A = 80, 3
+    P, R = random_mdp(rng, S, A)
+    P[: S // 2, :, :] = 0.0  # half the rows: one heavy state and thin mass elsewhere
+    P[: S // 2, :, :] += 0.3 / S
+    P[np.arange(S // 2), :, rng.integers(0, S, S // 2)] += 0.7
+    rho = rng.uniform(0.0, 0.5, (S, A)) if radius == "per-pair" else np.full((S, A), radius)
+    model = planning._TVModel(P, R, 0.9, rho)
+    for i in range(40):
+        V = rng.normal(size=S) * (10 if i % 2 else 1)
+        if i % 5 == 0:
+            V = np.sort(V)  # flips which rows are capped early
+        if i % 7 == 0:
+            V = np.round(V)  # ties
+        np.testing.assert_allclose(model.sigma(V), sigma_sorted(P, V, rho).reshape(S * A), atol=1e-11)
