@@ -53,11 +53,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="taxi", choices=service.env_names())
     parser.add_argument("--moves", type=int, default=8)
+    parser.add_argument("--n", type=int, default=None, help="sample budget (default: the app's)")
+    parser.add_argument("--seed", type=int, default=None, help="sampling seed (default: the app's)")
     args = parser.parse_args(argv)
     _navigation_only()
 
     at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=300)
     at.session_state["env"] = args.env
+    for key in ("n", "seed"):
+        if getattr(args, key) is not None:
+            at.session_state[key] = getattr(args, key)
     first = _timed(at.run)
     robust_first = _timed(lambda: at.switch_page("pages/robust.py").run())
     assert not at.exception, at.exception
@@ -72,13 +77,17 @@ def main(argv=None) -> None:
     for r in eval_values:
         train_moves.append(_timed(lambda: at.slider(key="robust_train_radius").set_value(r).run()))
         assert not at.exception and not at.error
-    cached = [_timed(lambda: at.slider(key="robust_eval_radius").set_value(r).run()) for r in eval_values[:3]]
+    # The training moves ran with R fixed at its last value, so these pairs (R', R) are cached.
+    cached = [_timed(lambda: at.slider(key="robust_train_radius").set_value(r).run()) for r in eval_values[:3]]
     back = _timed(lambda: at.switch_page("pages/policy.py").run())
     again = _timed(lambda: at.switch_page("pages/robust.py").run())
 
-    training = service.robust_training(args.env, params, n, seed, 0.1)
+    t_est = _timed(lambda: service.estimates(args.env, params, n, seed))
+    given = service.estimates(args.env, params, n, seed)
+    training = service.robust_training(args.env, params, n, seed, 0.1, given=given)
     service_eval = [_timed(lambda: service.robust_evaluation(args.env, params, training, r)) for r in eval_values]
-    service_train = [_timed(lambda: service.robust_training(args.env, params, n, seed, r)) for r in eval_values]
+    service_train = [_timed(lambda: service.robust_training(args.env, params, n, seed, r, given=given))
+                     for r in eval_values]
 
     print(f"IBE Lab dashboard, {args.env} (n = {n}, seed {seed}), AppTest reruns")
     print(f"{'first run (Environment page)':<44s} {1e3 * first:7.1f} ms")
@@ -88,8 +97,9 @@ def main(argv=None) -> None:
     print(_summary("move back to a seen value (cached rerun)", cached))
     print(f"{'switch to Policy page (first visit)':<44s} {1e3 * back:7.1f} ms")
     print(f"{'return to Robust page (cached)':<44s} {1e3 * again:7.1f} ms")
-    print(_summary("service: robust_evaluation alone", service_eval))
-    print(_summary("service: robust_training alone", service_train))
+    print(f"{'service: the six estimates (once per n, seed)':<44s} {1e3 * t_est:7.1f} ms")
+    print(_summary("service: robust_training on given estimates", service_train))
+    print(_summary("service: robust_evaluation", service_eval))
     worst = max(statistics.median(eval_moves), statistics.median(train_moves))
     print(f"target: a radius move under 300 ms -> median of the slower slider {1e3 * worst:.1f} ms "
           f"({'met' if worst < 0.3 else 'NOT met'})")

@@ -365,6 +365,33 @@ def check_sizes(sizes: Sequence[int]) -> tuple[int, ...]:
     return sizes
 
 
+TV_COLUMNS = ("env", "method", "setting", "n", "run", "seed", "tv_error")
+
+
+def tv_error_cell(env: str, params: Params, methods: Sequence[str], n: int, run: int, seed: int) -> pd.DataFrame:
+    """One (n, run) cell of :func:`tv_error_runs`: every method's TV error on one sample.
+
+    The sample is ``sample_counts(Pt, n, default_rng([seed, run, n]))``, so a
+    cell does not depend on which other cells are run.
+
+    Returns
+    -------
+    DataFrame with columns :data:`TV_COLUMNS`, one row per method plus one of
+    method ``"source_optimal"`` holding TV(Ps, Pt), the error of using the source.
+    """
+    prob = problem(env, params)
+    Ps, Pt = prob.source.P, prob.target.P
+    counts = sampling.sample_counts(Pt, check_budget(n), np.random.default_rng([seed, run, n]))
+    rows = []
+    for m in methods:
+        P_hat = estimation.estimate_method(m, counts, Ps, Pt, features=prob.features)
+        rows.append((env, m, "nonrobust", n, run, seed, float(tv_per_pair(P_hat, Pt).mean())))
+    # The reference line "use the source, ignore the samples", as the sweep reports it
+    # for the source policy.
+    rows.append((env, "source_optimal", "nonrobust", n, run, seed, float(tv_per_pair(Ps, Pt).mean())))
+    return pd.DataFrame(rows, columns=list(TV_COLUMNS))
+
+
 def tv_error_runs(
     env: str,
     params: Params,
@@ -373,44 +400,40 @@ def tv_error_runs(
     runs: int,
     seed: int,
     progress: Progress | None = None,
+    cell: Callable[..., pd.DataFrame] = tv_error_cell,
 ) -> pd.DataFrame:
     """Average TV error of each estimator vs sample size over independent runs (paper Fig. 2).
-
-    Run ``r`` at budget ``n`` draws its own samples with
-    ``default_rng([seed, r, n])``, so adding a budget or a run keeps the others.
 
     Only the estimate is computed (no planning), so this is much cheaper than
     the full :func:`ibe_core.experiments.sweep`; the rows have the sweep's
     column names, so ``experiments.summarize`` and the curve builders take them.
 
+    Parameters
+    ----------
+    progress : callable(fraction, text), optional
+        Called after each cell.
+    cell : callable
+        Computes one cell, with :func:`tv_error_cell`'s signature; the app
+        passes a cached version, so cells already computed are not redone.
+
     Returns
     -------
-    DataFrame, one row per (method, n, run), columns ``env``, ``method``,
-    ``setting`` (``"nonrobust"``), ``n``, ``run``, ``seed`` and
-    ``tv_error`` = (1/(S A)) Σ TV(P̂[s, a], Pt[s, a]); plus rows of method
-    ``"source_optimal"`` holding TV(Ps, Pt), the error of using the source.
+    DataFrame, one row per (method, n, run) plus the ``"source_optimal"``
+    reference rows (see :func:`tv_error_cell`), run-major.
     """
-    prob = problem(env, params)
-    methods = [check_choice(m, estimation.METHODS, "method") for m in methods]
+    problem(env, params)
+    methods = tuple(check_choice(m, estimation.METHODS, "method") for m in methods)
     if not methods:
         raise ValueError("choose at least one estimator")
     sizes = check_sizes(sizes)
     runs = _check_count(runs, "runs", 1, MAX_RUNS)
-    Ps, Pt = prob.source.P, prob.target.P
-    # The source kernel's own error, as the sweep reports it for the source policy:
-    # the reference line "use the source, ignore the samples".
-    gap = float(tv_per_pair(Ps, Pt).mean())
-    rows = []
-    cells = [(r, n) for r in range(runs) for n in sizes]
-    for done, (r, n) in enumerate(cells):
-        counts = sampling.sample_counts(Pt, n, np.random.default_rng([seed, r, n]))
-        for m in methods:
-            P_hat = estimation.estimate_method(m, counts, Ps, Pt, features=prob.features)
-            rows.append((env, m, "nonrobust", n, r, seed, float(tv_per_pair(P_hat, Pt).mean())))
-        rows.append((env, "source_optimal", "nonrobust", n, r, seed, gap))
+    plan = [(r, n) for r in range(runs) for n in sizes]
+    frames = []
+    for done, (r, n) in enumerate(plan, start=1):
+        frames.append(cell(env, params, methods, n, r, seed))
         if progress is not None:
-            progress((done + 1) / len(cells), f"run {r + 1}/{runs}, n = {n}")
-    return pd.DataFrame(rows, columns=["env", "method", "setting", "n", "run", "seed", "tv_error"])
+            progress(done / len(plan), f"run {r + 1}/{runs}, n = {n}")
+    return pd.concat(frames, ignore_index=True)
 
 
 def cramer_rao_view(env: str, params: Params, s: int, a: int, n: int, max_states: int = 24) -> dict:
@@ -476,8 +499,33 @@ def _plan_and_judge(prob: ShiftProblem, P: np.ndarray, radius=0.0, eval_radius: 
             "performance": float(planning.performance(values)), "converged": bool(result.converged)}
 
 
-def policy_view(env: str, params: Params, method: str, n: int, seed: int) -> dict:
+def estimate(env: str, params: Params, n: int, seed: int, method: str) -> np.ndarray:
+    """One estimator's kernel from the page's target samples (:func:`target_counts`).
+
+    Returns
+    -------
+    read-only ndarray of shape (S, A, S)
+    """
+    prob = problem(env, params)
+    check_choice(method, estimation.METHODS, "method")
+    counts = target_counts(prob, n, seed)
+    P_hat = estimation.estimate_method(method, counts, prob.source.P, prob.target.P, features=prob.features)
+    P_hat.setflags(write=False)
+    return P_hat
+
+
+def estimates(env: str, params: Params, n: int, seed: int,
+              one: Callable[..., np.ndarray] = estimate) -> dict[str, np.ndarray]:
+    """Every estimator's kernel, in ``estimation.METHODS`` order (``one`` computes each, see :func:`estimate`)."""
+    return {m: one(env, params, n, seed, m) for m in estimation.METHODS}
+
+
+def policy_view(env: str, params: Params, method: str, n: int, seed: int,
+                given: np.ndarray | None = None) -> dict:
     """The Policy page: the estimator's plug-in policy beside the target- and source-optimal ones.
+
+    ``given`` optionally holds :func:`estimate` of the same ``(env, params, n,
+    seed, method)``, so a caller that caches it does not estimate again.
 
     Returns
     -------
@@ -491,8 +539,7 @@ def policy_view(env: str, params: Params, method: str, n: int, seed: int) -> dic
     """
     prob = problem(env, params)
     check_choice(method, estimation.METHODS, "method")
-    counts = target_counts(prob, n, seed)
-    P_hat = estimation.estimate_method(method, counts, prob.source.P, prob.target.P, features=prob.features)
+    P_hat = estimate(env, params, n, seed, method) if given is None else given
     panels = {
         f"{method_label(method)}, n = {n}": _plan_and_judge(prob, P_hat),
         "Target-optimal": _plan_and_judge(prob, prob.target.P),
@@ -518,12 +565,16 @@ def _check_radius(value, name: str) -> float:
     return float(value)
 
 
-def robust_training(env: str, params: Params, n: int, seed: int, train_radius: float) -> dict:
+def robust_training(env: str, params: Params, n: int, seed: int, train_radius: float,
+                    given: Mapping[str, np.ndarray] | None = None) -> dict:
     """Robust policies trained at TV radius R′ (Algorithm 1) for every estimator and both DROs.
 
     - each estimator: robust value iteration around its estimate P̂;
     - DRO: around the source kernel with radius R′;
     - over-conservative DRO: around the source with radius R′ + TV(Ps[s, a], Pt[s, a]).
+
+    ``given`` optionally holds :func:`estimates` of the same ``(env, params, n,
+    seed)`` (they do not depend on R′, so a training-radius move need not re-estimate).
 
     Returns
     -------
@@ -533,11 +584,11 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
     """
     prob = problem(env, params)
     r_train = _check_radius(train_radius, "training radius R′")
-    counts = target_counts(prob, n, seed)
     Ps, Pt, R, gamma = prob.source.P, prob.target.P, prob.R, prob.gamma
+    kernels = estimates(env, params, n, seed) if given is None else given
     out = {}
     for m in estimation.METHODS:
-        P_hat = estimation.estimate_method(m, counts, Ps, Pt, features=prob.features)
+        P_hat = kernels[m]
         pol = planning.solve(P_hat, R, gamma, radius=r_train).policy
         out[method_label(m)] = {"policy": np.asarray(pol), "color": _color(m),
                                 "bound": float(theory.evaluation_bound(P_hat, Pt, gamma, R))}
@@ -619,6 +670,20 @@ def figure_methods(figure: int) -> tuple[list[str], list[str]]:
     return [*defaults, *others], defaults
 
 
+def sweep_size(env: str, params: Params, figure: int, methods: Sequence[str], n: int, runs: int, seed: int,
+               radius: float = 0.1) -> pd.DataFrame:
+    """The sweep of one paper figure at one sample size (``experiments.sweep``, in this process).
+
+    A sweep's cells do not depend on which other sizes are swept, so the
+    sizes of :func:`sweep_rows` can be run (and cached) one at a time.
+    """
+    spec = figure_spec(figure)
+    return experiments.sweep(
+        env, methods=list(methods), sample_sizes=[check_budget(n)], runs=_check_count(runs, "runs", 1, MAX_RUNS),
+        setting=spec.setting, radius=_check_radius(radius, "radius R"), seed=seed, env_params=_make_kwargs(params),
+    )
+
+
 def sweep_rows(
     env: str,
     params: Params,
@@ -629,24 +694,31 @@ def sweep_rows(
     seed: int,
     radius: float = 0.1,
     progress: Progress | None = None,
+    size_sweep: Callable[..., pd.DataFrame] = sweep_size,
 ) -> pd.DataFrame:
-    """Run the sweep behind one paper figure (``experiments.sweep``) for one environment.
+    """Run the sweep behind one paper figure for one environment, size by size.
+
+    Parameters
+    ----------
+    progress : callable(fraction, text), optional
+        Called after each sample size.
+    size_sweep : callable
+        Runs one size, with :func:`sweep_size`'s signature; the app passes a
+        cached version.
 
     Returns
     -------
     DataFrame of sweep rows (``experiments.ROW_COLUMNS``) for ``methods`` and the
-    figure's reference methods, in the figure's setting.
+    figure's reference methods, in the figure's setting, size-major.
     """
     spec = figure_spec(figure)
     if not list(methods):
         raise ValueError("choose at least one method to draw")
-    methods = list(dict.fromkeys([*methods, *spec.references]))
-    callback = None
-    if progress is not None:
-        def callback(done: int, total: int) -> None:
-            progress(done / max(total, 1), f"{done} of {total} cells")
-    return experiments.sweep(
-        env, methods=methods, sample_sizes=check_sizes(sizes), runs=_check_count(runs, "runs", 1, MAX_RUNS),
-        setting=spec.setting, radius=_check_radius(radius, "radius R"), seed=seed,
-        env_params=_make_kwargs(params), progress=callback,
-    )
+    methods = tuple(dict.fromkeys([*methods, *spec.references]))
+    sizes = check_sizes(sizes)
+    frames = []
+    for done, n in enumerate(sizes, start=1):
+        frames.append(size_sweep(env, params, figure, methods, n, runs, seed, radius))
+        if progress is not None:
+            progress(done / len(sizes), f"n = {n} done ({done} of {len(sizes)} sizes)")
+    return pd.concat(frames, ignore_index=True)

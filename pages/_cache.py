@@ -2,9 +2,10 @@
 
 Pages call these functions, never ``ibe_core`` numerics directly.  Results
 are cached with ``st.cache_data`` (each caller gets a copy, so a page can
-never corrupt the cache); ``_``-prefixed arguments (progress callbacks) are
-not part of the cache key, so a progress bar only moves while the work
-actually runs and a return visit is instant.
+never corrupt the cache).  Long computations are cached piece by piece
+(one cell, one sample size) with the progress bar moved between pieces,
+outside the cached functions: a return visit finds every piece cached and
+finishes at once.
 """
 from __future__ import annotations
 
@@ -54,8 +55,14 @@ def side_info_view(env, params, kind, feature_map, mode, amount, n, seed, s, a) 
 
 
 @_data
-def tv_error_runs(env, params, methods, sizes, runs, seed, _progress=None):
-    return service.tv_error_runs(env, params, methods, sizes, runs, seed, progress=_progress)
+def _tv_error_cell(env, params, methods, n, run, seed):
+    return service.tv_error_cell(env, params, methods, n, run, seed)
+
+
+def tv_error_runs(env, params, methods, sizes, runs, seed, progress=None):
+    # Cached cell by cell (not as a whole): a cached function must not touch page
+    # elements such as the progress bar, and a new size or run reuses the others.
+    return service.tv_error_runs(env, params, methods, sizes, runs, seed, progress=progress, cell=_tv_error_cell)
 
 
 @_data
@@ -68,14 +75,22 @@ def fim_view(sizes, mean_bound, second_moment_bound=None) -> dict:
     return service.fim_view(sizes, mean_bound, second_moment_bound)
 
 
+@st.cache_resource(show_spinner=False, max_entries=48)
+def estimate(env, params, n, seed, method):
+    # Shared, not copied (the arrays are read-only): one estimator's kernel for one
+    # (env, params, n, seed) serves the Policy page and every radius of the Robust page.
+    return service.estimate(env, params, n, seed, method)
+
+
 @_data
 def policy_view(env, params, method, n, seed) -> dict:
-    return service.policy_view(env, params, method, n, seed)
+    return service.policy_view(env, params, method, n, seed, given=estimate(env, params, n, seed, method))
 
 
 @_data
 def robust_training(env, params, n, seed, train_radius) -> dict:
-    return service.robust_training(env, params, n, seed, train_radius)
+    given = service.estimates(env, params, n, seed, one=estimate)
+    return service.robust_training(env, params, n, seed, train_radius, given=given)
 
 
 @_data
@@ -86,8 +101,14 @@ def robust_evaluation(env, params, n, seed, train_radius, eval_radius):
 
 
 @_data
-def sweep_rows(env, params, figure, methods, sizes, runs, seed, radius, _progress=None):
-    return service.sweep_rows(env, params, figure, methods, sizes, runs, seed, radius, progress=_progress)
+def _sweep_size(env, params, figure, methods, n, runs, seed, radius):
+    return service.sweep_size(env, params, figure, methods, n, runs, seed, radius)
+
+
+def sweep_rows(env, params, figure, methods, sizes, runs, seed, radius, progress=None):
+    # Cached size by size, for the same reasons as tv_error_runs.
+    return service.sweep_rows(env, params, figure, methods, sizes, runs, seed, radius, progress=progress,
+                              size_sweep=_sweep_size)
 
 
 @contextmanager

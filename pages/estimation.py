@@ -31,7 +31,7 @@ runs = c3.slider("runs", 1, 20, key="est_runs")
 bar = st.progress(0.0, text="estimating…")
 with _cache.user_errors():
     rows = _cache.tv_error_runs(cfg.env, cfg.params, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
-                                _progress=lambda frac, text: bar.progress(frac, text=text))
+                                progress=lambda frac, text: bar.progress(frac, text=text))
 bar.empty()
 
 with _cache.user_errors():

@@ -39,7 +39,7 @@ radius = d3.slider("radius R (robust figures)", 0.0, 0.5, key="exp_radius", step
 bar = st.progress(0.0, text="sweeping…")
 with _cache.user_errors():
     rows = _cache.sweep_rows(cfg.env, cfg.params, figure, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
-                             radius, _progress=lambda frac, text: bar.progress(frac, text=text))
+                             radius, progress=lambda frac, text: bar.progress(frac, text=text))
 bar.empty()
 
 with _cache.user_errors():

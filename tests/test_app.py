@@ -332,7 +332,7 @@ def test_returning_to_a_page_does_not_recompute(monkeypatch):
 
     calls = []
     real = service.policy_view
-    monkeypatch.setattr(service, "policy_view", lambda *a: calls.append(a) or real(*a))
+    monkeypatch.setattr(service, "policy_view", lambda *a, **k: calls.append(a) or real(*a, **k))
     at = start("policy")
     at.switch_page("pages/environment.py").run()
     at.switch_page("pages/policy.py").run()
