@@ -226,7 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser(
         "reproduce", help="reproduce one figure of the paper",
         description="Run the sweep behind one figure of the paper and write figN.csv (one row per "
-                    "cell), figN_summary.csv (means and 95%% intervals) and figN.html.\n\n"
+                    "cell), figN_summary.csv (means and 95 % t-intervals) and figN.html into --out. "
+                    "Finished cells are cached, so a rerun reloads and an interrupted run resumes.\n\n"
                     + "\n".join(f"  {k:>2}: {s.caption}" for k, s in FIGURES.items()),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -234,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"figure number, one of {figures}")
     rep.add_argument("--env", type=_name_list, nargs="+", metavar="ENV",
                      help="environments (default: the figure's own); one of " + ", ".join(envs.names()))
+    rep.add_argument("--methods", type=_name_list, nargs="+", metavar="M",
+                     help="methods to draw (default: the figure's own); the reference lines are always run")
     _add_run_options(rep)
 
     sw = sub.add_parser(
@@ -337,20 +340,24 @@ def _reproduce(args) -> list[Path]:
         fig.update_layout(title=f"Figure 11: {spec.caption}")
         return _write(out, "fig11", rows, {"fig11": fig})
     env_names = _check_envs(_flatten(args.env)) if args.env else list(spec.envs)
-    rows = _run_grid(args, env_names, spec.methods, (spec.setting,), f"fig{spec.number}")
+    methods = list(spec.methods)
+    if args.methods:
+        methods = list(dict.fromkeys([*_flatten(args.methods), *spec.references]))
+    rows = _run_grid(args, env_names, methods, (spec.setting,), f"fig{spec.number}")
     title = f"Figure {spec.number}: {spec.caption}"
     stem = f"fig{spec.number}"
     if spec.metric == "bound":
         from ibe_core.figures.curves import bound_curves_figure
 
         # one file per environment (each figure has a panel per method)
+        bounded = [m for m in methods if m in ESTIMATOR_METHODS or m in ("source_optimal", "target_optimal")]
         figs = {(stem if i == 0 else f"{stem}_{e}"): bound_curves_figure(
-                    rows[rows["env"] == e], methods=list(spec.methods), title=f"{title} — {e}")
+                    rows[rows["env"] == e], methods=bounded or None, title=f"{title} — {e}")
                 for i, e in enumerate(env_names)}
     else:
         from ibe_core.figures.curves import curves_figure
 
-        curve_methods = [m for m in spec.methods if m not in spec.references]
+        curve_methods = [m for m in methods if m not in spec.references]
         figs = {stem: curves_figure(rows, spec.metric, methods=curve_methods, envs=env_names,
                                     references=spec.references, title=title)}
     return _write(out, stem, rows, figs)
