@@ -1,0 +1,108 @@
+"""The readable reference: one cvxpy program per pair (paper eq. 5, Table 1).
+
+Slow (a few ms per pair, mostly cvxpy's own overhead) and accurate only to
+the conic solver's tolerance; it exists to check the fast solvers.  The
+objective is written over the observed support,
+``Σ_{j: n_j > 0} n_j log p_j`` (the full-vector form is slower and meets
+``0 · log 0``).  CLARABEL with tight tolerances first, SCS if it fails.
+
+Observed states the side information forces to probability 0 are left out of
+the likelihood, as in the fast backend (see :mod:`ibe_core._ibe.moment`).
+The conic answer is returned after clipping its tiny negative entries and
+rescaling the row (a projection within the solver's tolerance; an answer
+further than ``1e-6`` from the simplex raises ``RuntimeError``).
+"""
+from __future__ import annotations
+
+import warnings
+
+import cvxpy as cp
+import numpy as np
+
+_CLARABEL = dict(tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, tol_ktratio=1e-10, max_iter=500)
+_SCS = dict(eps_abs=1e-9, eps_rel=1e-9, max_iters=200_000)
+_SIMPLEX_TOL = 1e-6
+
+
+def solve_rows(kind: str, n: np.ndarray, q: np.ndarray, **params) -> np.ndarray:
+    """Reference rows for one kind of side information.
+
+    Parameters
+    ----------
+    kind : {"distance", "moment", "density"}
+    n, q : ndarray of shape (P, S)
+        Counts (each row with a count) and source rows.
+    params
+        ``d`` (P,) for distance; ``features`` (S, M) and ``delta`` (P, M) for
+        moment; ``caps`` (P, S) for density.
+
+    Returns
+    -------
+    ndarray of shape (P, S)
+    """
+    out = np.empty_like(q)
+    for i in range(n.shape[0]):
+        if kind == "distance":
+            out[i] = _distance_row(n[i], q[i], params["d"][i])
+        elif kind == "moment":
+            out[i] = _moment_row(n[i], q[i], params["features"], params["delta"][i])
+        else:
+            out[i] = _density_row(n[i], params["caps"][i])
+    return out
+
+
+def _distance_row(n, q, d) -> np.ndarray:
+    p = cp.Variable(q.size, nonneg=True)
+    allowed = (q > 0) | (d > 0)
+    return _solve(p, n, allowed, [cp.sum(p) == 1, cp.norm1(p - q) <= d])
+
+
+def _density_row(n, caps) -> np.ndarray:
+    p = cp.Variable(caps.size, nonneg=True)
+    # caps above 1 never bind; huge ones (tiny source entries) only hurt the solver
+    return _solve(p, n, caps > 0, [cp.sum(p) == 1, p <= np.minimum(caps, 1.0)])
+
+
+def _moment_row(n, q, features, delta) -> np.ndarray:
+    p = cp.Variable(q.size, nonneg=True)
+    moments = features.T @ (p - q)
+    allowed = _reachable(q, features, delta) if ((delta == 0).any() and (q <= 0).any()) else np.ones(q.size, bool)
+    return _solve(p, n, allowed, [cp.sum(p) == 1, cp.abs(moments) <= delta])
+
+
+def _reachable(q, features, delta) -> np.ndarray:
+    """States some feasible point gives positive mass: one homogenised LP."""
+    x, t, theta = cp.Variable(q.size, nonneg=True), cp.Variable(q.size), cp.Variable(nonneg=True)
+    cons = [cp.sum(x) == theta, cp.abs(features.T @ x - (features.T @ q) * theta) <= delta * theta,
+            t <= x, t <= 1]
+    cp.Problem(cp.Maximize(cp.sum(t)), cons).solve(solver=cp.CLARABEL)
+    return t.value > 0.5
+
+
+def _solve(p: cp.Variable, n: np.ndarray, allowed: np.ndarray, constraints) -> np.ndarray:
+    obs = np.flatnonzero((n > 0) & allowed)
+    forced = np.flatnonzero(~allowed)
+    if forced.size:
+        constraints = constraints + [p[forced] == 0]
+    # weights n / N (same maximiser) keep the objective of order 1 for the solver's tolerances
+    weights = n[obs] / n[obs].sum() if obs.size else n[obs]
+    objective = cp.sum(cp.multiply(weights, cp.log(p[obs]))) if obs.size else cp.Constant(0.0)
+    problem = cp.Problem(cp.Maximize(objective), constraints)
+    try:
+        problem.solve(solver=cp.CLARABEL, **_CLARABEL)
+    except cp.SolverError:
+        problem = cp.Problem(cp.Maximize(objective), constraints)
+    if p.value is None or problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            problem.solve(solver=cp.SCS, **_SCS)
+    if p.value is None:
+        raise RuntimeError(f"reference solver failed: status {problem.status}")
+    return _project(np.asarray(p.value, dtype=np.float64))
+
+
+def _project(p: np.ndarray) -> np.ndarray:
+    if p.min() < -_SIMPLEX_TOL or abs(p.sum() - 1.0) > _SIMPLEX_TOL:
+        raise RuntimeError(f"reference solver answer is off the simplex (min {p.min():.3g}, sum {p.sum():.12g})")
+    p = np.maximum(p, 0.0)
+    return p / p.sum()

@@ -1,0 +1,402 @@
+"""Side information relating the target kernel to the source kernel (paper, Table 1).
+
+Each kind of side information constrains every target row ``P[s, a]`` given the
+source row ``Ps[s, a]``:
+
+============== ===================================================== ==============
+kind           constraint on ``p = P[s, a]``, ``q = Ps[s, a]``         bound shape
+============== ===================================================== ==============
+distance       ``‖p − q‖₁ ≤ d[s, a]``                                  ``(S, A)``
+moment         ``|Φᵀp − Φᵀq| ≤ δ[s, a]`` elementwise, Φ ``(S, M)``      ``(S, A, M)``
+density_global ``p_j ≤ B[s, a] · q_j`` for every ``j``                  ``(S, A)``
+density_local  ``p_j ≤ B[s, a, j] · q_j``                               ``(S, A, S)``
+============== ===================================================== ==============
+
+The distance bound is an L1 bound (TV = ½ L1).  The oracle values of the
+paper's experiments (Section 5) are built by :func:`oracle`; :func:`perturb`
+scales them (a factor below 1 mis-specifies the side information, so the true
+target may fall outside the set).
+
+Density ratio where the source is zero
+--------------------------------------
+The paper assumes the target is absolutely continuous with respect to the
+source.  For a next state ``j`` with ``Ps[s, a, j] = 0``:
+
+- if ``Pt[s, a, j] > 0`` too, the ratio is infinite and no finite density bound
+  exists: :func:`oracle` raises ``ValueError`` naming the pairs;
+- if ``Pt[s, a, j] = 0``, the ratio is taken as 0 (so the local oracle bound
+  is ``(0 + 1)(1 + slack)``); the cap ``B · Ps`` is 0 there whatever ``B`` is.
+
+Feasibility
+-----------
+Distance and moment sets always contain the source row, so they are never
+empty.  A density set is empty when the caps sum to less than one,
+``Σ_j B[s, a, j] Ps[s, a, j] < 1`` (for global ``B``: ``B < 1``);
+:func:`check_feasible` raises :class:`InfeasibleSideInformation` for such
+pairs (a capacity within ``FEASIBILITY_TOL`` of 1 is accepted).
+"""
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+
+from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_choice, check_kernel
+
+KINDS = ("distance", "moment", "density_global", "density_local")
+FEASIBILITY_TOL = ROW_SUM_TOL
+_MAX_LISTED = 5
+
+
+class InfeasibleSideInformation(ValueError):
+    """The side information admits no distribution for some pairs ``(s, a)``.
+
+    Attributes
+    ----------
+    pairs : ndarray of shape (k, 2), int
+        Every offending pair ``(s, a)``.
+    """
+
+    def __init__(self, message: str, pairs: np.ndarray):
+        super().__init__(message)
+        self.pairs = pairs
+
+
+def _freeze(arr: np.ndarray) -> np.ndarray:
+    arr = np.array(arr, dtype=np.float64, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_bound(x, name: str, ndim: int) -> np.ndarray:
+    """A finite, nonnegative bound array with ``ndim`` dimensions."""
+    arr = as_float_array(x, name, ndim=ndim)
+    if arr.size == 0:
+        raise ValueError(f"{name} has shape {arr.shape}; it needs at least one state and one action")
+    if (arr < 0).any():
+        where = tuple(int(i) for i in np.argwhere(arr < 0)[0])
+        raise ValueError(f"{name}{list(where)} = {arr[where]:.6g}; bounds must be nonnegative")
+    return arr
+
+
+def _list_pairs(pairs: np.ndarray) -> str:
+    shown = ", ".join(f"({s}, {a})" for s, a in pairs[:_MAX_LISTED])
+    more = f" and {len(pairs) - _MAX_LISTED} more" if len(pairs) > _MAX_LISTED else ""
+    return shown + more
+
+
+def _summary(values: np.ndarray) -> str:
+    return f"min {values.min():.3g}, mean {values.mean():.3g}, max {values.max():.3g}"
+
+
+class _Bounds:
+    """Shared read-only accessors of the side-information types."""
+
+    @property
+    def n_states(self) -> int:
+        return self.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.shape[1]
+
+
+@dataclass(frozen=True, eq=False)
+class Distance(_Bounds):
+    """L1 distance side information: ``‖P[s, a] − Ps[s, a]‖₁ ≤ d[s, a]``.
+
+    Parameters
+    ----------
+    d : array_like of shape (S, A)
+        Finite, nonnegative L1 bounds (values of 2 or more leave a pair free).
+    """
+
+    d: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "d", _freeze(_check_bound(self.d, "d", 2)))
+
+    @property
+    def kind(self) -> str:
+        return "distance"
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.d.shape
+
+    def scaled(self, factor: float) -> "Distance":
+        return Distance(self.d * factor)
+
+    def describe(self) -> str:
+        return f"distance: ‖P − Ps‖₁ ≤ d per pair; d {_summary(self.d)}"
+
+
+@dataclass(frozen=True, eq=False)
+class Moment(_Bounds):
+    """Moment side information: ``|Φᵀ P[s, a] − Φᵀ Ps[s, a]| ≤ δ[s, a]`` elementwise.
+
+    Parameters
+    ----------
+    features : array_like of shape (S, M)
+        State features Φ (row ``j`` is φ(state j)), finite, ``M >= 1``.
+    delta : array_like of shape (S, A, M)
+        Finite, nonnegative bounds on the moment differences.
+    """
+
+    features: np.ndarray
+    delta: np.ndarray
+
+    def __post_init__(self) -> None:
+        phi = as_float_array(self.features, "features", ndim=2)
+        delta = _check_bound(self.delta, "delta", 3)
+        if phi.shape[1] == 0:
+            raise ValueError(f"features has shape {phi.shape}; it needs at least one feature (M >= 1)")
+        if delta.shape[0] != phi.shape[0] or delta.shape[2] != phi.shape[1]:
+            raise ValueError(
+                f"delta has shape {delta.shape} but features has shape {phi.shape}; "
+                f"delta must have shape (S, A, M) = ({phi.shape[0]}, A, {phi.shape[1]})"
+            )
+        object.__setattr__(self, "features", _freeze(phi))
+        object.__setattr__(self, "delta", _freeze(delta))
+
+    @property
+    def kind(self) -> str:
+        return "moment"
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.delta.shape[:2]
+
+    @property
+    def n_features(self) -> int:
+        return self.features.shape[1]
+
+    def scaled(self, factor: float) -> "Moment":
+        return Moment(self.features, self.delta * factor)
+
+    def describe(self) -> str:
+        return (
+            f"moment: |Φᵀ(P − Ps)| ≤ δ per pair and feature ({self.n_features} features); "
+            f"δ {_summary(self.delta)}"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Density(_Bounds):
+    """Density-ratio side information: ``P[s, a, j] ≤ B · Ps[s, a, j]``.
+
+    Parameters
+    ----------
+    B : array_like of shape (S, A) or (S, A, S)
+        Finite, nonnegative ratio bounds: one per pair (``kind ==
+        "density_global"``) or one per entry (``kind == "density_local"``).
+    """
+
+    B: np.ndarray
+
+    def __post_init__(self) -> None:
+        arr = as_float_array(self.B, "B")
+        if arr.ndim not in (2, 3):
+            raise ValueError(f"B has shape {arr.shape}; it must have shape (S, A) (global) or (S, A, S) (local)")
+        if arr.ndim == 3 and arr.shape[2] != arr.shape[0]:
+            raise ValueError(f"B has shape {arr.shape}; a local bound must have shape (S, A, S)")
+        object.__setattr__(self, "B", _freeze(_check_bound(arr, "B", arr.ndim)))
+
+    @property
+    def kind(self) -> str:
+        return "density_global" if self.B.ndim == 2 else "density_local"
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.B.shape[:2]
+
+    def scaled(self, factor: float) -> "Density":
+        return Density(self.B * factor)
+
+    def caps(self, Ps: np.ndarray) -> np.ndarray:
+        """Upper bounds ``c = B · Ps`` on every entry, shape ``(S, A, S)``."""
+        B = self.B[:, :, None] if self.B.ndim == 2 else self.B
+        return B * Ps
+
+    def describe(self) -> str:
+        scope = "one bound per pair" if self.B.ndim == 2 else "one bound per next state"
+        return f"{self.kind}: P ≤ B · Ps ({scope}); B {_summary(self.B)}"
+
+
+SideInfo = Union[Distance, Moment, Density]
+
+
+def check_side_info(info, shape: tuple[int, int, int]) -> SideInfo:
+    """Check that ``info`` is side information for kernels of shape ``(S, A, S)``."""
+    if not isinstance(info, (Distance, Moment, Density)):
+        raise ValueError(
+            f"side information must be a side_info.Distance, Moment or Density, got {type(info).__name__}"
+        )
+    if tuple(info.shape) != tuple(shape[:2]):
+        raise ValueError(
+            f"{info.kind} side information is for (S, A) = {tuple(info.shape)} but the kernel has "
+            f"shape {tuple(shape)}; they must match"
+        )
+    return info
+
+
+def _check_factor(value, name: str, allow_zero: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite real number, got {value!r}")
+    value = float(value)
+    if value < 0 or (value == 0 and not allow_zero):
+        rule = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} = {value:g}; it must be {rule}")
+    return value
+
+
+def _kernel_pair(Ps, Pt) -> tuple[np.ndarray, np.ndarray]:
+    Ps = check_kernel(Ps, "Ps")
+    Pt = check_kernel(Pt, "Pt")
+    if Ps.shape != Pt.shape:
+        raise ValueError(f"Ps has shape {Ps.shape} but Pt has shape {Pt.shape}; they must match")
+    return Ps, Pt
+
+
+def density_ratio(Ps, Pt) -> np.ndarray:
+    """Entrywise ``Pt / Ps`` with ``0 / 0 = 0``, shape ``(S, A, S)``.
+
+    Raises
+    ------
+    ValueError
+        If ``Pt > 0`` where ``Ps = 0`` (the ratio is infinite, no finite bound exists).
+    """
+    Ps, Pt = _kernel_pair(Ps, Pt)
+    infinite = (Ps == 0) & (Pt > 0)
+    if infinite.any():
+        pairs = np.argwhere(infinite.any(axis=2))
+        s, a, j = (int(i) for i in np.argwhere(infinite)[0])
+        raise ValueError(
+            f"Pt[{s}, {a}, {j}] = {Pt[s, a, j]:.3g} where Ps[{s}, {a}, {j}] = 0, so the density ratio is "
+            f"infinite and no finite density bound exists for {len(pairs)} pair(s): {_list_pairs(pairs)}; "
+            "density side information needs Pt > 0 only where Ps > 0"
+        )
+    ratio = np.zeros_like(Ps)
+    np.divide(Pt, Ps, out=ratio, where=Ps > 0)
+    return ratio
+
+
+def oracle(kind: str, Ps, Pt, features=None, slack: float = 0.0) -> SideInfo:
+    """The paper's oracle side information, loosened by ``(1 + slack)``.
+
+    Parameters
+    ----------
+    kind : {"distance", "moment", "density_global", "density_local"}
+    Ps, Pt : array_like of shape (S, A, S)
+        Source and target kernels.
+    features : array_like of shape (S, M), optional
+        Required for ``"moment"``; ignored otherwise.
+    slack : float >= 0
+        Relative loosening of every bound.
+
+    Returns
+    -------
+    SideInfo
+        ``d = ‖Ps − Pt‖₁``; ``δ = |ΦᵀPt − ΦᵀPs|``; global ``B = max_j Pt/Ps``;
+        local ``B = Pt/Ps + 1`` — each times ``(1 + slack)``.  The target
+        satisfies every one of them.
+    """
+    check_choice(kind, KINDS, "side-information kind")
+    scale = 1.0 + _check_factor(slack, "slack", allow_zero=True)
+    Ps, Pt = _kernel_pair(Ps, Pt)
+    if kind == "distance":
+        return Distance(scale * np.abs(Pt - Ps).sum(axis=2))
+    if kind == "moment":
+        if features is None:
+            raise ValueError(f"moment side information needs features of shape (S, M) with S = {Ps.shape[0]}")
+        phi = as_float_array(features, "features", ndim=2)
+        if phi.shape[0] != Ps.shape[0]:
+            raise ValueError(f"features has shape {phi.shape}; expected (S, M) with S = {Ps.shape[0]}")
+        return Moment(phi, scale * np.abs((Pt - Ps) @ phi))
+    ratio = density_ratio(Ps, Pt)
+    if kind == "density_global":
+        return Density(scale * ratio.max(axis=2))
+    return Density(scale * (ratio + 1.0))
+
+
+def perturb(info: SideInfo, factor: float) -> SideInfo:
+    """Scale every bound of ``info`` by ``factor > 0``.
+
+    A factor below 1 tightens the set: the side information may then be
+    mis-specified (the true target may fall outside it, and a density set may
+    become empty — see :func:`check_feasible`).
+    """
+    if not isinstance(info, (Distance, Moment, Density)):
+        raise ValueError(
+            f"side information must be a side_info.Distance, Moment or Density, got {type(info).__name__}"
+        )
+    return info.scaled(_check_factor(factor, "factor", allow_zero=False))
+
+
+def violation(info: SideInfo, Ps, P) -> np.ndarray:
+    """How far each row ``P[s, a]`` lies outside its constraint, shape ``(S, A)``.
+
+    Distance: ``max(0, ‖p − q‖₁ − d)``; moment: ``max_m max(0, |Φᵀ(p − q)|_m − δ_m)``;
+    density: ``max_j max(0, p_j − c_j)`` with caps ``c = B · q``.  Zero inside the set.
+    """
+    Ps = check_kernel(Ps, "Ps")
+    P = check_kernel(P, "P")
+    if P.shape != Ps.shape:
+        raise ValueError(f"P has shape {P.shape} but Ps has shape {Ps.shape}; they must match")
+    check_side_info(info, Ps.shape)
+    if isinstance(info, Distance):
+        excess = np.abs(P - Ps).sum(axis=2) - info.d
+    elif isinstance(info, Moment):
+        excess = (np.abs((P - Ps) @ info.features) - info.delta).max(axis=2)
+    else:
+        excess = (P - info.caps(Ps)).max(axis=2)
+    return np.maximum(excess, 0.0)
+
+
+def contains(info: SideInfo, Ps, P, tol: float = 1e-9) -> np.ndarray:
+    """Whether each row ``P[s, a]`` satisfies the side information within ``tol``.
+
+    Returns
+    -------
+    ndarray of shape (S, A), bool
+    """
+    tol = _check_factor(tol, "tol", allow_zero=True)
+    return violation(info, Ps, P) <= tol
+
+
+def capacity(info: Density, Ps) -> np.ndarray:
+    """Total cap ``Σ_j B[s, a, j] Ps[s, a, j]`` per pair, shape ``(S, A)``."""
+    return info.caps(Ps).sum(axis=2)
+
+
+def check_feasible(info: SideInfo, Ps) -> None:
+    """Raise unless every pair's constraint set contains a distribution.
+
+    Distance and moment sets contain ``Ps[s, a]`` (bounds are nonnegative by
+    construction).  A density set is empty where the caps sum below one.
+
+    Raises
+    ------
+    InfeasibleSideInformation
+        Listing the first few offending pairs, their capacity, and the count.
+    ValueError
+        If ``info`` or ``Ps`` is invalid or their shapes disagree.
+    """
+    Ps = check_kernel(Ps, "Ps")
+    check_side_info(info, Ps.shape)
+    if not isinstance(info, Density):
+        return
+    cap = capacity(info, Ps)
+    bad = cap < 1.0 - FEASIBILITY_TOL
+    if not bad.any():
+        return
+    pairs = np.argwhere(bad)
+    caps = ", ".join(f"{cap[s, a]:.4g}" for s, a in pairs[:_MAX_LISTED])
+    rule = "B[s, a] >= 1" if info.B.ndim == 2 else "Σ_j B[s, a, j]·Ps[s, a, j] >= 1"
+    raise InfeasibleSideInformation(
+        f"{info.kind} side information is infeasible at {len(pairs)} pair(s) (s, a) = {_list_pairs(pairs)}: "
+        f"the caps B·Ps sum to {caps} < 1, so no distribution satisfies P <= B·Ps; allowed: {rule}",
+        pairs,
+    )
