@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import sys
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -475,8 +476,10 @@ def _evaluate_exact(model: _TVModel, pi: np.ndarray, V0: np.ndarray, eps: float)
     """Robust value of policy ``pi`` ((S, A) probabilities) by adversary policy iteration.
 
     Starts from the adversary's best reply to ``V0``.  Returns
-    ``(V, residual, solves)`` with ``residual = ||T_pi V - V||_inf``; without
-    robustness a single exact solve is the answer.
+    ``(V, residual, solves, settled)`` with ``residual = ||T_pi V - V||_inf``;
+    ``settled`` says the residual met ``eps`` or the adversary's reply stopped
+    changing (then ``V`` is exact up to rounding).  Without robustness a
+    single exact solve is the answer.
     """
     r_pi = (pi * model.R).sum(axis=1)
     eye = np.eye(model.S)
@@ -484,40 +487,61 @@ def _evaluate_exact(model: _TVModel, pi: np.ndarray, V0: np.ndarray, eps: float)
     for solves in range(1, _MAX_ADVERSARY_STEPS + 1):
         V = np.linalg.solve(eye - model.gamma * Q, r_pi)
         if not model.robust:
-            return V, 0.0, solves
+            return V, 0.0, solves, True
         Q_next = model.policy_kernel(V, pi)
         residual = float(np.abs(r_pi + model.gamma * (Q_next @ V) - V).max())
         # Settled, or the adversary's reply no longer changes (rounding floor).
         if residual <= eps or np.array_equal(Q_next, Q):
-            break
+            return V, residual, solves, True
         Q = Q_next
-    return V, residual, solves
+    return V, residual, solves, False
+
+
+# In exact arithmetic the value-iteration residual shrinks by gamma every
+# sweep; this many sweeps without a new low mean rounding has taken over.
+_STALL_SWEEPS = 20
 
 
 def _value_iteration(model: _TVModel, V: np.ndarray, eps: float, budget: int):
-    """Algorithm 1 from ``V``: sweep until ``||T V - V|| <= eps`` or ``budget`` sweeps.
+    """Algorithm 1 from ``V``: sweep until ``||T V - V|| <= eps``, ``budget`` sweeps, or a stall.
 
     Returns ``(V, q(V), residual, sweeps)``.
     """
     q = model.q(V)
-    residual = _residual(q, V)
-    sweeps = 1
-    while residual > eps and sweeps < budget:
+    residual = best = _residual(q, V)
+    sweeps = since_best = 1
+    while residual > eps and sweeps < budget and since_best <= _STALL_SWEEPS:
         V = q.max(axis=1)
         q = model.q(V)
         residual = _residual(q, V)
         sweeps += 1
+        since_best = 0 if residual < best else since_best + 1
+        best = min(best, residual)
     return V, q, residual, sweeps
 
 
-def _warn_not_converged(residual: float, tol: float, gamma: float, max_iter: int) -> None:
+def _warn_not_converged(residual: float, tol: float, gamma: float, max_iter: int, exhausted: bool = True) -> None:
+    bound = residual / (1 - gamma)
+    if exhausted:
+        why = f"stopped after max_iter = {max_iter} iterations"
+        hint = "increase max_iter (or tol)"
+    else:
+        why = "stalled at the floating-point rounding level of these values"
+        hint = f"a tol below about {bound:.1g} cannot be certified in double precision; raise tol"
     warnings.warn(
-        f"planning stopped after max_iter = {max_iter} iterations with Bellman residual "
-        f"{residual:.3g} > tol (1 - gamma) = {tol * (1 - gamma):.3g}; the values may be off by "
-        f"more than tol -- increase max_iter (or tol)",
+        f"planning {why} with Bellman residual {residual:.3g} > tol (1 - gamma) = {tol * (1 - gamma):.3g}; "
+        f"the values are certified only to {bound:.3g} -- {hint}",
         RuntimeWarning,
-        stacklevel=3,
+        stacklevel=_caller_level(),
     )
+
+
+def _caller_level() -> int:
+    """``stacklevel`` that points a warning at the first frame outside this module."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_code.co_filename == __file__:
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) -> PlanResult:
@@ -567,7 +591,7 @@ def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, ma
     sweeps, solves, iterations = 1, 0, 0
     while iterations < max_iter:
         iterations += 1
-        V_next, eval_residual, n = _evaluate_exact(model, eye_A[pi], V, margin)
+        V_next, _, n, settled = _evaluate_exact(model, eye_A[pi], V, margin)
         solves += n
         q = model.q(V_next)
         sweeps += 1
@@ -581,7 +605,7 @@ def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, ma
             return _finish(V, _improve(q, pi, margin), residual, iterations, sweeps, solves,
                            eps, tol, gamma, max_iter)
         pi = _improve(q, pi, margin)
-        if regressed or eval_residual > margin or pi.tobytes() in seen:
+        if regressed or not settled or pi.tobytes() in seen:
             break  # stalled: let value iteration finish from the current iterate
         seen.add(pi.tobytes())
     budget = max_iter - iterations
@@ -596,7 +620,7 @@ def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, ma
 def _finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter) -> PlanResult:
     converged = residual <= eps
     if not converged:
-        _warn_not_converged(residual, tol, gamma, max_iter)
+        _warn_not_converged(residual, tol, gamma, max_iter, exhausted=iterations >= max_iter)
     return PlanResult(np.array(V, dtype=np.float64), np.asarray(pi, dtype=np.int64), int(iterations),
                       bool(converged), float(residual), int(sweeps), int(solves))
 
@@ -654,17 +678,22 @@ def _evaluate(model: _TVModel, pi: np.ndarray, tol: float, max_iter: int) -> np.
     S, A, gamma = model.S, model.A, model.gamma
     eps = tol * (1.0 - gamma)
     if S <= _MAX_STATES_FOR_SOLVES:
-        V, residual, _ = _evaluate_exact(model, pi, np.zeros(S), eps)
+        V, residual, _, _ = _evaluate_exact(model, pi, np.zeros(S), eps)
         if residual <= eps:
             return V
     else:
         V, residual = np.zeros(S), np.inf
     r_pi = (pi * model.R).sum(axis=1)
-    for _ in range(max_iter):
+    best, since_best = np.inf, 0
+    for sweep in range(1, max_iter + 1):
         V_next = r_pi + gamma * (pi * model.sigma(V).reshape(S, A)).sum(axis=1)
         residual = float(np.abs(V_next - V).max())
         V = V_next
         if residual <= eps:
             return V
-    _warn_not_converged(residual, tol, gamma, max_iter)
+        since_best = 0 if residual < best else since_best + 1
+        best = min(best, residual)
+        if since_best > _STALL_SWEEPS:
+            break
+    _warn_not_converged(residual, tol, gamma, max_iter, exhausted=sweep >= max_iter)
     return V

@@ -508,3 +508,27 @@ def test_sweep_hints_never_change_the_answer(radius):
         if i % 7 == 0:
             V = np.round(V)  # ties
         np.testing.assert_allclose(model.sigma(V), sigma_sorted(P, V, rho).reshape(S * A), atol=1e-11)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_tolerance_below_rounding_warns_quickly_instead_of_spinning(seed):
+    # |V| ~ 7e4 at gamma = 0.999: certifying tol = 1e-11 needs a residual of 1e-14,
+    # below double-precision rounding of these values.  Either rounding happens to
+    # land on an exact fixed point (residual 0), or the solver must say it stalled
+    # -- never spin through max_iter sweeps.
+    rng = np.random.default_rng(seed)
+    P = rng.random((50, 4, 50))
+    P /= P.sum(axis=2, keepdims=True)
+    R = rng.normal(size=(50, 4)) * 100
+    loose = planning.solve(P, R, 0.999, 0.1, tol=1e-6)
+    assert loose.converged
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = planning.solve(P, R, 0.999, 0.1, tol=1e-11)
+        V = planning.evaluate(res.policy, P, R, 0.999, 0.1, tol=1e-14)
+    assert res.iterations < 500
+    messages = [str(w.message) for w in caught]
+    assert res.converged or any("cannot be certified in double precision" in m for m in messages)
+    assert all("cannot be certified in double precision" in m for m in messages)
+    assert np.abs(res.values - loose.values).max() <= 1e-6
+    assert np.abs(V - loose.values).max() <= 1e-6
