@@ -170,6 +170,12 @@ def _action_names(prob: ShiftProblem) -> tuple[str, ...]:
     return tuple(f"a{a}" for a in range(prob.n_actions))
 
 
+# What the slices of a layout mean where the features alone do not say it plainly.
+SLICE_NOTES: dict[str, str] = {
+    "taxi": "passenger 1/3 = waiting at the pick-up P, 2/3 = riding in the taxi, 3/3 = delivered at the drop-off D",
+}
+
+
 def cell_meanings(env: str) -> dict[str, str]:
     """What each map character means in this environment (its ``ALPHABET``; empty if none)."""
     check_choice(env, env_names(), "environment")
@@ -212,10 +218,12 @@ def environment_view(env: str, params: Params) -> dict:
     dict with
         ``layout`` (Layout or None), ``state_labels`` (list of S str),
         ``action_names`` (tuple of A str), ``tv`` (ndarray (S, A): TV(Ps, Pt)),
+        ``state_reward`` (ndarray (S,): R averaged over actions),
         ``n_states``, ``n_actions``, ``gamma``, ``reward_min``, ``reward_max``,
-        ``mean_tv``, ``max_tv`` (floats), ``desc`` (tuple of str or None),
+        ``mean_tv``, ``max_tv``, ``min_tv`` (floats), ``desc`` (tuple of str or None),
         ``feature_names`` (tuple of str), ``meanings`` (dict char -> meaning),
-        ``slices`` (list of str: names of the layout's slices, see :func:`slice_names`).
+        ``slices`` (list of str: names of the layout's slices, see :func:`slice_names`),
+        ``slice_note`` (str: what the slices mean, where that needs saying).
     """
     prob = problem(env, params)
     tv = tv_per_pair(prob.source.P, prob.target.P)
@@ -228,14 +236,17 @@ def environment_view(env: str, params: Params) -> dict:
         "n_states": prob.n_states,
         "n_actions": prob.n_actions,
         "gamma": prob.gamma,
+        "state_reward": prob.R.mean(axis=1),
         "reward_min": float(prob.R.min()),
         "reward_max": float(prob.R.max()),
         "mean_tv": float(tv.mean()),
         "max_tv": float(tv.max()),
+        "min_tv": float(tv.min()),
         "desc": tuple(desc) if desc is not None else None,
         "feature_names": tuple(prob.feature_names),
         "meanings": cell_meanings(env),
         "slices": slice_names(prob),
+        "slice_note": SLICE_NOTES.get(env, ""),
     }
 
 

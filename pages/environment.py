@@ -8,11 +8,14 @@ from pages import _cache, _sidebar
 
 st.title("🗺️ Environment")
 st.markdown(
-    "A **source** world is known exactly; the **target** world has the same cells, actions and rewards "
-    "but moves the agent differently, and we only see a few of its transitions. In the toy-text worlds an "
-    "action reaches the intended cell, the opposite cell or any other cell; source and target swap the "
-    "weights α and 1 − α of the first two, and r_s, r_t set how concentrated each kernel is. The gap "
-    "between the two worlds at a state–action pair is the total-variation distance:"
+    "A **source** world is known exactly; the **target** world has the same states, actions and rewards "
+    "but moves the agent differently, and we only see a few of its transitions. "
+    + ("In these grid worlds an action reaches the intended cell, the opposite cell or any other cell; "
+       if _cache.is_grid(st.session_state["env"]) else
+       "In these discretised control problems each action leads to two random states or anywhere else; ")
+    + "source and target swap the weights α and 1 − α of the two heavy next states, and r_s, r_t set how "
+    "concentrated each kernel is. The gap between the two worlds at a state–action pair is the "
+    "total-variation distance:"
 )
 st.latex(r"\mathrm{TV}\big(P_s(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|")
 
@@ -29,8 +32,11 @@ cols[4].metric("rewards", f"{view['reward_min']:g} … {view['reward_max']:g}")
 
 left, right = st.columns([1, 1])
 with left:
-    if view["layout"] is not None:
+    if view["layout"] is not None and grid.has_labels(view["layout"]):
         st.plotly_chart(grid.map_figure(view["layout"], title="Map", meanings=view["meanings"]), key="env_map")
+    elif view["layout"] is not None:
+        st.plotly_chart(grid.value_map(view["layout"], view["state_reward"], "Reward by state (other dimensions "
+                                       "averaged)", "R(s)"), key="env_map")
     else:
         st.info("This environment has no grid picture.")
 with right:
@@ -59,6 +65,6 @@ st.plotly_chart(
     key="env_tv",
 )
 st.caption(
-    f"Largest gap {view['max_tv']:.3f}. A policy planned on the source alone is judged on the target; "
-    "the other pages show how a few target samples plus side information close this gap."
+    f"Gaps range from {view['min_tv']:.3f} to {view['max_tv']:.3f}. A policy planned on the source alone is "
+    "judged on the target; the other pages show how a few target samples plus side information close this gap."
 )

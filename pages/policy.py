@@ -56,8 +56,12 @@ else:
         meanings=view["meanings"],
     )
     st.plotly_chart(fig, key="policy_grid")
-    st.caption(
-        f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value. "
-        + (f"Showing the states with {slices[slice_index]}. " if len(slices) > 1 else "")
-        + "Change the budget n in the sidebar to see the estimator's policy approach the optimal one."
-    )
+    notes = [f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value."]
+    legend = grid.glyph_legend(view["layout"])
+    if legend:
+        notes.append(f"Non-move actions: {legend}.")
+    if len(slices) > 1:
+        note = f" ({view['slice_note']})" if view["slice_note"] else ""
+        notes.append(f"Showing the states with {slices[slice_index]}{note}.")
+    notes.append("Change the budget n in the sidebar to see the estimator's policy approach the optimal one.")
+    st.caption(" ".join(notes))

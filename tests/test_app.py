@@ -120,6 +120,14 @@ def test_shift_parameter_moves_the_tv_gap():
     assert metric(at, "mean TV") != gap
 
 
+def test_control_environment_draws_its_reward_by_state():
+    at = start(env="pendulum")
+    assert_fine(at)
+    heat = figure(at, "env_map")["data"][0]
+    assert array(heat["z"]).shape == (12, 20)
+    assert "Reward" in figure(at, "env_map")["layout"]["title"]["text"]
+
+
 def test_custom_map_is_drawn():
     at = start()
     at.text_area(key="param_desc").set_value("SFH\nFFG").run()

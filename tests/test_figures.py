@@ -26,7 +26,18 @@ def stacked_layout() -> Layout:
 
 def test_action_glyphs_follow_the_arrows():
     assert grid.action_glyphs(lake_layout()) == ["←", "↓", "→", "↑"]
-    assert grid.action_glyphs(stacked_layout()) == ["←", "pick-up"]
+    assert grid.action_glyphs(stacked_layout()) == ["←", "PU"]
+
+
+def test_glyph_legend_explains_the_non_arrows():
+    assert grid.glyph_legend(stacked_layout()) == "PU = pick-up"
+    assert grid.glyph_legend(lake_layout()) == ""
+
+
+def test_short_names_fit_a_cell():
+    assert grid.short_name("drop-off") == "DO"
+    assert grid.short_name("torque -2") == "-2"
+    assert grid.short_name("torque +1") == "+1"
 
 
 def test_slices_group_states_sharing_a_cell():
@@ -92,7 +103,7 @@ def test_policy_figure_shows_one_slice():
     fig = grid.policy_figure(layout, [{"title": "x", "values": values, "policy": policy}], slice_index=1)
     heat = fig.data[0]
     np.testing.assert_allclose(np.asarray(heat.z, dtype=float), [[4, 5], [6, 7]])
-    assert np.asarray(heat.text)[0, 0] == "pick-up"
+    assert np.asarray(heat.text)[0, 0] == "PU"
 
 
 def test_policy_figure_needs_a_panel():
@@ -114,16 +125,25 @@ def test_distribution_bars_keep_heavy_states_and_report_the_rest():
     q[5] = 1.0
     labels = [f"s{j}" for j in range(100)]
     fig = kernels.distribution_bars({"source": p, "target": q}, labels, max_states=3)
+    # The background 0.5/98 is below 1.5/S, so only the three heavy states are drawn.
     assert list(fig.data[0].x) == ["s3", "s5", "s7"]
     np.testing.assert_allclose(fig.data[1].y, [0.0, 1.0, 0.0])
-    note = fig.layout.annotations[0].text
+    note = fig.layout.title.text
     # s5 is drawn, so the source mass not drawn is 1 - 0.5 - 0.5/98.
-    assert f"source {0.5 - 0.5 / 98:.3f}" in note and "target" not in note
+    assert f"97 states not drawn: source {0.5 - 0.5 / 98:.3f}" in note and "target" not in note
+
+
+def test_small_kernels_are_drawn_whole():
+    p = np.array([0.5, 0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(kernels.shown_states({"p": p}), [0, 1, 2, 3])
 
 
 def test_shown_states_never_empty():
     keep = kernels.shown_states({"p": np.full(2000, 1 / 2000)})
     assert keep.size == 1
+    p = np.full(100, 0.004)
+    p[[10, 20]] = 0.302
+    np.testing.assert_array_equal(kernels.shown_states({"p": p}), [10, 20])
 
 
 def test_tv_heatmap_is_actions_by_states():
@@ -153,3 +173,15 @@ def test_value_and_bound_bars():
 def test_cramer_rao_figure_reports_traces():
     fig = kernels.cramer_rao_figure({"plain": np.array([0.1, 0.2])}, ["s0", "s1"])
     assert "trace 0.3" in fig.data[0].name
+
+
+def test_value_map_averages_the_states_of_a_cell():
+    layout = stacked_layout()
+    values = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    np.testing.assert_allclose(grid.cell_means(layout, values), [[2.0, 3.0], [4.0, 5.0]])
+    fig = grid.value_map(layout, values, "reward", "R")
+    np.testing.assert_allclose(np.asarray(fig.data[0].z, dtype=float), [[2.0, 3.0], [4.0, 5.0]])
+    assert grid.has_labels(layout)
+    blank = Layout((1, 2), np.array([(0, 0), (0, 0)]), np.array([["", ""]]), ("a",), np.array([(0, 1)]))
+    assert not grid.has_labels(blank)
+    assert np.isnan(grid.cell_means(blank, np.array([1.0, 3.0]))[0, 1])

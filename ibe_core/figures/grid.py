@@ -14,6 +14,7 @@ dimensions, so a slice fixes those dimensions.
 """
 from __future__ import annotations
 
+import re
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -89,17 +90,37 @@ def slice_states(layout: Layout, slice_index: int) -> np.ndarray:
     return np.flatnonzero(slice_ranks(layout) == int(slice_index))
 
 
+def short_name(name: str) -> str:
+    """A cell-sized label for an action that is not a move.
+
+    The signed number in the name if there is one (``torque -2`` -> ``-2``),
+    else the initials of its words (``pick-up`` -> ``PU``).
+    """
+    number = re.search(r"[+-]?\d+(\.\d+)?", name)
+    if number:
+        return number.group(0)
+    words = [w for w in re.split(r"[\s_-]+", name) if w]
+    return "".join(w[0].upper() for w in words) or "?"
+
+
 def action_glyphs(layout: Layout) -> list[str]:
-    """One short glyph per action: an arrow for a move, the action's name otherwise."""
+    """One short glyph per action: an arrow for a move, :func:`short_name` otherwise."""
     glyphs = []
     for name, (d_row, d_col) in zip(layout.action_names, layout.action_arrows):
         if d_row == 0 and d_col == 0:
-            glyphs.append(str(name))
+            glyphs.append(short_name(str(name)))
             continue
         # Screen "up" is a negative row step, hence -d_row.
         angle = np.arctan2(-d_row, d_col)
         glyphs.append(_ARROWS[int(np.round(angle / (np.pi / 4))) % 8])
     return glyphs
+
+
+def glyph_legend(layout: Layout) -> str:
+    """What the non-arrow glyphs stand for, e.g. ``"PU = pick-up, DO = drop-off"`` (empty if none)."""
+    glyphs = action_glyphs(layout)
+    return ", ".join(f"{g} = {name}" for g, name, (dr, dc) in zip(glyphs, layout.action_names, layout.action_arrows)
+                     if dr == 0 and dc == 0)
 
 
 def state_labels(layout: Layout | None, n_states: int) -> list[str]:
@@ -122,12 +143,13 @@ def state_labels(layout: Layout | None, n_states: int) -> list[str]:
 
 def _grid_axes(fig: go.Figure, layout: Layout, row: int | None = None, col: int | None = None) -> None:
     rows, cols = layout.shape
+    # constrain="domain": square cells shrink the plot area instead of widening the ranges.
     fig.update_xaxes(
-        title_text=layout.axis_names[1], range=[-0.5, cols - 0.5], showgrid=False,
+        title_text=layout.axis_names[1], range=[-0.5, cols - 0.5], showgrid=False, constrain="domain",
         zeroline=False, tickmode="linear" if cols <= 12 else "auto", row=row, col=col,
     )
     fig.update_yaxes(
-        title_text=layout.axis_names[0], range=[rows - 0.5, -0.5], showgrid=False,
+        title_text=layout.axis_names[0], range=[rows - 0.5, -0.5], showgrid=False, constrain="domain",
         zeroline=False, tickmode="linear" if rows <= 12 else "auto", row=row, col=col,
         scaleanchor=f"x{col if col and col > 1 else ''}", scaleratio=1,
     )
@@ -205,6 +227,54 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
         title=title, plot_bgcolor="white", margin={"l": 40, "r": 10, "t": 50, "b": 40},
         legend={"orientation": "v", "x": 1.02, "y": 1}, height=max(260, min(620, 60 * rows + 120)),
     )
+    return fig
+
+
+def has_labels(layout: Layout) -> bool:
+    """Whether the layout's cells carry map characters (toy text) or are all blank (control)."""
+    return any(str(v) for v in np.asarray(layout.labels, dtype=object).ravel())
+
+
+def cell_means(layout: Layout, values: np.ndarray) -> np.ndarray:
+    """Average of a per-state quantity over the states of each cell.
+
+    Parameters
+    ----------
+    values : ndarray of shape (S,)
+
+    Returns
+    -------
+    ndarray of shape (n_rows, n_cols); ``nan`` where a cell holds no state.
+    """
+    rows, cols = layout.shape
+    cell_id = layout.cells[:, 0] * cols + layout.cells[:, 1]
+    total = np.bincount(cell_id, weights=np.asarray(values, dtype=float), minlength=rows * cols)
+    count = np.bincount(cell_id, minlength=rows * cols)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        means = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    return means.reshape(rows, cols)
+
+
+def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str) -> go.Figure:
+    """Heat map of a per-state quantity on the layout's grid, averaged over the states of a cell.
+
+    Used for layouts without map characters (the control problems: a cell is
+    a pair of bins of the two drawn dimensions, the others averaged out).
+    """
+    z = cell_means(layout, values)
+    counts = np.bincount(layout.cells[:, 0] * layout.shape[1] + layout.cells[:, 1],
+                         minlength=layout.shape[0] * layout.shape[1]).reshape(layout.shape)
+    fig = go.Figure(
+        go.Heatmap(
+            z=z, customdata=counts, colorscale="Viridis", colorbar={"title": {"text": value_label}},
+            xgap=1, ygap=1, name=title,
+            hovertemplate="(%{y},%{x})<br>" + value_label + " %{z:.3g}<br>mean over %{customdata} states"
+                          "<extra></extra>",
+        )
+    )
+    _grid_axes(fig, layout)
+    fig.update_layout(title=title, plot_bgcolor="white", margin={"l": 40, "r": 10, "t": 50, "b": 40},
+                      height=max(260, min(620, 40 * layout.shape[0] + 160)))
     return fig
 
 

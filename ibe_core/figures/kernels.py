@@ -32,13 +32,16 @@ def series_color(name: str, index: int = 0) -> str:
 def shown_states(dists: Mapping[str, np.ndarray], max_states: int = 24, min_mass: float = 1e-3) -> np.ndarray:
     """Next states worth drawing: those carrying mass in some distribution.
 
+    With at most ``max_states`` states all are drawn.  Otherwise a state is
+    drawn when some distribution gives it at least ``max(min_mass, 1.5 / S)``
+    (more than its share of a background spread evenly over all states), the
+    heaviest first, at most ``max_states`` of them.
+
     Parameters
     ----------
     dists : mapping name -> ndarray of shape (S,)
     max_states : int
-        At most this many states (the heaviest, by their largest probability).
     min_mass : float
-        States below this probability in every distribution are left out.
 
     Returns
     -------
@@ -46,7 +49,9 @@ def shown_states(dists: Mapping[str, np.ndarray], max_states: int = 24, min_mass
     """
     stacked = np.vstack([np.asarray(p, dtype=float) for p in dists.values()])
     peak = stacked.max(axis=0)
-    keep = np.flatnonzero(peak >= min_mass)
+    if peak.size <= max_states:
+        return np.arange(peak.size)
+    keep = np.flatnonzero(peak >= max(min_mass, 1.5 / peak.size))
     if keep.size == 0:
         keep = np.array([int(np.argmax(peak))])
     if keep.size > max_states:
@@ -85,16 +90,13 @@ def distribution_bars(
         )
     hidden = {name: 1.0 - float(np.asarray(p, dtype=float)[keep].sum()) for name, p in dists.items()}
     note = ", ".join(f"{k} {v:.3f}" for k, v in hidden.items() if v > 5e-4)
+    if note:
+        title = f"{title}<br><sup>mass on the {len(state_labels) - keep.size} states not drawn: {note}</sup>"
     fig.update_layout(
         barmode="group", title=title, yaxis_title="probability", xaxis_title="next state s'",
-        margin={"l": 50, "r": 10, "t": 50, "b": 90}, height=360,
-        legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
+        margin={"l": 50, "r": 10, "t": 90, "b": 90}, height=400,
+        legend={"orientation": "h", "y": -0.45, "x": 0, "xanchor": "left", "yanchor": "top"},
     )
-    if note:
-        fig.add_annotation(
-            text=f"mass on states not drawn: {note}", xref="paper", yref="paper", x=0, y=-0.35,
-            showarrow=False, font={"size": 11, "color": "#666"}, xanchor="left",
-        )
     return fig
 
 
@@ -115,8 +117,9 @@ def tv_heatmap(
     tv = np.asarray(tv, dtype=float)
     fig = go.Figure(
         go.Heatmap(
-            z=tv.T, x=list(state_labels), y=list(action_names), colorscale="Blues", zmin=0,
-            colorbar={"title": {"text": "TV"}},
+            # A fixed scale from 0: equal gaps (the control problems) look equal, not like noise.
+            z=tv.T, x=list(state_labels), y=list(action_names), colorscale="Blues", zmin=0.0,
+            zmax=max(float(tv.max()), 1e-9), colorbar={"title": {"text": "TV"}, "tickformat": ".3f"},
             hovertemplate="state %{x}<br>action %{y}<br>TV %{z:.4f}<extra></extra>",
         )
     )
@@ -252,7 +255,7 @@ def error_bound_bars(
         ]
     )
     fig.update_layout(
-        barmode="group", title=title, yaxis={"type": "log", "title": "value units (log scale)"},
+        barmode="group", title=title, yaxis={"type": "log", "dtick": 1, "title": "value units (log scale)"},
         margin={"l": 60, "r": 10, "t": 60, "b": 80}, height=380,
         legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
     )
