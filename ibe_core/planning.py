@@ -234,7 +234,8 @@ class _TVModel:
         # A TV ball of radius >= 1 is the whole simplex.
         self.rho = np.minimum(rho.reshape(S * A), 1.0)
         self.robust = bool((self.rho > 0).any())
-        self.PT = np.ascontiguousarray(self.P2.T)
+        # next-state-major copy for the robust sweep only (a plain sweep is P2 @ V)
+        self.PT = np.ascontiguousarray(self.P2.T) if self.robust else None
         # Running masses of the top ranks (and a row of radii): grown on
         # demand, rarely past a few dozen rows.
         self._buf = np.empty((min(S, 64) + 1, S * A)) if self.robust else None
@@ -328,7 +329,7 @@ class _TVModel:
         """
         S, PT, rho = self.S, self.PT, self.rho
         if not self.robust:
-            return V @ PT
+            return self.P2 @ V
         coef, W = self._coef, self._w
         order = np.argsort(-V, kind="stable")
         u = V[order]
