@@ -188,16 +188,27 @@ def _check_stopping(tol, max_iter) -> tuple[float, int]:
     return tol, int(max_iter)
 
 
-def _depth_tests(buf: np.ndarray, rho: np.ndarray):
-    """Predicates on running masses ``buf[k - 1]`` (depth ``k``): every row reached / none exceeded its radius."""
-    if rho.size and rho.min() == rho.max():
-        r = float(rho[0])  # one radius for all: a reduction instead of a compare + all
-        return (lambda k: buf[k - 1].min() >= r), (lambda k: buf[k - 1].max() <= r)
+def _uniform(rho: np.ndarray):
+    """``rho`` as one float when all radii are equal (cheaper tests and caps), else the array."""
+    return float(rho[0]) if rho.size and rho.min() == rho.max() else rho
+
+
+def _depth_tests(buf: np.ndarray, rho):
+    """Predicates on running masses ``buf[k - 1]`` (depth ``k``): every row reached / none exceeded its radius.
+
+    ``rho`` is an ``(n,)`` array or, for one common radius, a float.
+    """
+    if isinstance(rho, float):  # a reduction instead of a compare + all
+        return (lambda k: buf[k - 1].min() >= rho), (lambda k: buf[k - 1].max() <= rho)
     return (lambda k: bool((buf[k - 1] >= rho).all())), (lambda k: bool((buf[k - 1] <= rho).all()))
 
 
-def _covers(C_k: np.ndarray, rho: np.ndarray) -> bool:
-    return bool((C_k >= rho).all())
+def _covers(C_k: np.ndarray, rho) -> bool:
+    return bool(C_k.min() >= rho) if isinstance(rho, float) else bool((C_k >= rho).all())
+
+
+def _exceeds(C_k: np.ndarray, rho) -> bool:
+    return bool(C_k.max() > rho) if isinstance(rho, float) else bool((C_k > rho).any())
 
 
 def _bisect(pred, lo: int, hi: int) -> int:
@@ -234,6 +245,7 @@ class _TVModel:
         # A TV ball of radius >= 1 is the whole simplex.
         self.rho = np.minimum(rho.reshape(S * A), 1.0)
         self.robust = bool((self.rho > 0).any())
+        self._rho_cap = _uniform(self.rho)  # what the sweep compares and caps with
         # next-state-major copy for the robust sweep only (a plain sweep is P2 @ V)
         self.PT = np.ascontiguousarray(self.P2.T) if self.robust else None
         # Running masses of the top ranks (and a row of radii): grown on
@@ -327,7 +339,7 @@ class _TVModel:
         ``C_{f-1}`` come from one pass over the kernel.  ``f`` is guessed from
         the previous call and checked (``C_{f-1} <= rho``).
         """
-        S, PT, rho = self.S, self.PT, self.rho
+        S, PT, rho = self.S, self.PT, self._rho_cap
         if not self.robust:
             return self.P2 @ V
         coef, W = self._coef, self._w
@@ -343,7 +355,7 @@ class _TVModel:
             W[1, top] = 1.0
             both = W @ PT
             base, head = both[0], both[1]
-            if not (head <= rho).all():
+            if _exceeds(head, rho):
                 f = 0
         if f <= 1:
             f = 0
@@ -353,13 +365,18 @@ class _TVModel:
         # coefficients u_k - u_{k+1} of the capped ranks f..K-1, then the tail
         np.subtract(u[f : K - 1], u[f + 1 : K], out=coef[f : K - 1])
         coef[K - 1] = u[K - 1] - u[K] if K < S else 0.0  # rank S is the lowest value itself
-        n = K
+        n, tail = K, 0.0
         if K < S:
-            buf[K] = rho
-            coef[K] = u[K] - u[-1]
-            n = K + 1
+            if isinstance(rho, float):
+                tail = rho * (u[K] - u[-1])
+            else:
+                buf[K] = rho
+                coef[K] = u[K] - u[-1]
+                n = K + 1
         np.minimum(buf[f:K], rho, out=buf[f:K])
         base -= coef[f:n] @ buf[f:n]
+        if tail:
+            base -= tail
         return base
 
     def q(self, V: np.ndarray) -> np.ndarray:
@@ -385,9 +402,10 @@ class _TVModel:
     def _worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Worst-case next-state distributions of the pairs ``rows``, shape (len(rows), S)."""
         Q = self.P2[rows]
-        rho = self.rho[rows]
-        if not (rho > 0).any():
+        rho_rows = self.rho[rows]
+        if not (rho_rows > 0).any():
             return Q
+        rho = _uniform(rho_rows)
         PT_rows = np.ascontiguousarray(Q.T)
         order = np.argsort(-V, kind="stable")
         buf = np.empty((min(self.S, self._k_hint) + 1, rows.size))
