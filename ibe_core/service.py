@@ -161,7 +161,7 @@ def _check_pair(prob: ShiftProblem, s, a) -> tuple[int, int]:
 def _labels(prob: ShiftProblem) -> list[str]:
     from ibe_core.figures.grid import state_labels
 
-    return state_labels(prob.layout, prob.n_states)
+    return state_labels(prob.layout, prob.n_states, slice_names=slice_names(prob) or None)
 
 
 def _action_names(prob: ShiftProblem) -> tuple[str, ...]:

@@ -113,8 +113,10 @@ def test_policy_figure_needs_a_panel():
 
 def test_state_labels_name_cell_and_slice():
     labels = grid.state_labels(stacked_layout(), 8)
-    assert labels[0] == "s0 (0,0) #0 P"
-    assert labels[7] == "s7 (1,1) #1 D"
+    assert labels[0] == "s0 (0,0) P #0"
+    assert labels[7] == "s7 (1,1) D #1"
+    named = grid.state_labels(stacked_layout(), 8, slice_names=["empty", "full"])
+    assert named[5] == "s5 (0,1) F, full"
     assert grid.state_labels(None, 3) == ["s0", "s1", "s2"]
 
 
@@ -185,3 +187,11 @@ def test_value_map_averages_the_states_of_a_cell():
     blank = Layout((1, 2), np.array([(0, 0), (0, 0)]), np.array([["", ""]]), ("a",), np.array([(0, 1)]))
     assert not grid.has_labels(blank)
     assert np.isnan(grid.cell_means(blank, np.array([1.0, 3.0]))[0, 1])
+
+
+def test_long_state_names_shorten_on_the_axis_but_stay_in_the_hover():
+    labels = ["s0 (0,0), cart velocity 1/4, pole angular velocity 1/3", "s1 (0,0), cart velocity 1/4, x 2/3"]
+    assert kernels.axis_names(labels) == ["s0", "s1"]
+    assert kernels.axis_names(["s0 (0,0) S"]) == ["s0 (0,0) S"]
+    fig = kernels.distribution_bars({"p": np.array([0.5, 0.5])}, labels)
+    assert list(fig.data[0].x) == ["s0", "s1"] and list(fig.data[0].customdata) == labels

@@ -123,8 +123,12 @@ def glyph_legend(layout: Layout) -> str:
                      if dr == 0 and dc == 0)
 
 
-def state_labels(layout: Layout | None, n_states: int) -> list[str]:
-    """Readable state names: ``s5 (1,1) H`` on a grid, ``s5`` otherwise."""
+def state_labels(layout: Layout | None, n_states: int, slice_names: Sequence[str] | None = None) -> list[str]:
+    """Readable state names: ``s5 (1,1) H`` on a grid, ``s5`` otherwise.
+
+    Where states share a cell, their slice is named too: ``slice_names[k]``
+    if given (e.g. ``passenger 2/3``), else ``#k``.
+    """
     if layout is None:
         return [f"s{s}" for s in range(n_states)]
     names = []
@@ -133,10 +137,10 @@ def state_labels(layout: Layout | None, n_states: int) -> list[str]:
     for s, (r, c) in enumerate(layout.cells):
         label = str(layout.labels[r, c])
         text = f"s{s} ({r},{c})"
-        if multi:
-            text += f" #{ranks[s]}"
         if label:
             text += f" {label}"
+        if multi:
+            text += f", {slice_names[ranks[s]]}" if slice_names is not None else f" #{ranks[s]}"
         names.append(text)
     return names
 

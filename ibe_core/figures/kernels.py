@@ -59,6 +59,17 @@ def shown_states(dists: Mapping[str, np.ndarray], max_states: int = 24, min_mass
     return np.sort(keep)
 
 
+def axis_names(labels: Sequence[str], longest: int = 20) -> list[str]:
+    """Tick labels: the names themselves, or their first word (``s85``) when some are long.
+
+    The full names then belong in the hover.
+    """
+    labels = [str(v) for v in labels]
+    if labels and max(map(len, labels)) > longest:
+        return [v.split(" ")[0] for v in labels]
+    return labels
+
+
 def distribution_bars(
     dists: Mapping[str, np.ndarray],
     state_labels: Sequence[str],
@@ -78,14 +89,15 @@ def distribution_bars(
         caption so nothing is hidden silently.
     """
     keep = shown_states(dists, max_states=max_states)
-    x = [state_labels[j] for j in keep]
+    full = [state_labels[j] for j in keep]
+    x = axis_names(full)
     fig = go.Figure()
     for i, (name, p) in enumerate(dists.items()):
         p = np.asarray(p, dtype=float)
         fig.add_trace(
             go.Bar(
-                x=x, y=p[keep], name=name, marker_color=series_color(name, i),
-                hovertemplate="next state %{x}<br>" + name + " probability %{y:.4f}<extra></extra>",
+                x=x, y=p[keep], name=name, marker_color=series_color(name, i), customdata=full,
+                hovertemplate="next state %{customdata}<br>" + name + " probability %{y:.4f}<extra></extra>",
             )
         )
     hidden = {name: 1.0 - float(np.asarray(p, dtype=float)[keep].sum()) for name, p in dists.items()}
@@ -149,9 +161,9 @@ def cramer_rao_figure(
         c = np.asarray(c, dtype=float)
         fig.add_trace(
             go.Bar(
-                x=list(state_labels), y=c, name=f"{name} (trace {c.sum():.3g})",
-                marker_color=_PALETTE[i % len(_PALETTE)],
-                hovertemplate="next state %{x}<br>variance bound %{y:.3g}<extra></extra>",
+                x=axis_names(state_labels), y=c, name=f"{name} (trace {c.sum():.3g})",
+                marker_color=_PALETTE[i % len(_PALETTE)], customdata=list(state_labels),
+                hovertemplate="next state %{customdata}<br>variance bound %{y:.3g}<extra></extra>",
             )
         )
     fig.update_layout(
