@@ -65,6 +65,7 @@ import numpy as np
 from ibe_core import baselines, envs, estimation, planning, sampling, theory
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.checks import check_choice
+from ibe_core.mdp import ShiftProblem
 
 SETTINGS = ("nonrobust", "robust")
 
@@ -165,7 +166,7 @@ class EnvContext:
 
     env: str
     env_id: int
-    problem: object
+    problem: ShiftProblem
     radius: float
     seed: int
     config: SweepConfig
