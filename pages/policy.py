@@ -57,6 +57,8 @@ else:
     )
     st.plotly_chart(fig, key="policy_grid")
     notes = [f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value."]
+    if view["meanings"]:
+        notes.append("Cells: " + ", ".join(f"{k} {v}" for k, v in view["meanings"].items()) + ".")
     legend = grid.glyph_legend(view["layout"])
     if legend:
         notes.append(f"Non-move actions: {legend}.")

@@ -44,7 +44,7 @@ left, right = st.columns([1, 1])
 with left:
     st.plotly_chart(
         kernels.value_bars(list(ours["policy"]), list(ours["value"]),
-                           title=f"Robust target value at R = {r_eval:.2f} (policies trained at R′ = {r_train:.2f})",
+                           title=f"Robust target value at R = {r_eval:.2f}, trained at R′ = {r_train:.2f}",
                            reference=float(best["value"]), reference_label="robust optimum",
                            colors=list(ours["color"])),
         key="robust_values",

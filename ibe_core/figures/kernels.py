@@ -268,7 +268,7 @@ def error_bound_bars(
     )
     fig.update_layout(
         barmode="group", title=title, yaxis={"type": "log", "dtick": 1, "title": "value units (log scale)"},
-        margin={"l": 60, "r": 10, "t": 60, "b": 80}, height=380,
-        legend={"orientation": "h", "y": 1.02, "x": 1, "xanchor": "right", "yanchor": "bottom"},
+        margin={"l": 60, "r": 10, "t": 50, "b": 40}, height=440,
+        legend={"orientation": "h", "y": -0.55, "x": 0, "xanchor": "left", "yanchor": "top"},
     )
     return fig
