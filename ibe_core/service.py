@@ -124,8 +124,7 @@ def format_map(desc: Sequence[str]) -> str:
 
 
 def problem(env: str, params: Params) -> ShiftProblem:
-    """Build the shift problem ``envs.make(env, **params)``."""
-    check_choice(env, env_names(), "environment")
+    """Build the shift problem ``envs.make(env, **params)`` (which validates both)."""
     return envs.make(env, **_make_kwargs(params))
 
 
@@ -220,14 +219,12 @@ def environment_view(env: str, params: Params) -> dict:
         ``action_names`` (tuple of A str), ``tv`` (ndarray (S, A): TV(Ps, Pt)),
         ``state_reward`` (ndarray (S,): R averaged over actions),
         ``n_states``, ``n_actions``, ``gamma``, ``reward_min``, ``reward_max``,
-        ``mean_tv``, ``max_tv``, ``min_tv`` (floats), ``desc`` (tuple of str or None),
-        ``feature_names`` (tuple of str), ``meanings`` (dict char -> meaning),
+        ``mean_tv``, ``max_tv``, ``min_tv`` (floats), ``meanings`` (dict char -> meaning),
         ``slices`` (list of str: names of the layout's slices, see :func:`slice_names`),
         ``slice_note`` (str: what the slices mean, where that needs saying).
     """
     prob = problem(env, params)
     tv = tv_per_pair(prob.source.P, prob.target.P)
-    desc = prob.params.get("desc")
     return {
         "layout": prob.layout,
         "state_labels": _labels(prob),
@@ -242,8 +239,6 @@ def environment_view(env: str, params: Params) -> dict:
         "mean_tv": float(tv.mean()),
         "max_tv": float(tv.max()),
         "min_tv": float(tv.min()),
-        "desc": tuple(desc) if desc is not None else None,
-        "feature_names": tuple(prob.feature_names),
         "meanings": cell_meanings(env),
         "slices": slice_names(prob),
         "slice_note": SLICE_NOTES.get(env, ""),
@@ -255,12 +250,12 @@ def kernel_rows(env: str, params: Params, s: int, a: int) -> dict:
 
     Returns
     -------
-    dict with ``source``, ``target`` (ndarray (S,)), ``tv`` (float), ``reward`` (float).
+    dict with ``source``, ``target`` (ndarray (S,)) and ``reward`` (float).
     """
     prob = problem(env, params)
     s, a = _check_pair(prob, s, a)
-    ps, pt = prob.source.P[s, a].copy(), prob.target.P[s, a].copy()
-    return {"source": ps, "target": pt, "tv": float(0.5 * np.abs(ps - pt).sum()), "reward": float(prob.R[s, a])}
+    return {"source": prob.source.P[s, a].copy(), "target": prob.target.P[s, a].copy(),
+            "reward": float(prob.R[s, a])}
 
 
 # --------------------------------------------------------------------------- side information
@@ -344,10 +339,9 @@ def side_info_view(
     s, a = _check_pair(prob, s, a)
     info = build_side_info(prob, kind, feature_map, mode, amount)
     Ps, Pt = prob.source.P, prob.target.P
-    side_info.check_feasible(info, Ps)
     counts = target_counts(prob, n, seed)
     P_van = estimation.estimate(counts, Ps, None)
-    P_ibe = estimation.estimate(counts, Ps, info)
+    P_ibe = estimation.estimate(counts, Ps, info)  # checks feasibility first
     inside = side_info.contains(info, Ps, Pt)
     tv_van, tv_ibe = tv_per_pair(P_van, Pt), tv_per_pair(P_ibe, Pt)
     return {
@@ -452,7 +446,8 @@ def cramer_rao_view(env: str, params: Params, s: int, a: int, n: int, max_states
 
     The moment constraint uses the first feature of the next state as the
     scalar ``s_i`` of the theorem.  Traces are over all next states; the
-    returned entries are the ``max_states`` heaviest next states of Pt[s, a].
+    returned entries are the next states worth drawing
+    (``figures.kernels.shown_states`` of Pt[s, a], at most ``max_states``).
 
     Returns
     -------
@@ -480,12 +475,12 @@ def cramer_rao_view(env: str, params: Params, s: int, a: int, n: int, max_states
     }
 
 
-def fim_view(sizes: Sequence[int], mean_bound: float, second_moment_bound: float | None = None) -> dict:
-    """App. E.3 / Fig. 11: worst-case FIM trace vs n, without and with a moment prior.
+def fim_view(sizes: Sequence[int], mean_bound: float) -> dict:
+    """App. E.3 / Fig. 11: worst-case FIM trace vs n, without and with a bound on the mean.
 
     The next state takes ``theory.DEFAULT_SUPPORT`` (10 points on [0, 1]); the
-    prior says ``E[x] <= mean_bound`` (and ``E[x^2] <= second_moment_bound``).
-    The uniform law has ``E[x] = 0.5``, so bounds below that bind.
+    prior says ``E[x] <= mean_bound``.  The uniform law has ``E[x] = 0.5``, so
+    bounds below that bind.
 
     Returns
     -------
@@ -494,18 +489,17 @@ def fim_view(sizes: Sequence[int], mean_bound: float, second_moment_bound: float
     (float: their ratio, the same for every n since both grow like n).
     """
     sizes = check_sizes(sizes)
-    bounds = (mean_bound,) if second_moment_bound is None else (mean_bound, second_moment_bound)
     without = np.array([theory.fim_trace(n) for n in sizes])
-    with_prior = np.array([theory.fim_trace(n, moments_bound=bounds) for n in sizes])
+    with_prior = np.array([theory.fim_trace(n, moments_bound=(mean_bound,)) for n in sizes])
     return {"sizes": np.array(sizes, dtype=float), "without prior": without, "with prior": with_prior,
             "gain": float(with_prior[0] / without[0])}
 
 
 # --------------------------------------------------------------------------- policies
-def _plan_and_judge(prob: ShiftProblem, P: np.ndarray, radius=0.0, eval_radius: float = 0.0) -> dict:
-    """Plan on ``P`` (robustly when radius > 0) and evaluate on the true target."""
-    result = planning.solve(P, prob.R, prob.gamma, radius=radius)
-    values = planning.evaluate(result.policy, prob.target.P, prob.R, prob.gamma, radius=eval_radius)
+def _plan_and_judge(prob: ShiftProblem, P: np.ndarray) -> dict:
+    """Plan on ``P`` and evaluate the policy on the true target."""
+    result = planning.solve(P, prob.R, prob.gamma)
+    values = planning.evaluate(result.policy, prob.target.P, prob.R, prob.gamma)
     return {"policy": np.asarray(result.policy), "values": np.asarray(values),
             "performance": float(planning.performance(values)), "converged": bool(result.converged)}
 

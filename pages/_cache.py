@@ -71,8 +71,8 @@ def cramer_rao_view(env, params, s, a, n) -> dict:
 
 
 @_data
-def fim_view(sizes, mean_bound, second_moment_bound=None) -> dict:
-    return service.fim_view(sizes, mean_bound, second_moment_bound)
+def fim_view(sizes, mean_bound) -> dict:
+    return service.fim_view(sizes, mean_bound)
 
 
 @st.cache_resource(show_spinner=False, max_entries=48)

@@ -54,7 +54,7 @@ with right:
         kernels.distribution_bars(
             {"source Ps(·|s,a)": rows["source"], "target Pt(·|s,a)": rows["target"]},
             view["state_labels"],
-            title=f"{view['state_labels'][s]}, action {view['action_names'][a]}: TV = {rows['tv']:.3f}",
+            title=f"{view['state_labels'][s]}, action {view['action_names'][a]}: TV = {view['tv'][s][a]:.3f}",
         ),
         key="env_kernel",
     )

@@ -46,6 +46,10 @@ for col, label in zip(cols, labels):
 cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
                 help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")
 
+stalled = [label for label in labels if not panels[label]["converged"]]
+if stalled:
+    st.warning(f"Planning stopped before its tolerance for: {', '.join(stalled)}; their values are approximate.")
+
 if view["layout"] is None:
     st.info("This environment has no grid picture; the metrics above still compare the policies.")
 else:

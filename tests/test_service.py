@@ -249,3 +249,9 @@ def test_cramer_rao_view_traces():
     assert res["trace_plain"] == pytest.approx(float(np.sum(theory.cramer_rao_diagonal(p, 100))))
     assert res["trace_moment"] <= res["trace_plain"] + 1e-12
     assert len(res["states"]) == len(res["plain"]) == len(res["moment"])
+
+
+def test_robust_view_is_training_then_evaluation():
+    table = service.robust_view(*LAKE, 200, 2, 0.1, 0.2)
+    training = service.robust_training(*LAKE, 200, 2, 0.1)
+    pd.testing.assert_frame_equal(table, service.robust_evaluation(*LAKE, training, 0.2))
