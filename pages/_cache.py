@@ -75,7 +75,7 @@ def fim_view(sizes, mean_bound) -> dict:
     return service.fim_view(sizes, mean_bound)
 
 
-@st.cache_resource(show_spinner=False, max_entries=48)
+@st.cache_resource(show_spinner=False, max_entries=24)
 def estimate(env, params, n, seed, method):
     # Shared, not copied (the arrays are read-only): one estimator's kernel for one
     # (env, params, n, seed) serves the Policy page and every radius of the Robust page.
