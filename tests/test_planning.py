@@ -489,25 +489,36 @@ def test_stalled_policy_iteration_falls_back_to_value_iteration(monkeypatch):
                                atol=1e-9)
 
 
-@pytest.mark.parametrize("radius", [0.1, "per-pair"])
-def test_sweep_hints_never_change_the_answer(radius):
-    # One model reused across very different V (as in value iteration): the depth
-    # hints from one call must be re-checked, not trusted, on the next.
+@pytest.mark.parametrize("kernel", ["dense", "heavy"])
+@pytest.mark.parametrize("radius", [0.1, 0.3, "per-pair"])
+def test_sweep_hints_never_change_the_answer(kernel, radius):
+    # One model reused across V's (as in value iteration): the depth hints of one
+    # call (how deep to sum, how many top ranks to fold) must be re-checked, not
+    # trusted, on the next.  Small perturbations keep the hints valid (the fold
+    # path); fresh random V's, sorted V's and ties break them.
     rng = np.random.default_rng(11)
-    S, A = 80, 3
+    S, A = 120, 3
     P, R = random_mdp(rng, S, A)
-    P[: S // 2, :, :] = 0.0  # half the rows: one heavy state and thin mass elsewhere
-    P[: S // 2, :, :] += 0.3 / S
-    P[np.arange(S // 2), :, rng.integers(0, S, S // 2)] += 0.7
-    rho = rng.uniform(0.0, 0.5, (S, A)) if radius == "per-pair" else np.full((S, A), radius)
+    if kernel == "heavy":  # a quarter of the rows: one heavy state and thin mass elsewhere
+        h = S // 4
+        P[:h] = 0.3 / S
+        P[np.arange(h), :, rng.integers(0, S, h)] += 0.7
+    rho = rng.uniform(0.05, 0.3, (S, A)) if radius == "per-pair" else np.full((S, A), radius)
     model = planning._TVModel(P, R, 0.9, rho)
-    for i in range(40):
-        V = rng.normal(size=S) * (10 if i % 2 else 1)
-        if i % 5 == 0:
-            V = np.sort(V)  # flips which rows are capped early
-        if i % 7 == 0:
+    V0 = rng.normal(size=S)
+    folded = 0
+    for i in range(60):
+        if i % 10 == 9:
+            V0 = rng.normal(size=S) * 10  # the previous hints are now wrong
+        V = V0 + rng.normal(size=S) * (0.3 if i % 3 else 0.0)
+        if i % 11 == 5:
+            V = np.sort(V)
+        if i % 13 == 7:
             V = np.round(V)  # ties
+        folded += model._k0_hint > 1
         np.testing.assert_allclose(model.sigma(V), sigma_sorted(P, V, rho).reshape(S * A), atol=1e-11)
+    if kernel == "dense":
+        assert folded > 10  # the fold of uncapped top ranks was exercised
 
 
 @pytest.mark.parametrize("seed", range(4))
