@@ -450,6 +450,12 @@ def test_operator_validation_messages():
         planning.evaluate(np.array([0, 5, 1]), P, R, 0.9)
     with pytest.raises(ValueError, match="stochastic policy's rows"):
         planning.evaluate(np.full((3, 2), 0.4), P, R, 0.9)
+    with pytest.raises(ValueError, match="a deterministic policy must hold integer actions"):
+        planning.evaluate(np.array([0.0, 0.5, 1.0]), P, R, 0.9)
+    with pytest.raises(ValueError, match=r"policy has shape \(4,\); expected \(3,\) ints or \(3, 2\)"):
+        planning.evaluate(np.zeros(4, dtype=int), P, R, 0.9)
+    with pytest.raises(ValueError, match="the tolerance must be a positive finite number"):
+        planning.solve(P, R, 0.9, tol=float("inf"))
     with pytest.raises(ValueError, match="V is empty"):
         planning.performance(np.zeros(0))
     with pytest.raises(ValueError, match="must have 1 dimensions"):

@@ -193,6 +193,12 @@ def test_validation_messages():
         theory.fim_trace(10, moments_bound=[])
     with pytest.raises(ValueError, match=r"meets E\[x\^1\] <= -1; loosen moments_bound"):
         theory.fim_trace(10, moments_bound=(-1.0,))
+    with pytest.raises(ValueError, match="R must have 2 dimensions"):
+        theory.training_bound(P, P, 0.9, np.zeros(3))
+    with pytest.raises(ValueError, match="p must have 1 dimensions"):
+        theory.cramer_rao_diagonal(np.full((2, 2), 0.25), 10)
+    with pytest.raises(ValueError, match="support must have 1 dimensions"):
+        theory.fim_trace(10, moments_bound=(0.1,), support=np.zeros((2, 2)))
     with pytest.raises(ValueError, match="the support needs a whole number k >= 1"):
         theory.fim_trace_unconstrained(10, 0)
 
