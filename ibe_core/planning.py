@@ -405,18 +405,23 @@ class _TVModel:
         rho_rows = self.rho[rows]
         if not (rho_rows > 0).any():
             return Q
-        rho = _uniform(rho_rows)
-        PT_rows = np.ascontiguousarray(Q.T)
+        rho = rho_rows[:, None]
+        S = self.S
         order = np.argsort(-V, kind="stable")
-        buf = np.empty((min(self.S, self._k_hint) + 1, rows.size))
-        buf, K, _ = self._top_mass(order, PT_rows, rho, buf, self._k_hint)
-        C = buf[:K]
-        G = PT_rows[order[:K]]  # (K, n) masses in V order
+        K = min(S, max(self._k_hint, 1))
+        while True:
+            # For the few rows of one policy a gather plus cumsum over the top
+            # K columns is cheapest; K starts at the last full sweep's depth.
+            G = Q[:, order[:K]]  # (n, K) masses in V order
+            C = np.cumsum(G, axis=1)
+            if K == S or (C[:, -1:] >= rho).all():
+                break
+            K = min(S, 2 * K)
         # w_k = min(p_k, max(0, rho - C_{k-1})): the clipped form is exact
         # (w_k == p_k when a rank is emptied), so rows stay nonnegative.
         W = np.clip(rho - (C - G), 0.0, G)
-        Q[:, order[:K]] -= W.T
-        Q[:, order[-1]] += W.sum(axis=0)
+        Q[:, order[:K]] = G - W
+        Q[:, order[-1]] += W.sum(axis=1)
         return Q
 
 
