@@ -11,14 +11,17 @@ all pairs at once.
 Program solved
 --------------
 Centre the features and factor them, ``Φ − 1 φ̄ᵀ = B Gᵀ`` with ``B`` of shape
-``(S, ρ)`` (orthogonal columns, ``Bᵀ1 = 0``) and ``G`` of shape ``(M, ρ)``.
-Because ``Σ p = Σ q = 1``, ``Φᵀ(p − q) = G Bᵀ(p − q)`` exactly, so with
-``w = n / N`` and the moment deviation ``r = Bᵀ(x − q)``::
+``(S, ρ)`` (``Bᵀ1 = 0``) and ``G`` of shape ``(M, ρ)``.  Because
+``Σ p = Σ q = 1``, ``Φᵀ(p − q) = G Bᵀ(p − q)`` exactly, so with ``w = n / N``
+and the moment deviation ``r = Bᵀ(x − q)``::
 
     min  −Σ_j w_j log x_j   s.t.  Σ_j x_j = 1,  Bᵀx − r = Bᵀq,  x >= 0,  −δ <= G r <= δ
 
-(rows of ``G`` normalised, ``δ`` scaled alike; constant features drop out).
-Dependent or duplicated features are therefore harmless.
+(rows of ``G`` normalised, ``δ`` scaled alike; constant features drop out,
+dependent or duplicated features are harmless).  A bound ``δ_k <= CLOSED_TOL``
+(relative to the feature's spread) is an equality: the coordinates it pins
+are fixed (``r = 0`` there) and carry no slack, so the central path stays
+well scaled.  Rows are solved in groups that share the same set of equalities.
 
 Where the program leaves a choice
 ---------------------------------
@@ -29,38 +32,46 @@ Where the program leaves a choice
   central path, i.e. the analytic centre of the optimal face (barrier weight
   ``τ`` on every coordinate and every box slack, ``τ → 0``).  States off that
   face keep a mass of order ``1e-12``.
-- A bound ``δ_k = 0`` is solved as ``δ_k = DELTA_FLOOR`` (in units of the
-  feature's spread), so the box is met to within ``1e-12`` of the spread and
-  always has an interior.  An observed state an exact zero bound would make
-  impossible then keeps a mass of that order (in the limit, its samples are
-  ignored — the rule of the reference backend).
+- With equalities and a source with zeros, some states may be forced to 0
+  on the whole feasible set (found by one small LP per affected pair); they
+  get 0, and observed ones among them have their samples left out of the
+  likelihood (they contradict the side information).
 
-Speed: most pairs are first solved on their observed states plus one virtual
-column holding the unobserved source mass ``q_U`` (the source row is then a
-feasible interior point); the answer is accepted when every unobserved state
-has a positive reduced cost ``ν + φ_jᵀ y`` (then no unobserved state carries
-mass at the optimum).  The remaining pairs are solved on all states.
+Speed: most pairs are first solved on a working set of states (the observed
+ones, and the extreme states of every feature the MLE overshoots) plus one
+virtual column holding the source mass of all the others (the source row is
+then a feasible interior point); the answer is accepted when every state
+outside the set has a positive reduced cost ``ν + b_jᵀ y`` (then none carries
+mass at the optimum).  Otherwise the most wanted states join and the set is
+solved again; the few pairs left after that are solved on all states.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 
 from ibe_core._ibe.support import Support
 
-DELTA_FLOOR = 1e-12
+CLOSED_TOL = 1e-12
 TOL_PRIMAL = 1e-12
 TOL_DUAL = 1e-10
 TOL_GAP = 1e-12
 MAX_ITER = 200
 REDUCED_COST_MARGIN = 1e-7
 RANK_TOL = 1e-10
-LOOSE_FACTOR = 100.0
+LOOSE_PRIMAL = 1e-7   # a stalled row is accepted within these (the repair then fixes feasibility)
+LOOSE_DUAL = 1e-7
+LOOSE_GAP = 1e-9
 _MAX_ROUNDS = 8
-_ADD_PER_ROUND = 8
+_ADD_PER_ROUND = 32
+_MAX_SEED = 64
 _PATIENCE = 12
+_CAREFUL_AFTER = 3
+_CENTRALITY = 0.25
 _STEP_FRACTION = 0.99
+_HX_CAP = 1e13
 
 
 # --------------------------------------------------------------------------- public entry
@@ -90,81 +101,211 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     RuntimeError
         If the interior-point method fails to converge for some row.
     """
-    basis = _Basis.of(features, delta)
-    mle = n / n.sum(axis=1, keepdims=True)
-    if basis.rank == 0:  # every feature constant: the box says nothing
+    frame = _Frame.of(features)
+    N = n.sum(axis=1, keepdims=True)
+    mle = np.divide(n, N, out=np.zeros_like(n), where=N > 0)
+    if frame.rank == 0:  # every feature constant: the box says nothing
         return mle
-    m = q @ basis.B
-    p = np.zeros_like(q)
-    mle_ok = basis.inside(mle @ basis.B - m)
-    p[mle_ok] = mle[mle_ok]
+    scaled = delta[:, frame.keep] / frame.norms
+    closed = scaled <= CLOSED_TOL
+    excess = ((mle - q) @ frame.B) @ frame.G.T
+    mle_ok = (N[:, 0] > 0) & (np.abs(excess) <= np.where(closed, CLOSED_TOL, scaled)).all(axis=1)
+    p = np.where(mle_ok[:, None], mle, 0.0)
+    seeds = _extreme_candidates(frame, excess, np.where(closed, 0.0, scaled))
+    anchor = np.broadcast_to(np.full(q.shape[1], 1.0 / q.shape[1]), q.shape).copy()
+    anchor[closed.any(axis=1)] = q[closed.any(axis=1)]
 
     todo = ~mle_ok
-    if todo.any():
-        idx = np.flatnonzero(todo)
-        rows, ok = _column_generation(n[idx], q[idx], basis, m[idx], idx)
-        p[idx[ok]] = rows[ok]
-        todo[idx[ok]] = False
-    if todo.any():
-        idx = np.flatnonzero(todo)
-        p[idx] = _solve_full(n[idx], q[idx], basis, m[idx], idx)
+    for b in np.flatnonzero(todo & closed.any(axis=1) & (q <= 0).any(axis=1)):
+        allowed, anchor[b] = _reachable_states(frame, closed[b], q[b])
+        if not allowed.all():  # states forced to 0: solve on the others (their own frame)
+            p[b, allowed] = solve_moment(n[b:b + 1, allowed], q[b:b + 1, allowed], features[allowed], delta[b:b + 1])[0]
+            todo[b] = False
+    todo = np.flatnonzero(todo)
+    patterns, group = np.unique(closed[todo], axis=0, return_inverse=True)
+    for g, pattern in enumerate(patterns):
+        rows = todo[group.ravel() == g]
+        coords = _Coords.of(frame, pattern)
+        p[rows] = _solve_group(n[rows], q[rows], coords, coords.bounds(scaled[rows]), seeds[rows], anchor[rows])
     return p
 
 
 @dataclass(frozen=True)
-class _Basis:
-    """Reduced moment coordinates: ``Φᵀ(x − q) ∝ G Bᵀ(x − q)`` row by row.
+class _Frame:
+    """Centred feature directions: ``Φᵀ(x − q) = diag(norms) G Bᵀ(x − q)`` on the kept features.
 
     Attributes
     ----------
     B : ndarray of shape (S, ρ)
-        Centred, orthogonal feature directions, scaled to entries of order 1.
+        Orthogonal directions with ``Bᵀ1 = 0``, scaled to entries of order 1.
     G : ndarray of shape (M', ρ)
-        Unit-norm rows: the non-constant features in the ``B`` coordinates.
-    delta : ndarray of shape (P, M')
-        Bounds in the same units, floored at ``DELTA_FLOOR``.
+        Unit-norm rows, one per non-constant feature.
+    keep : ndarray of shape (M,), bool
+        The non-constant features.
+    norms : ndarray of shape (M',)
+        Scale of each kept feature (divide ``δ`` by it).
     """
 
     B: np.ndarray
     G: np.ndarray
-    delta: np.ndarray
+    keep: np.ndarray
+    norms: np.ndarray
 
     @classmethod
-    def of(cls, features: np.ndarray, delta: np.ndarray) -> "_Basis":
+    def of(cls, features: np.ndarray) -> "_Frame":
         S = features.shape[0]
-        centred = features - features.mean(axis=0)
-        U, sigma, Vt = np.linalg.svd(centred, full_matrices=False)
-        rank = int((sigma > RANK_TOL * max(sigma.max(initial=0.0), 1e-300)).sum()) if sigma.size else 0
-        B = np.sqrt(S) * U[:, :rank]
-        G = Vt[:rank].T * (sigma[:rank] / np.sqrt(S))  # Φcᵀ(x − q) = G Bᵀ(x − q)
+        U, sigma, Vt = np.linalg.svd(features - features.mean(axis=0), full_matrices=False)
+        rank = int((sigma > RANK_TOL * max(sigma.max(initial=0.0), 1e-300)).sum())
+        G = Vt[:rank].T * (sigma[:rank] / np.sqrt(S))
         norms = np.linalg.norm(G, axis=1)
         keep = norms > RANK_TOL * max(norms.max(initial=0.0), 1e-300)
-        return cls(B, G[keep] / norms[keep, None], np.maximum(delta[:, keep] / norms[keep], DELTA_FLOOR))
+        return cls(np.sqrt(S) * U[:, :rank], G[keep] / norms[keep, None], keep, norms[keep])
 
     @property
     def rank(self) -> int:
         return self.B.shape[1] if self.G.shape[0] else 0
 
-    def inside(self, deviation: np.ndarray, rows=slice(None)) -> np.ndarray:
-        """Whether ``|G r| <= δ`` for deviations ``r`` of shape (P, ρ)."""
-        return (np.abs(deviation @ self.G.T) <= self.delta[rows]).all(axis=1)
+
+@dataclass(frozen=True)
+class _Coords:
+    """Coordinates of one group of rows (same equalities).
+
+    The columns of ``B`` are the fixed coordinates (pinned by equalities, the
+    first ``n_fixed``) and then the free ones ``r``, boxed by ``|G r| <= δ``.
+    ``G is None`` means the box is on the free coordinates themselves.
+    """
+
+    B: np.ndarray
+    n_fixed: int
+    G: np.ndarray | None
+    box_rows: np.ndarray  # (n_box,) indices into the frame's features
+    scale: np.ndarray     # (n_box,) divide those bounds by this
+
+    @classmethod
+    def of(cls, frame: _Frame, closed: np.ndarray) -> "_Coords":
+        B, G = frame.B, frame.G
+        n_fixed = 0
+        if closed.any():  # rotate so the equalities pin the first coordinates
+            _, sigma, Vt = np.linalg.svd(G[closed])
+            n_fixed = int((sigma > RANK_TOL * sigma.max()).sum())
+            B, G = B @ Vt.T, G @ Vt.T
+        G_open = G[~closed][:, n_fixed:]
+        open_rows = np.flatnonzero(~closed)
+        # free directions no open bound constrains impose nothing: drop them
+        _, sigma, Vt = np.linalg.svd(G_open, full_matrices=False)
+        n_free = int((sigma > RANK_TOL * max(sigma.max(initial=0.0), 1e-300)).sum())
+        W = Vt[:n_free].T
+        B = np.concatenate([B[:, :n_fixed], B[:, n_fixed:] @ W], axis=1)
+        G_open = G_open @ W
+        norms = np.linalg.norm(G_open, axis=1)
+        live = norms > RANK_TOL
+        G_box, box_rows, scale = G_open[live] / norms[live, None], open_rows[live], norms[live]
+        if G_box.shape[0] == n_free:  # as many bounds as free directions: box the bounded features directly
+            B = np.concatenate([B[:, :n_fixed], B[:, n_fixed:] @ G_box.T], axis=1)
+            G_box = None
+        return cls(B, n_fixed, G_box, box_rows, scale)
+
+    def bounds(self, delta: np.ndarray) -> np.ndarray:
+        """Half-widths of the group's box rows, shape (P, n_box)."""
+        return delta[:, self.box_rows] / self.scale
+
+    def box(self, r: np.ndarray) -> np.ndarray:
+        """``G r``, shape (P, n_box)."""
+        return r if self.G is None else r @ self.G.T
+
+    def box_transpose(self, z: np.ndarray) -> np.ndarray:
+        """``Gᵀ z``, shape (P, n_free)."""
+        return z if self.G is None else z @ self.G
 
 
-# --------------------------------------------------------------------------- the two formulations
+def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """States at the far end of each feature the MLE's moment overshoots, shape (P, S) bool.
+
+    If the MLE's moment exceeds the box in feature ``k``, mass must move to
+    states with low feature ``k``; when the observed states cannot supply it,
+    the optimum uses the unobserved states where that feature is smallest
+    (all of them, on a grid).  Seeding the working set with these saves a
+    round of column generation in the common case; the rule is only a guess,
+    the reduced-cost test still decides.
+    """
+    phi = frame.B @ frame.G.T  # (S, M') the bounded features, centred and scaled
+    spread = np.ptp(phi, axis=0)
+    lo = phi <= phi.min(axis=0) + 1e-9 * spread
+    hi = phi >= phi.max(axis=0) - 1e-9 * spread
+    wanted = ((excess > delta).astype(float) @ lo.T + (excess < -delta).astype(float) @ hi.T) > 0
+    return wanted & (wanted.sum(axis=1, keepdims=True) <= _MAX_SEED)
 
 
-def _column_generation(n, q, basis: _Basis, m, rows) -> tuple[np.ndarray, np.ndarray]:
+# --------------------------------------------------------------------------- one group of rows
+
+
+@dataclass(frozen=True)
+class _Group:
+    """The data of the rows of one group, in its coordinates."""
+
+    n: np.ndarray       # (P, S) counts
+    q: np.ndarray       # (P, S)
+    coords: _Coords
+    delta: np.ndarray   # (P, n_box)
+    m: np.ndarray       # (P, ρ) source moments Bᵀq
+    anchor: np.ndarray  # (P, S) meets the equalities, positive everywhere (with the source)
+
+    def take(self, rows) -> "_Group":
+        return _Group(self.n[rows], self.q[rows], self.coords, self.delta[rows], self.m[rows], self.anchor[rows])
+
+
+def _solve_group(n, q, coords: _Coords, delta, seeds, anchor) -> np.ndarray:
+    if coords.n_fixed + 1 >= q.shape[1]:  # the equalities pin every coordinate: the source is the only point
+        return q.copy()
+    grp = _Group(n, q, coords, delta, q @ coords.B, anchor)
+    p, ok = _column_generation(grp, seeds)
+    if not ok.all():
+        rest = np.flatnonzero(~ok)
+        p[rest] = _solve_full(grp.take(rest))
+    return p
+
+
+def _reachable_states(frame: _Frame, closed: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """States positive somewhere on the equality slice, by one LP; and a feasible point positive on them.
+
+    Only equalities can force a state to zero: mixing the source with a point
+    of maximal support on the equality slice meets every open bound strictly.
+    So this is needed only for rows with equalities and a source with zeros
+    (a rare, degenerate case).  Homogenised: ``max Σ t`` s.t. ``A x = b θ``,
+    ``0 <= t <= min(x, 1)``, ``θ >= 0``; sums of scaled feasible points are
+    feasible, so at the optimum ``t_j = 1`` exactly on the reachable states.
+    """
+    S = q.size
+    A = np.concatenate([np.ones((1, S)), (frame.B @ frame.G[closed].T).T])
+    b = A @ q
+    k = A.shape[0]
+    A_eq = np.concatenate([A, np.zeros((k, S)), -b[:, None]], axis=1)  # variables x, t, θ
+    A_ub = np.concatenate([-np.eye(S), np.eye(S), np.zeros((S, 1))], axis=1)
+    cost = np.concatenate([np.zeros(S), -np.ones(S), [0.0]])
+    bounds = [(0, None)] * S + [(0, 1)] * S + [(0, None)]
+    res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(S), A_eq=A_eq, b_eq=np.zeros(k), bounds=bounds, method="highs")
+    if res.status != 0 or res.x[-1] <= 0:
+        raise RuntimeError(f"moment IBE: support LP failed ({res.message})")
+    reachable = res.x[S:2 * S] > 0.5
+    point = np.where(reachable, res.x[:S], 0.0)
+    return reachable, point / point.sum()
+
+
+def _column_generation(grp: _Group, seeds) -> tuple[np.ndarray, np.ndarray]:
     """Solve on a working set of states, grown until no other state is wanted.
 
-    The working set starts as the observed states; one virtual column holds
-    the source mass of all the others (so the source row stays feasible and
-    the restricted program has an interior).  After each solve, states
-    outside the set with a reduced cost ``ν + b_jᵀy <= REDUCED_COST_MARGIN``
+    The working set starts as the observed states and the seeds; one virtual
+    column holds the source mass of all the others (so the source row stays
+    feasible and the restricted program has an interior).  After each solve,
+    states outside the set with a reduced cost ``ν + b_jᵀy <= REDUCED_COST_MARGIN``
     (the ones the full program would want) join the set, at most
     ``_ADD_PER_ROUND`` per row and round, most negative first.  A row is
-    accepted once every state outside its set has a positive reduced cost:
-    then no such state carries mass at the optimum (nor on the central path's
-    limit), and the answer is that of the full program.
+    accepted once every allowed state outside its set has a positive reduced
+    cost: then no such state carries mass at the optimum (nor on the central
+    path's limit), and the answer is that of the full program.
+
+    With equalities the restricted program starts from the source itself, so
+    a row whose set holds a state without source mass goes to the full program.
 
     Returns
     -------
@@ -172,13 +313,16 @@ def _column_generation(n, q, basis: _Basis, m, rows) -> tuple[np.ndarray, np.nda
     ok : ndarray of shape (P,), bool
         Rows accepted (the others go to the full program).
     """
-    in_set = n > 0
-    p = np.zeros_like(q)
-    ok = np.zeros(q.shape[0], dtype=bool)
-    pending = np.arange(q.shape[0])
+    in_set = (grp.n > 0) | (seeds & (grp.q > 0) if grp.coords.n_fixed else seeds)
+    p = np.zeros_like(grp.q)
+    ok = np.zeros(grp.q.shape[0], dtype=bool)
+    pending = np.arange(grp.q.shape[0])
     for _ in range(_MAX_ROUNDS):
-        x, reduced, converged = _solve_restricted(n[pending], q[pending], in_set[pending], basis, m[pending],
-                                                  rows[pending])
+        if grp.coords.n_fixed:
+            pending = pending[~(in_set[pending] & (grp.q[pending] <= 0)).any(axis=1)]
+        if pending.size == 0:
+            break
+        x, reduced, converged = _solve_restricted(grp.take(pending), in_set[pending])
         wanted = ~in_set[pending] & (reduced <= REDUCED_COST_MARGIN)
         done = converged & ~wanted.any(axis=1)
         p[pending[done]] = x[done]
@@ -187,62 +331,48 @@ def _column_generation(n, q, basis: _Basis, m, rows) -> tuple[np.ndarray, np.nda
         if not grow.any():
             break
         order = np.argsort(np.where(wanted[grow], reduced[grow], np.inf), axis=1)[:, :_ADD_PER_ROUND]
-        chosen = np.take_along_axis(wanted[grow], order, axis=1)
         grown = in_set[pending[grow]]
-        np.put_along_axis(grown, order, chosen | np.take_along_axis(grown, order, axis=1), axis=1)
+        np.put_along_axis(grown, order, np.take_along_axis(wanted[grow] | grown, order, axis=1), axis=1)
         in_set[pending[grow]] = grown
         pending = pending[grow]
     return p, ok
 
 
-def _solve_restricted(n, q, in_set, basis: _Basis, m, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _solve_restricted(grp: _Group, in_set) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The program on the states ``in_set`` plus a virtual column ``q_rest / Σ q_rest``.
 
     Returns the rows (virtual mass spread over the other states in proportion
     to the source), the reduced cost of every state, and convergence flags.
     """
+    B = grp.coords.B
     sup = Support.of(in_set)
-    q_rest_row = np.where(in_set, 0.0, q)
+    q_rest_row = np.where(in_set, 0.0, grp.q)
     q_rest = q_rest_row.sum(axis=1)
     has_virtual = q_rest > 0
-    virtual = np.zeros((q.shape[0], basis.rank))
-    np.divide(q_rest_row @ basis.B, q_rest[:, None], out=virtual, where=has_virtual[:, None])
+    virtual = np.zeros((q_rest.size, B.shape[1]))
+    np.divide(q_rest_row @ B, q_rest[:, None], out=virtual, where=has_virtual[:, None])
 
-    cols = np.concatenate([basis.B[sup.idx], virtual[:, None, :]], axis=1)
+    cols = np.concatenate([B[sup.idx], virtual[:, None, :]], axis=1)
     mask = np.concatenate([sup.valid, has_virtual[:, None]], axis=1)
-    counts = np.concatenate([sup.gather(n), np.zeros((q.shape[0], 1))], axis=1)
-    wt = counts / counts.sum(axis=1, keepdims=True)
-    source_point = np.concatenate([sup.gather(q), q_rest[:, None]], axis=1)
-    x0 = _interior_start(source_point, cols, mask, m, basis, rows)
+    counts = np.concatenate([sup.gather(grp.n), np.zeros((q_rest.size, 1))], axis=1)
+    source_point = np.concatenate([sup.gather(grp.q), q_rest[:, None]], axis=1)
+    uniform = mask / mask.sum(axis=1, keepdims=True)
+    x0 = _interior_start(grp, source_point, uniform, np.einsum("bk,bki->bi", uniform - source_point, cols))
 
-    sol = _interior_point(_Columns(cols), basis.G, wt, mask, m, basis.delta[rows], x0)
-    reduced = sol.lam[:, :1] + sol.lam[:, 1:] @ basis.B.T  # ν + b_jᵀy for every state
+    sol = _interior_point(_Columns(cols, mask), grp.coords, _weights(counts), mask, grp.m, grp.delta,
+                          np.where(mask, x0, 0.0))
+    reduced = sol.lam[:, :1] + sol.lam[:, 1:] @ B.T  # ν + b_jᵀy for every state
     share = np.zeros_like(q_rest)
     np.divide(sol.x[:, -1], q_rest, out=share, where=has_virtual)
     p = sup.scatter(q_rest_row * share[:, None], sol.x[:, :-1])
     return p, reduced, sol.converged
 
 
-def _interior_start(source_point, cols, mask, m, basis: _Basis, rows) -> np.ndarray:
-    """``(1 − ε)·source + ε·uniform`` over the valid columns, strictly inside the box.
-
-    The source has zero moment deviation; ``ε`` keeps the deviation of the mix
-    below half of every bound, and positive entries on every column.
-    """
-    uniform = mask / mask.sum(axis=1, keepdims=True)
-    deviation = np.einsum("bk,bki->bi", uniform - source_point, cols) @ basis.G.T
-    with np.errstate(divide="ignore"):
-        room = np.where(np.abs(deviation) > 0, 0.5 * basis.delta[rows] / np.abs(deviation), np.inf).min(axis=1)
-    eps = np.minimum(0.5, room)[:, None]
-    return np.where(mask, (1.0 - eps) * source_point + eps * uniform, 0.0)
-
-
-def _solve_full(n, q, basis: _Basis, m, rows) -> np.ndarray:
+def _solve_full(grp: _Group) -> np.ndarray:
     """All states as columns (shared features); the fallback of the working-set method."""
-    mask = np.ones(q.shape, dtype=bool)
-    x0 = _interior_start(q, np.broadcast_to(basis.B, q.shape + basis.B.shape[1:]), mask, m, basis, rows)
-    sol = _interior_point(_Columns(basis.B), basis.G, n / n.sum(axis=1, keepdims=True), mask, m,
-                          basis.delta[rows], x0)
+    x0 = _interior_start(grp, grp.q, grp.anchor, (grp.anchor - grp.q) @ grp.coords.B)
+    mask = np.ones(grp.q.shape, dtype=bool)
+    sol = _interior_point(_Columns(grp.coords.B, mask), grp.coords, _weights(grp.n), mask, grp.m, grp.delta, x0)
     if not sol.converged.all():
         bad = np.flatnonzero(~sol.converged)
         raise RuntimeError(
@@ -250,6 +380,31 @@ def _solve_full(n, q, basis: _Basis, m, rows) -> np.ndarray:
             f"(first: {bad[:5].tolist()}); scaled residual {sol.residual[bad].max():.3g}"
         )
     return sol.x
+
+
+def _weights(counts: np.ndarray) -> np.ndarray:
+    """``n / N`` (rows without usable counts get zero weights: the analytic centre)."""
+    N = counts.sum(axis=1, keepdims=True)
+    return np.divide(counts, N, out=np.zeros_like(counts), where=N > 0)
+
+
+def _interior_start(grp: _Group, source, anchor, moves) -> np.ndarray:
+    """``(1 − ε)·source + ε·anchor``, strictly inside every open bound.
+
+    ``moves`` (P, ρ) is ``Bᵀ(anchor − source)``.  The source has zero moment
+    deviation; ``ε`` keeps the mix below half of every bound.  With equalities
+    the anchor must meet them too, so the restricted program passes the
+    source itself as its anchor.
+    """
+    if grp.coords.n_fixed:
+        anchor_ok = np.abs(moves[:, :grp.coords.n_fixed]).max(axis=1) <= 1e-6  # the LP's anchor is exact to ~1e-9
+        anchor = np.where(anchor_ok[:, None], anchor, source)
+        moves = np.where(anchor_ok[:, None], moves, 0.0)
+    deviation = np.abs(grp.coords.box(moves[:, grp.coords.n_fixed:]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(deviation > 0, 0.5 * grp.delta / deviation, np.inf).min(axis=1, initial=np.inf)
+    eps = np.minimum(0.5, room)[:, None]
+    return (1.0 - eps) * source + eps * anchor
 
 
 # --------------------------------------------------------------------------- interior point
@@ -261,39 +416,48 @@ def _solve_full(n, q, basis: _Basis, m, rows) -> np.ndarray:
 #     Σ x = 1,   Bᵀx − r = Bᵀq
 #     y = Gᵀ(z⁺ − z⁻),   s⁺ z⁺ = τ,   s⁻ z⁻ = τ
 #
-# Linearising the products (rather than w / x) keeps the system LP-like.
-# Eliminating Δx (diagonal) leaves a small augmented system in (Δλ, Δr, Δz)
-# per pair, see _newton_matrices.
+# Linearising the products (rather than w / x) keeps the system LP-like.  The
+# positive variables are kept side by side, v = [x | s⁺ | s⁻] with partners
+# c = [u | z⁺ | z⁻], so each complementarity pair is one column.  Eliminating
+# Δx (diagonal) leaves a small system per pair, see _Newton.
 
 
 class _Columns:
-    """Column coordinates: shared ``(K, ρ)`` or one set per row ``(B, K, ρ)``."""
+    """Column coordinates ``Ã = [1, F]``: shared ``(K, ρ)`` or one set per row ``(B, K, ρ)``.
 
-    def __init__(self, F: np.ndarray):
-        self.F = F
+    Rows of ``Ã`` off the mask are zero, so padding never enters a sum.
+    """
+
+    def __init__(self, F: np.ndarray, mask: np.ndarray | None = None, A=None, outer=None):
+        if F.ndim == 2 and mask is not None and not mask.all():  # some states excluded: per-row copies
+            F = np.broadcast_to(F, mask.shape + F.shape[1:])
         self.shared = F.ndim == 2
-        self.A = np.concatenate([np.ones(F.shape[:-1] + (1,)), F], axis=-1)  # (.., K, ρ + 1)
-        if self.shared:
-            K, R1 = self.A.shape
-            self.outer = (self.A[:, :, None] * self.A[:, None, :]).reshape(K, R1 * R1)
+        if A is None:
+            A = np.concatenate([np.ones(F.shape[:-1] + (1,)), F], axis=-1)
+            if not self.shared:
+                A = A * mask[:, :, None]
+        self.A = A
+        if outer is None:
+            R1 = A.shape[-1]
+            outer = (A[..., :, None] * A[..., None, :]).reshape(A.shape[:-1] + (R1 * R1,))
+        self.outer = outer  # rows of a_j a_jᵀ, flattened
 
     def take(self, rows: np.ndarray) -> "_Columns":
-        return self if self.shared else _Columns(self.F[rows])
+        return self if self.shared else _Columns(self.A[rows], A=self.A[rows], outer=self.outer[rows])
 
     def price(self, lam: np.ndarray) -> np.ndarray:
         """``Ã λ`` per row, shape (B, K)."""
-        return lam @ self.A.T if self.shared else np.einsum("bki,bi->bk", self.A, lam)
+        return lam @ self.A.T if self.shared else (self.A @ lam[:, :, None])[:, :, 0]
 
     def moments(self, x: np.ndarray) -> np.ndarray:
-        """``Ãᵀ x`` per row (total mass, then ``Bᵀx``), shape (B, ρ + 1)."""
-        return x @ self.A if self.shared else np.einsum("bk,bki->bi", x, self.A)
+        """``Ãᵀ x`` per row (total mass, then ``Fᵀx``), shape (B, ρ + 1)."""
+        return x @ self.A if self.shared else (x[:, None, :] @ self.A)[:, 0, :]
 
     def gram(self, h: np.ndarray) -> np.ndarray:
         """``Ãᵀ diag(h) Ã`` per row, shape (B, ρ + 1, ρ + 1)."""
         R1 = self.A.shape[-1]
-        if self.shared:
-            return (h @ self.outer).reshape(-1, R1, R1)
-        return np.einsum("bk,bki,bkj->bij", h, self.A, self.A)
+        flat = h @ self.outer if self.shared else (h[:, None, :] @ self.outer)[:, 0, :]
+        return flat.reshape(-1, R1, R1)
 
 
 @dataclass
@@ -301,87 +465,106 @@ class _Batch:
     """The data of the rows still iterating."""
 
     cols: _Columns
-    G: np.ndarray      # (M', ρ) constraint rows, shared
-    wt: np.ndarray     # (B, K) objective weights
-    mask: np.ndarray   # (B, K) valid columns
-    m: np.ndarray      # (B, ρ) source moments Bᵀq
-    delta: np.ndarray  # (B, M') half-widths of the box
+    coords: _Coords     # fixed / free coordinates and the box, shared
+    wt: np.ndarray      # (B, K) objective weights
+    mask: np.ndarray    # (B, K) valid columns
+    m: np.ndarray       # (B, ρ) source moments Bᵀq
+    delta: np.ndarray   # (B, n_box) half-widths of the box
 
     def take(self, rows) -> "_Batch":
-        return _Batch(self.cols.take(rows), self.G, self.wt[rows], self.mask[rows], self.m[rows], self.delta[rows])
+        return _Batch(self.cols.take(rows), self.coords, self.wt[rows], self.mask[rows], self.m[rows],
+                      self.delta[rows])
 
+    @property
+    def K(self) -> int:
+        return self.wt.shape[1]
 
-_STATE_FIELDS = ("x", "lam", "r", "sp", "sm", "zp", "zm")
+    @property
+    def free(self) -> int:
+        """Index in ``λ`` (and in ``Ãᵀx``) of the first free coordinate."""
+        return 1 + self.coords.n_fixed
 
 
 @dataclass
 class _State:
-    """Primal–dual iterate (or step) for a batch of rows.
+    """Primal–dual iterate for a batch of rows.
 
     The slacks are carried as variables (updated by their own increments)
     rather than recomputed as ``δ ∓ G r``: near an active bound that
-    difference would lose every digit.  Columns off the mask hold ``x = 1``.
+    difference would lose every digit.  Columns off the mask hold ``x = 1``
+    (and price ``+inf``, see _residuals), which keeps them out of every step.
     """
 
-    x: np.ndarray    # (B, K) primal, > 0 on the mask
+    v: np.ndarray    # (B, K + 2 n_box) positive variables [x | s⁺ | s⁻]
+    z: np.ndarray    # (B, 2 n_box) box duals [z⁺ | z⁻]
     lam: np.ndarray  # (B, ρ + 1) multipliers (ν, y); prices u = Ã λ > 0 on the mask
-    r: np.ndarray    # (B, ρ) moment deviation Bᵀx − Bᵀq
-    sp: np.ndarray   # (B, M') slack δ − G r
-    sm: np.ndarray   # (B, M') slack δ + G r
-    zp: np.ndarray   # (B, M') dual of δ − G r >= 0
-    zm: np.ndarray   # (B, M') dual of δ + G r >= 0
+    r: np.ndarray    # (B, n_free) deviation of the free coordinates, Bᵀx − Bᵀq
 
     def take(self, rows) -> "_State":
-        return _State(*(getattr(self, f)[rows] for f in _STATE_FIELDS))
+        return _State(self.v[rows], self.z[rows], self.lam[rows], self.r[rows])
 
-    def where(self, rows: np.ndarray, other: "_State") -> "_State":
-        """This step on ``rows``, ``other`` elsewhere."""
-        def pick(a, b):
-            return np.where(rows.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-        return _State(*(pick(getattr(self, f), getattr(other, f)) for f in _STATE_FIELDS))
-
-    def moved(self, d: "_State", alpha: np.ndarray, mask: np.ndarray) -> "_State":
+    def moved(self, d: "_Step", alpha: np.ndarray) -> "_State":
         a = alpha[:, None]
-        return _State(
-            x=np.where(mask, self.x + a * d.x, 1.0),
-            lam=self.lam + a * d.lam,
-            r=self.r + a * d.r,
-            sp=self.sp + a * d.sp,
-            sm=self.sm + a * d.sm,
-            zp=self.zp + a * d.zp,
-            zm=self.zm + a * d.zm,
-        )
+        K = self.v.shape[1] - self.z.shape[1]
+        return _State(self.v + a * d.dv, self.z + a * d.dc[:, K:], self.lam + a * d.dlam, self.r + a * d.dr)
+
+
+@dataclass
+class _Step:
+    """A Newton direction: steps of ``v``, of its partners ``c = [u | z]``, of ``λ`` and ``r``."""
+
+    dv: np.ndarray
+    dc: np.ndarray
+    dlam: np.ndarray
+    dr: np.ndarray
+
+    def take(self, rows) -> "_Step":
+        return _Step(self.dv[rows], self.dc[rows], self.dlam[rows], self.dr[rows])
+
+    def where(self, rows: np.ndarray, other: "_Step") -> "_Step":
+        """``other`` on ``rows`` (indices; ``other`` has one entry per index), this step elsewhere."""
+        out = _Step(self.dv.copy(), self.dc.copy(), self.dlam.copy(), self.dr.copy())
+        out.dv[rows], out.dc[rows], out.dlam[rows], out.dr[rows] = other.dv, other.dc, other.dlam, other.dr
+        return out
 
 
 @dataclass
 class _Solution:
     x: np.ndarray          # (B, K)
     lam: np.ndarray        # (B, ρ + 1)
+    r: np.ndarray          # (B, n_free)
     converged: np.ndarray  # (B,) bool
     residual: np.ndarray   # (B,) largest residual relative to its tolerance
 
 
-def _interior_point(cols: _Columns, G, wt, mask, m, delta, x0) -> _Solution:
+def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0) -> _Solution:
     """Batched Mehrotra predictor–corrector from the strictly feasible point ``x0``.
 
     Rows that meet the stopping rule leave the batch, so the remaining work
-    shrinks as rows converge.  On degenerate rows the last digits can stall
-    (the Newton systems become singular to working precision); a row that has
-    not improved for ``_PATIENCE`` iterations leaves with its best iterate,
-    accepted if every residual is within ``LOOSE_FACTOR`` of its tolerance.
+    shrinks as rows converge.  On degenerate rows (huge multipliers, prices
+    that must resolve far below their own rounding) the last digits can stall;
+    a row that has not improved for ``_PATIENCE`` iterations leaves with its
+    best iterate, accepted if its residuals meet the loose tolerances.  Every
+    answer is then made exactly feasible by :func:`_repair`.
     """
     n_rows, K = wt.shape
-    out = _Solution(np.zeros((n_rows, K)), np.zeros((n_rows, m.shape[1] + 1)), np.zeros(n_rows, bool),
-                    np.full(n_rows, np.inf))
-    bt = _Batch(cols, G, wt, mask, m, delta)
+    n_free = m.shape[1] - coords.n_fixed
+    out = _Solution(np.zeros((n_rows, K)), np.zeros((n_rows, m.shape[1] + 1)), np.zeros((n_rows, n_free)),
+                    np.zeros(n_rows, bool), np.full(n_rows, np.inf))
+    mask = np.asarray(mask, dtype=bool)
+    bt = _Batch(cols, coords, wt, mask, m, delta)
     st = _initial_state(bt, x0)
     active = np.arange(n_rows)
     stale = np.zeros(n_rows, dtype=int)
     for _ in range(MAX_ITER):
         res = _residuals(bt, st)
-        better = res.size < out.residual[active]
+        # best so far: loose-acceptable iterates first, then the smallest residual
+        better = (res.loose & ~out.converged[active]) | (
+            (res.loose == out.converged[active]) & (res.size < out.residual[active]))
         if better.any():
-            _store(out, active[better], st.take(better), res.size[better])
+            rows = active[better]
+            out.x[rows], out.lam[rows], out.r[rows] = st.v[better, :K], st.lam[better], st.r[better]
+            out.residual[rows], out.converged[rows] = res.size[better], res.loose[better]
         stale = np.where(better, 0, stale + 1)
         leave = res.converged | (stale > _PATIENCE)
         if leave.any():
@@ -389,157 +572,257 @@ def _interior_point(cols: _Columns, G, wt, mask, m, delta, x0) -> _Solution:
             if not keep.any():
                 break
             active, st, res, bt, stale = active[keep], st.take(keep), res.take(keep), bt.take(keep), stale[keep]
-        st = _newton_step(bt, st, res)
-    out.converged[:] = out.residual <= LOOSE_FACTOR
+        st = _newton_step(bt, st, res, stale)
+    out.x[:] = np.where(mask, out.x, 0.0)
+    out.x[:], repaired = _repair(cols, coords, mask, m, out.x, out.r)
+    out.converged &= repaired
     return out
 
 
-def _store(out: _Solution, rows, st: _State, size) -> None:
-    out.x[rows] = st.x
-    out.lam[rows] = st.lam
-    out.residual[rows] = size
+def _repair(cols: _Columns, coords: _Coords, mask, m, x, r) -> tuple[np.ndarray, np.ndarray]:
+    """Restore the linear equations exactly: the smallest change in the metric ``diag(x²)``.
+
+    ``x' = x − x² ⊙ Ã (Ãᵀ diag(x²) Ã)⁻¹ (Ãᵀx − b)`` with ``b = (1, m + [0 | r])``
+    (``r`` inside the box).  The weights keep small entries small, so for the
+    tiny residuals left by the interior point ``x'`` stays positive; a row
+    where it would not is left as it is and reported.
+    """
+    target = np.concatenate([np.ones((x.shape[0], 1)), m], axis=1)
+    target[:, 1 + coords.n_fixed:] += r
+    residual = cols.moments(x) - target
+    h = x * x
+    # minimum norm: equalities that are redundant on these columns are simply met
+    correction = (np.linalg.pinv(cols.gram(h), rcond=1e-12, hermitian=True) @ residual[:, :, None])[:, :, 0]
+    fixed = np.where(mask, x - h * cols.price(correction), 0.0)
+    after = np.abs(cols.moments(fixed) - target).max(axis=1)
+    ok = np.isfinite(fixed).all(axis=1) & (fixed >= 0).all(axis=1) & (after <= 1e-12)
+    return np.where(ok[:, None], fixed, x), ok
 
 
 def _initial_state(bt: _Batch, x0) -> _State:
     x = np.where(bt.mask, x0, 1.0)
-    r = bt.cols.moments(np.where(bt.mask, x0, 0.0))[:, 1:] - bt.m
-    Gr = r @ bt.G.T
-    lam = np.zeros((x.shape[0], r.shape[1] + 1))
+    r = bt.cols.moments(np.where(bt.mask, x0, 0.0))[:, bt.free:] - bt.m[:, bt.free - 1:]
+    Gr = bt.coords.box(r)
+    lam = np.zeros((x.shape[0], bt.m.shape[1] + 1))
     lam[:, 0] = 1.0
-    ones = np.ones_like(Gr)
-    return _State(x=x, lam=lam, r=r, sp=bt.delta - Gr, sm=bt.delta + Gr, zp=ones, zm=ones.copy())
+    v = np.concatenate([x, bt.delta - Gr, bt.delta + Gr], axis=1)
+    return _State(v, np.ones((x.shape[0], 2 * Gr.shape[1])), lam, r)
 
 
 @dataclass
 class _Residuals:
-    u: np.ndarray    # (B, K) prices Ã λ
-    rc: np.ndarray   # (B, K) x u − w
-    req: np.ndarray  # (B, ρ + 1) (Σ x − 1, Bᵀx − r − m)
-    rr: np.ndarray   # (B, ρ) −y + Gᵀ(z⁺ − z⁻)
+    c: np.ndarray    # (B, K + 2 n_box) partners [u | z⁺ | z⁻] of v (u = +inf off the mask)
+    rc: np.ndarray   # (B, K + 2 n_box) v c − [w | 0 | 0] (0 off the mask)
+    req: np.ndarray  # (B, ρ + 1) (Σ x − 1, Bᵀx − [0 | r] − m)
+    rr: np.ndarray   # (B, n_free) −y_free + Gᵀ(z⁺ − z⁻)
     mu: np.ndarray   # (B,) mean complementarity
-    converged: np.ndarray
-    size: np.ndarray
+    converged: np.ndarray  # (B,) every residual within its tolerance
+    loose: np.ndarray      # (B,) within the loose tolerances (accepted if nothing better comes)
+    size: np.ndarray       # (B,) largest residual relative to its tolerance
 
     def take(self, rows) -> "_Residuals":
-        return _Residuals(*(getattr(self, f)[rows] for f in ("u", "rc", "req", "rr", "mu", "converged", "size")))
+        return _Residuals(*(getattr(self, f)[rows] for f in
+                            ("c", "rc", "req", "rr", "mu", "converged", "loose", "size")))
 
 
 def _residuals(bt: _Batch, st: _State) -> _Residuals:
-    u = bt.cols.price(st.lam)
-    rc = np.where(bt.mask, st.x * u - bt.wt, 0.0)
-    mom = bt.cols.moments(np.where(bt.mask, st.x, 0.0))
-    req = mom - np.concatenate([np.ones((mom.shape[0], 1)), st.r + bt.m], axis=1)
-    rr = -st.lam[:, 1:] + (st.zp - st.zm) @ bt.G
-    slack_gap = (st.sp * st.zp + st.sm * st.zm).sum(axis=1)
-    mu = (rc.sum(axis=1) + slack_gap) / (bt.mask.sum(axis=1) + 2 * bt.G.shape[0])
+    K, n_box = bt.K, st.z.shape[1] // 2
+    # a price that underflows to 0 is floored, so that no division below meets 0
+    c = np.concatenate([np.where(bt.mask, np.maximum(bt.cols.price(st.lam), 1e-300), np.inf), st.z], axis=1)
+    rc = st.v * c
+    rc[:, :K] = np.where(bt.mask, rc[:, :K] - bt.wt, 0.0)
+    req = bt.cols.moments(st.v[:, :K])  # padding rows of Ã are zero
+    req[:, 0] -= 1.0
+    req[:, 1:] -= bt.m
+    req[:, bt.free:] -= st.r
+    rr = bt.coords.box_transpose(st.z[:, :n_box] - st.z[:, n_box:]) - st.lam[:, bt.free:]
+    # |x u − w| rather than x u − w: far from the path the latter can cancel to 0
+    mu = np.abs(rc).sum(axis=1) / (bt.mask.sum(axis=1) + 2 * n_box)
     primal = np.abs(req).max(axis=1)
-    comp = np.maximum(np.abs(rc).max(axis=1), np.maximum(st.sp * st.zp, st.sm * st.zm).max(axis=1))
-    dual = np.abs(rr).max(axis=1)
-    converged = (primal <= TOL_PRIMAL) & (dual <= TOL_DUAL) & (comp <= TOL_GAP)
+    comp = np.abs(rc).max(axis=1)
+    dual = np.abs(rr).max(axis=1, initial=0.0)
+    # on the central path every product equals τ: insisting on it at the end makes
+    # the answer the path's limit (the tie-break), not just some optimal point
+    valid = np.concatenate([bt.mask, np.ones(st.z.shape, dtype=bool)], axis=1)
+    spread = np.where(valid, rc, -np.inf).max(axis=1) - np.where(valid, rc, np.inf).min(axis=1)
+    centred = spread <= _CENTRALITY * np.maximum(mu, 1e-300)
+    converged = (primal <= TOL_PRIMAL) & (dual <= TOL_DUAL) & (comp <= TOL_GAP) & centred
+    loose = (primal <= LOOSE_PRIMAL) & (dual <= LOOSE_DUAL) & (comp <= LOOSE_GAP)
     size = np.maximum(np.maximum(primal / TOL_PRIMAL, dual / TOL_DUAL), comp / TOL_GAP)
-    return _Residuals(u, rc, req, rr, mu, converged, size)
+    return _Residuals(c, rc, req, rr, mu, converged, loose, size)
 
 
 @dataclass
 class _Newton:
-    """The factor-free linear algebra shared by the predictor and corrector of one iteration."""
+    """The matrices shared by the predictor and corrector of one iteration.
 
-    hx: np.ndarray     # (B, K) x / u
-    scale: np.ndarray  # (B, M') sqrt(z⁺/s⁺ + z⁻/s⁻)
-    KKT: np.ndarray    # (B, 2ρ + 1 + M', 2ρ + 1 + M') augmented system
-
-
-def _newton_matrices(bt: _Batch, st: _State, res: _Residuals) -> _Newton:
-    """Augmented system in ``(Δλ, Δr, Δv')`` with ``Δv = z⁺ − z⁻`` steps scaled by ``sqrt(D)``::
+    With ``G = I`` (independent features) ``Δr = (g_r + Δy) / D`` is eliminated
+    too and ``K = Ãᵀ diag(x/u) Ã + diag(0, 1/D)`` is ``(ρ+1) × (ρ+1)``, with
+    ``D = z⁺/s⁺ + z⁻/s⁻``.  Otherwise inverting ``Gᵀ D G`` (entries spanning
+    twenty orders of magnitude near the end) would lose the step, so ``Δr``
+    and the scaled box duals ``Δv' = (Δz⁺ − Δz⁻)/√D`` stay in an augmented system::
 
         [ Ãᵀ diag(x/u) Ã    E        0      ] [Δλ ]   [Ãᵀ g_x + r_eq]
         [ Eᵀ                0   −(√D G)ᵀ    ] [Δr ] = [r_r          ]
         [ 0            −√D G        I       ] [Δv'] = [c / √D       ]
 
-    ``E = [0; I]`` picks ``y`` out of ``λ``.  Keeping ``Δr`` and the scaled
-    duals in the system (instead of inverting ``Gᵀ D G``, whose entries span
-    twenty orders of magnitude near the end) keeps the solve accurate.
+    ``E = [0; I]`` picks ``y`` out of ``λ``.
     """
-    hx = np.where(bt.mask, st.x / res.u, 0.0)
-    scale = np.sqrt(st.zp / st.sp + st.zm / st.sm)
-    n_rows, rho, n_cons = hx.shape[0], bt.G.shape[1], bt.G.shape[0]
-    size = 2 * rho + 1 + n_cons
-    KKT = np.zeros((n_rows, size, size))
-    KKT[:, :rho + 1, :rho + 1] = bt.cols.gram(hx)
-    eye_r = np.arange(rho)
-    KKT[:, 1 + eye_r, rho + 1 + eye_r] = 1.0
-    KKT[:, rho + 1 + eye_r, 1 + eye_r] = 1.0
-    sG = scale[:, :, None] * bt.G[None]
-    KKT[:, 2 * rho + 1:, rho + 1:2 * rho + 1] = -sG
-    KKT[:, rho + 1:2 * rho + 1, 2 * rho + 1:] = -np.swapaxes(sG, 1, 2)
-    eye_c = np.arange(n_cons)
-    KKT[:, 2 * rho + 1 + eye_c, 2 * rho + 1 + eye_c] = 1.0
-    return _Newton(hx, scale, KKT)
+
+    hx: np.ndarray      # (B, K) x / u (0 off the mask)
+    D: np.ndarray       # (B, M')
+    matrix: np.ndarray  # (B, n, n)
+
+    def take(self, rows) -> "_Newton":
+        return _Newton(self.hx[rows], self.D[rows], self.matrix[rows])
 
 
-def _newton_step(bt: _Batch, st: _State, res: _Residuals) -> _State:
-    """One predictor–corrector iteration with a common primal–dual step length."""
+def _newton_matrices(bt: _Batch, st: _State, res: _Residuals) -> _Newton:
+    K, n_box = bt.K, st.z.shape[1] // 2
+    # the cap (a tiny primal regularisation) keeps K nonsingular when a price
+    # underflows at the very end; it only slows the last digits of that column
+    with np.errstate(divide="ignore"):
+        hx = np.minimum(st.v[:, :K] / res.c[:, :K], _HX_CAP)
+    D = st.z[:, :n_box] / st.v[:, K:K + n_box] + st.z[:, n_box:] / st.v[:, K + n_box:]
+    gram = bt.cols.gram(hx)
+    n_lam = gram.shape[1]
+    if bt.coords.n_fixed:
+        # equalities can be redundant on few columns (their rows vanish there): a
+        # tiny ridge picks the minimum-norm multipliers instead of a singular solve
+        idx = np.arange(1, bt.free)
+        gram[:, idx, idx] += (1e-13 * np.trace(gram, axis1=1, axis2=2) / n_lam)[:, None]
+    n_free = n_box if bt.coords.G is None else bt.coords.G.shape[1]
+    if bt.coords.G is None:
+        idx = bt.free + np.arange(n_box)
+        gram[:, idx, idx] += 1.0 / D
+        return _Newton(hx, D, gram)
+    size = n_lam + n_free + n_box
+    kkt = np.zeros((hx.shape[0], size, size))
+    kkt[:, :n_lam, :n_lam] = gram
+    eye_r = np.arange(n_free)
+    kkt[:, bt.free + eye_r, n_lam + eye_r] = 1.0
+    kkt[:, n_lam + eye_r, bt.free + eye_r] = 1.0
+    sG = np.sqrt(D)[:, :, None] * bt.coords.G[None]
+    kkt[:, n_lam + n_free:, n_lam:n_lam + n_free] = -sG
+    kkt[:, n_lam:n_lam + n_free, n_lam + n_free:] = -np.swapaxes(sG, 1, 2)
+    eye_c = np.arange(n_box)
+    kkt[:, n_lam + n_free + eye_c, n_lam + n_free + eye_c] = 1.0
+    return _Newton(hx, D, kkt)
+
+
+def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray) -> _State:
+    """One predictor–corrector iteration with a common primal–dual step length.
+
+    Rows that have stopped improving (``stale``) take a damped centred step
+    instead: target ``τ = μ / 4`` and a backtracking search on the norm of the
+    perturbed KKT residual, for which the Newton step is a descent direction
+    (plain Mehrotra steps can cycle on this nonlinear program).
+    """
     nw = _newton_matrices(bt, st, res)
-    zero_x, zero_s = np.zeros_like(st.x), np.zeros_like(st.sp)
-    aff = _direction(bt, st, res, nw, zero_x, zero_s, zero_s)
-    alpha_aff = _step_length(bt, st, res, aff)
-    sigma = np.clip(_gap_after(bt, st, res, aff, alpha_aff) / np.maximum(res.mu, 1e-300), 0.0, 1.0) ** 3
+    aff = _direction(bt, st, res, nw, 0.0)
+    alpha_aff = _step_length(st, res, aff)
+    sigma = np.clip(_gap_after(bt, res, aff, alpha_aff) / np.maximum(res.mu, 1e-300), 0.0, 1.0) ** 3
     # the floor keeps the last steps well conditioned once the gap is below tolerance
     target = np.maximum(sigma * np.maximum(res.mu, 0.0), 0.1 * TOL_GAP)[:, None]
-    du_aff = bt.cols.price(aff.lam)
-    corrected = _direction(bt, st, res, nw, np.where(bt.mask, target - aff.x * du_aff, 0.0),
-                           target - aff.sp * aff.zp, target - aff.sm * aff.zm)
-    centred = _direction(bt, st, res, nw, np.where(bt.mask, target, 0.0),
-                         np.broadcast_to(target, st.sp.shape), np.broadcast_to(target, st.sp.shape))
-    alpha_corr = _step_length(bt, st, res, corrected)
-    alpha_cent = _step_length(bt, st, res, centred)
+    d = _direction(bt, st, res, nw, target - aff.dv * aff.dc)
+    alpha = _step_length(st, res, d)
     # Mehrotra's second-order term can point the wrong way far from the central
-    # path; the plain centred Newton step is taken there instead
-    use_corr = alpha_corr >= 0.5 * alpha_cent
-    d = corrected.where(use_corr, centred)
-    alpha_max = np.where(use_corr, alpha_corr, alpha_cent)
+    # path; the plain centred Newton step is tried there instead
+    weak = np.flatnonzero(alpha < 0.5 * alpha_aff)
+    if weak.size:
+        sub = (bt.take(weak), st.take(weak), res.take(weak))
+        centred = _direction(*sub, nw.take(weak), target[weak])
+        alpha_cent = _step_length(sub[1], sub[2], centred)
+        better = alpha_cent > alpha[weak]
+        if better.any():
+            d = d.where(weak[better], centred.take(better))
+            alpha[weak[better]] = alpha_cent[better]
     # step to a fraction of the boundary that tends to 1 as the gap closes
-    fraction = np.maximum(_STEP_FRACTION, 1.0 - np.abs(res.mu))
-    return st.moved(d, np.minimum(1.0, fraction * alpha_max), bt.mask)
+    fraction = np.maximum(_STEP_FRACTION, 1.0 - 10.0 * np.abs(res.rc).max(axis=1))
+    alpha = np.minimum(1.0, fraction * alpha)
+    careful = np.flatnonzero(stale >= _CAREFUL_AFTER)
+    if careful.size:
+        sub = (bt.take(careful), st.take(careful), res.take(careful))
+        tau = np.maximum(0.25 * sub[2].mu, 0.1 * TOL_GAP)[:, None]
+        damped = _direction(*sub, nw.take(careful), tau)
+        step = _backtrack(*sub, damped, tau, _STEP_FRACTION * _step_length(sub[1], sub[2], damped))
+        d = d.where(careful, damped)
+        alpha[careful] = step
+    return st.moved(d, alpha)
 
 
-def _direction(bt: _Batch, st: _State, res: _Residuals, nw: _Newton, tx, tp, tm) -> _State:
-    """Newton step for targets ``x u − w = tx``, ``s⁺z⁺ = tp``, ``s⁻z⁻ = tm``."""
-    G, rho = bt.G, bt.G.shape[1]
-    gx = np.where(bt.mask, (tx - res.rc) / res.u, 0.0)  # Δx = gx − hx ⊙ ÃΔλ
-    c = (tp / st.sp - st.zp) - (tm / st.sm - st.zm)    # Δv = c + D G Δr
-    rhs = np.concatenate([bt.cols.moments(gx) + res.req, res.rr, c / nw.scale], axis=1)
-    sol = np.linalg.solve(nw.KKT, rhs[:, :, None])[:, :, 0]
-    dlam, dr = sol[:, :rho + 1], sol[:, rho + 1:2 * rho + 1]
-    dx = np.where(bt.mask, gx - nw.hx * bt.cols.price(dlam), 0.0)
-    Gdr = dr @ G.T
-    dzp = (tp - st.sp * st.zp + st.zp * Gdr) / st.sp
-    dzm = (tm - st.sm * st.zm - st.zm * Gdr) / st.sm
-    return _State(x=dx, lam=dlam, r=dr, sp=-Gdr, sm=Gdr, zp=dzp, zm=dzm)
+def _backtrack(bt: _Batch, st: _State, res: _Residuals, d: _Step, tau, alpha) -> np.ndarray:
+    """Halve ``alpha`` until ``‖F_τ‖`` (perturbed KKT residual) decreases enough, at most 30 times."""
+    start = _merit(bt, res, tau)
+    for _ in range(30):
+        trial = _merit(bt, _residuals(bt, st.moved(d, alpha)), tau)
+        bad = ~(trial <= (1.0 - 1e-4 * alpha) * start)
+        if not bad.any():
+            break
+        alpha = np.where(bad, 0.5 * alpha, alpha)
+    return alpha
 
 
-def _max_step(v: np.ndarray, dv: np.ndarray, where=True) -> np.ndarray:
-    """Largest ``α`` with ``v + α dv >= 0`` on ``where``, per row (inf if unbounded)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(where & (dv < 0), -v / dv, np.inf)
-    return ratio.min(axis=1, initial=np.inf)
+def _merit(bt: _Batch, res: _Residuals, tau) -> np.ndarray:
+    """``‖v c − w − τ‖² + ‖r_eq‖² + ‖r_r‖²`` per row (the complementarity target is 0 off the mask)."""
+    shift = np.broadcast_to(tau, res.rc.shape).copy()
+    shift[:, :bt.K] *= bt.mask
+    return ((res.rc - shift) ** 2).sum(axis=1) + (res.req ** 2).sum(axis=1) + (res.rr ** 2).sum(axis=1)
 
 
-def _step_length(bt: _Batch, st: _State, res: _Residuals, d: _State) -> np.ndarray:
-    alpha = np.minimum.reduce([
-        _max_step(st.x, d.x, bt.mask),
-        _max_step(res.u, bt.cols.price(d.lam), bt.mask),
-        _max_step(st.sp, d.sp),
-        _max_step(st.sm, d.sm),
-        _max_step(st.zp, d.zp),
-        _max_step(st.zm, d.zm),
-    ])
-    return np.minimum(1.0, alpha)
+def _direction(bt: _Batch, st: _State, res: _Residuals, nw: _Newton, target) -> _Step:
+    """Newton step towards ``v c − [w | 0 | 0] = target``, with the linear equations."""
+    K, n_box = bt.K, st.z.shape[1] // 2
+    target = np.broadcast_to(target, st.v.shape)
+    sp, sm = st.v[:, K:K + n_box], st.v[:, K + n_box:]
+    zp, zm = st.z[:, :n_box], st.z[:, n_box:]
+    tp, tm = target[:, K:K + n_box], target[:, K + n_box:]
+    gx = (target[:, :K] - res.rc[:, :K]) / res.c[:, :K]  # Δx = gx − hx ⊙ ÃΔλ; 0 off the mask (u = inf)
+    c = (tp / sp - zp) - (tm / sm - zm)  # Δz⁺ − Δz⁻ = c + D G Δr
+    rhs_x = bt.cols.moments(gx) + res.req
+    n_lam = rhs_x.shape[1]
+    if bt.coords.G is None:
+        gr = -res.rr - c  # D Δr = gr + Δy_free
+        rhs_x[:, bt.free:] -= gr / nw.D
+        dlam = _solve(nw.matrix, rhs_x)
+        dr = (gr + dlam[:, bt.free:]) / nw.D
+    else:
+        sol = _solve(nw.matrix, np.concatenate([rhs_x, res.rr, c / np.sqrt(nw.D)], axis=1))
+        dlam, dr = sol[:, :n_lam], sol[:, n_lam:n_lam + res.rr.shape[1]]
+    du = bt.cols.price(dlam)  # 0 off the mask
+    dx = gx - nw.hx * du
+    Gdr = bt.coords.box(dr)
+    dzp = tp / sp - zp + zp * Gdr / sp
+    dzm = tm / sm - zm - zm * Gdr / sm
+    return _Step(np.concatenate([dx, -Gdr, Gdr], axis=1), np.concatenate([du, dzp, dzm], axis=1), dlam, dr)
 
 
-def _gap_after(bt: _Batch, st: _State, res: _Residuals, d: _State, alpha) -> np.ndarray:
+def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Batched ``matrix⁻¹ rhs``; a singular system (degenerate rows) falls back to least squares."""
+    try:
+        return np.linalg.solve(matrix, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        # redundant equations (few columns, or equalities already implied by the
+        # excluded states): the minimum-norm solution is the consistent one
+        return (np.linalg.pinv(matrix, rcond=1e-11) @ rhs[:, :, None])[:, :, 0]
+
+
+def _step_length(st: _State, res: _Residuals, d: _Step) -> np.ndarray:
+    """Largest ``α <= 1`` keeping ``v`` and its partners ``c`` nonnegative, per row."""
+    alpha = np.ones(st.v.shape[0])
+    for value, step in ((st.v, d.dv), (res.c, d.dc)):
+        ratio = np.full(step.shape, np.inf)
+        np.divide(value, -step, out=ratio, where=step < 0)
+        np.minimum(alpha, ratio.min(axis=1), out=alpha)
+    return alpha
+
+
+def _gap_after(bt: _Batch, res: _Residuals, d: _Step, alpha) -> np.ndarray:
+    """Mean ``|v c − w|`` after a predictor step of length ``alpha``.
+
+    The predictor solves ``c Δv + v Δc = −rc``, so the products become
+    ``(1 − α) rc + α² Δv Δc`` exactly.
+    """
     a = alpha[:, None]
-    u = res.u + a * bt.cols.price(d.lam)
-    gx = np.where(bt.mask, (st.x + a * d.x) * u - bt.wt, 0.0).sum(axis=1)
-    gs = ((st.sp + a * d.sp) * (st.zp + a * d.zp) + (st.sm + a * d.sm) * (st.zm + a * d.zm)).sum(axis=1)
-    return (gx + gs) / (bt.mask.sum(axis=1) + 2 * bt.G.shape[0])
+    after = np.abs((1.0 - a) * res.rc + a * a * np.nan_to_num(d.dv * d.dc))
+    return after.sum(axis=1) / (bt.mask.sum(axis=1) + (d.dv.shape[1] - bt.K))

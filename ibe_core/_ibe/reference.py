@@ -75,7 +75,11 @@ def _reachable(q, features, delta) -> np.ndarray:
     x, t, theta = cp.Variable(q.size, nonneg=True), cp.Variable(q.size), cp.Variable(nonneg=True)
     cons = [cp.sum(x) == theta, cp.abs(features.T @ x - (features.T @ q) * theta) <= delta * theta,
             t <= x, t <= 1]
-    cp.Problem(cp.Maximize(cp.sum(t)), cons).solve(solver=cp.CLARABEL)
+    problem = cp.Problem(cp.Maximize(cp.sum(t)), cons)
+    try:
+        problem.solve(solver=cp.HIGHS)
+    except cp.SolverError:
+        problem.solve(solver=cp.CLARABEL)
     return t.value > 0.5
 
 
