@@ -36,10 +36,21 @@ The robust sweep.  ``sigma`` for all pairs costs one pass over the kernel
 order only, ``K`` being the depth at which every row's running mass reaches
 its radius (about ``rho S`` for dense rows; found by doubling from the last
 depth and bisecting down).  Ranks above the first one where some row is
-capped are folded into the pass over the kernel (see ``_TVModel.sigma``).
+capped are folded into the pass over the kernel (see ``_TVWorstCase.sweep``).
 For 240 x 5 random dense kernels and ``rho = 0.1`` this is 2.5-3 plain
 sweeps; kernels whose rows are mostly thin uniform mass need a deeper ``K``
 (Pendulum: 80 of 240, about 5 plain sweeps).
+
+The worst kernel ``Q`` (all pairs) depends on ``V`` only through its
+ranking, so iterations keep it (``_TVWorstCase``, exact -- ties included --
+by the argument given there): a sweep whose ranking has not changed is
+``Q V`` plus ``O(S)`` comparisons, 1.1-1.2 plain sweeps.  ``Q`` is built the
+second time in a row a ranking is seen.  The ranking of value-iteration
+iterates settles within a few sweeps (one kernel built per run on the
+benchmark MDPs), so value iteration and the fallback of robust evaluation
+sweep at nearly plain cost.  Policy iteration gains nothing from it: each
+exact evaluation moves ``V`` to a new ranking, so its sweeps and policy
+kernels are computed from scratch.
 
 Stopping rule.  Whatever the path, the answer is certified by the Bellman
 residual: the Bellman operator ``T`` is a ``gamma``-contraction in the sup
@@ -227,38 +238,128 @@ def _bisect(pred, lo: int, hi: int) -> int:
 # --------------------------------------------------------------------------
 
 
-class _TVModel:
-    """A validated MDP in the layout the sweeps want, with reusable buffers.
+class _TVWorstCase:
+    r"""The TV worst case of every pair of one kernel, with the worst kernel of the last ranking of ``V`` cached.
 
     ``PT`` holds the kernel next-state-major, ``PT[s', s*A + a] = P[s, a, s']``,
     so that "the next states in V order" is a gather of contiguous rows and the
     running mass over them is a sum of contiguous rows.
+
+    Why the cache is exact.  Take any order of the next states and the greedy
+    kernel it builds: strip mass from the first ranks, first rank first, until
+    ``rho`` is moved, and put it on the last rank.  Whenever the order is
+    *some* nonincreasing arrangement of ``V``, that kernel minimises
+    ``q . V`` over the TV ball, however ties are broken: by parts (see
+    :meth:`sweep`) the value it removes is ``sum_{k < S-1} min(C_k, rho)
+    (u_k - u_{k+1})``, the sorted values ``u`` are shared by all arrangements,
+    and the running masses ``C_k`` differ between two arrangements only inside
+    runs of equal values, where ``u_k - u_{k+1} = 0``.  The kernel depends on
+    the order only through
+
+    (i) the *set* of the first ``f`` ranks, which every row empties (its
+        running mass there is at most its radius);
+    (ii) the sequence of ranks ``f .. K-1``, which rows empty in part;
+    (iii) the last rank, which receives the mass; ranks ``K .. S-2`` keep
+          theirs (within ``K`` ranks every row has moved its full radius).
+
+    So if a new ``V`` admits a nonincreasing arrangement that agrees with the
+    cached order on (i)-(iii), the cached kernel ``Q`` minimises for it too
+    and ``sigma(V) = Q V``: one plain matrix-vector product.  That is what
+    :meth:`same_ranking` tests, with exact comparisons only (nothing is
+    "close enough"), so a cached sweep equals an uncached one up to the
+    rounding of the two products.
     """
 
-    def __init__(self, P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray):
-        S, A, _ = P.shape
-        self.S, self.A = S, A
-        self.P2 = P.reshape(S * A, S)
-        self.R = R
-        self.r_flat = R.reshape(S * A)
-        self.gamma = gamma
-        # A TV ball of radius >= 1 is the whole simplex.
-        self.rho = np.minimum(rho.reshape(S * A), 1.0)
-        self.robust = bool((self.rho > 0).any())
-        self._rho_cap = _uniform(self.rho)  # what the sweep compares and caps with
-        # next-state-major copy for the robust sweep only (a plain sweep is P2 @ V)
-        self.PT = np.ascontiguousarray(self.P2.T) if self.robust else None
+    def __init__(self, P2: np.ndarray, rho: np.ndarray):
+        self.S = P2.shape[1]
+        self.P2 = P2
+        self.rho = rho  # (S*A,), each in [0, 1], some > 0
+        self._rho_cap = _uniform(rho)  # what the sweep compares and caps with
+        self.PT = np.ascontiguousarray(P2.T)
         # Running masses of the top ranks (and a row of radii): grown on
         # demand, rarely past a few dozen rows.
-        self._buf = np.empty((min(S, 64) + 1, S * A)) if self.robust else None
-        self._coef = np.empty(S + 1)
-        self._w = np.empty((2, S))
+        self._buf = np.empty((min(self.S, 64) + 1, P2.shape[0]))
+        self._coef = np.empty(self.S + 1)
+        self._w = np.empty((2, self.S))
         # Ranks needed last time: the next sweep starts there (V's order and
         # hence the needed depth change little between iterates).
-        self._k_hint = min(S, 16)
+        self._k_hint = min(self.S, 16)
         self._k0_hint = 0
+        # The cache: a worst kernel QT (next-state-major, like PT), and which
+        # of its rows differ from PT.
+        self._QT: np.ndarray | None = None
+        self._touched = np.zeros(self.S, dtype=bool)
+        # The last ranking a sweep saw; _built says QT is its kernel.
+        self._order: np.ndarray | None = None
+        self._f = self._K = 0
+        self._built = False
+        self.builds = 0  # kernels built so far (a benchmark figure)
 
-    # -- worst case over the TV ball ------------------------------------------------
+    # -- cached sweep ----------------------------------------------------------------
+
+    def same_ranking(self, V: np.ndarray) -> bool:
+        """Whether the cached kernel is a worst case for ``V`` (conditions (i)-(iii) above)."""
+        order = self._order
+        if order is None:
+            return False
+        S, f, K = self.S, self._f, self._K
+        u = V[order]
+        run = u[f:K]  # (ii): in order
+        if run.size > 1 and not (run[:-1] >= run[1:]).all():
+            return False
+        if K < S:  # nothing below rank K-1 above it; (iii): the last rank is lowest
+            rest = u[K:]
+            hi = rest.max()
+            if (K > f and run[-1] < hi) or u[-1] > rest.min():
+                return False
+        if f:  # (i): the top set is no lower than whatever follows it (f == K implies K < S)
+            return bool(u[:f].min() >= (run[0] if K > f else hi))
+        return True
+
+    def sigma(self, V: np.ndarray) -> np.ndarray:
+        """``sigma[s*A + a]`` for every pair, shape (S*A,): ``Q V`` while the ranking holds.
+
+        The kernel is built the second time in a row a ranking is seen, so
+        iterates whose ranking changes every time (the first sweeps of value
+        iteration) pay nothing for the cache.
+        """
+        if not self.same_ranking(V):
+            return self.sweep(V)
+        if self._built:
+            return V @ self._QT
+        return self.sweep(V, build=True)
+
+    def _build(self, order: np.ndarray, f: int, K: int, buf: np.ndarray) -> None:
+        """Cache the greedy kernel of ``order``: top ``f`` ranks emptied, ranks ``f..K-1`` capped.
+
+        ``buf[f:K]`` holds the running masses ``C_k`` of those ranks, shape (K - f, S*A).
+        """
+        S, PT, rho = self.S, self.PT, self._rho_cap
+        if self._QT is None:
+            self._QT = PT.copy()
+        QT, last = self._QT, order[-1]
+        touched = np.zeros(S, dtype=bool)
+        touched[order[:K]] = True
+        touched[last] = True
+        stale = np.flatnonzero(self._touched & ~touched)
+        QT[stale] = PT[stale]  # rows the previous ranking changed and this one does not
+        QT[order[:f]] = 0.0
+        capped = order[f:K]
+        # A rank keeps clip(C_k - rho, 0, p_k): p_k - w_k, never negative, and
+        # exactly p_k (untouched) or 0 (emptied) where the clip binds.
+        kept = np.subtract(buf[f:K], rho)
+        np.maximum(kept, 0.0, out=kept)  # np.clip with array bounds is 2.5x slower than the pair
+        np.minimum(kept, PT[capped], out=kept)
+        QT[capped] = kept
+        moved = np.minimum(buf[K - 1], rho)  # sum_k w_k = min(C_{K-1}, rho)
+        if K < S:
+            QT[last] = PT[last]
+        QT[last] += moved
+        self._touched = touched
+        self._built = True
+        self.builds += 1
+
+    # -- uncached sweep --------------------------------------------------------------
 
     def _top_mass(self, order, PT_rows, rho, buf, k_start, k_free=0, head=None):
         """Running masses ``buf[k, i] = C_k`` of row ``i`` over its ``k + 1`` highest-valued next states.
@@ -319,8 +420,8 @@ class _TVModel:
             k0 = _bisect(lambda k: not uncapped(k), lo + 2, K + 1) - 1
         return buf, K, k0
 
-    def sigma(self, V: np.ndarray) -> np.ndarray:
-        r"""``sigma[s*A + a]``: worst-case expected next value of every pair, shape (S*A,).
+    def sweep(self, V: np.ndarray, build: bool = False) -> np.ndarray:
+        r"""``sigma[s*A + a]`` from scratch, shape (S*A,); records the ranking (with ``build``, caches its kernel).
 
         With ranks ``k = 0..K-1`` in decreasing value ``u_k`` and running mass
         ``C_k``, the adversary removes ``w_k = min(C_k, rho) - min(C_{k-1}, rho)``
@@ -340,8 +441,6 @@ class _TVModel:
         the previous call and checked (``C_{f-1} <= rho``).
         """
         S, PT, rho = self.S, self.PT, self._rho_cap
-        if not self.robust:
-            return self.P2 @ V
         coef, W = self._coef, self._w
         order = np.argsort(-V, kind="stable")
         u = V[order]
@@ -362,6 +461,9 @@ class _TVModel:
             base = V @ PT
         buf, K, k0 = self._top_mass(order, PT, rho, self._buf, self._k_hint, f, head)
         self._buf, self._k_hint, self._k0_hint = buf, K, k0
+        self._order, self._f, self._K, self._built = order, f, K, False
+        if build:
+            self._build(order, f, K, buf)
         # coefficients u_k - u_{k+1} of the capped ranks f..K-1, then the tail
         np.subtract(u[f : K - 1], u[f + 1 : K], out=coef[f : K - 1])
         coef[K - 1] = u[K - 1] - u[K] if K < S else 0.0  # rank S is the lowest value itself
@@ -379,28 +481,12 @@ class _TVModel:
             base -= tail
         return base
 
-    def q(self, V: np.ndarray) -> np.ndarray:
-        """Robust action values ``R + gamma sigma(V)``, shape (S, A)."""
-        return (self.r_flat + self.gamma * self.sigma(V)).reshape(self.S, self.A)
+    def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Worst-case next-state distributions of the pairs ``rows``, shape (len(rows), S).
 
-    # -- worst kernel of a policy ---------------------------------------------------
-
-    def policy_kernel(self, V: np.ndarray, pi: np.ndarray) -> np.ndarray:
-        """The adversary's best reply to ``V`` under policy ``pi``: ``Q_pi`` of shape (S, S).
-
-        ``pi`` is (S, A) action probabilities; a one-hot policy needs only its
-        ``S`` rows of the kernel.
+        Always from scratch: policy kernels are wanted by policy iteration,
+        whose every exact evaluation moves ``V`` to a new ranking.
         """
-        S, A = self.S, self.A
-        det = (pi == 1.0).sum(axis=1) == 1
-        if det.all():
-            rows = np.arange(S) * A + pi.argmax(axis=1)
-            return self._worst_rows(V, rows)
-        Q_rows = self._worst_rows(V, np.arange(S * A)).reshape(S, A, S)
-        return np.einsum("sa,sat->st", pi, Q_rows)
-
-    def _worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Worst-case next-state distributions of the pairs ``rows``, shape (len(rows), S)."""
         Q = self.P2[rows]
         rho_rows = self.rho[rows]
         if not (rho_rows > 0).any():
@@ -423,6 +509,50 @@ class _TVModel:
         Q[:, order[:K]] = G - W
         Q[:, order[-1]] += W.sum(axis=1)
         return Q
+
+
+class _TVModel:
+    """A validated MDP in the layout the sweeps want; ``worst`` is its TV worst case (None if not robust)."""
+
+    def __init__(self, P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray):
+        S, A, _ = P.shape
+        self.S, self.A = S, A
+        self.P2 = P.reshape(S * A, S)
+        self.R = R
+        self.r_flat = R.reshape(S * A)
+        self.gamma = gamma
+        # A TV ball of radius >= 1 is the whole simplex.
+        self.rho = np.minimum(rho.reshape(S * A), 1.0)
+        self.robust = bool((self.rho > 0).any())
+        self.worst = _TVWorstCase(self.P2, self.rho) if self.robust else None
+
+    def sigma(self, V: np.ndarray, cached: bool = True) -> np.ndarray:
+        """Worst-case expected next value of every pair, shape (S*A,).
+
+        ``cached`` reuses the worst kernel while ``V``'s ranking holds (for
+        iterations); a one-off call is cheaper without it.
+        """
+        if self.worst is None:
+            return self.P2 @ V
+        return self.worst.sigma(V) if cached else self.worst.sweep(V)
+
+    def q(self, V: np.ndarray, cached: bool = True) -> np.ndarray:
+        """Robust action values ``R + gamma sigma(V)``, shape (S, A)."""
+        return (self.r_flat + self.gamma * self.sigma(V, cached)).reshape(self.S, self.A)
+
+    def policy_kernel(self, V: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """The adversary's best reply to ``V`` under policy ``pi``: ``Q_pi`` of shape (S, S).
+
+        ``pi`` is (S, A) action probabilities; a one-hot policy needs only its
+        ``S`` rows of the kernel.
+        """
+        S, A = self.S, self.A
+        det = (pi == 1.0).sum(axis=1) == 1
+        rows = np.arange(S) * A + pi.argmax(axis=1) if det.all() else np.arange(S * A)
+        Q_rows = self.P2[rows] if self.worst is None else self.worst.worst_rows(V, rows)
+        if det.all():
+            return Q_rows
+        return np.einsum("sa,sat->st", pi, Q_rows.reshape(S, A, S))
 
 
 # --------------------------------------------------------------------------
@@ -451,14 +581,14 @@ def worst_case_tv(P, V, radius) -> np.ndarray:
     V = _check_values(V, S)
     rho = check_radius(radius, S, A)
     model = _TVModel(P, np.zeros((S, A)), 0.0, rho)
-    return model.sigma(V).reshape(S, A)
+    return model.sigma(V, cached=False).reshape(S, A)
 
 
 def q_values(P, R, gamma, V, radius=0.0) -> np.ndarray:
     """Robust action values ``R[s, a] + gamma * sigma[s, a](V)``, shape (S, A)."""
     P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
     V = _check_values(V, P.shape[0])
-    return _TVModel(P, R, gamma, rho).q(V)
+    return _TVModel(P, R, gamma, rho).q(V, cached=False)
 
 
 def bellman_operator(P, R, gamma, V, radius=0.0) -> np.ndarray:
@@ -484,8 +614,23 @@ def performance(V) -> float:
 # --------------------------------------------------------------------------
 
 
+def _best_value(q: np.ndarray) -> np.ndarray:
+    """``q.max(axis=1)`` of an (S, A) array, shape (S,).
+
+    A reduction along a short contiguous axis is slow in numpy (10 us for
+    240 x 5, a fifth of a sweep); a running maximum over the few action
+    columns takes 3.
+    """
+    if q.shape[1] > 8:
+        return q.max(axis=1)
+    best = q[:, 0].copy()
+    for a in range(1, q.shape[1]):
+        np.maximum(best, q[:, a], out=best)
+    return best
+
+
 def _residual(q: np.ndarray, V: np.ndarray) -> float:
-    return float(np.abs(q.max(axis=1) - V).max())
+    return float(np.abs(_best_value(q) - V).max())
 
 
 def _improve(q: np.ndarray, pi: np.ndarray, margin: float) -> np.ndarray:
@@ -532,12 +677,14 @@ def _value_iteration(model: _TVModel, V: np.ndarray, eps: float, budget: int):
     Returns ``(V, q(V), residual, sweeps)``.
     """
     q = model.q(V)
-    residual = best = _residual(q, V)
+    TV = _best_value(q)
+    residual = best = float(np.abs(TV - V).max())
     sweeps = since_best = 1
     while residual > eps and sweeps < budget and since_best <= _STALL_SWEEPS:
-        V = q.max(axis=1)
+        V = TV
         q = model.q(V)
-        residual = _residual(q, V)
+        TV = _best_value(q)
+        residual = float(np.abs(TV - V).max())
         sweeps += 1
         since_best = 0 if residual < best else since_best + 1
         best = min(best, residual)
@@ -609,7 +756,10 @@ def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, ma
     # Switch actions only for a gain that cannot be rounding, yet small enough
     # that "no switch" already implies the certificate.
     margin = eps / 4.0
-    q = model.q(V)
+    # Each exact evaluation moves V to a new ranking, so a cached worst kernel
+    # would serve one policy kernel at most and cost more to build than that
+    # saves: these sweeps go without the cache (value iteration below uses it).
+    q = model.q(V, cached=False)
     pi = q.argmax(axis=1)
     seen = {pi.tobytes()}
     sweeps, solves, iterations = 1, 0, 0
@@ -617,7 +767,7 @@ def _policy_iteration(model: _TVModel, V: np.ndarray, eps: float, tol: float, ma
         iterations += 1
         V_next, _, n, settled = _evaluate_exact(model, eye_A[pi], V, margin)
         solves += n
-        q = model.q(V_next)
+        q = model.q(V_next, cached=False)
         sweeps += 1
         residual = _residual(q, V_next)
         # Robust PI never lowers the value; if it does, rounding or an

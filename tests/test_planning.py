@@ -510,7 +510,7 @@ def test_sweep_hints_never_change_the_answer(kernel, radius):
         P[:h] = 0.3 / S
         P[np.arange(h), :, rng.integers(0, S, h)] += 0.7
     rho = rng.uniform(0.05, 0.3, (S, A)) if radius == "per-pair" else np.full((S, A), radius)
-    model = planning._TVModel(P, R, 0.9, rho)
+    worst = planning._TVModel(P, R, 0.9, rho).worst
     V0 = rng.normal(size=S)
     folded = 0
     for i in range(60):
@@ -521,10 +521,125 @@ def test_sweep_hints_never_change_the_answer(kernel, radius):
             V = np.sort(V)
         if i % 13 == 7:
             V = np.round(V)  # ties
-        folded += model._k0_hint > 1
-        np.testing.assert_allclose(model.sigma(V), sigma_sorted(P, V, rho).reshape(S * A), atol=1e-11)
+        folded += worst._k0_hint > 1
+        np.testing.assert_allclose(worst.sweep(V), sigma_sorted(P, V, rho).reshape(S * A), atol=1e-11)
     if kernel == "dense":
         assert folded > 10  # the fold of uncapped top ranks was exercised
+
+
+# ---------------------------------------------------------------------------
+# the cached worst kernel (same ranking of V -> one product with a stored kernel)
+# ---------------------------------------------------------------------------
+
+
+def value_sequence(rng, S, n):
+    """Iterates that keep, nearly keep, or break their ranking, with and without ties."""
+    V = rng.normal(size=S)
+    for _ in range(n):
+        kind = rng.integers(0, 8)
+        if kind == 0:
+            V = 0.7 * V + 0.3  # increasing map: the same ranking (rounding may merge values)
+        elif kind == 1:
+            V = V + rng.normal(size=S) * 10.0 ** rng.integers(-12, 0)  # small moves: a few ranks swap, or none
+        elif kind == 2 and S > 1:
+            i, j = rng.choice(S, 2, replace=False)
+            V = V.copy()
+            V[[i, j]] = V[[j, i]]
+        elif kind == 3:
+            V = np.round(V, int(rng.integers(0, 2)))  # ties
+        elif kind == 4:
+            V = rng.normal(size=S)
+        elif kind == 5 and S > 1:
+            V = V.copy()
+            V[np.argmin(V)] = np.partition(V, 1)[1]  # a tie at the bottom, where the mass goes
+        elif kind == 6:
+            V = np.full(S, float(rng.normal()))  # all tied
+        yield np.array(V)  # kind 7 (and the guards): the same V again
+
+
+def assert_cached_sweeps_exact(rng, P, rho, n):
+    """Drive one sweeper through a value sequence; every answer must match the uncached ones."""
+    S, A, _ = P.shape
+    model = planning._TVModel(P, np.zeros((S, A)), 0.9, np.broadcast_to(rho, (S, A)))
+    hits = 0
+    for V in value_sequence(rng, S, n):
+        hit = model.worst is not None and model.worst._built and model.worst.same_ranking(V)
+        hits += hit
+        sigma = model.sigma(V).reshape(S, A)
+        scale = 1.0 + np.abs(V).max()
+        np.testing.assert_allclose(sigma, planning.worst_case_tv(P, V, rho), rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(sigma, sigma_sorted(P, V, rho), rtol=0, atol=1e-12 * scale)
+        if hit:  # the stored kernel is a stochastic kernel (next-state-major)
+            QT = model.worst._QT
+            assert (QT >= 0).all() and np.allclose(QT.sum(axis=0), 1.0, atol=1e-12)
+    return hits
+
+
+@SETTINGS
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.integers(1, 3), st.booleans())
+def test_cached_sweeps_equal_uncached_worst_case(seed, S, A, sparse):
+    rng = np.random.default_rng(seed)
+    P, _ = random_mdp(rng, S, A, sparse=sparse)
+    rho = random_radius(rng, S, A)  # 0, small, >= 1 or per pair (with zeros and >= 1)
+    hits = assert_cached_sweeps_exact(rng, P, rho, 40)
+    assert np.all(rho == 0) or hits > 0  # the cached path ran
+
+
+@pytest.mark.parametrize("radius", [0.1, 0.4, 1.0, "per-pair"])
+def test_cached_sweeps_on_a_pendulum_like_kernel(radius):
+    # Thin uniform mass plus one heavy next state per row: deep K, no fold.
+    rng = np.random.default_rng(12)
+    S, A = 90, 3
+    P = np.full((S, A, S), 0.4 / S)
+    P[np.arange(S)[:, None], np.arange(A), rng.integers(0, S, (S, A))] += 0.6
+    rho = rng.choice([0.0, 0.05, 0.3, 1.0], size=(S, A)) if radius == "per-pair" else radius
+    assert assert_cached_sweeps_exact(rng, P, rho, 80) > 10
+
+
+def test_cache_reused_exactly_when_the_ranking_allows():
+    # (i) permuting the top f values, (ii) keeping ranks f..K-1, (iii) keeping
+    # the lowest state and shuffling ranks K..S-2 all leave the worst kernel
+    # valid; swapping two capped ranks or moving the minimum does not.
+    rng = np.random.default_rng(13)
+    S, A = 60, 2
+    P, _ = random_mdp(rng, S, A)
+    worst = planning._TVModel(P, np.zeros((S, A)), 0.9, np.full((S, A), 0.2)).worst
+    V = rng.permutation(np.arange(S, dtype=float))
+    cases = {  # name: (positions in the cached order, their new values from u = V[order]), still valid
+        "top set permuted": (lambda f, K: (np.arange(f), rng.permutation(f)), True),
+        "deep ranks shuffled": (lambda f, K: (np.arange(K, S - 1), K + rng.permutation(S - 1 - K)), True),
+        "tie inside the capped run": (lambda f, K: ([f + 1], [f]), True),
+        "tie with the lowest state": (lambda f, K: ([S - 2], [S - 1]), True),
+        "capped ranks swapped": (lambda f, K: ([f, f + 1], [f + 1, f]), False),
+        "deep rank above rank K-1": (lambda f, K: ([K], [K - 2]), False),
+        "new lowest state": (lambda f, K: ([S - 2, S - 1], [S - 1, S - 2]), False),
+        "top rank below the run": (lambda f, K: ([0], [f + 1]), False),
+    }
+    for name, (change, valid) in cases.items():
+        for _ in range(4):  # settle the hints, then see the ranking twice: the kernel is built
+            worst.sigma(V)
+        assert worst._built and worst.same_ranking(V)
+        order, f, K = worst._order, worst._f, worst._K
+        assert 1 < f < K < S - 2
+        u = V[order]
+        positions, ranks = change(f, K)
+        W = V.copy()
+        W[order[positions]] = u[ranks]
+        assert worst.same_ranking(W) == valid, name
+        assert worst.same_ranking(np.exp(W / 10)) == valid, name  # an increasing map changes nothing
+        expected = sigma_sorted(P, W, 0.2).reshape(S * A)
+        np.testing.assert_allclose(worst.sigma(W), expected, atol=1e-12, err_msg=name)
+
+
+def test_value_iteration_builds_few_kernels():
+    # The ranking of the iterates settles early: after that every sweep is Q @ V.
+    rng = np.random.default_rng(14)
+    P, R = random_mdp(rng, 80, 4)
+    model = planning._TVModel(P, R, 0.9, np.full((80, 4), 0.1))
+    V, _, residual, sweeps = planning._value_iteration(model, np.zeros(80), 1e-9, 10_000)
+    assert residual <= 1e-9 and sweeps > 100
+    assert 1 <= model.worst.builds <= 10
+    np.testing.assert_allclose(V, robust_vi_twin(P, R, 0.9, 0.1), atol=1e-8)
 
 
 @pytest.mark.parametrize("seed", range(4))
