@@ -29,7 +29,7 @@ def instances(draw, kind):
     caps summing to exactly 1); other scales loosen or tighten the oracle.
     """
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    S, A = draw(st.integers(2, 8)), draw(st.integers(1, 2))
+    S, A = draw(st.integers(2, 12)), draw(st.integers(1, 3))
     Ps = rng.dirichlet(np.full(S, draw(st.sampled_from([0.3, 1.0, 5.0]))), size=(S, A))
     if draw(st.booleans()):  # source zeros
         Ps = np.where(rng.random(Ps.shape) < 0.3, 0.0, Ps)
@@ -104,6 +104,9 @@ def _project(info, Ps, ref, fast):
     segment that violates the constraint no more than the fast row does is
     found by bisection (the fast row itself qualifies).
     """
+    if isinstance(info, si.Density):  # entries with a zero cap must be 0: drop the solver's rounding-level mass
+        ref = np.where(info.caps(Ps) > 0, ref, 0.0)
+        ref /= ref.sum(axis=2, keepdims=True)
     allowed_excess = si.violation(info, Ps, fast)
     lo, hi = np.zeros(Ps.shape[:2]), np.ones(Ps.shape[:2])
     hi[si.violation(info, Ps, ref) <= allowed_excess] = 0.0
@@ -133,7 +136,8 @@ def _compare(counts, Ps, info):
 
     observed = (counts > 0) & allowed
     gap = np.abs(fast - ref).max(axis=2, where=observed, initial=0.0)
-    ref_sloppy = f_obj > p_obj + 1e-12 * scale
+    # the reference is visibly suboptimal when the fast answer beats it (as returned, or made feasible)
+    ref_sloppy = (f_obj > r_obj + 1e-12 * scale) | (f_obj > p_obj + 1e-12 * scale)
     limit = np.where(ref_sloppy, SLOPPY_REF_TOL, COORD_TOL)
     assert (gap <= limit).all(), (gap.max(), np.argwhere(gap > limit)[:3])
     return fast, ref

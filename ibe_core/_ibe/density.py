@@ -86,7 +86,9 @@ def _water_fill(n: np.ndarray, c: np.ndarray) -> np.ndarray:
     last = np.maximum(k - 1, 0)
     N_cap = np.where(k > 0, N_k[rows, last], 0.0)
     C_cap = np.where(k > 0, C_k[rows, last], 0.0)
-    nu = (N[:, 0] - N_cap) / (1.0 - C_cap)
+    # with every observed state capped (caps summing to 1 up to rounding) no state is left for ν
+    nu = np.full(n.shape[0], np.inf)
+    np.divide(N[:, 0] - N_cap, 1.0 - C_cap, out=nu, where=(1.0 - C_cap) > 0)
     capped = np.empty(n.shape, dtype=bool)
     np.put_along_axis(capped, order, np.arange(n.shape[1])[None, :] < k[:, None], axis=1)
     return np.where(capped, c, n / nu[:, None])

@@ -9,8 +9,9 @@ objective is written over the observed support,
 Observed states the side information forces to probability 0 are left out of
 the likelihood, as in the fast backend (see :mod:`ibe_core._ibe.moment`).
 The conic answer is returned after clipping its tiny negative entries and
-rescaling the row (a projection within the solver's tolerance; an answer
-further than ``1e-6`` from the simplex raises ``RuntimeError``).
+rescaling the row (a projection within the solver's tolerance).  A solver
+whose answer is further than ``1e-6`` from the simplex is retried with
+default settings, then with SCS; if all fail, ``RuntimeError``.
 """
 from __future__ import annotations
 
@@ -77,9 +78,9 @@ def _reachable(q, features, delta) -> np.ndarray:
             t <= x, t <= 1]
     problem = cp.Problem(cp.Maximize(cp.sum(t)), cons)
     try:
-        problem.solve(solver=cp.HIGHS)
-    except cp.SolverError:
         problem.solve(solver=cp.CLARABEL)
+    except cp.SolverError:
+        problem.solve(solver=cp.SCS)
     return t.value > 0.5
 
 
@@ -92,21 +93,29 @@ def _solve(p: cp.Variable, n: np.ndarray, allowed: np.ndarray, constraints) -> n
     weights = n[obs] / n[obs].sum() if obs.size else n[obs]
     objective = cp.sum(cp.multiply(weights, cp.log(p[obs]))) if obs.size else cp.Constant(0.0)
     problem = cp.Problem(cp.Maximize(objective), constraints)
-    try:
-        problem.solve(solver=cp.CLARABEL, **_CLARABEL)
-    except cp.SolverError:
+    # tight CLARABEL, then default CLARABEL, then SCS: the first answer on the simplex wins
+    attempts = ((cp.CLARABEL, _CLARABEL), (cp.CLARABEL, {}), (cp.SCS, _SCS))
+    status = "not solved"
+    for solver, options in attempts:
         problem = cp.Problem(cp.Maximize(objective), constraints)
-    if p.value is None or problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         with warnings.catch_warnings():
+            # "solution may be inaccurate" is expected at these tolerances; callers compare with slack
             warnings.simplefilter("ignore")
-            problem.solve(solver=cp.SCS, **_SCS)
-    if p.value is None:
-        raise RuntimeError(f"reference solver failed: status {problem.status}")
-    return _project(np.asarray(p.value, dtype=np.float64))
+            try:
+                problem.solve(solver=solver, **options)
+            except cp.SolverError:
+                continue
+        status = problem.status
+        if p.value is not None and status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and _on_simplex(p.value):
+            return _project(np.asarray(p.value, dtype=np.float64))
+    raise RuntimeError(f"reference solver failed: status {status}")
+
+
+def _on_simplex(p) -> bool:
+    p = np.asarray(p, dtype=np.float64)
+    return bool(np.isfinite(p).all() and p.min() >= -_SIMPLEX_TOL and abs(p.sum() - 1.0) <= _SIMPLEX_TOL)
 
 
 def _project(p: np.ndarray) -> np.ndarray:
-    if p.min() < -_SIMPLEX_TOL or abs(p.sum() - 1.0) > _SIMPLEX_TOL:
-        raise RuntimeError(f"reference solver answer is off the simplex (min {p.min():.3g}, sum {p.sum():.12g})")
     p = np.maximum(p, 0.0)
     return p / p.sum()
