@@ -139,7 +139,7 @@ def _check_result(P_hat, info, Ps, sampled, backend) -> None:
         raise RuntimeError(f"estimate row ({s}, {a}) is not a distribution (sum {sums[s, a]:.15g}); this is a bug")
     if info is None or backend != "fast":
         return
-    excess = np.where(sampled, si.violation(info, Ps, P_hat), 0.0)
+    excess = np.where(sampled, si.excess(info, Ps, P_hat), 0.0)
     if (excess > _tolerance(info)).any():
         s, a = np.argwhere(excess > _tolerance(info))[0]
         raise RuntimeError(

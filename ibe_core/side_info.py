@@ -346,13 +346,18 @@ def violation(info: SideInfo, Ps, P) -> np.ndarray:
     if P.shape != Ps.shape:
         raise ValueError(f"P has shape {P.shape} but Ps has shape {Ps.shape}; they must match")
     check_side_info(info, Ps.shape)
+    return excess(info, Ps, P)
+
+
+def excess(info: SideInfo, Ps: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """:func:`violation` for arrays already validated (no checks), shape ``(S, A)``."""
     if isinstance(info, Distance):
-        excess = np.abs(P - Ps).sum(axis=2) - info.d
+        amount = np.abs(P - Ps).sum(axis=2) - info.d
     elif isinstance(info, Moment):
-        excess = (np.abs((P - Ps) @ info.features) - info.delta).max(axis=2)
+        amount = (np.abs((P - Ps) @ info.features) - info.delta).max(axis=2)
     else:
-        excess = (P - info.caps(Ps)).max(axis=2)
-    return np.maximum(excess, 0.0)
+        amount = (P - info.caps(Ps)).max(axis=2)
+    return np.maximum(amount, 0.0)
 
 
 def contains(info: SideInfo, Ps, P, tol: float = 1e-9) -> np.ndarray:

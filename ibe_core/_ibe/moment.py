@@ -70,6 +70,7 @@ _MAX_SEED = 64
 _PATIENCE = 12
 _CAREFUL_AFTER = 3
 _CENTRALITY = 0.25
+_COMPACT_AT = 0.3
 _STEP_FRACTION = 0.99
 _HX_CAP = 1e13
 
@@ -232,7 +233,12 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     spread = np.ptp(phi, axis=0)
     lo = phi <= phi.min(axis=0) + 1e-9 * spread
     hi = phi >= phi.max(axis=0) - 1e-9 * spread
-    wanted = ((excess > delta).astype(float) @ lo.T + (excess < -delta).astype(float) @ hi.T) > 0
+    hits = (excess > delta).astype(float) @ lo.T + (excess < -delta).astype(float) @ hi.T  # (P, S)
+    n_violated = ((excess > delta) | (excess < -delta)).sum(axis=1, keepdims=True)
+    # several overshoots: the corner where they meet (then all bounds tend to bind);
+    # one: the whole far side of that feature (the other bounds slack, so its states tie)
+    wanted = np.where(n_violated > 1, hits >= n_violated, hits > 0)
+    wanted |= (n_violated > 1) & ~wanted.any(axis=1, keepdims=True) & (hits > 0)
     return wanted & (wanted.sum(axis=1, keepdims=True) <= _MAX_SEED)
 
 
@@ -503,10 +509,15 @@ class _State:
     def take(self, rows) -> "_State":
         return _State(self.v[rows], self.z[rows], self.lam[rows], self.r[rows])
 
-    def moved(self, d: "_Step", alpha: np.ndarray) -> "_State":
+    def moved(self, d: "_Step", alpha: np.ndarray, frozen: np.ndarray | None = None) -> "_State":
+        """``self + alpha d``; rows in ``frozen`` stay as they are (their step may not be finite)."""
         a = alpha[:, None]
         K = self.v.shape[1] - self.z.shape[1]
-        return _State(self.v + a * d.dv, self.z + a * d.dc[:, K:], self.lam + a * d.dlam, self.r + a * d.dr)
+        out = _State(self.v + a * d.dv, self.z + a * d.dc[:, K:], self.lam + a * d.dlam, self.r + a * d.dr)
+        if frozen is not None and frozen.any():
+            for name in ("v", "z", "lam", "r"):
+                getattr(out, name)[frozen] = getattr(self, name)[frozen]
+        return out
 
 
 @dataclass
@@ -556,23 +567,25 @@ def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0) -> 
     st = _initial_state(bt, x0)
     active = np.arange(n_rows)
     stale = np.zeros(n_rows, dtype=int)
+    frozen = np.zeros(n_rows, dtype=bool)  # finished rows, kept in the batch with zero steps
     for _ in range(MAX_ITER):
         res = _residuals(bt, st)
         # best so far: loose-acceptable iterates first, then the smallest residual
-        better = (res.loose & ~out.converged[active]) | (
-            (res.loose == out.converged[active]) & (res.size < out.residual[active]))
+        better = ~frozen & ((res.loose & ~out.converged[active]) | (
+            (res.loose == out.converged[active]) & (res.size < out.residual[active])))
         if better.any():
             rows = active[better]
             out.x[rows], out.lam[rows], out.r[rows] = st.v[better, :K], st.lam[better], st.r[better]
             out.residual[rows], out.converged[rows] = res.size[better], res.loose[better]
         stale = np.where(better, 0, stale + 1)
-        leave = res.converged | (stale > _PATIENCE)
-        if leave.any():
-            keep = ~leave
-            if not keep.any():
-                break
-            active, st, res, bt, stale = active[keep], st.take(keep), res.take(keep), bt.take(keep), stale[keep]
-        st = _newton_step(bt, st, res, stale)
+        frozen |= res.converged | (stale > _PATIENCE)
+        if frozen.all():
+            break
+        if frozen.mean() > _COMPACT_AT:  # drop finished rows only now and then: copying costs too
+            keep = ~frozen
+            active, st, res, bt, stale, frozen = (active[keep], st.take(keep), res.take(keep), bt.take(keep),
+                                                  stale[keep], frozen[keep])
+        st = _newton_step(bt, st, res, stale, frozen)
     out.x[:] = np.where(mask, out.x, 0.0)
     out.x[:], repaired = _repair(cols, coords, mask, m, out.x, out.r)
     out.converged &= repaired
@@ -637,16 +650,20 @@ def _residuals(bt: _Batch, st: _State) -> _Residuals:
     req[:, bt.free:] -= st.r
     rr = bt.coords.box_transpose(st.z[:, :n_box] - st.z[:, n_box:]) - st.lam[:, bt.free:]
     # |x u − w| rather than x u − w: far from the path the latter can cancel to 0
-    mu = np.abs(rc).sum(axis=1) / (bt.mask.sum(axis=1) + 2 * n_box)
+    abs_rc = np.abs(rc)
+    mu = abs_rc.sum(axis=1) / (bt.mask.sum(axis=1) + 2 * n_box)
     primal = np.abs(req).max(axis=1)
-    comp = np.abs(rc).max(axis=1)
+    comp = abs_rc.max(axis=1)
     dual = np.abs(rr).max(axis=1, initial=0.0)
-    # on the central path every product equals τ: insisting on it at the end makes
-    # the answer the path's limit (the tie-break), not just some optimal point
-    valid = np.concatenate([bt.mask, np.ones(st.z.shape, dtype=bool)], axis=1)
-    spread = np.where(valid, rc, -np.inf).max(axis=1) - np.where(valid, rc, np.inf).min(axis=1)
-    centred = spread <= _CENTRALITY * np.maximum(mu, 1e-300)
-    converged = (primal <= TOL_PRIMAL) & (dual <= TOL_DUAL) & (comp <= TOL_GAP) & centred
+    converged = (primal <= TOL_PRIMAL) & (dual <= TOL_DUAL) & (comp <= TOL_GAP)
+    if converged.any():
+        # on the central path every product equals τ: insisting on it at the end makes
+        # the answer the path's limit (the tie-break), not just some optimal point
+        rows = np.flatnonzero(converged)
+        sub = rc[rows]
+        valid = np.concatenate([bt.mask[rows], np.ones((rows.size, st.z.shape[1]), dtype=bool)], axis=1)
+        spread = np.where(valid, sub, -np.inf).max(axis=1) - np.where(valid, sub, np.inf).min(axis=1)
+        converged[rows] = spread <= _CENTRALITY * np.maximum(mu[rows], 1e-300)
     loose = (primal <= LOOSE_PRIMAL) & (dual <= LOOSE_DUAL) & (comp <= LOOSE_GAP)
     size = np.maximum(np.maximum(primal / TOL_PRIMAL, dual / TOL_DUAL), comp / TOL_GAP)
     return _Residuals(c, rc, req, rr, mu, converged, loose, size)
@@ -710,7 +727,7 @@ def _newton_matrices(bt: _Batch, st: _State, res: _Residuals) -> _Newton:
     return _Newton(hx, D, kkt)
 
 
-def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray) -> _State:
+def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray, frozen: np.ndarray) -> _State:
     """One predictor–corrector iteration with a common primal–dual step length.
 
     Rows that have stopped improving (``stale``) take a damped centred step
@@ -728,7 +745,7 @@ def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray) -> 
     alpha = _step_length(st, res, d)
     # Mehrotra's second-order term can point the wrong way far from the central
     # path; the plain centred Newton step is tried there instead
-    weak = np.flatnonzero(alpha < 0.5 * alpha_aff)
+    weak = np.flatnonzero((alpha < 0.5 * alpha_aff) & ~frozen)
     if weak.size:
         sub = (bt.take(weak), st.take(weak), res.take(weak))
         centred = _direction(*sub, nw.take(weak), target[weak])
@@ -740,7 +757,7 @@ def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray) -> 
     # step to a fraction of the boundary that tends to 1 as the gap closes
     fraction = np.maximum(_STEP_FRACTION, 1.0 - 10.0 * np.abs(res.rc).max(axis=1))
     alpha = np.minimum(1.0, fraction * alpha)
-    careful = np.flatnonzero(stale >= _CAREFUL_AFTER)
+    careful = np.flatnonzero((stale >= _CAREFUL_AFTER) & ~frozen)
     if careful.size:
         sub = (bt.take(careful), st.take(careful), res.take(careful))
         tau = np.maximum(0.25 * sub[2].mu, 0.1 * TOL_GAP)[:, None]
@@ -748,7 +765,7 @@ def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray) -> 
         step = _backtrack(*sub, damped, tau, _STEP_FRACTION * _step_length(sub[1], sub[2], damped))
         d = d.where(careful, damped)
         alpha[careful] = step
-    return st.moved(d, alpha)
+    return st.moved(d, alpha, frozen)
 
 
 def _backtrack(bt: _Batch, st: _State, res: _Residuals, d: _Step, tau, alpha) -> np.ndarray:
