@@ -265,9 +265,9 @@ class _TVWorstCase:
     So if a new ``V`` admits a nonincreasing arrangement that agrees with the
     cached order on (i)-(iii), the cached kernel ``Q`` minimises for it too
     and ``sigma(V) = Q V``: one plain matrix-vector product.  That is what
-    :meth:`same_ranking` tests, with exact comparisons only (nothing is
-    "close enough"), so a cached sweep equals an uncached one up to the
-    rounding of the two products.
+    :meth:`same_ranking` tests -- about ``2 S`` exact comparisons between
+    values of ``V`` (nothing is "close enough"), so a cached sweep equals an
+    uncached one up to the rounding of the two products.
     """
 
     def __init__(self, P2: np.ndarray, rho: np.ndarray):
@@ -289,9 +289,11 @@ class _TVWorstCase:
         # of its rows differ from PT.
         self._QT: np.ndarray | None = None
         self._touched = np.zeros(self.S, dtype=bool)
-        # The last ranking a sweep saw; _built says QT is its kernel.
+        # The last ranking a sweep saw, and the comparisons that test a V
+        # against it; _built says QT is its kernel.
         self._order: np.ndarray | None = None
         self._f = self._K = 0
+        self._hi = self._lo = None
         self._built = False
         self.builds = 0  # kernels built so far (a benchmark figure)
 
@@ -299,22 +301,25 @@ class _TVWorstCase:
 
     def same_ranking(self, V: np.ndarray) -> bool:
         """Whether the cached kernel is a worst case for ``V`` (conditions (i)-(iii) above)."""
-        order = self._order
-        if order is None:
+        if self._hi is None:
             return False
-        S, f, K = self.S, self._f, self._K
-        u = V[order]
-        run = u[f:K]  # (ii): in order
-        if run.size > 1 and not (run[:-1] >= run[1:]).all():
-            return False
-        if K < S:  # nothing below rank K-1 above it; (iii): the last rank is lowest
-            rest = u[K:]
-            hi = rest.max()
-            if (K > f and run[-1] < hi) or u[-1] > rest.min():
-                return False
-        if f:  # (i): the top set is no lower than whatever follows it (f == K implies K < S)
-            return bool(u[:f].min() >= (run[0] if K > f else hi))
-        return True
+        return bool((V[self._hi] >= V[self._lo]).all())
+
+    @staticmethod
+    def _ranking_pairs(order: np.ndarray, f: int, K: int) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(hi, lo)``, about ``2 S`` pairs, such that (i)-(iii) hold for ``V`` iff ``V[hi] >= V[lo]``.
+
+        (i) every top-``f`` state is no lower than rank ``f``; (ii) ranks
+        ``f..K-1`` are in order; (iii) rank ``K-1`` is no lower, and the last
+        rank no higher, than every rank from ``K`` on.  ``f`` is lowered to
+        at most ``K - 1`` first: a smaller ``f`` asks for more order, never
+        less, and keeps (i) a comparison with a single state.
+        """
+        S = order.size
+        f = min(f, K - 1)
+        hi = [order[:f], order[f : K - 1], np.repeat(order[K - 1], S - K), order[K : S - 1]]
+        lo = [np.repeat(order[f], f), order[f + 1 : K], order[K:], np.repeat(order[-1], max(S - K - 1, 0))]
+        return np.concatenate(hi), np.concatenate(lo)
 
     def sigma(self, V: np.ndarray) -> np.ndarray:
         """``sigma[s*A + a]`` for every pair, shape (S*A,): ``Q V`` while the ranking holds.
@@ -462,6 +467,7 @@ class _TVWorstCase:
         buf, K, k0 = self._top_mass(order, PT, rho, self._buf, self._k_hint, f, head)
         self._buf, self._k_hint, self._k0_hint = buf, K, k0
         self._order, self._f, self._K, self._built = order, f, K, False
+        self._hi, self._lo = self._ranking_pairs(order, f, K)
         if build:
             self._build(order, f, K, buf)
         # coefficients u_k - u_{k+1} of the capped ranks f..K-1, then the tail

@@ -631,6 +631,37 @@ def test_cache_reused_exactly_when_the_ranking_allows():
         np.testing.assert_allclose(worst.sigma(W), expected, atol=1e-12, err_msg=name)
 
 
+def test_cached_sweeps_when_the_top_set_is_the_whole_depth():
+    # Rows with half their mass on one of three states that V ranks first and
+    # half deeper, radius 1/2: every row empties its top ranks and is covered
+    # exactly there (fold depth f == covering depth K < S).
+    rng = np.random.default_rng(15)
+    S, A = 12, 2
+    P = np.zeros((S, A, S))
+    pairs = np.arange(S)[:, None], np.arange(A)
+    P[pairs + (rng.integers(0, 3, (S, A)),)] = 0.5
+    P[pairs + (rng.integers(3, S, (S, A)),)] += 0.5
+    P[0, 0] = 0.0
+    P[0, 0, [0, 5]] = 0.5  # a row on top state 0 and deep state 5
+    worst = planning._TVModel(P, np.zeros((S, A)), 0.9, np.full((S, A), 0.5)).worst
+    base = -np.arange(S, dtype=float)
+    degenerate_hits = 0
+    for i in range(50):
+        V = base.copy()
+        if i % 5 == 1:
+            V[:3] = V[rng.permutation(3)]  # reorder the top set: still valid
+        elif i % 5 == 2:
+            V[3:-1] = rng.permutation(V[3:-1])  # reorder the untouched ranks: still valid
+        elif i % 5 == 3:
+            V[[2, 3]] = V[[3, 2]]  # the lowest top state drops out
+        elif i % 5 == 4:
+            V[0], V[5] = -2.6, -2.5  # another one drops out, below a deep state
+        for X in (base, base, V, V):  # the kernel of the base ranking is cached when V comes
+            degenerate_hits += worst._built and worst._f == worst._K < S and worst.same_ranking(X)
+            np.testing.assert_allclose(worst.sigma(X), sigma_sorted(P, X, 0.5).reshape(S * A), atol=1e-13)
+    assert degenerate_hits > 50
+
+
 def test_value_iteration_builds_few_kernels():
     # The ranking of the iterates settles early: after that every sweep is Q @ V.
     rng = np.random.default_rng(14)
