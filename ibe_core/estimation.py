@@ -134,14 +134,15 @@ def _reference_rows(info, n, q, Ps, sampled) -> np.ndarray:
 def _check_result(P_hat, info, Ps, sampled, backend) -> None:
     """Refuse to return a kernel that is not stochastic or, for the fast backend, outside the set."""
     sums = P_hat.sum(axis=2)
-    if (P_hat < 0).any() or (np.abs(sums - 1.0) > ROW_SUM_TOL).any():
-        s, a = np.argwhere((P_hat < 0).any(axis=2) | (np.abs(sums - 1.0) > ROW_SUM_TOL))[0]
+    bad = ~np.isfinite(sums) | (P_hat < 0).any(axis=2) | ~(np.abs(sums - 1.0) <= ROW_SUM_TOL)
+    if bad.any():
+        s, a = np.argwhere(bad)[0]
         raise RuntimeError(f"estimate row ({s}, {a}) is not a distribution (sum {sums[s, a]:.15g}); this is a bug")
     if info is None or backend != "fast":
         return
     excess = np.where(sampled, si.excess(info, Ps, P_hat), 0.0)
-    if (excess > _tolerance(info)).any():
-        s, a = np.argwhere(excess > _tolerance(info))[0]
+    if not (excess <= _tolerance(info)).all():
+        s, a = np.argwhere(~(excess <= _tolerance(info)))[0]
         raise RuntimeError(
             f"estimate row ({s}, {a}) violates the {info.kind} side information by {excess[s, a]:.3g}; this is a bug"
         )

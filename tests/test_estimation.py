@@ -236,6 +236,28 @@ def test_moment_splits_tied_states_evenly():
     assert P @ [0.0, 0.0, 1.0, 2.0] == pytest.approx(0.75 + 0.05, abs=1e-10)
 
 
+def test_moment_zero_bound_forces_states_to_zero():
+    # all source mass on the state with the smallest feature and δ = 0: the mean must stay 0,
+    # so the other states are impossible and their samples are ignored
+    counts, Ps = _one_pair([1.0, 0.0, 0.0, 0.0], [1, 0, 4, 0])
+    info = si.Moment(np.array([[0.0], [1.0], [2.0], [3.0]]), np.zeros((4, 1, 1)))
+    np.testing.assert_array_equal(est.estimate(counts, Ps, info)[0, 0], [1.0, 0.0, 0.0, 0.0])
+    # one-hot features with δ = 0 on the empty states: only states 0 and 1 may move
+    counts, Ps = _one_pair([0.6, 0.4, 0.0], [1, 3, 2])
+    info = si.Moment(np.eye(3), np.tile([0.1, 0.1, 0.0], (3, 1, 1)))
+    np.testing.assert_allclose(est.estimate(counts, Ps, info)[0, 0], [0.5, 0.5, 0.0], atol=1e-10)
+
+
+def test_fast_backend_refuses_invalid_answers(monkeypatch):
+    counts, Ps = _one_pair([0.5, 0.5, 0.0], [1, 1, 0])
+    monkeypatch.setattr(est, "solve_distance", lambda n, q, d: np.full(q.shape, np.nan))
+    with pytest.raises(RuntimeError, match="not a distribution"):
+        est.estimate(counts, Ps, si.Distance(np.full((3, 1), 0.1)))
+    monkeypatch.setattr(est, "solve_distance", lambda n, q, d: np.tile([0.0, 0.0, 1.0], (q.shape[0], 1)))
+    with pytest.raises(RuntimeError, match="violates the distance side information"):
+        est.estimate(counts, Ps, si.Distance(np.full((3, 1), 0.1)))
+
+
 def test_moment_mle_inside_the_box_is_returned():
     counts, Ps = _one_pair([0.25, 0.25, 0.25, 0.25], [1, 2, 1, 0])
     info = si.Moment(np.array([[0.0], [1.0], [2.0], [3.0]]), np.full((4, 1, 1), 1.0))

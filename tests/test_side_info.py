@@ -206,6 +206,8 @@ def test_contains_checks_its_arguments():
         si.contains(info, np.full((3, 1, 3), 1 / 3), np.full((3, 1, 3), 1 / 3))
     with pytest.raises(ValueError, match="tol"):
         si.contains(info, Ps, Ps, tol=-1.0)
+    with pytest.raises(ValueError, match=r"P has shape \(3, 1, 3\) but Ps has shape \(2, 1, 2\)"):
+        si.violation(info, Ps, np.full((3, 1, 3), 1 / 3))
 
 
 def test_infeasible_density_names_the_pairs():
