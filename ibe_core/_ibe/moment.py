@@ -28,14 +28,23 @@ Where the program leaves a choice
 - Pairs whose MLE ``n / N`` meets the box return it (the unique optimum).
 - The observed coordinates of the optimum are unique.  The unobserved ones
   need mass only when the box cannot be met on the observed support; they may
-  then be non-unique, and we return (to within ``1e-12``) the limit of the
-  central path, i.e. the analytic centre of the optimal face (barrier weight
-  ``τ`` on every coordinate and every box slack, ``τ → 0``).  States off that
-  face keep a mass of order ``1e-12``.
+  then be non-unique, and we return the end of the central path, i.e.
+  approximately the analytic centre of the optimal face (barrier weight ``τ``
+  on every coordinate and every box slack; we stop at ``τ ≈ 1e-13`` with all
+  products centred to 25 %).  States off that face keep a mass of order
+  ``1e-12``; states tied on the face (equal features, say) get equal masses
+  to about ``1e-3`` relative — their prices, of order ``τ``, are resolved only
+  to their own rounding.
 - With equalities and a source with zeros, some states may be forced to 0
   on the whole feasible set (found by one small LP per affected pair); they
   get 0, and observed ones among them have their samples left out of the
   likelihood (they contradict the side information).
+
+Accuracy: every answer is finally made exactly feasible (the linear
+equations restored by a minimal ``diag(x²)``-weighted correction, see
+:func:`_repair`).  Degenerate rows (huge multipliers, e.g. an observed state
+the box pins to a tiny probability) may stall in the last digits; they are
+accepted within looser tolerances (``LOOSE_*``) or reported by ``RuntimeError``.
 
 Speed: most pairs are first solved on a working set of states (the observed
 ones, and the extreme states of every feature the MLE overshoots) plus one
