@@ -238,6 +238,22 @@ def _bisect(pred, lo: int, hi: int) -> int:
 # --------------------------------------------------------------------------
 
 
+def _ranking_comparisons(S: int, f: int, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ranks ``(hi, lo)``, about ``2 S`` pairs: an order's kernel holds for ``V`` if ``V[order[hi]] >= V[order[lo]]``.
+
+    The conditions (i)-(iii) of :class:`_TVWorstCase`: every top-``f`` rank
+    is no lower than rank ``f``; ranks ``f..K-1`` are in order; rank ``K-1``
+    is no lower, and the last rank no higher, than every rank from ``K`` on.
+    ``f`` is lowered to at most ``K - 1`` first: a smaller ``f`` asks for
+    more order, never less, and keeps (i) a comparison with a single rank.
+    """
+    f = min(f, K - 1)
+    tail = S - K
+    hi = np.concatenate([np.arange(K - 1), np.full(tail, K - 1), np.arange(K, S - 1)])
+    lo = np.concatenate([np.full(f, f), np.arange(f + 1, K), np.arange(K, S), np.full(max(tail - 1, 0), S - 1)])
+    return hi, lo
+
+
 class _TVWorstCase:
     r"""The TV worst case of every pair of one kernel, with the worst kernel of the last ranking of ``V`` cached.
 
@@ -294,6 +310,7 @@ class _TVWorstCase:
         self._order: np.ndarray | None = None
         self._f = self._K = 0
         self._hi = self._lo = None
+        self._ranks_key, self._ranks = None, None  # _ranking_comparisons of the last (f, K)
         self._built = False
         self.builds = 0  # kernels built so far (a benchmark figure)
 
@@ -301,25 +318,14 @@ class _TVWorstCase:
 
     def same_ranking(self, V: np.ndarray) -> bool:
         """Whether the cached kernel is a worst case for ``V`` (conditions (i)-(iii) above)."""
-        if self._hi is None:
+        if self._order is None:
             return False
+        if self._hi is None:  # the states to compare, for the ranking last recorded
+            if self._ranks_key != (self._f, self._K):
+                self._ranks_key = (self._f, self._K)
+                self._ranks = _ranking_comparisons(self.S, self._f, self._K)
+            self._hi, self._lo = self._order[self._ranks[0]], self._order[self._ranks[1]]
         return bool((V[self._hi] >= V[self._lo]).all())
-
-    @staticmethod
-    def _ranking_pairs(order: np.ndarray, f: int, K: int) -> tuple[np.ndarray, np.ndarray]:
-        """States ``(hi, lo)``, about ``2 S`` pairs, such that (i)-(iii) hold for ``V`` iff ``V[hi] >= V[lo]``.
-
-        (i) every top-``f`` state is no lower than rank ``f``; (ii) ranks
-        ``f..K-1`` are in order; (iii) rank ``K-1`` is no lower, and the last
-        rank no higher, than every rank from ``K`` on.  ``f`` is lowered to
-        at most ``K - 1`` first: a smaller ``f`` asks for more order, never
-        less, and keeps (i) a comparison with a single state.
-        """
-        S = order.size
-        f = min(f, K - 1)
-        hi = [order[:f], order[f : K - 1], np.repeat(order[K - 1], S - K), order[K : S - 1]]
-        lo = [np.repeat(order[f], f), order[f + 1 : K], order[K:], np.repeat(order[-1], max(S - K - 1, 0))]
-        return np.concatenate(hi), np.concatenate(lo)
 
     def sigma(self, V: np.ndarray) -> np.ndarray:
         """``sigma[s*A + a]`` for every pair, shape (S*A,): ``Q V`` while the ranking holds.
@@ -467,7 +473,7 @@ class _TVWorstCase:
         buf, K, k0 = self._top_mass(order, PT, rho, self._buf, self._k_hint, f, head)
         self._buf, self._k_hint, self._k0_hint = buf, K, k0
         self._order, self._f, self._K, self._built = order, f, K, False
-        self._hi, self._lo = self._ranking_pairs(order, f, K)
+        self._hi = self._lo = None
         if build:
             self._build(order, f, K, buf)
         # coefficients u_k - u_{k+1} of the capped ranks f..K-1, then the tail
