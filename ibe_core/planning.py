@@ -44,12 +44,13 @@ sweeps; kernels whose rows are mostly thin uniform mass need a deeper ``K``
 The worst kernel ``Q`` (all pairs) depends on ``V`` only through its
 ranking, so iterations keep it (``_TVWorstCase``, exact -- ties included --
 by the argument given there): a sweep whose ranking has not changed is
-``Q V`` plus ``O(S)`` comparisons, 1.1-1.2 plain sweeps.  ``Q`` is built the
-second time in a row a ranking is seen.  The ranking of value-iteration
-iterates settles within a few sweeps (one kernel built per run on the
-benchmark MDPs), so value iteration and the fallback of robust evaluation
-sweep at nearly plain cost.  Policy iteration gains nothing from it: each
-exact evaluation moves ``V`` to a new ranking, so its sweeps and policy
+``Q V`` plus about ``2 S`` comparisons, 1.0-1.2 plain sweeps on both kinds
+of kernel.  ``Q`` is built the second time in a row a ranking is seen.  The
+ranking of value-iteration iterates settles within a few sweeps (one kernel
+built per run on the benchmark MDPs), so value iteration -- and the fallback
+of robust evaluation -- costs 1.4-2 plain sweeps per sweep all in, 1.8-2.7
+times less than without the cache.  Policy iteration gains nothing from it:
+each exact evaluation moves ``V`` to a new ranking, so its sweeps and policy
 kernels are computed from scratch.
 
 Stopping rule.  Whatever the path, the answer is certified by the Bellman
