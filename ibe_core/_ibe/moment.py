@@ -835,12 +835,10 @@ def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 def _step_length(st: _State, res: _Residuals, d: _Step) -> np.ndarray:
     """Largest ``α <= 1`` keeping ``v`` and its partners ``c`` nonnegative, per row."""
-    alpha = np.ones(st.v.shape[0])
-    for value, step in ((st.v, d.dv), (res.c, d.dc)):
-        ratio = np.full(step.shape, np.inf)
-        np.divide(value, -step, out=ratio, where=step < 0)
-        np.minimum(alpha, ratio.min(axis=1), out=alpha)
-    return alpha
+    # α = 1 / max(1, max_j −Δv_j / v_j): no division by the steps, so no masks and no infinities
+    # (off the mask Δx = 0 and u = inf give 0)
+    worst = np.maximum((-d.dv / st.v).max(axis=1), (-d.dc / res.c).max(axis=1))
+    return 1.0 / np.maximum(worst, 1.0)
 
 
 def _gap_after(bt: _Batch, res: _Residuals, d: _Step, alpha) -> np.ndarray:
