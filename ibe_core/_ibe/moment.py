@@ -490,6 +490,10 @@ class _Batch:
         return _Batch(self.cols.take(rows), self.coords, self.wt[rows], self.mask[rows], self.m[rows],
                       self.delta[rows])
 
+    def __post_init__(self) -> None:
+        # complementarity pairs per row: valid columns and two slacks per box row
+        self.n_pairs = self.mask.sum(axis=1) + 2 * self.delta.shape[1]
+
     @property
     def K(self) -> int:
         return self.wt.shape[1]
@@ -660,7 +664,7 @@ def _residuals(bt: _Batch, st: _State) -> _Residuals:
     rr = bt.coords.box_transpose(st.z[:, :n_box] - st.z[:, n_box:]) - st.lam[:, bt.free:]
     # |x u − w| rather than x u − w: far from the path the latter can cancel to 0
     abs_rc = np.abs(rc)
-    mu = abs_rc.sum(axis=1) / (bt.mask.sum(axis=1) + 2 * n_box)
+    mu = abs_rc.sum(axis=1) / bt.n_pairs
     primal = np.abs(req).max(axis=1)
     comp = abs_rc.max(axis=1)
     dual = np.abs(rr).max(axis=1, initial=0.0)
@@ -849,4 +853,4 @@ def _gap_after(bt: _Batch, res: _Residuals, d: _Step, alpha) -> np.ndarray:
     """
     a = alpha[:, None]
     after = np.abs((1.0 - a) * res.rc + a * a * np.nan_to_num(d.dv * d.dc))
-    return after.sum(axis=1) / (bt.mask.sum(axis=1) + (d.dv.shape[1] - bt.K))
+    return after.sum(axis=1) / bt.n_pairs
