@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ibe_core import envs, estimation, sampling, side_info  # noqa: E402
+from ibe_core import envs, estimation, sampling, side_info
 
 TARGET_RATIO = 500.0
 TARGET_MS = 50.0
@@ -71,7 +71,7 @@ def main(n: int = 10_000, runs: int = 7, reference_pairs: int = 60, seed: int = 
     for method in estimation.METHODS:
         info = None if method.startswith("vanilla") else side_info.oracle(method, Ps, Pt, features=prob.features)
         prior = "source" if method == "vanilla_source" else None
-        fast_ms = _median_ms(lambda: estimation.estimate(counts, Ps, info, prior=prior), runs)
+        fast_ms = _median_ms(lambda info=info, prior=prior: estimation.estimate(counts, Ps, info, prior=prior), runs)
         row = {"fast_ms": fast_ms, "cvxpy_s": None, "ratio": None, "max_diff": None}
         if info is not None:
             start = time.perf_counter()

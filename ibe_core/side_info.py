@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import numbers
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 
@@ -126,7 +125,7 @@ class Distance(_Bounds):
     def shape(self) -> tuple[int, int]:
         return self.d.shape
 
-    def scaled(self, factor: float) -> "Distance":
+    def scaled(self, factor: float) -> Distance:
         return Distance(self.d * factor)
 
     def describe(self) -> str:
@@ -173,7 +172,7 @@ class Moment(_Bounds):
     def n_features(self) -> int:
         return self.features.shape[1]
 
-    def scaled(self, factor: float) -> "Moment":
+    def scaled(self, factor: float) -> Moment:
         return Moment(self.features, self.delta * factor)
 
     def describe(self) -> str:
@@ -212,7 +211,7 @@ class Density(_Bounds):
     def shape(self) -> tuple[int, int]:
         return self.B.shape[:2]
 
-    def scaled(self, factor: float) -> "Density":
+    def scaled(self, factor: float) -> Density:
         return Density(self.B * factor)
 
     def caps(self, Ps: np.ndarray) -> np.ndarray:
@@ -225,15 +224,19 @@ class Density(_Bounds):
         return f"{self.kind}: P ≤ B · Ps ({scope}); B {_summary(self.B)}"
 
 
-SideInfo = Union[Distance, Moment, Density]
+SideInfo = Distance | Moment | Density
+
+
+def _check_type(info) -> None:
+    if not isinstance(info, (Distance, Moment, Density)):
+        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+            f"side information must be a side_info.Distance, Moment or Density, got {type(info).__name__}"
+        )
 
 
 def check_side_info(info, shape: tuple[int, int, int]) -> SideInfo:
     """Check that ``info`` is side information for kernels of shape ``(S, A, S)``."""
-    if not isinstance(info, (Distance, Moment, Density)):
-        raise ValueError(
-            f"side information must be a side_info.Distance, Moment or Density, got {type(info).__name__}"
-        )
+    _check_type(info)
     if tuple(info.shape) != tuple(shape[:2]):
         raise ValueError(
             f"{info.kind} side information is for (S, A) = {tuple(info.shape)} but the kernel has "
@@ -328,10 +331,7 @@ def perturb(info: SideInfo, factor: float) -> SideInfo:
     mis-specified (the true target may fall outside it, and a density set may
     become empty — see :func:`check_feasible`).
     """
-    if not isinstance(info, (Distance, Moment, Density)):
-        raise ValueError(
-            f"side information must be a side_info.Distance, Moment or Density, got {type(info).__name__}"
-        )
+    _check_type(info)
     return info.scaled(_check_factor(factor, "factor", allow_zero=False))
 
 

@@ -162,7 +162,7 @@ class _Frame:
     norms: np.ndarray
 
     @classmethod
-    def of(cls, features: np.ndarray) -> "_Frame":
+    def of(cls, features: np.ndarray) -> _Frame:
         S = features.shape[0]
         U, sigma, Vt = np.linalg.svd(features - features.mean(axis=0), full_matrices=False)
         rank = int((sigma > RANK_TOL * max(sigma.max(initial=0.0), 1e-300)).sum())
@@ -192,7 +192,7 @@ class _Coords:
     scale: np.ndarray     # (n_box,) divide those bounds by this
 
     @classmethod
-    def of(cls, frame: _Frame, closed: np.ndarray) -> "_Coords":
+    def of(cls, frame: _Frame, closed: np.ndarray) -> _Coords:
         B, G = frame.B, frame.G
         n_fixed = 0
         if closed.any():  # rotate so the equalities pin the first coordinates
@@ -265,7 +265,7 @@ class _Group:
     m: np.ndarray       # (P, ρ) source moments Bᵀq
     anchor: np.ndarray  # (P, S) meets the equalities, positive everywhere (with the source)
 
-    def take(self, rows) -> "_Group":
+    def take(self, rows) -> _Group:
         return _Group(self.n[rows], self.q[rows], self.coords, self.delta[rows], self.m[rows], self.anchor[rows])
 
 
@@ -457,7 +457,7 @@ class _Columns:
             outer = (A[..., :, None] * A[..., None, :]).reshape(A.shape[:-1] + (R1 * R1,))
         self.outer = outer  # rows of a_j a_jᵀ, flattened
 
-    def take(self, rows: np.ndarray) -> "_Columns":
+    def take(self, rows: np.ndarray) -> _Columns:
         return self if self.shared else _Columns(self.A[rows], A=self.A[rows], outer=self.outer[rows])
 
     def price(self, lam: np.ndarray) -> np.ndarray:
@@ -486,7 +486,7 @@ class _Batch:
     m: np.ndarray       # (B, ρ) source moments Bᵀq
     delta: np.ndarray   # (B, n_box) half-widths of the box
 
-    def take(self, rows) -> "_Batch":
+    def take(self, rows) -> _Batch:
         return _Batch(self.cols.take(rows), self.coords, self.wt[rows], self.mask[rows], self.m[rows],
                       self.delta[rows])
 
@@ -519,10 +519,10 @@ class _State:
     lam: np.ndarray  # (B, ρ + 1) multipliers (ν, y); prices u = Ã λ > 0 on the mask
     r: np.ndarray    # (B, n_free) deviation of the free coordinates, Bᵀx − Bᵀq
 
-    def take(self, rows) -> "_State":
+    def take(self, rows) -> _State:
         return _State(self.v[rows], self.z[rows], self.lam[rows], self.r[rows])
 
-    def moved(self, d: "_Step", alpha: np.ndarray, frozen: np.ndarray | None = None) -> "_State":
+    def moved(self, d: _Step, alpha: np.ndarray, frozen: np.ndarray | None = None) -> _State:
         """``self + alpha d``; rows in ``frozen`` stay as they are (their step may not be finite)."""
         a = alpha[:, None]
         K = self.v.shape[1] - self.z.shape[1]
@@ -542,10 +542,10 @@ class _Step:
     dlam: np.ndarray
     dr: np.ndarray
 
-    def take(self, rows) -> "_Step":
+    def take(self, rows) -> _Step:
         return _Step(self.dv[rows], self.dc[rows], self.dlam[rows], self.dr[rows])
 
-    def where(self, rows: np.ndarray, other: "_Step") -> "_Step":
+    def where(self, rows: np.ndarray, other: _Step) -> _Step:
         """``other`` on ``rows`` (indices; ``other`` has one entry per index), this step elsewhere."""
         out = _Step(self.dv.copy(), self.dc.copy(), self.dlam.copy(), self.dr.copy())
         out.dv[rows], out.dc[rows], out.dlam[rows], out.dr[rows] = other.dv, other.dc, other.dlam, other.dr
@@ -646,7 +646,7 @@ class _Residuals:
     loose: np.ndarray      # (B,) within the loose tolerances (accepted if nothing better comes)
     size: np.ndarray       # (B,) largest residual relative to its tolerance
 
-    def take(self, rows) -> "_Residuals":
+    def take(self, rows) -> _Residuals:
         return _Residuals(*(getattr(self, f)[rows] for f in
                             ("c", "rc", "req", "rr", "mu", "converged", "loose", "size")))
 
@@ -703,7 +703,7 @@ class _Newton:
     D: np.ndarray       # (B, M')
     matrix: np.ndarray  # (B, n, n)
 
-    def take(self, rows) -> "_Newton":
+    def take(self, rows) -> _Newton:
         return _Newton(self.hx[rows], self.D[rows], self.matrix[rows])
 
 

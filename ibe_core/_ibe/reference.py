@@ -20,8 +20,8 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-_CLARABEL = dict(tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, tol_ktratio=1e-10, max_iter=500)
-_SCS = dict(eps_abs=1e-9, eps_rel=1e-9, max_iters=200_000)
+_CLARABEL = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "tol_ktratio": 1e-10, "max_iter": 500}
+_SCS = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}
 _SIMPLEX_TOL = 1e-6
 
 

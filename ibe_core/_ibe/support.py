@@ -28,7 +28,7 @@ class Support:
     valid: np.ndarray
 
     @classmethod
-    def of(cls, observed: np.ndarray) -> "Support":
+    def of(cls, observed: np.ndarray) -> Support:
         """From a boolean ``(P, S)`` mask of observed states."""
         rows, cols = np.nonzero(observed)
         size = np.bincount(rows, minlength=observed.shape[0])
