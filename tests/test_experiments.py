@@ -184,6 +184,17 @@ def test_cache_key_covers_what_determines_a_cell():
         assert cell_key({**base, field: value}) != key, field
 
 
+def test_cache_key_covers_the_numerical_source(monkeypatch):
+    from ibe_core.experiments import cache
+
+    base = {"env": ENV, "n": 1}
+    assert cell_key(base, "a" * 64) != cell_key(base, "b" * 64)
+    full = cache.source_fingerprint()
+    assert full == cache.source_fingerprint() and len(full) == 64
+    monkeypatch.setattr(cache, "NUMERIC_SOURCES", tuple(s for s in cache.NUMERIC_SOURCES if s != "estimation.py"))
+    assert cache.source_fingerprint() != full  # the estimator's source is part of the key
+
+
 def test_cache_store_and_load_roundtrip(tmp_path):
     cache = CellCache(tmp_path / "c")
     row = {"env": ENV, "tv_error": math.nan, "performance": 1.25, "n": 3}

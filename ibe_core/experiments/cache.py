@@ -1,7 +1,9 @@
 """On-disk cache of finished sweep cells: one small JSON file per cell.
 
 A cell is one row of a sweep, ``(env + params, method, setting, radius, n,
-run, seed)`` plus the method's hyper-parameters and :data:`CODE_VERSION`.
+run, seed)`` plus the method's hyper-parameters, :data:`CODE_VERSION` and a
+fingerprint of the numerical source code (:func:`source_fingerprint`), so a
+change in any estimator, planner or environment recomputes the cells.
 Its *descriptor* (a JSON-able dict of all that) is hashed with SHA-256; the
 hex digest names the file ``<dir>/<digest[:2]>/<digest>.json``.
 
@@ -25,6 +27,28 @@ import numpy as np
 
 #: Bump when a change in the computations makes old cached rows wrong.
 CODE_VERSION = "experiments-1"
+
+#: Modules and packages whose source determines a cell's numbers; their text is
+#: fingerprinted into every key, so editing any of them invalidates the cache.
+NUMERIC_SOURCES = (
+    "checks.py", "mdp.py", "envs", "sampling.py", "side_info.py", "estimation.py", "_ibe",
+    "planning.py", "theory.py", "baselines.py", "experiments/cells.py",
+)
+
+
+def source_fingerprint() -> str:
+    """SHA-256 of the source files listed in :data:`NUMERIC_SOURCES` (sorted by path)."""
+    root = Path(__file__).resolve().parents[1]
+    files: list[Path] = []
+    for name in NUMERIC_SOURCES:
+        path = root / name
+        files.extend(sorted(path.rglob("*.py")) if path.is_dir() else [path])
+    digest = hashlib.sha256()
+    for f in files:
+        if f.exists():
+            digest.update(str(f.relative_to(root)).encode())
+            digest.update(f.read_bytes())
+    return digest.hexdigest()
 
 
 def canonical(value):
@@ -50,9 +74,10 @@ def _dumps(value) -> str:
     return json.dumps(canonical(value), sort_keys=True, separators=(",", ":"), allow_nan=True)
 
 
-def cell_key(descriptor: dict) -> str:
-    """SHA-256 hex digest of a cell descriptor (code version included)."""
-    return hashlib.sha256(_dumps({"code_version": CODE_VERSION, **descriptor}).encode()).hexdigest()
+def cell_key(descriptor: dict, fingerprint: str = "") -> str:
+    """SHA-256 hex digest of a cell descriptor, :data:`CODE_VERSION` and a source fingerprint."""
+    payload = {"code_version": CODE_VERSION, "source": fingerprint, **descriptor}
+    return hashlib.sha256(_dumps(payload).encode()).hexdigest()
 
 
 def _row_checksum(row: dict) -> str:

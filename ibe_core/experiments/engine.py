@@ -20,7 +20,7 @@ import pandas as pd
 
 from ibe_core import envs
 from ibe_core.checks import check_choice
-from ibe_core.experiments.cache import CellCache, canonical, cell_key
+from ibe_core.experiments.cache import CellCache, canonical, cell_key, source_fingerprint
 from ibe_core.experiments.cells import (
     ROW_COLUMNS,
     SETTINGS,
@@ -229,7 +229,10 @@ def sweep(
             "n": c[2], "run": c[3], "seed": seed, "method_params": config.method_params(c[0])}
         for c in cells
     }
-    keys = {c: cell_key(d) for c, d in descriptors.items()} if cache is not None else {}
+    keys = {}
+    if cache is not None:
+        fingerprint = source_fingerprint()
+        keys = {c: cell_key(d, fingerprint) for c, d in descriptors.items()}
     rows: dict[tuple, dict] = {}
     if cache is not None:
         for c in cells:
