@@ -281,28 +281,33 @@ def _solve_group(n, q, coords: _Coords, delta, seeds, anchor) -> np.ndarray:
 
 
 def _reachable_states(frame: _Frame, closed: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """States positive somewhere on the equality slice, by one LP; and a feasible point positive on them.
+    """States positive somewhere on the equality slice, and a feasible point positive on them.
 
     Only equalities can force a state to zero: mixing the source with a point
     of maximal support on the equality slice meets every open bound strictly.
     So this is needed only for rows with equalities and a source with zeros
-    (a rare, degenerate case).  Homogenised: ``max Σ t`` s.t. ``A x = b θ``,
-    ``0 <= t <= min(x, 1)``, ``θ >= 0``; sums of scaled feasible points are
-    feasible, so at the optimum ``t_j = 1`` exactly on the reachable states.
+    (a rare, degenerate case).  For each state the source leaves empty, one
+    bounded LP ``max x_j`` over ``{x >= 0 : Σx = 1, equalities}`` decides; the
+    mean of the source and of the maximisers is positive on every reachable state.
     """
     S = q.size
     A = np.concatenate([np.ones((1, S)), (frame.B @ frame.G[closed].T).T])
     b = A @ q
-    k = A.shape[0]
-    A_eq = np.concatenate([A, np.zeros((k, S)), -b[:, None]], axis=1)  # variables x, t, θ
-    A_ub = np.concatenate([-np.eye(S), np.eye(S), np.zeros((S, 1))], axis=1)
-    cost = np.concatenate([np.zeros(S), -np.ones(S), [0.0]])
-    bounds = [(0, None)] * S + [(0, 1)] * S + [(0, None)]
-    res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(S), A_eq=A_eq, b_eq=np.zeros(k), bounds=bounds, method="highs")
-    if res.status != 0 or res.x[-1] <= 0:
-        raise RuntimeError(f"moment IBE: support LP failed ({res.message})")
-    reachable = res.x[S:2 * S] > 0.5
-    point = np.where(reachable, res.x[:S], 0.0)
+    reachable = q > 0
+    points = [q]
+    for j in np.flatnonzero(q <= 0):
+        cost = np.zeros(S)
+        cost[j] = -1.0
+        for method, options in (("highs", {}), ("highs-ds", {"presolve": False}), ("highs-ipm", {"presolve": False})):
+            res = linprog(cost, A_eq=A, b_eq=b, bounds=(0, None), method=method, options=options)
+            if res.status == 0:  # (q itself is feasible: "infeasible" is presolve's rounding)
+                break
+        else:
+            raise RuntimeError(f"moment IBE: support LP failed ({res.message})")
+        if res.x[j] > 1e-12:
+            reachable[j] = True
+            points.append(np.maximum(res.x, 0.0))
+    point = np.where(reachable, np.mean(points, axis=0), 0.0)
     return reachable, point / point.sum()
 
 
@@ -387,7 +392,13 @@ def _solve_full(grp: _Group) -> np.ndarray:
     """All states as columns (shared features); the fallback of the working-set method."""
     x0 = _interior_start(grp, grp.q, grp.anchor, (grp.anchor - grp.q) @ grp.coords.B)
     mask = np.ones(grp.q.shape, dtype=bool)
-    sol = _interior_point(_Columns(grp.coords.B, mask), grp.coords, _weights(grp.n), mask, grp.m, grp.delta, x0)
+    cols, wt = _Columns(grp.coords.B, mask), _weights(grp.n)
+    sol = _interior_point(cols, grp.coords, wt, mask, grp.m, grp.delta, x0)
+    if not sol.converged.all():  # last resort: damped centred steps from the start (slow, sure-footed)
+        bad = np.flatnonzero(~sol.converged)
+        again = _interior_point(cols, grp.coords, wt[bad], mask[bad], grp.m[bad], grp.delta[bad], x0[bad],
+                                careful=True)
+        sol.x[bad], sol.converged[bad], sol.residual[bad] = again.x, again.converged, again.residual
     if not sol.converged.all():
         bad = np.flatnonzero(~sol.converged)
         raise RuntimeError(
@@ -438,75 +449,94 @@ def _interior_start(grp: _Group, source, anchor, moves) -> np.ndarray:
 
 
 class _Columns:
-    """Column coordinates ``Ã = [1, F]``: shared ``(K, ρ)`` or one set per row ``(B, K, ρ)``.
+    """Column coordinates ``Ã = [1, F]``, stored pair-major: ``(K, ρ+1)`` shared or ``(ρ+1, K, B)`` per row.
 
+    The interior point keeps every array as ``(entries, rows)`` so that sums
+    and maxima over a row's entries run along the leading axis, across all
+    rows at once (numpy is several times slower along a short trailing axis).
     Rows of ``Ã`` off the mask are zero, so padding never enters a sum.
     """
 
     def __init__(self, F: np.ndarray, mask: np.ndarray | None = None, A=None, outer=None):
+        if A is not None:
+            self.shared, self.A, self.outer = A.ndim == 2, A, outer
+            return
         if F.ndim == 2 and mask is not None and not mask.all():  # some states excluded: per-row copies
             F = np.broadcast_to(F, mask.shape + F.shape[1:])
         self.shared = F.ndim == 2
-        if A is None:
-            A = np.concatenate([np.ones(F.shape[:-1] + (1,)), F], axis=-1)
-            if not self.shared:
-                A = A * mask[:, :, None]
-        self.A = A
-        if outer is None:
-            R1 = A.shape[-1]
-            outer = (A[..., :, None] * A[..., None, :]).reshape(A.shape[:-1] + (R1 * R1,))
-        self.outer = outer  # rows of a_j a_jᵀ, flattened
+        A = np.concatenate([np.ones(F.shape[:-1] + (1,)), F], axis=-1)
+        if self.shared:  # (K, R1)
+            self.A = A
+            self.outer = (A[:, :, None] * A[:, None, :]).reshape(A.shape[0], -1).T.copy()  # (R1², K)
+        else:  # (R1, K, B)
+            A = np.ascontiguousarray(np.transpose(A * mask[:, :, None], (2, 1, 0)))
+            self.A = A
+            self.outer = (A[:, None] * A[None, :]).reshape((-1,) + A.shape[1:])  # (R1², K, B)
 
-    def take(self, rows: np.ndarray) -> _Columns:
-        return self if self.shared else _Columns(self.A[rows], A=self.A[rows], outer=self.outer[rows])
+    def take(self, rows: np.ndarray) -> "_Columns":
+        return self if self.shared else _Columns(None, A=self.A[:, :, rows], outer=self.outer[:, :, rows])
 
     def price(self, lam: np.ndarray) -> np.ndarray:
-        """``Ã λ`` per row, shape (B, K)."""
-        return lam @ self.A.T if self.shared else (self.A @ lam[:, :, None])[:, :, 0]
+        """``Ã λ``, shape (K, B) for ``λ`` of shape (R1, B)."""
+        if self.shared:
+            return self.A @ lam
+        out = self.A[0] * lam[0]
+        for i in range(1, lam.shape[0]):
+            out += self.A[i] * lam[i]
+        return out
 
     def moments(self, x: np.ndarray) -> np.ndarray:
-        """``Ãᵀ x`` per row (total mass, then ``Fᵀx``), shape (B, ρ + 1)."""
-        return x @ self.A if self.shared else (x[:, None, :] @ self.A)[:, 0, :]
+        """``Ãᵀ x`` (total mass, then ``Fᵀx``), shape (R1, B) for ``x`` of shape (K, B)."""
+        return self.A.T @ x if self.shared else (self.A * x).sum(axis=1)
 
     def gram(self, h: np.ndarray) -> np.ndarray:
-        """``Ãᵀ diag(h) Ã`` per row, shape (B, ρ + 1, ρ + 1)."""
-        R1 = self.A.shape[-1]
-        flat = h @ self.outer if self.shared else (h[:, None, :] @ self.outer)[:, 0, :]
-        return flat.reshape(-1, R1, R1)
+        """``Ãᵀ diag(h) Ã`` per row, shape (B, R1, R1) for ``h`` of shape (K, B)."""
+        flat = self.outer @ h if self.shared else (self.outer * h).sum(axis=1)  # (R1², B)
+        R1 = int(round(np.sqrt(flat.shape[0])))
+        return np.ascontiguousarray(flat.T).reshape(-1, R1, R1)
 
 
 @dataclass
 class _Batch:
-    """The data of the rows still iterating."""
+    """The data of the rows still iterating (pair-major: ``(entries, rows)``)."""
 
     cols: _Columns
     coords: _Coords     # fixed / free coordinates and the box, shared
-    wt: np.ndarray      # (B, K) objective weights
-    mask: np.ndarray    # (B, K) valid columns
-    m: np.ndarray       # (B, ρ) source moments Bᵀq
-    delta: np.ndarray   # (B, n_box) half-widths of the box
-
-    def take(self, rows) -> _Batch:
-        return _Batch(self.cols.take(rows), self.coords, self.wt[rows], self.mask[rows], self.m[rows],
-                      self.delta[rows])
+    wt: np.ndarray      # (K, B) objective weights
+    mask: np.ndarray    # (K, B) valid columns, as 0/1 floats
+    m: np.ndarray       # (ρ, B) source moments Bᵀq
+    delta: np.ndarray   # (n_box, B) half-widths of the box
 
     def __post_init__(self) -> None:
         # complementarity pairs per row: valid columns and two slacks per box row
-        self.n_pairs = self.mask.sum(axis=1) + 2 * self.delta.shape[1]
+        self.n_pairs = self.mask.sum(axis=0) + 2 * self.delta.shape[0]
+        self.padding = self.mask == 0
+
+    def take(self, rows) -> "_Batch":
+        return _Batch(self.cols.take(rows), self.coords, self.wt[:, rows], self.mask[:, rows], self.m[:, rows],
+                      self.delta[:, rows])
 
     @property
     def K(self) -> int:
-        return self.wt.shape[1]
+        return self.wt.shape[0]
 
     @property
     def free(self) -> int:
         """Index in ``λ`` (and in ``Ãᵀx``) of the first free coordinate."""
         return 1 + self.coords.n_fixed
 
+    def box(self, r: np.ndarray) -> np.ndarray:
+        """``G r``, shape (n_box, B)."""
+        return r if self.coords.G is None else self.coords.G @ r
+
+    def box_transpose(self, z: np.ndarray) -> np.ndarray:
+        """``Gᵀ z``, shape (n_free, B)."""
+        return z if self.coords.G is None else self.coords.G.T @ z
+
 
 @dataclass
 class _State:
-    """Primal–dual iterate for a batch of rows.
+    """Primal–dual iterate for a batch of rows (pair-major).
 
     The slacks are carried as variables (updated by their own increments)
     rather than recomputed as ``δ ∓ G r``: near an active bound that
@@ -514,22 +544,22 @@ class _State:
     (and price ``+inf``, see _residuals), which keeps them out of every step.
     """
 
-    v: np.ndarray    # (B, K + 2 n_box) positive variables [x | s⁺ | s⁻]
-    z: np.ndarray    # (B, 2 n_box) box duals [z⁺ | z⁻]
-    lam: np.ndarray  # (B, ρ + 1) multipliers (ν, y); prices u = Ã λ > 0 on the mask
-    r: np.ndarray    # (B, n_free) deviation of the free coordinates, Bᵀx − Bᵀq
+    v: np.ndarray    # (K + 2 n_box, B) positive variables [x | s⁺ | s⁻]
+    z: np.ndarray    # (2 n_box, B) box duals [z⁺ | z⁻]
+    lam: np.ndarray  # (ρ + 1, B) multipliers (ν, y); prices u = Ã λ > 0 on the mask
+    r: np.ndarray    # (n_free, B) deviation of the free coordinates, Bᵀx − Bᵀq
 
-    def take(self, rows) -> _State:
-        return _State(self.v[rows], self.z[rows], self.lam[rows], self.r[rows])
+    def take(self, rows) -> "_State":
+        return _State(self.v[:, rows], self.z[:, rows], self.lam[:, rows], self.r[:, rows])
 
-    def moved(self, d: _Step, alpha: np.ndarray, frozen: np.ndarray | None = None) -> _State:
+    def moved(self, d: "_Step", alpha: np.ndarray, frozen: np.ndarray | None = None) -> "_State":
         """``self + alpha d``; rows in ``frozen`` stay as they are (their step may not be finite)."""
-        a = alpha[:, None]
-        K = self.v.shape[1] - self.z.shape[1]
-        out = _State(self.v + a * d.dv, self.z + a * d.dc[:, K:], self.lam + a * d.dlam, self.r + a * d.dr)
+        K = self.v.shape[0] - self.z.shape[0]
+        out = _State(self.v + alpha * d.dv, self.z + alpha * d.dc[K:], self.lam + alpha * d.dlam,
+                     self.r + alpha * d.dr)
         if frozen is not None and frozen.any():
             for name in ("v", "z", "lam", "r"):
-                getattr(out, name)[frozen] = getattr(self, name)[frozen]
+                getattr(out, name)[:, frozen] = getattr(self, name)[:, frozen]
         return out
 
 
@@ -542,13 +572,14 @@ class _Step:
     dlam: np.ndarray
     dr: np.ndarray
 
-    def take(self, rows) -> _Step:
-        return _Step(self.dv[rows], self.dc[rows], self.dlam[rows], self.dr[rows])
+    def take(self, rows) -> "_Step":
+        return _Step(self.dv[:, rows], self.dc[:, rows], self.dlam[:, rows], self.dr[:, rows])
 
-    def where(self, rows: np.ndarray, other: _Step) -> _Step:
+    def where(self, rows: np.ndarray, other: "_Step") -> "_Step":
         """``other`` on ``rows`` (indices; ``other`` has one entry per index), this step elsewhere."""
         out = _Step(self.dv.copy(), self.dc.copy(), self.dlam.copy(), self.dr.copy())
-        out.dv[rows], out.dc[rows], out.dlam[rows], out.dr[rows] = other.dv, other.dc, other.dlam, other.dr
+        out.dv[:, rows], out.dc[:, rows], out.dlam[:, rows], out.dr[:, rows] = (
+            other.dv, other.dc, other.dlam, other.dr)
         return out
 
 
@@ -561,37 +592,41 @@ class _Solution:
     residual: np.ndarray   # (B,) largest residual relative to its tolerance
 
 
-def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0) -> _Solution:
+def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0, careful: bool = False) -> _Solution:
     """Batched Mehrotra predictor–corrector from the strictly feasible point ``x0``.
 
-    Rows that meet the stopping rule leave the batch, so the remaining work
-    shrinks as rows converge.  On degenerate rows (huge multipliers, prices
-    that must resolve far below their own rounding) the last digits can stall;
-    a row that has not improved for ``_PATIENCE`` iterations leaves with its
-    best iterate, accepted if its residuals meet the loose tolerances.  Every
-    answer is then made exactly feasible by :func:`_repair`.
+    Inputs and the returned solution are row-major (``(B, K)`` etc.); inside,
+    everything is pair-major.  Rows that meet the stopping rule are frozen
+    (and dropped from the batch now and then).  On degenerate rows (huge
+    multipliers, prices that must resolve far below their own rounding) the
+    last digits can stall; a row that has not improved for ``_PATIENCE``
+    iterations leaves with its best iterate, accepted if its residuals meet
+    the loose tolerances.  Every answer is then made exactly feasible by
+    :func:`_repair`.  ``careful`` damps every step (see _newton_step).
     """
     n_rows, K = wt.shape
     n_free = m.shape[1] - coords.n_fixed
-    out = _Solution(np.zeros((n_rows, K)), np.zeros((n_rows, m.shape[1] + 1)), np.zeros((n_rows, n_free)),
-                    np.zeros(n_rows, bool), np.full(n_rows, np.inf))
-    mask = np.asarray(mask, dtype=bool)
-    bt = _Batch(cols, coords, wt, mask, m, delta)
-    st = _initial_state(bt, x0)
+    best_x, best_lam, best_r = np.zeros((K, n_rows)), np.zeros((m.shape[1] + 1, n_rows)), np.zeros((n_free, n_rows))
+    best_loose, best_size = np.zeros(n_rows, dtype=bool), np.full(n_rows, np.inf)
+    mask_t = np.ascontiguousarray(np.asarray(mask, dtype=float).T)
+    bt = _Batch(cols, coords, np.ascontiguousarray(wt.T), mask_t, np.ascontiguousarray(m.T),
+                np.ascontiguousarray(delta.T))
+    st = _initial_state(bt, np.ascontiguousarray(x0.T))
     active = np.arange(n_rows)
     stale = np.zeros(n_rows, dtype=int)
     frozen = np.zeros(n_rows, dtype=bool)  # finished rows, kept in the batch with zero steps
+    floor = _CAREFUL_AFTER if careful else 0  # careful: every step damped
     for _ in range(MAX_ITER):
         res = _residuals(bt, st)
         # best so far: loose-acceptable iterates first, then the smallest residual
-        better = ~frozen & ((res.loose & ~out.converged[active]) | (
-            (res.loose == out.converged[active]) & (res.size < out.residual[active])))
+        better = ~frozen & ((res.loose & ~best_loose[active]) | (
+            (res.loose == best_loose[active]) & (res.size < best_size[active])))
         if better.any():
             rows = active[better]
-            out.x[rows], out.lam[rows], out.r[rows] = st.v[better, :K], st.lam[better], st.r[better]
-            out.residual[rows], out.converged[rows] = res.size[better], res.loose[better]
-        stale = np.where(better, 0, stale + 1)
-        frozen |= res.converged | (stale > _PATIENCE)
+            best_x[:, rows], best_lam[:, rows], best_r[:, rows] = st.v[:K, better], st.lam[:, better], st.r[:, better]
+            best_size[rows], best_loose[rows] = res.size[better], res.loose[better]
+        stale = np.where(better, floor, stale + 1)
+        frozen |= res.converged | (stale > _PATIENCE + floor)
         if frozen.all():
             break
         if frozen.mean() > _COMPACT_AT:  # drop finished rows only now and then: copying costs too
@@ -599,10 +634,9 @@ def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0) -> 
             active, st, res, bt, stale, frozen = (active[keep], st.take(keep), res.take(keep), bt.take(keep),
                                                   stale[keep], frozen[keep])
         st = _newton_step(bt, st, res, stale, frozen)
-    out.x[:] = np.where(mask, out.x, 0.0)
-    out.x[:], repaired = _repair(cols, coords, mask, m, out.x, out.r)
-    out.converged &= repaired
-    return out
+    x, repaired = _repair(cols, coords, mask_t, np.ascontiguousarray(m.T), best_x * mask_t, best_r)
+    return _Solution(np.ascontiguousarray(x.T), np.ascontiguousarray(best_lam.T), np.ascontiguousarray(best_r.T),
+                     best_loose & repaired, best_size)
 
 
 def _repair(cols: _Columns, coords: _Coords, mask, m, x, r) -> tuple[np.ndarray, np.ndarray]:
@@ -611,71 +645,73 @@ def _repair(cols: _Columns, coords: _Coords, mask, m, x, r) -> tuple[np.ndarray,
     ``x' = x − x² ⊙ Ã (Ãᵀ diag(x²) Ã)⁻¹ (Ãᵀx − b)`` with ``b = (1, m + [0 | r])``
     (``r`` inside the box).  The weights keep small entries small, so for the
     tiny residuals left by the interior point ``x'`` stays positive; a row
-    where it would not is left as it is and reported.
+    where it would not is left as it is and reported.  (Pair-major arrays.)
     """
-    target = np.concatenate([np.ones((x.shape[0], 1)), m], axis=1)
-    target[:, 1 + coords.n_fixed:] += r
+    target = np.concatenate([np.ones((1, x.shape[1])), m], axis=0)
+    target[1 + coords.n_fixed:] += r
     residual = cols.moments(x) - target
     h = x * x
     # minimum norm: equalities that are redundant on these columns are simply met
-    correction = (np.linalg.pinv(cols.gram(h), rcond=1e-12, hermitian=True) @ residual[:, :, None])[:, :, 0]
-    fixed = np.where(mask, x - h * cols.price(correction), 0.0)
-    after = np.abs(cols.moments(fixed) - target).max(axis=1)
-    ok = np.isfinite(fixed).all(axis=1) & (fixed >= 0).all(axis=1) & (after <= 1e-12)
-    return np.where(ok[:, None], fixed, x), ok
+    correction = (np.linalg.pinv(cols.gram(h), rcond=1e-12, hermitian=True) @ residual.T[:, :, None])[:, :, 0]
+    fixed = (x - h * cols.price(np.ascontiguousarray(correction.T))) * mask
+    after = np.abs(cols.moments(fixed) - target).max(axis=0)
+    ok = np.isfinite(fixed).all(axis=0) & (fixed >= 0).all(axis=0) & (after <= 1e-12)
+    return np.where(ok, fixed, x), ok
 
 
 def _initial_state(bt: _Batch, x0) -> _State:
-    x = np.where(bt.mask, x0, 1.0)
-    r = bt.cols.moments(np.where(bt.mask, x0, 0.0))[:, bt.free:] - bt.m[:, bt.free - 1:]
-    Gr = bt.coords.box(r)
-    lam = np.zeros((x.shape[0], bt.m.shape[1] + 1))
-    lam[:, 0] = 1.0
-    v = np.concatenate([x, bt.delta - Gr, bt.delta + Gr], axis=1)
-    return _State(v, np.ones((x.shape[0], 2 * Gr.shape[1])), lam, r)
+    valid = bt.mask > 0
+    x = np.where(valid, x0, 1.0)
+    r = bt.cols.moments(np.where(valid, x0, 0.0))[bt.free:] - bt.m[bt.free - 1:]
+    Gr = bt.box(r)
+    lam = np.zeros((bt.m.shape[0] + 1, x.shape[1]))
+    lam[0] = 1.0
+    v = np.concatenate([x, bt.delta - Gr, bt.delta + Gr], axis=0)
+    return _State(v, np.ones((2 * Gr.shape[0], x.shape[1])), lam, r)
 
 
 @dataclass
 class _Residuals:
-    c: np.ndarray    # (B, K + 2 n_box) partners [u | z⁺ | z⁻] of v (u = +inf off the mask)
-    rc: np.ndarray   # (B, K + 2 n_box) v c − [w | 0 | 0] (0 off the mask)
-    req: np.ndarray  # (B, ρ + 1) (Σ x − 1, Bᵀx − [0 | r] − m)
-    rr: np.ndarray   # (B, n_free) −y_free + Gᵀ(z⁺ − z⁻)
+    c: np.ndarray    # (K + 2 n_box, B) partners [u | z⁺ | z⁻] of v (u = +inf off the mask)
+    rc: np.ndarray   # (K + 2 n_box, B) v c − [w | 0 | 0] (0 off the mask)
+    req: np.ndarray  # (ρ + 1, B) (Σ x − 1, Bᵀx − [0 | r] − m)
+    rr: np.ndarray   # (n_free, B) −y_free + Gᵀ(z⁺ − z⁻)
     mu: np.ndarray   # (B,) mean complementarity
     converged: np.ndarray  # (B,) every residual within its tolerance
     loose: np.ndarray      # (B,) within the loose tolerances (accepted if nothing better comes)
     size: np.ndarray       # (B,) largest residual relative to its tolerance
 
-    def take(self, rows) -> _Residuals:
-        return _Residuals(*(getattr(self, f)[rows] for f in
-                            ("c", "rc", "req", "rr", "mu", "converged", "loose", "size")))
+    def take(self, rows) -> "_Residuals":
+        return _Residuals(self.c[:, rows], self.rc[:, rows], self.req[:, rows], self.rr[:, rows], self.mu[rows],
+                          self.converged[rows], self.loose[rows], self.size[rows])
 
 
 def _residuals(bt: _Batch, st: _State) -> _Residuals:
-    K, n_box = bt.K, st.z.shape[1] // 2
+    K, n_box = bt.K, st.z.shape[0] // 2
     # a price that underflows to 0 is floored, so that no division below meets 0
-    c = np.concatenate([np.where(bt.mask, np.maximum(bt.cols.price(st.lam), 1e-300), np.inf), st.z], axis=1)
-    rc = st.v * c
-    rc[:, :K] = np.where(bt.mask, rc[:, :K] - bt.wt, 0.0)
-    req = bt.cols.moments(st.v[:, :K])  # padding rows of Ã are zero
-    req[:, 0] -= 1.0
-    req[:, 1:] -= bt.m
-    req[:, bt.free:] -= st.r
-    rr = bt.coords.box_transpose(st.z[:, :n_box] - st.z[:, n_box:]) - st.lam[:, bt.free:]
-    # |x u − w| rather than x u − w: far from the path the latter can cancel to 0
+    u = np.maximum(bt.cols.price(st.lam), 1e-300)  # padding rows of Ã are zero: u = 1e-300 there
+    rc = np.concatenate([(st.v[:K] * u - bt.wt) * bt.mask, st.v[K:] * st.z], axis=0)
+    u[bt.padding] = np.inf  # keeps padding out of every step (Δx = 0, −Δu/u = 0)
+    c = np.concatenate([u, st.z], axis=0)
+    req = bt.cols.moments(st.v[:K] * bt.mask)
+    req[0] -= 1.0
+    req[1:] -= bt.m
+    req[bt.free:] -= st.r
+    rr = bt.box_transpose(st.z[:n_box] - st.z[n_box:]) - st.lam[bt.free:]
     abs_rc = np.abs(rc)
-    mu = abs_rc.sum(axis=1) / bt.n_pairs
-    primal = np.abs(req).max(axis=1)
-    comp = abs_rc.max(axis=1)
-    dual = np.abs(rr).max(axis=1, initial=0.0)
+    # |x u − w| rather than x u − w: far from the path the latter can cancel to 0
+    mu = abs_rc.sum(axis=0) / bt.n_pairs
+    primal = np.abs(req).max(axis=0)
+    comp = abs_rc.max(axis=0)
+    dual = np.abs(rr).max(axis=0, initial=0.0)
     converged = (primal <= TOL_PRIMAL) & (dual <= TOL_DUAL) & (comp <= TOL_GAP)
     if converged.any():
         # on the central path every product equals τ: insisting on it at the end makes
         # the answer the path's limit (the tie-break), not just some optimal point
         rows = np.flatnonzero(converged)
-        sub = rc[rows]
-        valid = np.concatenate([bt.mask[rows], np.ones((rows.size, st.z.shape[1]), dtype=bool)], axis=1)
-        spread = np.where(valid, sub, -np.inf).max(axis=1) - np.where(valid, sub, np.inf).min(axis=1)
+        sub = rc[:, rows]
+        valid = np.concatenate([bt.mask[:, rows] > 0, np.ones((st.z.shape[0], rows.size), dtype=bool)], axis=0)
+        spread = np.where(valid, sub, -np.inf).max(axis=0) - np.where(valid, sub, np.inf).min(axis=0)
         converged[rows] = spread <= _CENTRALITY * np.maximum(mu[rows], 1e-300)
     loose = (primal <= LOOSE_PRIMAL) & (dual <= LOOSE_DUAL) & (comp <= LOOSE_GAP)
     size = np.maximum(np.maximum(primal / TOL_PRIMAL, dual / TOL_DUAL), comp / TOL_GAP)
@@ -696,24 +732,23 @@ class _Newton:
         [ Eᵀ                0   −(√D G)ᵀ    ] [Δr ] = [r_r          ]
         [ 0            −√D G        I       ] [Δv'] = [c / √D       ]
 
-    ``E = [0; I]`` picks ``y`` out of ``λ``.
+    ``E = [0; I]`` picks ``y_free`` out of ``λ``.  Matrices are row-major (B, n, n).
     """
 
-    hx: np.ndarray      # (B, K) x / u (0 off the mask)
-    D: np.ndarray       # (B, M')
+    hx: np.ndarray      # (K, B) x / u (0 off the mask)
+    D: np.ndarray       # (n_box, B)
     matrix: np.ndarray  # (B, n, n)
 
-    def take(self, rows) -> _Newton:
-        return _Newton(self.hx[rows], self.D[rows], self.matrix[rows])
+    def take(self, rows) -> "_Newton":
+        return _Newton(self.hx[:, rows], self.D[:, rows], self.matrix[rows])
 
 
 def _newton_matrices(bt: _Batch, st: _State, res: _Residuals) -> _Newton:
-    K, n_box = bt.K, st.z.shape[1] // 2
+    K, n_box = bt.K, st.z.shape[0] // 2
     # the cap (a tiny primal regularisation) keeps K nonsingular when a price
     # underflows at the very end; it only slows the last digits of that column
-    with np.errstate(divide="ignore"):
-        hx = np.minimum(st.v[:, :K] / res.c[:, :K], _HX_CAP)
-    D = st.z[:, :n_box] / st.v[:, K:K + n_box] + st.z[:, n_box:] / st.v[:, K + n_box:]
+    hx = np.minimum(st.v[:K] / res.c[:K], _HX_CAP)
+    D = st.z[:n_box] / st.v[K:K + n_box] + st.z[n_box:] / st.v[K + n_box:]
     gram = bt.cols.gram(hx)
     n_lam = gram.shape[1]
     if bt.coords.n_fixed:
@@ -724,15 +759,15 @@ def _newton_matrices(bt: _Batch, st: _State, res: _Residuals) -> _Newton:
     n_free = n_box if bt.coords.G is None else bt.coords.G.shape[1]
     if bt.coords.G is None:
         idx = bt.free + np.arange(n_box)
-        gram[:, idx, idx] += 1.0 / D
+        gram[:, idx, idx] += (1.0 / D).T
         return _Newton(hx, D, gram)
     size = n_lam + n_free + n_box
-    kkt = np.zeros((hx.shape[0], size, size))
+    kkt = np.zeros((hx.shape[1], size, size))
     kkt[:, :n_lam, :n_lam] = gram
     eye_r = np.arange(n_free)
     kkt[:, bt.free + eye_r, n_lam + eye_r] = 1.0
     kkt[:, n_lam + eye_r, bt.free + eye_r] = 1.0
-    sG = np.sqrt(D)[:, :, None] * bt.coords.G[None]
+    sG = np.sqrt(D.T)[:, :, None] * bt.coords.G[None]
     kkt[:, n_lam + n_free:, n_lam:n_lam + n_free] = -sG
     kkt[:, n_lam:n_lam + n_free, n_lam + n_free:] = -np.swapaxes(sG, 1, 2)
     eye_c = np.arange(n_box)
@@ -753,7 +788,7 @@ def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray, fro
     alpha_aff = _step_length(st, res, aff)
     sigma = np.clip(_gap_after(bt, res, aff, alpha_aff) / np.maximum(res.mu, 1e-300), 0.0, 1.0) ** 3
     # the floor keeps the last steps well conditioned once the gap is below tolerance
-    target = np.maximum(sigma * np.maximum(res.mu, 0.0), 0.1 * TOL_GAP)[:, None]
+    target = np.maximum(sigma * np.maximum(res.mu, 0.0), 0.1 * TOL_GAP)
     d = _direction(bt, st, res, nw, target - aff.dv * aff.dc)
     alpha = _step_length(st, res, d)
     # Mehrotra's second-order term can point the wrong way far from the central
@@ -768,12 +803,12 @@ def _newton_step(bt: _Batch, st: _State, res: _Residuals, stale: np.ndarray, fro
             d = d.where(weak[better], centred.take(better))
             alpha[weak[better]] = alpha_cent[better]
     # step to a fraction of the boundary that tends to 1 as the gap closes
-    fraction = np.maximum(_STEP_FRACTION, 1.0 - 10.0 * np.abs(res.rc).max(axis=1))
+    fraction = np.maximum(_STEP_FRACTION, 1.0 - 10.0 * np.abs(res.rc).max(axis=0))
     alpha = np.minimum(1.0, fraction * alpha)
     careful = np.flatnonzero((stale >= _CAREFUL_AFTER) & ~frozen)
     if careful.size:
         sub = (bt.take(careful), st.take(careful), res.take(careful))
-        tau = np.maximum(0.25 * sub[2].mu, 0.1 * TOL_GAP)[:, None]
+        tau = np.maximum(0.25 * sub[2].mu, 0.1 * TOL_GAP)
         damped = _direction(*sub, nw.take(careful), tau)
         step = _backtrack(*sub, damped, tau, _STEP_FRACTION * _step_length(sub[1], sub[2], damped))
         d = d.where(careful, damped)
@@ -796,52 +831,57 @@ def _backtrack(bt: _Batch, st: _State, res: _Residuals, d: _Step, tau, alpha) ->
 def _merit(bt: _Batch, res: _Residuals, tau) -> np.ndarray:
     """``‖v c − w − τ‖² + ‖r_eq‖² + ‖r_r‖²`` per row (the complementarity target is 0 off the mask)."""
     shift = np.broadcast_to(tau, res.rc.shape).copy()
-    shift[:, :bt.K] *= bt.mask
-    return ((res.rc - shift) ** 2).sum(axis=1) + (res.req ** 2).sum(axis=1) + (res.rr ** 2).sum(axis=1)
+    shift[:bt.K] *= bt.mask
+    return ((res.rc - shift) ** 2).sum(axis=0) + (res.req ** 2).sum(axis=0) + (res.rr ** 2).sum(axis=0)
 
 
 def _direction(bt: _Batch, st: _State, res: _Residuals, nw: _Newton, target) -> _Step:
-    """Newton step towards ``v c − [w | 0 | 0] = target``, with the linear equations."""
-    K, n_box = bt.K, st.z.shape[1] // 2
+    """Newton step towards ``v c − [w | 0 | 0] = target``, with the linear equations.
+
+    ``target`` is a scalar, a per-row (B,) value, or a full (K + 2 n_box, B) array.
+    """
+    K, n_box = bt.K, st.z.shape[0] // 2
     target = np.broadcast_to(target, st.v.shape)
-    sp, sm = st.v[:, K:K + n_box], st.v[:, K + n_box:]
-    zp, zm = st.z[:, :n_box], st.z[:, n_box:]
-    tp, tm = target[:, K:K + n_box], target[:, K + n_box:]
-    gx = (target[:, :K] - res.rc[:, :K]) / res.c[:, :K]  # Δx = gx − hx ⊙ ÃΔλ; 0 off the mask (u = inf)
+    sp, sm = st.v[K:K + n_box], st.v[K + n_box:]
+    zp, zm = st.z[:n_box], st.z[n_box:]
+    tp, tm = target[K:K + n_box], target[K + n_box:]
+    gx = (target[:K] - res.rc[:K]) / res.c[:K]  # Δx = gx − hx ⊙ ÃΔλ; 0 off the mask (u = inf)
     c = (tp / sp - zp) - (tm / sm - zm)  # Δz⁺ − Δz⁻ = c + D G Δr
-    rhs_x = bt.cols.moments(gx) + res.req
-    n_lam = rhs_x.shape[1]
+    rhs_x = bt.cols.moments(gx) + res.req  # (R1, B)
+    n_lam = rhs_x.shape[0]
     if bt.coords.G is None:
         gr = -res.rr - c  # D Δr = gr + Δy_free
-        rhs_x[:, bt.free:] -= gr / nw.D
+        rhs_x[bt.free:] -= gr / nw.D
         dlam = _solve(nw.matrix, rhs_x)
-        dr = (gr + dlam[:, bt.free:]) / nw.D
+        dr = (gr + dlam[bt.free:]) / nw.D
     else:
-        sol = _solve(nw.matrix, np.concatenate([rhs_x, res.rr, c / np.sqrt(nw.D)], axis=1))
-        dlam, dr = sol[:, :n_lam], sol[:, n_lam:n_lam + res.rr.shape[1]]
-    du = bt.cols.price(dlam)  # 0 off the mask
+        sol = _solve(nw.matrix, np.concatenate([rhs_x, res.rr, c / np.sqrt(nw.D)], axis=0))
+        dlam, dr = sol[:n_lam], sol[n_lam:n_lam + res.rr.shape[0]]
+    du = bt.cols.price(dlam)  # 0 off the mask (those rows of Ã are zero)
     dx = gx - nw.hx * du
-    Gdr = bt.coords.box(dr)
+    Gdr = bt.box(dr)
     dzp = tp / sp - zp + zp * Gdr / sp
     dzm = tm / sm - zm - zm * Gdr / sm
-    return _Step(np.concatenate([dx, -Gdr, Gdr], axis=1), np.concatenate([du, dzp, dzm], axis=1), dlam, dr)
+    return _Step(np.concatenate([dx, -Gdr, Gdr], axis=0), np.concatenate([du, dzp, dzm], axis=0), dlam, dr)
 
 
 def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Batched ``matrix⁻¹ rhs``; a singular system (degenerate rows) falls back to least squares."""
+    """Batched ``matrix⁻¹ rhs`` for ``rhs`` of shape (n, B); a singular system falls back to least squares."""
+    b = np.ascontiguousarray(rhs.T)[:, :, None]
     try:
-        return np.linalg.solve(matrix, rhs[:, :, None])[:, :, 0]
+        sol = np.linalg.solve(matrix, b)
     except np.linalg.LinAlgError:
         # redundant equations (few columns, or equalities already implied by the
         # excluded states): the minimum-norm solution is the consistent one
-        return (np.linalg.pinv(matrix, rcond=1e-11) @ rhs[:, :, None])[:, :, 0]
+        sol = np.linalg.pinv(matrix, rcond=1e-11) @ b
+    return np.ascontiguousarray(sol[:, :, 0].T)
 
 
 def _step_length(st: _State, res: _Residuals, d: _Step) -> np.ndarray:
     """Largest ``α <= 1`` keeping ``v`` and its partners ``c`` nonnegative, per row."""
     # α = 1 / max(1, max_j −Δv_j / v_j): no division by the steps, so no masks and no infinities
     # (off the mask Δx = 0 and u = inf give 0)
-    worst = np.maximum((-d.dv / st.v).max(axis=1), (-d.dc / res.c).max(axis=1))
+    worst = np.maximum((-d.dv / st.v).max(axis=0), (-d.dc / res.c).max(axis=0))
     return 1.0 / np.maximum(worst, 1.0)
 
 
@@ -851,6 +891,5 @@ def _gap_after(bt: _Batch, res: _Residuals, d: _Step, alpha) -> np.ndarray:
     The predictor solves ``c Δv + v Δc = −rc``, so the products become
     ``(1 − α) rc + α² Δv Δc`` exactly.
     """
-    a = alpha[:, None]
-    after = np.abs((1.0 - a) * res.rc + a * a * np.nan_to_num(d.dv * d.dc))
-    return after.sum(axis=1) / bt.n_pairs
+    after = np.abs((1.0 - alpha) * res.rc + alpha * alpha * np.nan_to_num(d.dv * d.dc))
+    return after.sum(axis=0) / bt.n_pairs

@@ -53,18 +53,25 @@ def solve_rows(kind: str, n: np.ndarray, q: np.ndarray, **params) -> np.ndarray:
 
 
 def _distance_row(n, q, d) -> np.ndarray:
+    if d == 0:  # the ball is the single point q (conic solvers struggle with it)
+        return q.copy()
     p = cp.Variable(q.size, nonneg=True)
     allowed = (q > 0) | (d > 0)
     return _solve(p, n, allowed, [cp.sum(p) == 1, cp.norm1(p - q) <= d])
 
 
 def _density_row(n, caps) -> np.ndarray:
+    if caps.sum() <= 1.0:  # caps that just hold the mass: the set is (at most) the point caps / Σ caps
+        return caps / caps.sum()
     p = cp.Variable(caps.size, nonneg=True)
     # caps above 1 never bind; huge ones (tiny source entries) only hurt the solver
     return _solve(p, n, caps > 0, [cp.sum(p) == 1, p <= np.minimum(caps, 1.0)])
 
 
 def _moment_row(n, q, features, delta) -> np.ndarray:
+    pinned = np.concatenate([np.ones((q.size, 1)), features[:, delta == 0]], axis=1)
+    if np.linalg.matrix_rank(pinned) == q.size:  # zero bounds fix every coordinate: the set is the point q
+        return q.copy()
     p = cp.Variable(q.size, nonneg=True)
     moments = features.T @ (p - q)
     allowed = _reachable(q, features, delta) if ((delta == 0).any() and (q <= 0).any()) else np.ones(q.size, bool)
