@@ -473,7 +473,7 @@ class _Columns:
             self.A = A
             self.outer = (A[:, None] * A[None, :]).reshape((-1,) + A.shape[1:])  # (R1², K, B)
 
-    def take(self, rows: np.ndarray) -> "_Columns":
+    def take(self, rows: np.ndarray) -> _Columns:
         return self if self.shared else _Columns(None, A=self.A[:, :, rows], outer=self.outer[:, :, rows])
 
     def price(self, lam: np.ndarray) -> np.ndarray:
@@ -512,7 +512,7 @@ class _Batch:
         self.n_pairs = self.mask.sum(axis=0) + 2 * self.delta.shape[0]
         self.padding = self.mask == 0
 
-    def take(self, rows) -> "_Batch":
+    def take(self, rows) -> _Batch:
         return _Batch(self.cols.take(rows), self.coords, self.wt[:, rows], self.mask[:, rows], self.m[:, rows],
                       self.delta[:, rows])
 
@@ -549,10 +549,10 @@ class _State:
     lam: np.ndarray  # (ρ + 1, B) multipliers (ν, y); prices u = Ã λ > 0 on the mask
     r: np.ndarray    # (n_free, B) deviation of the free coordinates, Bᵀx − Bᵀq
 
-    def take(self, rows) -> "_State":
+    def take(self, rows) -> _State:
         return _State(self.v[:, rows], self.z[:, rows], self.lam[:, rows], self.r[:, rows])
 
-    def moved(self, d: "_Step", alpha: np.ndarray, frozen: np.ndarray | None = None) -> "_State":
+    def moved(self, d: _Step, alpha: np.ndarray, frozen: np.ndarray | None = None) -> _State:
         """``self + alpha d``; rows in ``frozen`` stay as they are (their step may not be finite)."""
         K = self.v.shape[0] - self.z.shape[0]
         out = _State(self.v + alpha * d.dv, self.z + alpha * d.dc[K:], self.lam + alpha * d.dlam,
@@ -572,10 +572,10 @@ class _Step:
     dlam: np.ndarray
     dr: np.ndarray
 
-    def take(self, rows) -> "_Step":
+    def take(self, rows) -> _Step:
         return _Step(self.dv[:, rows], self.dc[:, rows], self.dlam[:, rows], self.dr[:, rows])
 
-    def where(self, rows: np.ndarray, other: "_Step") -> "_Step":
+    def where(self, rows: np.ndarray, other: _Step) -> _Step:
         """``other`` on ``rows`` (indices; ``other`` has one entry per index), this step elsewhere."""
         out = _Step(self.dv.copy(), self.dc.copy(), self.dlam.copy(), self.dr.copy())
         out.dv[:, rows], out.dc[:, rows], out.dlam[:, rows], out.dr[:, rows] = (
@@ -681,7 +681,7 @@ class _Residuals:
     loose: np.ndarray      # (B,) within the loose tolerances (accepted if nothing better comes)
     size: np.ndarray       # (B,) largest residual relative to its tolerance
 
-    def take(self, rows) -> "_Residuals":
+    def take(self, rows) -> _Residuals:
         return _Residuals(self.c[:, rows], self.rc[:, rows], self.req[:, rows], self.rr[:, rows], self.mu[rows],
                           self.converged[rows], self.loose[rows], self.size[rows])
 
@@ -739,7 +739,7 @@ class _Newton:
     D: np.ndarray       # (n_box, B)
     matrix: np.ndarray  # (B, n, n)
 
-    def take(self, rows) -> "_Newton":
+    def take(self, rows) -> _Newton:
         return _Newton(self.hx[:, rows], self.D[:, rows], self.matrix[rows])
 
 
