@@ -492,7 +492,7 @@ class _Columns:
     def gram(self, h: np.ndarray) -> np.ndarray:
         """``Ãᵀ diag(h) Ã`` per row, shape (B, R1, R1) for ``h`` of shape (K, B)."""
         flat = self.outer @ h if self.shared else (self.outer * h).sum(axis=1)  # (R1², B)
-        R1 = int(round(np.sqrt(flat.shape[0])))
+        R1 = self.A.shape[1] if self.shared else self.A.shape[0]
         return np.ascontiguousarray(flat.T).reshape(-1, R1, R1)
 
 
