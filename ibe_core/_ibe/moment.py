@@ -608,6 +608,7 @@ def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0, car
     n_free = m.shape[1] - coords.n_fixed
     best_x, best_lam, best_r = np.zeros((K, n_rows)), np.zeros((m.shape[1] + 1, n_rows)), np.zeros((n_free, n_rows))
     best_loose, best_size = np.zeros(n_rows, dtype=bool), np.full(n_rows, np.inf)
+    best_iter = np.zeros(n_rows, dtype=int)
     mask_t = np.ascontiguousarray(np.asarray(mask, dtype=float).T)
     bt = _Batch(cols, coords, np.ascontiguousarray(wt.T), mask_t, np.ascontiguousarray(m.T),
                 np.ascontiguousarray(delta.T))
@@ -616,17 +617,22 @@ def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0, car
     stale = np.zeros(n_rows, dtype=int)
     frozen = np.zeros(n_rows, dtype=bool)  # finished rows, kept in the batch with zero steps
     floor = _CAREFUL_AFTER if careful else 0  # careful: every step damped
-    for _ in range(MAX_ITER):
+    # recent iterates by reference (no copies): a row's best is fetched once, when it freezes
+    recent: dict[int, tuple[np.ndarray, _State]] = {}
+    for it in range(MAX_ITER):
         res = _residuals(bt, st)
+        recent[it] = (active, st)
+        recent.pop(it - _PATIENCE - floor - 2, None)
         # best so far: loose-acceptable iterates first, then the smallest residual
         better = ~frozen & ((res.loose & ~best_loose[active]) | (
             (res.loose == best_loose[active]) & (res.size < best_size[active])))
-        if better.any():
-            rows = active[better]
-            best_x[:, rows], best_lam[:, rows], best_r[:, rows] = st.v[:K, better], st.lam[:, better], st.r[:, better]
-            best_size[rows], best_loose[rows] = res.size[better], res.loose[better]
+        rows = active[better]
+        best_iter[rows], best_size[rows], best_loose[rows] = it, res.size[better], res.loose[better]
         stale = np.where(better, floor, stale + 1)
-        frozen |= res.converged | (stale > _PATIENCE + floor)
+        newly = ~frozen & (res.converged | (stale > _PATIENCE + floor) | (it == MAX_ITER - 1))
+        if newly.any():
+            _fetch_best(recent, active[newly], best_iter, K, best_x, best_lam, best_r)
+        frozen |= newly
         if frozen.all():
             break
         if frozen.mean() > _COMPACT_AT:  # drop finished rows only now and then: copying costs too
@@ -637,6 +643,15 @@ def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0, car
     x, repaired = _repair(cols, coords, mask_t, np.ascontiguousarray(m.T), best_x * mask_t, best_r)
     return _Solution(np.ascontiguousarray(x.T), np.ascontiguousarray(best_lam.T), np.ascontiguousarray(best_r.T),
                      best_loose & repaired, best_size)
+
+
+def _fetch_best(recent, rows, best_iter, K, best_x, best_lam, best_r) -> None:
+    """Copy each row's best iterate (within the recent ones kept by reference) into the ``best_*`` arrays."""
+    for it in np.unique(best_iter[rows]):
+        group = rows[best_iter[rows] == it]
+        active, st = recent[it]
+        pos = np.searchsorted(active, group)  # ``active`` stays sorted as rows leave
+        best_x[:, group], best_lam[:, group], best_r[:, group] = st.v[:K, pos], st.lam[:, pos], st.r[:, pos]
 
 
 def _repair(cols: _Columns, coords: _Coords, mask, m, x, r) -> tuple[np.ndarray, np.ndarray]:
