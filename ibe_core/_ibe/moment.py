@@ -70,7 +70,7 @@ TOL_GAP = 1e-12
 MAX_ITER = 200
 REDUCED_COST_MARGIN = 1e-7
 RANK_TOL = 1e-10
-LOOSE_PRIMAL = 1e-7   # a stalled row is accepted within these (the repair then fixes feasibility)
+LOOSE_PRIMAL = 1e-6   # a stalled row is accepted within these (the repair then fixes feasibility)
 LOOSE_DUAL = 1e-7
 LOOSE_GAP = 1e-9
 _MAX_ROUNDS = 8
@@ -82,6 +82,7 @@ _CENTRALITY = 0.25
 _COMPACT_AT = 0.3
 _STEP_FRACTION = 0.99
 _HX_CAP = 1e13
+_REPAIR_TOL = 1e-10  # equations met after the repair (scaled units; the contract is 1e-9)
 
 
 # --------------------------------------------------------------------------- public entry
@@ -121,22 +122,28 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     excess = ((mle - q) @ frame.B) @ frame.G.T
     mle_ok = (N[:, 0] > 0) & (np.abs(excess) <= np.where(closed, CLOSED_TOL, scaled)).all(axis=1)
     p = np.where(mle_ok[:, None], mle, 0.0)
-    seeds = _extreme_candidates(frame, excess, np.where(closed, 0.0, scaled))
-    anchor = np.broadcast_to(np.full(q.shape[1], 1.0 / q.shape[1]), q.shape).copy()
-    anchor[closed.any(axis=1)] = q[closed.any(axis=1)]
+    todo = np.flatnonzero(~mle_ok)
+    if todo.size == 0:
+        return p
+    n, q, delta, scaled, closed = n[todo], q[todo], delta[todo], scaled[todo], closed[todo]
+    seeds = _extreme_candidates(frame, excess[todo], np.where(closed, 0.0, scaled))
+    # a feasible point positive everywhere, for the full program's start: the uniform row mixed
+    # with the source meets open bounds; with equalities, the source (or the support LP's point)
+    anchor = np.where(closed.any(axis=1)[:, None], q, 1.0 / q.shape[1])
 
-    todo = ~mle_ok
-    for b in np.flatnonzero(todo & closed.any(axis=1) & (q <= 0).any(axis=1)):
+    solved = np.zeros(todo.size, dtype=bool)
+    for b in np.flatnonzero(closed.any(axis=1) & (q <= 0).any(axis=1)):
         allowed, anchor[b] = _reachable_states(frame, closed[b], q[b])
         if not allowed.all():  # states forced to 0: solve on the others (their own frame)
-            p[b, allowed] = solve_moment(n[b:b + 1, allowed], q[b:b + 1, allowed], features[allowed], delta[b:b + 1])[0]
-            todo[b] = False
-    todo = np.flatnonzero(todo)
-    patterns, group = np.unique(closed[todo], axis=0, return_inverse=True)
+            p[todo[b], allowed] = solve_moment(n[b:b + 1, allowed], q[b:b + 1, allowed], features[allowed],
+                                               delta[b:b + 1])[0]
+            solved[b] = True
+    rest = np.flatnonzero(~solved)
+    patterns, group = np.unique(closed[rest], axis=0, return_inverse=True)
     for g, pattern in enumerate(patterns):
-        rows = todo[group.ravel() == g]
+        rows = rest[group.ravel() == g]
         coords = _Coords.of(frame, pattern)
-        p[rows] = _solve_group(n[rows], q[rows], coords, coords.bounds(scaled[rows]), seeds[rows], anchor[rows])
+        p[todo[rows]] = _solve_group(n[rows], q[rows], coords, coords.bounds(scaled[rows]), seeds[rows], anchor[rows])
     return p
 
 
@@ -655,23 +662,32 @@ def _fetch_best(recent, rows, best_iter, K, best_x, best_lam, best_r) -> None:
 
 
 def _repair(cols: _Columns, coords: _Coords, mask, m, x, r) -> tuple[np.ndarray, np.ndarray]:
-    """Restore the linear equations exactly: the smallest change in the metric ``diag(x²)``.
+    """Restore the linear equations exactly: the smallest change in a metric ``diag(h)``.
 
-    ``x' = x − x² ⊙ Ã (Ãᵀ diag(x²) Ã)⁻¹ (Ãᵀx − b)`` with ``b = (1, m + [0 | r])``
-    (``r`` inside the box).  The weights keep small entries small, so for the
-    tiny residuals left by the interior point ``x'`` stays positive; a row
-    where it would not is left as it is and reported.  (Pair-major arrays.)
+    ``x' = x − h ⊙ Ã (Ãᵀ diag(h) Ã)⁻¹ (Ãᵀx − b)`` with ``b = (1, m + [0 | r])``
+    (``r`` inside the box).  ``h = x²`` keeps small entries small, so for the
+    tiny residuals left by the interior point ``x'`` stays positive; stalled
+    degenerate rows may need their near-zero entries to move, so ``h = x`` and
+    ``h = x + |residual|`` are tried next.  A row no metric repairs (within
+    ``_REPAIR_TOL``, keeping ``x' >= 0``) is left as it is and reported.
+    (Pair-major arrays.)
     """
     target = np.concatenate([np.ones((1, x.shape[1])), m], axis=0)
     target[1 + coords.n_fixed:] += r
+    out, ok = x.copy(), np.zeros(x.shape[1], dtype=bool)
     residual = cols.moments(x) - target
-    h = x * x
-    # minimum norm: equalities that are redundant on these columns are simply met
-    correction = (np.linalg.pinv(cols.gram(h), rcond=1e-12, hermitian=True) @ residual.T[:, :, None])[:, :, 0]
-    fixed = (x - h * cols.price(np.ascontiguousarray(correction.T))) * mask
-    after = np.abs(cols.moments(fixed) - target).max(axis=0)
-    ok = np.isfinite(fixed).all(axis=0) & (fixed >= 0).all(axis=0) & (after <= 1e-12)
-    return np.where(ok, fixed, x), ok
+    size = np.abs(residual).max(axis=0)
+    # x² keeps small entries small; then x, then x + |residual| give small entries more room
+    for h in (x * x, x, (x + size) * mask):
+        # minimum norm: equalities that are redundant on these columns are simply met
+        correction = (np.linalg.pinv(cols.gram(h), rcond=1e-12, hermitian=True) @ residual.T[:, :, None])[:, :, 0]
+        fixed = (x - h * cols.price(np.ascontiguousarray(correction.T))) * mask
+        after = np.abs(cols.moments(fixed) - target).max(axis=0)
+        good = ~ok & np.isfinite(fixed).all(axis=0) & (fixed >= 0).all(axis=0) & (after <= _REPAIR_TOL)
+        out[:, good], ok = fixed[:, good], ok | good
+        if ok.all():
+            break
+    return out, ok
 
 
 def _initial_state(bt: _Batch, x0) -> _State:
