@@ -912,7 +912,9 @@ def _step_length(st: _State, res: _Residuals, d: _Step) -> np.ndarray:
     """Largest ``α <= 1`` keeping ``v`` and its partners ``c`` nonnegative, per row."""
     # α = 1 / max(1, max_j −Δv_j / v_j): no division by the steps, so no masks and no infinities
     # (off the mask Δx = 0 and u = inf give 0)
-    worst = np.maximum((-d.dv / st.v).max(axis=0), (-d.dc / res.c).max(axis=0))
+    # a vanishing v overflows the ratio to +inf, which correctly gives a zero step for that row
+    with np.errstate(over="ignore"):
+        worst = np.maximum((-d.dv / st.v).max(axis=0), (-d.dc / res.c).max(axis=0))
     return 1.0 / np.maximum(worst, 1.0)
 
 
