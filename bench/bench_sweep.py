@@ -22,9 +22,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import pandas as pd  # noqa: E402
+import pandas as pd
 
-from ibe_core import envs, experiments  # noqa: E402
+from ibe_core import envs, experiments
 
 TOY_TEXT = ["frozen_lake", "cliff_walking", "taxi"]
 

@@ -36,7 +36,6 @@ from ibe_core.experiments import (
     DEFAULT_RUNS,
     DEFAULT_SIZES,
     ESTIMATOR_METHODS,
-    METHOD_NAMES,
     REGISTRY,
     SETTINGS,
     summarize,
@@ -136,7 +135,7 @@ class ProgressBar:
             return
         self._last = now
         frac = done / total if total else 1.0
-        filled = int(round(frac * self.width))
+        filled = round(frac * self.width)
         elapsed = now - self._start
         fresh = done - self._first_done
         eta = ""

@@ -115,12 +115,12 @@ def test_out_must_be_a_directory(tmp_path, capsys):
 def test_module_entry_point_help_and_errors():
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
     help_ = subprocess.run([sys.executable, "-m", "ibe_core", "reproduce", "--help"], cwd=ROOT, env=env,
-                           capture_output=True, text=True, timeout=120)
+                           check=False, capture_output=True, text=True, timeout=120)
     assert help_.returncode == 0
     for word in ("--figure", "--runs", "--sizes", "--scheduler", "--jobs", "--out", "Robust target performance"):
         assert word in help_.stdout
     bad = subprocess.run([sys.executable, "-m", "ibe_core", "reproduce", "--figure", "3", "--sizes", "-4",
-                          "--no-cache"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+                          "--no-cache"], cwd=ROOT, env=env, check=False, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "sample size -4 is not allowed" in bad.stderr and "Traceback" not in bad.stderr
 
 

@@ -103,7 +103,7 @@ def test_cells_do_not_depend_on_which_methods_run():
 
 
 def test_identical_rows_for_any_n_jobs():
-    kw = dict(methods=FAST, sample_sizes=[5, 50, 500], runs=3, setting=BOTH, seed=11)
+    kw = {"methods": FAST, "sample_sizes": [5, 50, 500], "runs": 3, "setting": BOTH, "seed": 11}
     local = experiments.sweep(ENV, n_jobs=1, **kw)
     parallel = experiments.sweep(ENV, n_jobs=2, **kw)
     pd.testing.assert_frame_equal(local[NOT_SECONDS], parallel[NOT_SECONDS])
@@ -111,7 +111,7 @@ def test_identical_rows_for_any_n_jobs():
 
 def test_dask_local_cluster_gives_the_local_rows():
     distributed = pytest.importorskip("dask.distributed")
-    kw = dict(methods=FAST, sample_sizes=[5, 50], runs=2, setting=BOTH, seed=5)
+    kw = {"methods": FAST, "sample_sizes": [5, 50], "runs": 2, "setting": BOTH, "seed": 5}
     local = experiments.sweep(ENV, **kw)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
                                   host="127.0.0.1", protocol="tcp") as cluster:
@@ -128,7 +128,7 @@ class Interrupt(Exception):
 
 
 def test_cache_resumes_an_interrupted_sweep_and_reloads(tmp_path):
-    kw = dict(methods=FAST, sample_sizes=[5, 50], runs=3, setting=BOTH, seed=2)
+    kw = {"methods": FAST, "sample_sizes": [5, 50], "runs": 3, "setting": BOTH, "seed": 2}
     reference = experiments.sweep(ENV, **kw)
     total = len(reference)
 
@@ -154,7 +154,7 @@ def test_cache_resumes_an_interrupted_sweep_and_reloads(tmp_path):
 
 
 def test_corrupted_cache_files_are_discarded_and_recomputed(tmp_path):
-    kw = dict(methods=["vanilla", "q_learning"], sample_sizes=[10], runs=3, seed=4, cache_dir=tmp_path)
+    kw = {"methods": ["vanilla", "q_learning"], "sample_sizes": [10], "runs": 3, "seed": 4, "cache_dir": tmp_path}
     first = experiments.sweep(ENV, **kw)
     files = sorted(tmp_path.glob("*/*.json"))
     assert len(files) == len(first) == 6

@@ -13,7 +13,12 @@ from __future__ import annotations
 
 from ibe_core.experiments.cache import CODE_VERSION, CellCache
 from ibe_core.experiments.cells import METRICS, ROW_COLUMNS, SETTINGS, SweepConfig
-from ibe_core.experiments.engine import DEFAULT_RADIUS, DEFAULT_RUNS, DEFAULT_SIZES, sweep
+from ibe_core.experiments.engine import (
+    DEFAULT_RADIUS,
+    DEFAULT_RUNS,
+    DEFAULT_SIZES,
+    sweep,
+)
 from ibe_core.experiments.registry import (
     ESTIMATOR_METHODS,
     METHOD_NAMES,
@@ -27,19 +32,19 @@ from ibe_core.experiments.summary import SUMMARY_COLUMNS, markdown_table, summar
 
 __all__ = [
     "CODE_VERSION",
-    "CellCache",
     "DEFAULT_RADIUS",
     "DEFAULT_RUNS",
     "DEFAULT_SIZES",
     "ESTIMATOR_METHODS",
     "METHOD_NAMES",
     "METRICS",
-    "MethodInfo",
     "REFERENCE_METHODS",
     "REGISTRY",
     "ROW_COLUMNS",
     "SETTINGS",
     "SUMMARY_COLUMNS",
+    "CellCache",
+    "MethodInfo",
     "SweepConfig",
     "check_methods",
     "markdown_table",

@@ -56,9 +56,9 @@ from __future__ import annotations
 import math
 import time
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -95,16 +95,16 @@ class SweepConfig:
         Passed to ``estimation.estimate_method``.
     """
 
-    q_learning: QLearningConfig = QLearningConfig()
-    fqi: FQIConfig = FQIConfig()
+    q_learning: QLearningConfig = field(default_factory=QLearningConfig)
+    fqi: FQIConfig = field(default_factory=FQIConfig)
     iwfqi_source_per_pair: int = 10
     estimation_backend: str = "fast"
 
     def __post_init__(self) -> None:
         if not isinstance(self.q_learning, QLearningConfig):
-            raise ValueError("q_learning must be a baselines.QLearningConfig")
+            raise ValueError("q_learning must be a baselines.QLearningConfig")  # noqa: TRY004 -- bad input is a ValueError
         if not isinstance(self.fqi, FQIConfig):
-            raise ValueError("fqi must be a baselines.FQIConfig")
+            raise ValueError("fqi must be a baselines.FQIConfig")  # noqa: TRY004 -- bad input is a ValueError
         v = self.iwfqi_source_per_pair
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"iwfqi_source_per_pair = {v!r}; it must be an integer >= 0")

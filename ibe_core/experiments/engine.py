@@ -14,13 +14,18 @@ from __future__ import annotations
 
 import json
 import numbers
-from typing import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 import pandas as pd
 
 from ibe_core import envs
 from ibe_core.checks import check_choice
-from ibe_core.experiments.cache import CellCache, canonical, cell_key, source_fingerprint
+from ibe_core.experiments.cache import (
+    CellCache,
+    canonical,
+    cell_key,
+    source_fingerprint,
+)
 from ibe_core.experiments.cells import (
     ROW_COLUMNS,
     SETTINGS,
@@ -86,7 +91,8 @@ def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
     if env_params is None:
         env_params = {}
     if not isinstance(env_params, Mapping):
-        raise ValueError(f"env_params must be a mapping of keyword -> value, got {type(env_params).__name__}")
+        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+            f"env_params must be a mapping of keyword -> value, got {type(env_params).__name__}")
     envs.make(env, **dict(env_params))  # raises ValueError on a bad parameter
     return canonical({**envs.parameters(env), **dict(env_params)})
 
@@ -219,7 +225,8 @@ def sweep(
     scheduler = check_scheduler(scheduler)
     config = SweepConfig() if config is None else config
     if not isinstance(config, SweepConfig):
-        raise ValueError(f"config must be an experiments.SweepConfig, got {type(config).__name__}")
+        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+            f"config must be an experiments.SweepConfig, got {type(config).__name__}")
     cache = CellCache(cache_dir) if cache_dir is not None else None
     env_id = stable_id(json.dumps({"env": env, "env_params": params}, sort_keys=True))
 

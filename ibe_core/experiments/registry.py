@@ -19,9 +19,9 @@ Kinds
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping
 
 from ibe_core import estimation
 from ibe_core.checks import check_choice

@@ -57,7 +57,8 @@ def summarize(rows: pd.DataFrame, metrics=None, level: float = 0.95) -> pd.DataF
     if isinstance(level, bool) or not isinstance(level, numbers.Real) or not (0.0 < level < 1.0):
         raise ValueError(f"level = {level!r}; a confidence level must lie strictly between 0 and 1")
     if not isinstance(rows, pd.DataFrame):
-        raise ValueError(f"rows must be a pandas DataFrame of sweep rows, got {type(rows).__name__}")
+        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+            f"rows must be a pandas DataFrame of sweep rows, got {type(rows).__name__}")
     missing = [c for c in GROUP if c not in rows.columns]
     if missing:
         raise ValueError(f"rows lacks the columns {missing}; pass the output of experiments.sweep")
