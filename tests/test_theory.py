@@ -102,8 +102,9 @@ def test_crb_closed_forms_match_matrix_formula(seed, k, n):
     # Several features at once: the general route of eq. 27.
     Phi = rng.normal(size=(k, 2))
     both = theory.cramer_rao_diagonal(p, n, features=Phi)
+    # (k = 3 with three constraints pins p completely: both routes return rounding noise around 0)
     np.testing.assert_allclose(both, np.diag(theory.constrained_crb(p, n, np.column_stack([np.ones(k), Phi]))),
-                               atol=atol)
+                               atol=10 * atol)
     assert (both <= plain + atol).all() and (both >= 0).all()
 
 
