@@ -346,12 +346,12 @@ def _reproduce(args) -> list[Path]:
     title = f"Figure {spec.number}: {spec.caption}"
     stem = f"fig{spec.number}"
     if spec.metric == "bound":
-        from ibe_core.figures.curves import bound_curves_figure
+        from ibe_core.figures.curves import bound_curves_figure, env_title
 
         # one file per environment (each figure has a panel per method)
         bounded = [m for m in methods if m in ESTIMATOR_METHODS or m in ("source_optimal", "target_optimal")]
         figs = {(stem if i == 0 else f"{stem}_{e}"): bound_curves_figure(
-                    rows[rows["env"] == e], methods=bounded or None, title=f"{title} — {e}")
+                    rows[rows["env"] == e], methods=bounded or None, title=f"{title} — {env_title(e)}")
                 for i, e in enumerate(env_names)}
     else:
         from ibe_core.figures.curves import curves_figure
