@@ -64,11 +64,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ibe_core import planning
+from ibe_core.theory import tv_per_pair
 from ibe_core.checks import (
     as_float_array,
     check_choice,
     check_gamma,
     check_kernel,
+    check_kernel_pair,
     check_radius,
     check_rng,
 )
@@ -439,19 +441,6 @@ def iwfqi(
 # --------------------------------------------------------------------------- planners
 
 
-def _check_pair(Ps, Pt):
-    Ps = check_kernel(Ps, "Ps")
-    Pt = check_kernel(Pt, "Pt")
-    if Ps.shape != Pt.shape:
-        raise ValueError(f"Ps has shape {Ps.shape} but Pt has {Pt.shape}; they must match")
-    return Ps, Pt
-
-
-def tv_per_pair(P, Q) -> np.ndarray:
-    """``TV(P[s, a], Q[s, a]) = 1/2 ||P[s, a] - Q[s, a]||_1`` -> (S, A)."""
-    return 0.5 * np.abs(np.asarray(P) - np.asarray(Q)).sum(axis=2)
-
-
 def dro_policy(Ps, R, gamma, radius) -> np.ndarray:
     """TV-robust optimal policy around the source kernel -> (S,) int64.
 
@@ -472,7 +461,7 @@ def over_conservative_radius(Ps, Pt, radius) -> np.ndarray:
     Every ball around ``Ps[s, a]`` then contains the whole radius-``radius``
     ball around ``Pt[s, a]`` (triangle inequality).
     """
-    Ps, Pt = _check_pair(Ps, Pt)
+    Ps, Pt = check_kernel_pair(Ps, Pt)
     r = check_radius(radius, Ps.shape[0], Ps.shape[1])
     return r + tv_per_pair(Ps, Pt)
 
@@ -511,5 +500,4 @@ __all__ = [
     "q_learning_values",
     "source_optimal_policy",
     "target_optimal_policy",
-    "tv_per_pair",
 ]

@@ -61,6 +61,15 @@ def check_kernel(P, name: str = "P") -> np.ndarray:
     return P
 
 
+def check_kernel_pair(P, Q, names: tuple[str, str] = ("Ps", "Pt")) -> tuple[np.ndarray, np.ndarray]:
+    """Validate two kernels of the same shape ``(S, A, S)`` (e.g. source and target)."""
+    P = check_kernel(P, names[0])
+    Q = check_kernel(Q, names[1])
+    if P.shape != Q.shape:
+        raise ValueError(f"{names[0]} has shape {P.shape} but {names[1]} has shape {Q.shape}; they must match")
+    return P, Q
+
+
 def check_rewards(R, n_states: int, n_actions: int, name: str = "R") -> np.ndarray:
     """Validate a reward table of shape ``(n_states, n_actions)``."""
     R = as_float_array(R, name, ndim=2)

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ibe_core import baselines, cli, envs, estimation, experiments, planning, sampling, side_info, theory
-from ibe_core.baselines import tv_per_pair
+from ibe_core.theory import tv_per_pair
 from ibe_core.checks import check_choice
 from ibe_core.mdp import ShiftProblem
 

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_choice, check_kernel
+from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_choice, check_kernel, check_kernel_pair
 
 KINDS = ("distance", "moment", "density_global", "density_local")
 FEASIBILITY_TOL = ROW_SUM_TOL
@@ -255,14 +255,6 @@ def _check_factor(value, name: str, allow_zero: bool) -> float:
     return value
 
 
-def _kernel_pair(Ps, Pt) -> tuple[np.ndarray, np.ndarray]:
-    Ps = check_kernel(Ps, "Ps")
-    Pt = check_kernel(Pt, "Pt")
-    if Ps.shape != Pt.shape:
-        raise ValueError(f"Ps has shape {Ps.shape} but Pt has shape {Pt.shape}; they must match")
-    return Ps, Pt
-
-
 def density_ratio(Ps, Pt) -> np.ndarray:
     """Entrywise ``Pt / Ps`` with ``0 / 0 = 0``, shape ``(S, A, S)``.
 
@@ -271,7 +263,7 @@ def density_ratio(Ps, Pt) -> np.ndarray:
     ValueError
         If ``Pt > 0`` where ``Ps = 0`` (the ratio is infinite, no finite bound exists).
     """
-    Ps, Pt = _kernel_pair(Ps, Pt)
+    Ps, Pt = check_kernel_pair(Ps, Pt)
     infinite = (Ps == 0) & (Pt > 0)
     if infinite.any():
         pairs = np.argwhere(infinite.any(axis=2))
@@ -308,7 +300,7 @@ def oracle(kind: str, Ps, Pt, features=None, slack: float = 0.0) -> SideInfo:
     """
     check_choice(kind, KINDS, "side-information kind")
     scale = 1.0 + _check_factor(slack, "slack", allow_zero=True)
-    Ps, Pt = _kernel_pair(Ps, Pt)
+    Ps, Pt = check_kernel_pair(Ps, Pt)
     if kind == "distance":
         return Distance(scale * np.abs(Pt - Ps).sum(axis=2))
     if kind == "moment":

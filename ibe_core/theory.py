@@ -87,7 +87,7 @@ import numbers
 
 import numpy as np
 
-from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_gamma, check_kernel
+from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_gamma, check_kernel, check_kernel_pair
 
 #: Default support of the App. E.3 program (the paper does not give one).
 DEFAULT_SUPPORT = np.linspace(0.0, 1.0, 10)
@@ -98,6 +98,21 @@ DEFAULT_SUPPORT = np.linspace(0.0, 1.0, 10)
 # --------------------------------------------------------------------------
 
 
+def tv_per_pair(P_hat, P) -> np.ndarray:
+    """``TV(P_hat[s, a], P[s, a]) = 1/2 ||P_hat[s, a] - P[s, a]||_1`` for every pair.
+
+    Parameters
+    ----------
+    P_hat, P : array_like of shape (S, A, S)
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+    """
+    P_hat, P = check_kernel_pair(P_hat, P, ("P_hat", "P"))
+    return 0.5 * np.abs(P_hat - P).sum(axis=2)
+
+
 def max_tv(P_hat, P) -> float:
     """``max_{s,a} TV(P_hat[s, a], P[s, a])`` with ``TV = 1/2 L1``.
 
@@ -105,11 +120,7 @@ def max_tv(P_hat, P) -> float:
     ----------
     P_hat, P : array_like of shape (S, A, S)
     """
-    P_hat = check_kernel(P_hat, "P_hat")
-    P = check_kernel(P, "P")
-    if P_hat.shape != P.shape:
-        raise ValueError(f"P_hat has shape {P_hat.shape} but P has shape {P.shape}; they must match")
-    return float(0.5 * np.abs(P_hat - P).sum(axis=2).max())
+    return float(tv_per_pair(P_hat, P).max())
 
 
 def reward_span(R) -> float:

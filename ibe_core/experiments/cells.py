@@ -142,7 +142,7 @@ def cell_generator(seed: int, env_id: int, n: int, run: int, *stream: int) -> np
 
 def mean_tv(P, Q) -> float:
     """``(1 / SA) sum_{s,a} TV(P[s, a], Q[s, a])``."""
-    return float(baselines.tv_per_pair(P, Q).mean())
+    return float(theory.tv_per_pair(P, Q).mean())
 
 
 @dataclass(frozen=True, eq=False)
