@@ -81,6 +81,22 @@ def _wait_idle(page, timeout: float = 120_000) -> None:
     page.wait_for_selector(IDLE, timeout=timeout)
 
 
+def _changed_metric(page, label: str, before: str, timeout_s: float = 90.0) -> str:
+    """The metric's value once a rerun has changed it (or its last value at the timeout).
+
+    The slider sends its value after a short debounce, so a single idle check
+    can still see the page of the previous run on a loaded machine.
+    """
+    deadline = time.monotonic() + timeout_s
+    value = before
+    while time.monotonic() < deadline:
+        _wait_idle(page)
+        value = _metric_value(page, label)
+        if value != before:
+            break
+    return value
+
+
 def _metric_value(page, label: str) -> str:
     metric = page.locator('[data-testid="stMetric"]').filter(has_text=label).first
     return metric.locator('[data-testid="stMetricValue"]').inner_text()
@@ -110,11 +126,12 @@ def test_every_page_and_the_radius_slider(server, tmp_path_factory):
             _wait_idle(page)
             before = _metric_value(page, "robust optimum on the target")
             slider = page.get_by_role("slider").nth(1)  # the evaluation radius R
+            start = slider.input_value()
             slider.focus()
             for _ in range(10):
                 page.keyboard.press("ArrowRight")
-            _wait_idle(page)
-            after = _metric_value(page, "robust optimum on the target")
+            assert slider.input_value() != start, "the radius slider did not move"
+            after = _changed_metric(page, "robust optimum on the target", before)
             page.screenshot(path=str(shots / "robust_moved.png"), full_page=True)
             assert before != after, f"the robust value stayed at {before} after moving R"
         finally:
