@@ -1,21 +1,24 @@
 """IBE Lab — the dashboard's entry point: page config, shared sidebar, navigation.
 
-Run with ``streamlit run app.py``.  Pages live in ``pages/`` and are listed
-here explicitly (``st.navigation`` does not discover them).
+Run with ``streamlit run app.py``.  Pages live in ``app_pages/`` and are listed
+here explicitly (``st.navigation`` does not discover them).  The folder is not
+called ``pages/``: Streamlit treats a folder of that name as its older
+folder-based multipage mode, and a fresh server would then answer a deep link
+such as ``/robust`` by running that page alone, without this file's sidebar.
 """
 from __future__ import annotations
 
 import streamlit as st
 
-from pages import _sidebar
+from app_pages import _sidebar
 
 PAGES = (
-    ("pages/environment.py", "Environment", "🗺️"),
-    ("pages/side_information.py", "Side information", "🧭"),
-    ("pages/estimation.py", "Estimation", "📈"),
-    ("pages/policy.py", "Policy", "🎯"),
-    ("pages/robust.py", "Robust", "🛡️"),
-    ("pages/experiments.py", "Experiments", "🧪"),
+    ("app_pages/environment.py", "Environment", "🗺️"),
+    ("app_pages/side_information.py", "Side information", "🧭"),
+    ("app_pages/estimation.py", "Estimation", "📈"),
+    ("app_pages/policy.py", "Policy", "🎯"),
+    ("app_pages/robust.py", "Robust", "🛡️"),
+    ("app_pages/experiments.py", "Experiments", "🧪"),
 )
 
 

@@ -19,23 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from streamlit.runtime import pages_manager  # noqa: E402
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from ibe_core import service  # noqa: E402
-
-
-def _navigation_only() -> None:
-    # AppTest re-detects the pages/ folder before each run and would then run the
-    # page file alone (old multipage mode); a real server stops doing so once
-    # st.navigation is called.  See tests/test_app.py.
-    original = pages_manager.PagesManager.__init__
-
-    def init(self, *args, **kwargs):
-        original(self, *args, **kwargs)
-        pages_manager.PagesManager.uses_pages_directory = False
-
-    pages_manager.PagesManager.__init__ = init
 
 
 def _timed(fn) -> float:
@@ -56,7 +42,6 @@ def main(argv=None) -> None:
     parser.add_argument("--n", type=int, default=None, help="sample budget (default: the app's)")
     parser.add_argument("--seed", type=int, default=None, help="sampling seed (default: the app's)")
     args = parser.parse_args(argv)
-    _navigation_only()
 
     at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=300)
     at.session_state["env"] = args.env
@@ -64,7 +49,7 @@ def main(argv=None) -> None:
         if getattr(args, key) is not None:
             at.session_state[key] = getattr(args, key)
     first = _timed(at.run)
-    robust_first = _timed(lambda: at.switch_page("pages/robust.py").run())
+    robust_first = _timed(lambda: at.switch_page("app_pages/robust.py").run())
     assert not at.exception, at.exception
     params, n, seed = service.default_params(args.env), at.session_state["n"], at.session_state["seed"]
 
@@ -79,8 +64,8 @@ def main(argv=None) -> None:
         assert not at.exception and not at.error
     # The training moves ran with R fixed at its last value, so these pairs (R', R) are cached.
     cached = [_timed(lambda: at.slider(key="robust_train_radius").set_value(r).run()) for r in eval_values[:3]]
-    back = _timed(lambda: at.switch_page("pages/policy.py").run())
-    again = _timed(lambda: at.switch_page("pages/robust.py").run())
+    back = _timed(lambda: at.switch_page("app_pages/policy.py").run())
+    again = _timed(lambda: at.switch_page("app_pages/robust.py").run())
 
     t_est = _timed(lambda: service.estimates(args.env, params, n, seed))
     given = service.estimates(args.env, params, n, seed)

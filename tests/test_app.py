@@ -13,42 +13,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 import streamlit as st
-from streamlit.runtime import pages_manager
 from streamlit.testing.v1 import AppTest
 
 APP = str(Path(__file__).resolve().parents[1] / "app.py")
 
 
 @pytest.fixture(autouse=True)
-def _navigation_only(monkeypatch):
-    """Run the app the way the server does after its first run.
-
-    AppTest resets Streamlit's "this app has a pages/ folder" flag before
-    every run, so each rerun would execute the selected page file on its own
-    (the old folder-based multipage mode) instead of ``app.py`` with its
-    sidebar; a real server clears the flag for good once ``st.navigation``
-    is called.  We clear it after AppTest sets it.
-    """
-    original = pages_manager.PagesManager.__init__
-
-    def init(self, *args, **kwargs):
-        original(self, *args, **kwargs)
-        pages_manager.PagesManager.uses_pages_directory = False
-
-    monkeypatch.setattr(pages_manager.PagesManager, "__init__", init)
+def _fresh_caches():
     st.cache_data.clear()
     yield
 
 
 def start(page: str | None = None, **state) -> AppTest:
-    """The app after one run (on ``pages/<page>.py`` if given), with ``state`` preset."""
+    """The app after one run (on ``app_pages/<page>.py`` if given), with ``state`` preset."""
     at = AppTest.from_file(APP, default_timeout=120)
     for key, value in state.items():
         at.session_state[key] = value
     at.run()
     assert not at.exception, at.exception
     if page is not None:
-        at.switch_page(f"pages/{page}.py").run()
+        at.switch_page(f"app_pages/{page}.py").run()
         assert not at.exception, at.exception
     return at
 
@@ -105,9 +89,9 @@ def test_environment_choice_changes_map_and_kernel_and_holds_across_pages():
     assert_fine(at)
     assert metric(at, "states") == "108"
     assert array(figure(at, "env_map")["data"][0]["z"]).shape == (6, 6)
-    at.switch_page("pages/policy.py").run()
+    at.switch_page("app_pages/policy.py").run()
     assert_fine(at)
-    at.switch_page("pages/environment.py").run()
+    at.switch_page("app_pages/environment.py").run()
     assert at.selectbox(key="env").value == "taxi"
     assert metric(at, "states") == "108"
 
@@ -291,8 +275,8 @@ def test_radius_sliders_change_values():
 def test_radius_choice_survives_a_visit_elsewhere():
     at = start("robust")
     at.slider(key="robust_eval_radius").set_value(0.25).run()
-    at.switch_page("pages/policy.py").run()
-    at.switch_page("pages/robust.py").run()
+    at.switch_page("app_pages/policy.py").run()
+    at.switch_page("app_pages/robust.py").run()
     assert_fine(at)
     assert at.slider(key="robust_eval_radius").value == pytest.approx(0.25)
 
@@ -342,7 +326,7 @@ def test_returning_to_a_page_does_not_recompute(monkeypatch):
     real = service.policy_view
     monkeypatch.setattr(service, "policy_view", lambda *a, **k: calls.append(a) or real(*a, **k))
     at = start("policy")
-    at.switch_page("pages/environment.py").run()
-    at.switch_page("pages/policy.py").run()
+    at.switch_page("app_pages/environment.py").run()
+    at.switch_page("app_pages/policy.py").run()
     assert_fine(at)
     assert len(calls) == 1

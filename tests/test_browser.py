@@ -111,6 +111,11 @@ def test_every_page_and_the_radius_slider(server, tmp_path_factory):
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+            # A deep link as the server's very first request must run the whole app.
+            page.goto(f"{server}/robust")
+            _wait_idle(page)
+            page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
+            assert page.locator('[data-testid="stAlert"]').count() == 0, "deep link to /robust shows an error"
             page.goto(server)
             _wait_idle(page)
             nav = page.locator('[data-testid="stSidebarNav"]')

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import streamlit as st
 
 from ibe_core import service
-from pages import _cache
+from app_pages import _cache
 
 # Defaults of every setting, shared (sidebar) and per page.  Environment
 # parameters (``param_<name>``) come from ``envs.parameters`` of the chosen

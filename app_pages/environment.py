@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core.figures import grid, kernels
-from pages import _cache, _sidebar
+from app_pages import _cache, _sidebar
 
 st.title("🗺️ Environment")
 st.markdown(

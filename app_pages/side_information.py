@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import kernels
-from pages import _cache, _sidebar
+from app_pages import _cache, _sidebar
 
 st.title("🧭 Side information")
 st.markdown(

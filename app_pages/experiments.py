@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import curves
-from pages import _cache, _sidebar
+from app_pages import _cache, _sidebar
 
 SIZE_CHOICES = [1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000]
 
