@@ -179,8 +179,8 @@ def curves_figure(
         fig.update_yaxes(type="log")
     fig.update_layout(
         title=title, height=480, width=max(520, 430 * len(envs)), template="plotly_white",
-        margin={"l": 70, "r": 20, "t": 80, "b": 120},
-        legend={"orientation": "h", "y": -0.32, "x": 0.5, "xanchor": "center", "yanchor": "top"},
+        margin={"l": 70, "r": 20, "t": 80, "b": 150},
+        legend={"orientation": "h", "y": -0.42, "x": 0.5, "xanchor": "center", "yanchor": "top"},
     )
     return fig
 
