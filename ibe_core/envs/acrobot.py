@@ -26,8 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ibe_core.envs.control import ControlSpec, Dimension, make_control
-from ibe_core.mdp import ShiftProblem
+from ibe_core.envs.control import ControlSpec, Dimension, maker
 
 NAME = "acrobot"
 
@@ -54,22 +53,4 @@ SPEC = ControlSpec(
 )
 
 
-def make(
-    r_s: float = 0.6, r_t: float = 0.7, alpha: float = 0.2, gamma: float = 0.9, seed: int = 0
-) -> ShiftProblem:
-    """Build the Acrobot shift problem (144 states, 3 actions).
-
-    Parameters
-    ----------
-    r_s, r_t, alpha : float in [0, 1]
-        Table-4 shift parameters.
-    gamma : float in [0, 1)
-    seed : int >= 0
-        Draws the two random next states of every pair.
-
-    Returns
-    -------
-    ShiftProblem
-        Features ``(144, 4)``: the bin centres scaled to [0, 1].
-    """
-    return make_control(SPEC, r_s, r_t, alpha, gamma, seed)
+make = maker(SPEC)

@@ -189,3 +189,33 @@ def make_control(spec: ControlSpec, r_s, r_t, alpha, gamma, seed) -> ShiftProble
         feature_names=tuple(d.name for d in spec.dims),
         params=params,
     )
+
+
+def maker(spec: ControlSpec):
+    """The ``make`` function of one control environment, with the paper's defaults.
+
+    :func:`ibe_core.envs.parameters` reads the defaults from its signature, so
+    every control environment keeps them in this one place.
+    """
+
+    def make(
+        r_s: float = 0.6, r_t: float = 0.7, alpha: float = 0.2, gamma: float = 0.9, seed: int = 0
+    ) -> ShiftProblem:
+        return make_control(spec, r_s, r_t, alpha, gamma, seed)
+
+    make.__doc__ = f"""Build the {spec.title} shift problem ({spec.n_states} states, {len(spec.action_names)} actions).
+
+    Parameters
+    ----------
+    r_s, r_t, alpha : float in [0, 1]
+        Table-4 shift parameters.
+    gamma : float in [0, 1)
+    seed : int >= 0
+        Draws the two random next states of every pair.
+
+    Returns
+    -------
+    ShiftProblem
+        Features ``({spec.n_states}, {len(spec.dims)})``: the bin centres scaled to [0, 1].
+    """
+    return make
