@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import streamlit as st
 
-from ibe_core import service
 from app_pages import _cache
+from ibe_core import service
 
 # Defaults of every setting, shared (sidebar) and per page.  Environment
 # parameters (``param_<name>``) come from ``envs.parameters`` of the chosen

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ibe_core.figures import grid, kernels
 from app_pages import _cache, _sidebar
+from ibe_core.figures import grid, kernels
 
 st.title("🗺️ Environment")
 st.markdown(
@@ -17,7 +17,10 @@ st.markdown(
     "concentrated each kernel is. The gap between the two worlds at a state–action pair is the "
     "total-variation distance:"
 )
-st.latex(r"\mathrm{TV}\big(P_s(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|")
+st.latex(
+    r"\mathrm{TV}\big(P_s(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)"
+    r"=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|"
+)
 
 with _cache.user_errors():
     cfg = _sidebar.settings()

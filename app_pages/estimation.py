@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import streamlit as st
 
+from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import curves, kernels
-from app_pages import _cache, _sidebar
 
 SIZE_CHOICES = [1, 5, 10, 50, 100, 500, 1000, 5000, 10000]
 
@@ -16,7 +16,10 @@ st.markdown(
     "total-variation error over all state–action pairs; the band is the 95 % confidence interval over "
     "runs (paper, Fig. 2). The dashed line is the source kernel itself, i.e. ignoring the samples."
 )
-st.latex(r"\overline{\mathrm{TV}}(n)=\frac{1}{|S||A|}\sum_{s,a}\mathrm{TV}\big(\hat P_n(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)")
+st.latex(
+    r"\overline{\mathrm{TV}}(n)=\frac{1}{|S||A|}\sum_{s,a}"
+    r"\mathrm{TV}\big(\hat P_n(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)"
+)
 
 with _cache.user_errors():
     cfg = _sidebar.settings()

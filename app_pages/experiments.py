@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import streamlit as st
 
+from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import curves
-from app_pages import _cache, _sidebar
 
 SIZE_CHOICES = [1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000]
 

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import streamlit as st
 
+from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import grid
-from app_pages import _cache, _sidebar
 
 st.title("🎯 Policy")
 st.markdown(

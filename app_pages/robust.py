@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ibe_core.figures import kernels
 from app_pages import _cache, _sidebar
+from ibe_core.figures import kernels
 
 st.title("🛡️ Robust")
 st.markdown(

@@ -56,22 +56,22 @@ def main(argv=None) -> None:
     eval_values = [round(0.11 + 0.02 * k, 2) for k in range(args.moves)]
     eval_moves = []
     for r in eval_values:
-        eval_moves.append(_timed(lambda: at.slider(key="robust_eval_radius").set_value(r).run()))
+        eval_moves.append(_timed(lambda r=r: at.slider(key="robust_eval_radius").set_value(r).run()))
         assert not at.exception and not at.error, (at.exception, [e.value for e in at.error])
     train_moves = []
     for r in eval_values:
-        train_moves.append(_timed(lambda: at.slider(key="robust_train_radius").set_value(r).run()))
+        train_moves.append(_timed(lambda r=r: at.slider(key="robust_train_radius").set_value(r).run()))
         assert not at.exception and not at.error
     # The training moves ran with R fixed at its last value, so these pairs (R', R) are cached.
-    cached = [_timed(lambda: at.slider(key="robust_train_radius").set_value(r).run()) for r in eval_values[:3]]
+    cached = [_timed(lambda r=r: at.slider(key="robust_train_radius").set_value(r).run()) for r in eval_values[:3]]
     back = _timed(lambda: at.switch_page("app_pages/policy.py").run())
     again = _timed(lambda: at.switch_page("app_pages/robust.py").run())
 
     t_est = _timed(lambda: service.estimates(args.env, params, n, seed))
     given = service.estimates(args.env, params, n, seed)
     training = service.robust_training(args.env, params, n, seed, 0.1, given=given)
-    service_eval = [_timed(lambda: service.robust_evaluation(args.env, params, training, r)) for r in eval_values]
-    service_train = [_timed(lambda: service.robust_training(args.env, params, n, seed, r, given=given))
+    service_eval = [_timed(lambda r=r: service.robust_evaluation(args.env, params, training, r)) for r in eval_values]
+    service_train = [_timed(lambda r=r: service.robust_training(args.env, params, n, seed, r, given=given))
                      for r in eval_values]
 
     print(f"IBE Lab dashboard, {args.env} (n = {n}, seed {seed}), AppTest reruns")

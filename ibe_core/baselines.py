@@ -35,7 +35,8 @@ leaf values unchanged (``backend="pairs"``, the default), while the cost no
 longer grows with ``n``.  When, in addition, every pair is observed and
 ``min_samples_leaf=1``, each fully grown tree interpolates its targets, so
 the fitted backups are exactly the empirical Bellman backups and are
-computed as such (:func:`_interpolating_backups`), skipping the forests.  ``backend="rows"`` fits on every transition -- the
+computed as such (:func:`_interpolating_backups`), skipping the forests.
+``backend="rows"`` fits on every transition -- the
 obviously-correct twin; with ``min_samples_leaf=1`` both give the same
 ``Q`` on observed pairs (a test compares them).  ``min_samples_leaf``
 counts distinct pairs under ``backend="pairs"`` and transitions under
@@ -64,7 +65,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ibe_core import planning
-from ibe_core.theory import tv_per_pair
 from ibe_core.checks import (
     as_float_array,
     check_choice,
@@ -74,6 +74,7 @@ from ibe_core.checks import (
     check_radius,
     check_rng,
 )
+from ibe_core.theory import tv_per_pair
 
 FQI_BACKENDS = ("pairs", "rows")
 

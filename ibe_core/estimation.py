@@ -85,7 +85,9 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     return P_hat
 
 
-def estimate_method(method: str, counts, Ps, Pt, features=None, slack: float = 0.0, backend: str = "fast") -> np.ndarray:
+def estimate_method(
+    method: str, counts, Ps, Pt, features=None, slack: float = 0.0, backend: str = "fast"
+) -> np.ndarray:
     """Estimate with one of :data:`METHODS`, using the oracle side information.
 
     ``"vanilla"`` is the MLE with a uniform prior, ``"vanilla_source"`` the

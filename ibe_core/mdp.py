@@ -1,8 +1,8 @@
 """Tabular MDPs and the source/target shift problem, validated at construction."""
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 
@@ -54,7 +54,7 @@ class TabularMDP:
     def n_actions(self) -> int:
         return self.P.shape[1]
 
-    def with_kernel(self, P: np.ndarray, name: str | None = None) -> "TabularMDP":
+    def with_kernel(self, P: np.ndarray, name: str | None = None) -> TabularMDP:
         """The same rewards and discount with another kernel."""
         return TabularMDP(P, self.R, self.gamma, self.name if name is None else name)
 

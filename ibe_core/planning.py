@@ -872,7 +872,7 @@ def _evaluate(model: _TVModel, pi: np.ndarray, tol: float, max_iter: int) -> np.
         V, residual = np.zeros(S), np.inf
     r_pi = (pi * model.R).sum(axis=1)
     best, since_best = np.inf, 0
-    for sweep in range(1, max_iter + 1):
+    for sweep in range(1, max_iter + 1):  # noqa: B007 (read after the loop)
         V_next = r_pi + gamma * (pi * model.sigma(V).reshape(S, A)).sum(axis=1)
         residual = float(np.abs(V_next - V).max())
         V = V_next

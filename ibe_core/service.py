@@ -27,15 +27,15 @@ from __future__ import annotations
 
 import numbers
 import re
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
 from ibe_core import baselines, cli, envs, estimation, experiments, planning, sampling, side_info, theory
-from ibe_core.theory import tv_per_pair
 from ibe_core.checks import check_choice
 from ibe_core.mdp import ShiftProblem
+from ibe_core.theory import tv_per_pair
 
 Params = tuple[tuple[str, object], ...]
 Progress = Callable[[float, str], None]

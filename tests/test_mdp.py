@@ -4,8 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ibe_core import Layout, ShiftProblem, TabularMDP
-from ibe_core import checks
+from ibe_core import Layout, ShiftProblem, TabularMDP, checks
 
 
 def _uniform(S=3, A=2):

@@ -22,8 +22,8 @@ Features are the bin centres scaled to [0, 1] by each dimension's range.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

@@ -20,7 +20,7 @@ move into the border leaves the agent where it is).
 """
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 

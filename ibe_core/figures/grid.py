@@ -15,7 +15,7 @@ dimensions, so a slice fixes those dimensions.
 from __future__ import annotations
 
 import re
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import plotly.graph_objects as go
@@ -200,7 +200,8 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
             codes[r, c] = kinds.index(key)
             states = ranks_states.get((r, c), [])
             shown = ", ".join(map(str, states[:6])) + (" ..." if len(states) > 6 else "")
-            hover[r, c] = f"({r},{c}) {cell_kind(key, meanings)[0]}<br>state{'s' if len(states) != 1 else ''} {shown or 'none'}"
+            plural = "s" if len(states) != 1 else ""
+            hover[r, c] = f"({r},{c}) {cell_kind(key, meanings)[0]}<br>state{plural} {shown or 'none'}"
     k = max(len(kinds), 1)
     colorscale = []
     for i, key in enumerate(kinds):

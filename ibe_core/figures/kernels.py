@@ -6,7 +6,7 @@ the FIM-trace program of Appendix E.3, and bar charts for the robust page.
 """
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import plotly.graph_objects as go
