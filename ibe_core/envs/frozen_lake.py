@@ -37,8 +37,6 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
-import numpy as np
-
 from ibe_core.envs import grid
 from ibe_core.envs.params import check_reward_value, check_shift
 from ibe_core.mdp import ShiftProblem
@@ -83,30 +81,6 @@ def make(
     """
     shift = check_shift(r_s, r_t, alpha, gamma)
     goal_reward = check_reward_value(goal_reward, "goal_reward")
-    rows = grid.parse_desc(desc, ALPHABET, exactly_one="S", at_least_one="G")
-    chars = grid.char_grid(rows)
-    cells, state_of = grid.state_cells(chars)
-    grid.check_state_count(cells.shape[0], "frozen lake map")
-
-    targets = grid.move_targets(cells, chars.shape)                       # (S, 4, 2)
-    intended = state_of[targets[..., 0], targets[..., 1]]                 # (S, 4)
-    opposite = intended[:, grid.OPPOSITE_MOVE]
     rewards = {"S": FROZEN_REWARD, "F": FROZEN_REWARD, "H": HOLE_REWARD, "P": PRIZE_REWARD, "G": goal_reward}
-    cell_reward = np.vectorize(rewards.__getitem__, otypes=[np.float64])(chars)
-    R = cell_reward[targets[..., 0], targets[..., 1]]
-
-    params = {"r_s": shift[0], "r_t": shift[1], "alpha": shift[2], "gamma": shift[3],
-              "desc": rows, "goal_reward": goal_reward}
-    title = f"{TITLE} {chars.shape[0]}x{chars.shape[1]}"
-    return grid.toy_text_problem(
-        env=NAME,
-        title=title,
-        intended=intended,
-        opposite=opposite,
-        R=R,
-        shift=shift,
-        features=grid.scaled_coordinates(cells, chars.shape),
-        feature_names=("row", "column"),
-        layout=grid.grid_layout(chars, cells),
-        params=params,
-    )
+    return grid.walking_problem(env=NAME, title=TITLE, desc=desc, alphabet=ALPHABET, cell_rewards=rewards,
+                                shift=shift, params={"goal_reward": goal_reward})

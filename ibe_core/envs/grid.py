@@ -260,3 +260,61 @@ def grid_layout(
         action_arrows=arrows,
         axis_names=("row", "column"),
     )
+
+
+def walking_problem(
+    *,
+    env: str,
+    title: str,
+    desc,
+    alphabet: Mapping[str, str],
+    cell_rewards: Mapping[str, float],
+    shift: tuple[float, float, float, float],
+    params: Mapping[str, object],
+    non_states: str = "",
+) -> ShiftProblem:
+    """A single-layer walking grid (Frozen Lake, Cliff Walking) with 4 moves.
+
+    Parameters
+    ----------
+    desc : list of str
+        The map; exactly one ``S``, at least one ``G``.
+    alphabet : mapping of character -> meaning
+    cell_rewards : mapping of character -> reward
+        ``R[s, a]`` is the reward of the cell the move intends to enter.
+    shift : (r_s, r_t, alpha, gamma), already validated
+    params : mapping
+        The environment's other keywords, recorded with the map.
+    non_states : str
+        Characters of cells that hold no state; a move into one sends the
+        agent back to the start (Cliff Walking's cliff).
+
+    Returns
+    -------
+    ShiftProblem
+        One state per state cell, 4 actions; features ``(S, 2)``: row and
+        column scaled to [0, 1].
+    """
+    rows = parse_desc(desc, alphabet, exactly_one="S", at_least_one="G")
+    chars = char_grid(rows)
+    cells, state_of = state_cells(chars, non_states=non_states)
+    check_state_count(cells.shape[0], f"{title.lower()} map")
+    start = int(state_of[chars == "S"][0])
+
+    targets = move_targets(cells, chars.shape)                            # (S, 4, 2)
+    target_state = state_of[targets[..., 0], targets[..., 1]]
+    intended = np.where(target_state < 0, start, target_state)
+    cell_reward = np.vectorize(cell_rewards.__getitem__, otypes=[np.float64])(chars)
+    r_s, r_t, alpha, gamma = shift
+    return toy_text_problem(
+        env=env,
+        title=f"{title} {chars.shape[0]}x{chars.shape[1]}",
+        intended=intended,
+        opposite=intended[:, OPPOSITE_MOVE],
+        R=cell_reward[targets[..., 0], targets[..., 1]],
+        shift=shift,
+        features=scaled_coordinates(cells, chars.shape),
+        feature_names=("row", "column"),
+        layout=grid_layout(chars, cells),
+        params={"r_s": r_s, "r_t": r_t, "alpha": alpha, "gamma": gamma, "desc": rows, **params},
+    )
