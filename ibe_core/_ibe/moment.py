@@ -250,11 +250,9 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     lo = phi <= phi.min(axis=0) + 1e-9 * spread
     hi = phi >= phi.max(axis=0) - 1e-9 * spread
     hits = (excess > delta).astype(float) @ lo.T + (excess < -delta).astype(float) @ hi.T  # (P, S)
-    n_violated = ((excess > delta) | (excess < -delta)).sum(axis=1, keepdims=True)
-    # several overshoots: the corner where they meet (then all bounds tend to bind);
-    # one: the whole far side of that feature (the other bounds slack, so its states tie)
-    wanted = np.where(n_violated > 1, hits >= n_violated, hits > 0)
-    wanted |= (n_violated > 1) & ~wanted.any(axis=1, keepdims=True) & (hits > 0)
+    # the whole far side of every overshot feature: when one bound ends slack at the optimum,
+    # the states along the other's far side tie (all wanted), and the corner is among them
+    wanted = hits > 0
     return wanted & (wanted.sum(axis=1, keepdims=True) <= _MAX_SEED)
 
 
