@@ -492,11 +492,12 @@ class _Columns:
 
     def moments(self, x: np.ndarray) -> np.ndarray:
         """``Ãᵀ x`` (total mass, then ``Fᵀx``), shape (R1, B) for ``x`` of shape (K, B)."""
-        return self.A.T @ x if self.shared else (self.A * x).sum(axis=1)
+        return self.A.T @ x if self.shared else np.einsum("rkb,kb->rb", self.A, x)
 
     def gram(self, h: np.ndarray) -> np.ndarray:
         """``Ãᵀ diag(h) Ã`` per row, shape (B, R1, R1) for ``h`` of shape (K, B)."""
-        flat = self.outer @ h if self.shared else (self.outer * h).sum(axis=1)  # (R1², B)
+        # einsum contracts without the (R1², K, B) temporary of a broadcast product
+        flat = self.outer @ h if self.shared else np.einsum("pkb,kb->pb", self.outer, h)  # (R1², B)
         R1 = self.A.shape[1] if self.shared else self.A.shape[0]
         return np.ascontiguousarray(flat.T).reshape(-1, R1, R1)
 
