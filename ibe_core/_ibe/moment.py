@@ -249,10 +249,20 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     spread = np.ptp(phi, axis=0)
     lo = phi <= phi.min(axis=0) + 1e-9 * spread
     hi = phi >= phi.max(axis=0) - 1e-9 * spread
-    hits = (excess > delta).astype(float) @ lo.T + (excess < -delta).astype(float) @ hi.T  # (P, S)
+    far = np.concatenate([lo, hi], axis=1)  # (S, 2 M'): the far side of each feature and direction
+    over = np.concatenate([excess > delta, excess < -delta], axis=1)  # (P, 2 M')
     # the whole far side of every overshot feature: when one bound ends slack at the optimum,
     # the states along the other's far side tie (all wanted), and the corner is among them
-    wanted = hits > 0
+    if over.shape[1] > 62:
+        return _seeds_of(over, far)
+    # few distinct overshoot patterns: build each one's seeds once
+    codes, inverse = np.unique(over @ (1 << np.arange(over.shape[1], dtype=np.int64)), return_inverse=True)
+    return _seeds_of((codes[:, None] >> np.arange(over.shape[1])) & 1 > 0, far)[inverse.ravel()]
+
+
+def _seeds_of(over: np.ndarray, far: np.ndarray) -> np.ndarray:
+    """States on the far side of some overshot feature, (P, S) bool; none for a row with too many."""
+    wanted = over.astype(float) @ far.T > 0
     return wanted & (wanted.sum(axis=1, keepdims=True) <= _MAX_SEED)
 
 
@@ -923,5 +933,10 @@ def _gap_after(bt: _Batch, res: _Residuals, d: _Step, alpha) -> np.ndarray:
     The predictor solves ``c Δv + v Δc = −rc``, so the products become
     ``(1 − α) rc + α² Δv Δc`` exactly.
     """
-    after = np.abs((1.0 - alpha) * res.rc + alpha * alpha * np.nan_to_num(d.dv * d.dc))
-    return after.sum(axis=0) / bt.n_pairs
+    with np.errstate(invalid="ignore", over="ignore"):
+        gap = np.abs((1.0 - alpha) * res.rc + alpha * alpha * (d.dv * d.dc)).sum(axis=0)
+    bad = ~np.isfinite(gap)
+    if bad.any():  # rare non-finite products (a vanishing v): as if NaN were 0 and ±inf the largest float
+        gap[bad] = np.abs((1.0 - alpha[bad]) * res.rc[:, bad] + alpha[bad] ** 2 * np.nan_to_num(
+            d.dv[:, bad] * d.dc[:, bad])).sum(axis=0)
+    return gap / bt.n_pairs
