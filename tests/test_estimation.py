@@ -395,3 +395,30 @@ def test_invalid_arguments(call, match):
     counts, Ps, Pt, _ = _random_problem()
     with pytest.raises(ValueError, match=match):
         call(counts, Ps, Pt)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4), st.integers(2, 40))
+def test_moment_seeds_per_pattern_match_per_row(seed, n_features, n_rows):
+    # the working-set seeds are built once per overshoot pattern; row by row they must be the same
+    from ibe_core._ibe import moment
+
+    rng = np.random.default_rng(seed)
+    features = rng.integers(0, 4, size=(12, n_features)).astype(float)  # a grid: ties at the extremes
+    frame = moment._Frame.of(features)
+    assume(frame.rank > 0)
+    delta = rng.uniform(0.0, 1.0, size=(n_rows, frame.G.shape[0]))
+    excess = rng.normal(scale=1.5, size=delta.shape)
+    got = moment._extreme_candidates(frame, excess, delta)
+    phi = frame.B @ frame.G.T
+    spread = np.ptp(phi, axis=0)
+    for p in range(n_rows):
+        want = np.zeros(features.shape[0], dtype=bool)
+        for k in range(phi.shape[1]):
+            if excess[p, k] > delta[p, k]:
+                want |= phi[:, k] <= phi[:, k].min() + 1e-9 * spread[k]
+            if excess[p, k] < -delta[p, k]:
+                want |= phi[:, k] >= phi[:, k].max() - 1e-9 * spread[k]
+        if want.sum() > moment._MAX_SEED:
+            want[:] = False
+        np.testing.assert_array_equal(got[p], want)
