@@ -404,7 +404,7 @@ def test_moment_seeds_per_pattern_match_per_row(seed, n_features, n_rows):
     from ibe_core._ibe import moment
 
     rng = np.random.default_rng(seed)
-    features = rng.integers(0, 4, size=(12, n_features)).astype(float)  # a grid: ties at the extremes
+    features = rng.integers(0, 4, size=(80, n_features)).astype(float)  # ties at the extremes
     frame = moment._Frame.of(features)
     assume(frame.rank > 0)
     delta = rng.uniform(0.0, 1.0, size=(n_rows, frame.G.shape[0]))
@@ -413,12 +413,15 @@ def test_moment_seeds_per_pattern_match_per_row(seed, n_features, n_rows):
     phi = frame.B @ frame.G.T
     spread = np.ptp(phi, axis=0)
     for p in range(n_rows):
-        want = np.zeros(features.shape[0], dtype=bool)
+        sides = []
         for k in range(phi.shape[1]):
             if excess[p, k] > delta[p, k]:
-                want |= phi[:, k] <= phi[:, k].min() + 1e-9 * spread[k]
+                sides.append(phi[:, k] <= phi[:, k].min() + 1e-9 * spread[k])
             if excess[p, k] < -delta[p, k]:
-                want |= phi[:, k] >= phi[:, k].max() - 1e-9 * spread[k]
+                sides.append(phi[:, k] >= phi[:, k].max() - 1e-9 * spread[k])
+        union = np.any(sides, axis=0) if sides else np.zeros(features.shape[0], dtype=bool)
+        corner = np.all(sides, axis=0) if sides else union
+        want = union if union.sum() <= moment._MAX_UNION or not corner.any() else corner
         if want.sum() > moment._MAX_SEED:
             want[:] = False
         np.testing.assert_array_equal(got[p], want)

@@ -76,6 +76,7 @@ LOOSE_GAP = 1e-9
 _MAX_ROUNDS = 8
 _ADD_PER_ROUND = 32
 _MAX_SEED = 64
+_MAX_UNION = 32
 _PATIENCE = 12
 _CAREFUL_AFTER = 3
 _CENTRALITY = 0.25
@@ -252,7 +253,8 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     far = np.concatenate([lo, hi], axis=1)  # (S, 2 M'): the far side of each feature and direction
     over = np.concatenate([excess > delta, excess < -delta], axis=1)  # (P, 2 M')
     # the whole far side of every overshot feature: when one bound ends slack at the optimum,
-    # the states along the other's far side tie (all wanted), and the corner is among them
+    # the states along the other's far side tie (all wanted), and the corner is among them;
+    # only if that is many states, just the corner (where all the bounds bind)
     if over.shape[1] > 62:
         return _seeds_of(over, far)
     # few distinct overshoot patterns: build each one's seeds once
@@ -261,8 +263,18 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
 
 
 def _seeds_of(over: np.ndarray, far: np.ndarray) -> np.ndarray:
-    """States on the far side of some overshot feature, (P, S) bool; none for a row with too many."""
-    wanted = over.astype(float) @ far.T > 0
+    """Seeds for overshoot patterns ``over`` (P, 2 M') given the far sides ``far`` (S, 2 M'): (P, S) bool.
+
+    The union of the far sides when it is small (``<= _MAX_UNION`` states),
+    else the corner where they meet (or, if they do not meet, their union);
+    none for a row with more than ``_MAX_SEED``.
+    """
+    hits = over.astype(float) @ far.T  # (P, S) how many overshot far sides hold each state
+    n_over = over.sum(axis=1, keepdims=True)
+    union = hits > 0
+    corner = hits >= n_over
+    wanted = np.where((union.sum(axis=1, keepdims=True) <= _MAX_UNION) | ~corner.any(axis=1, keepdims=True),
+                      union, corner)
     return wanted & (wanted.sum(axis=1, keepdims=True) <= _MAX_SEED)
 
 
