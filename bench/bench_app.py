@@ -49,7 +49,7 @@ def main(argv=None) -> None:
         if getattr(args, key) is not None:
             at.session_state[key] = getattr(args, key)
     first = _timed(at.run)
-    robust_first = _timed(lambda: at.switch_page("app_pages/robust.py").run())
+    robust_first = _timed(lambda: at.switch_page("pages/robust.py").run())
     assert not at.exception, at.exception
     params, n, seed = service.default_params(args.env), at.session_state["n"], at.session_state["seed"]
 
@@ -64,8 +64,8 @@ def main(argv=None) -> None:
         assert not at.exception and not at.error
     # The training moves ran with R fixed at its last value, so these pairs (R', R) are cached.
     cached = [_timed(lambda r=r: at.slider(key="robust_train_radius").set_value(r).run()) for r in eval_values[:3]]
-    back = _timed(lambda: at.switch_page("app_pages/policy.py").run())
-    again = _timed(lambda: at.switch_page("app_pages/robust.py").run())
+    back = _timed(lambda: at.switch_page("pages/policy.py").run())
+    again = _timed(lambda: at.switch_page("pages/robust.py").run())
 
     t_est = _timed(lambda: service.estimates(args.env, params, n, seed))
     given = service.estimates(args.env, params, n, seed)

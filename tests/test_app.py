@@ -25,14 +25,14 @@ def _fresh_caches():
 
 
 def start(page: str | None = None, **state) -> AppTest:
-    """The app after one run (on ``app_pages/<page>.py`` if given), with ``state`` preset."""
+    """The app after one run (on ``pages/<page>.py`` if given, else the lesson), with ``state`` preset."""
     at = AppTest.from_file(APP, default_timeout=120)
     for key, value in state.items():
         at.session_state[key] = value
     at.run()
     assert not at.exception, at.exception
     if page is not None:
-        at.switch_page(f"app_pages/{page}.py").run()
+        at.switch_page(f"pages/{page}.py").run()
         assert not at.exception, at.exception
     return at
 
@@ -68,9 +68,41 @@ def assert_fine(at: AppTest) -> None:
     assert not errors(at), errors(at)
 
 
+# --------------------------------------------------------------------------- Lesson and layout
+def test_lesson_page_links_every_page_and_draws_the_sidebar():
+    at = start()
+    assert_fine(at)
+    assert at.title[0].value.endswith("IBE Lab")
+    assert at.sidebar.selectbox(key="env").value == "frozen_lake"
+
+
+@pytest.mark.parametrize("page", ["environment", "side_information", "estimation", "policy", "robust",
+                                  "experiments"])
+def test_every_page_as_the_first_run_draws_the_sidebar(page):
+    # A deep link: the page is the session's first run, the lesson never ran before it.
+    at = AppTest.from_file(APP, default_timeout=120)
+    at.session_state["est_runs"] = 1
+    at.session_state["exp_runs"] = 1
+    at.switch_page(f"pages/{page}.py").run()
+    assert_fine(at)
+    assert at.sidebar.selectbox(key="env").value == "frozen_lake"
+    assert at.get("plotly_chart"), f"{page} drew no figure"
+
+
+def test_sidebar_values_survive_page_switches():
+    at = start("environment")
+    at.sidebar.number_input(key="seed").set_value(7).run()
+    at.sidebar.number_input(key="param_alpha").set_value(0.6).run()
+    for page in ("robust", "lesson", "environment"):
+        at.switch_page("app.py" if page == "lesson" else f"pages/{page}.py").run()
+        assert_fine(at)
+        assert at.sidebar.number_input(key="seed").value == 7
+        assert at.sidebar.number_input(key="param_alpha").value == pytest.approx(0.6)
+
+
 # --------------------------------------------------------------------------- Environment
 def test_environment_page_from_defaults():
-    at = start()
+    at = start("environment")
     assert_fine(at)
     assert at.title[0].value.endswith("Environment")
     assert at.latex, "teaching formula missing"
@@ -80,7 +112,7 @@ def test_environment_page_from_defaults():
 
 
 def test_environment_choice_changes_map_and_kernel_and_holds_across_pages():
-    at = start()
+    at = start("environment")
     before = array(figure(at, "env_kernel")["data"][1]["y"])
     at.selectbox(key="pair_action").set_value(2).run()
     assert_fine(at)
@@ -89,15 +121,15 @@ def test_environment_choice_changes_map_and_kernel_and_holds_across_pages():
     assert_fine(at)
     assert metric(at, "states") == "108"
     assert array(figure(at, "env_map")["data"][0]["z"]).shape == (6, 6)
-    at.switch_page("app_pages/policy.py").run()
+    at.switch_page("pages/policy.py").run()
     assert_fine(at)
-    at.switch_page("app_pages/environment.py").run()
+    at.switch_page("pages/environment.py").run()
     assert at.selectbox(key="env").value == "taxi"
     assert metric(at, "states") == "108"
 
 
 def test_shift_parameter_moves_the_tv_gap():
-    at = start()
+    at = start("environment")
     gap = metric(at, "mean TV")
     at.number_input(key="param_alpha").set_value(0.5).run()
     assert_fine(at)
@@ -105,7 +137,7 @@ def test_shift_parameter_moves_the_tv_gap():
 
 
 def test_control_environment_draws_its_reward_by_state():
-    at = start(env="pendulum")
+    at = start("environment", env="pendulum")
     assert_fine(at)
     heat = figure(at, "env_map")["data"][0]
     assert array(heat["z"]).shape == (12, 20)
@@ -113,7 +145,7 @@ def test_control_environment_draws_its_reward_by_state():
 
 
 def test_custom_map_is_drawn():
-    at = start()
+    at = start("environment")
     at.text_area(key="param_desc").set_value("SFH\nFFG").run()
     assert_fine(at)
     assert metric(at, "states") == "6"
@@ -121,7 +153,7 @@ def test_custom_map_is_drawn():
 
 
 def test_malformed_map_shows_the_cores_message_and_the_page_recovers():
-    at = start()
+    at = start("environment")
     at.text_area(key="param_desc").set_value("SFX\nFFG").run()
     assert not at.exception
     assert any("unknown character 'X'" in e for e in errors(at))
@@ -131,7 +163,7 @@ def test_malformed_map_shows_the_cores_message_and_the_page_recovers():
 
 
 def test_out_of_range_shift_parameter_is_an_error_not_a_traceback():
-    at = start()
+    at = start("environment")
     at.number_input(key="param_alpha").set_value(1.5).run()
     assert not at.exception
     assert any("alpha = 1.5" in e for e in errors(at))
@@ -275,8 +307,8 @@ def test_radius_sliders_change_values():
 def test_radius_choice_survives_a_visit_elsewhere():
     at = start("robust")
     at.slider(key="robust_eval_radius").set_value(0.25).run()
-    at.switch_page("app_pages/policy.py").run()
-    at.switch_page("app_pages/robust.py").run()
+    at.switch_page("pages/policy.py").run()
+    at.switch_page("pages/robust.py").run()
     assert_fine(at)
     assert at.slider(key="robust_eval_radius").value == pytest.approx(0.25)
 
@@ -326,7 +358,7 @@ def test_returning_to_a_page_does_not_recompute(monkeypatch):
     real = service.policy_view
     monkeypatch.setattr(service, "policy_view", lambda *a, **k: calls.append(a) or real(*a, **k))
     at = start("policy")
-    at.switch_page("app_pages/environment.py").run()
-    at.switch_page("app_pages/policy.py").run()
+    at.switch_page("pages/environment.py").run()
+    at.switch_page("pages/policy.py").run()
     assert_fine(at)
     assert len(calls) == 1

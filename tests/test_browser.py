@@ -1,11 +1,13 @@
-"""End to end in a real headless Chromium: every page renders, the radius slider changes the value.
+"""End to end in a real headless Chromium: deep links, every page renders, the radius slider changes the value.
 
-Starts ``streamlit run app.py`` on a free loopback port, drives Debian's
+Starts ``streamlit run app.py`` on free loopback ports (a fresh server for
+each deep link, since the first request of a server is the special one), drives Debian's
 ``chromium`` through Playwright with every non-loopback request blocked, and
 saves one screenshot per page to a temporary folder (printed with ``-s``).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -25,6 +27,8 @@ CHROMIUM = shutil.which("chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Experiments"]
+# URL path of each page (folder mode: the file name) and its title; "" is the lesson.
+DEEP_LINKS = [("", "IBE Lab")] + [(title.lower().replace(" ", "_"), title) for title in PAGES]
 IDLE = ('[data-testid="stApp"][data-test-connection-state="CONNECTED"]'
         '[data-test-script-state="notRunning"]')
 LOOPBACK = ("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")
@@ -36,11 +40,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="module")
-def server():
-    if CHROMIUM is None:
-        pytest.skip("Debian chromium is not installed (apt-get install -y chromium); the browser test needs it")
-    pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+@contextlib.contextmanager
+def _streamlit_server():
+    """A fresh ``streamlit run app.py`` on a free loopback port; yields its URL, stops exactly that process."""
     port = _free_port()
     cmd = [sys.executable, "-m", "streamlit", "run", "app.py", "--server.headless", "true",
            "--server.port", str(port), "--server.address", "127.0.0.1",
@@ -75,6 +77,36 @@ def server():
             proc.wait(timeout=10)
 
 
+@pytest.fixture(scope="module")
+def browser():
+    if CHROMIUM is None:
+        pytest.skip("Debian chromium is not installed (apt-get install -y chromium); the browser test needs it")
+    sync_api = pytest.importorskip("playwright.sync_api",
+                                   reason="playwright is not installed (pip install playwright)")
+    with sync_api.sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+@pytest.fixture(scope="module")
+def server():
+    with _streamlit_server() as url:
+        yield url
+
+
+def _new_page(browser, width: int = 1400, height: int = 1000):
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+    return page
+
+
+def _nav(page, title: str):
+    return page.locator('[data-testid="stSidebar"] [data-testid="stPageLink"]').filter(has_text=title).first
+
+
 def _wait_idle(page, timeout: float = 120_000) -> None:
     # A rerun first flips the state to "running"; give it a moment to do so.
     page.wait_for_timeout(300)
@@ -102,43 +134,51 @@ def _metric_value(page, label: str) -> str:
     return metric.locator('[data-testid="stMetricValue"]').inner_text()
 
 
-def test_every_page_and_the_radius_slider(server, tmp_path_factory):
-    from playwright.sync_api import sync_playwright
-
-    shots = tmp_path_factory.mktemp("screenshots")
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+@pytest.mark.parametrize("path, title", DEEP_LINKS)
+def test_deep_link_as_a_fresh_servers_first_request(browser, path, title):
+    # Folder mode runs the page file alone on a fresh server's first request: it must draw the sidebar itself.
+    with _streamlit_server() as url:
+        page = _new_page(browser)
         try:
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
-            # A deep link as the server's very first request must run the whole app.
-            page.goto(f"{server}/robust")
+            page.goto(f"{url}/{path}")
             _wait_idle(page)
-            page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
-            assert page.locator('[data-testid="stAlert"]').count() == 0, "deep link to /robust shows an error"
-            page.goto(server)
-            _wait_idle(page)
-            nav = page.locator('[data-testid="stSidebarNav"]')
-            for title in PAGES:
-                nav.get_by_role("link", name=title, exact=True).click()
-                _wait_idle(page)
-                assert page.locator('[data-testid="stException"]').count() == 0, f"exception on {title}"
-                assert page.locator("h1").filter(has_text=title).count() == 1, f"no title on {title}"
+            page.wait_for_selector('[data-testid="stSidebar"] [data-testid="stSelectbox"]', timeout=120_000)
+            assert page.locator("h1").filter(has_text=title).count() == 1, f"no title on /{path}"
+            assert page.locator('[data-testid="stException"]').count() == 0, f"exception on /{path}"
+            assert page.locator('[data-testid="stAlert"]').count() == 0, f"deep link to /{path} shows an alert"
+            assert _nav(page, "Experiments").count() == 1, "navigation links missing"
+            if path:
                 page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
-                page.screenshot(path=str(shots / f"{title.lower().replace(' ', '_')}.png"), full_page=True)
-
-            nav.get_by_role("link", name="Robust", exact=True).click()
-            _wait_idle(page)
-            before = _metric_value(page, "robust optimum on the target")
-            slider = page.get_by_role("slider").nth(1)  # the evaluation radius R
-            start = slider.input_value()
-            slider.focus()
-            for _ in range(10):
-                page.keyboard.press("ArrowRight")
-            assert slider.input_value() != start, "the radius slider did not move"
-            after = _changed_metric(page, "robust optimum on the target", before)
-            page.screenshot(path=str(shots / "robust_moved.png"), full_page=True)
-            assert before != after, f"the robust value stayed at {before} after moving R"
         finally:
-            browser.close()
+            page.close()
+
+
+def test_every_page_and_the_radius_slider(browser, server, tmp_path_factory):
+    shots = tmp_path_factory.mktemp("screenshots")
+    page = _new_page(browser)
+    try:
+        page.goto(server)
+        _wait_idle(page)
+        for title in PAGES:
+            _nav(page, title).click()
+            _wait_idle(page)
+            assert page.locator('[data-testid="stException"]').count() == 0, f"exception on {title}"
+            assert page.locator("h1").filter(has_text=title).count() == 1, f"no title on {title}"
+            page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
+            page.screenshot(path=str(shots / f"{title.lower().replace(' ', '_')}.png"), full_page=True)
+
+        _nav(page, "Robust").click()
+        _wait_idle(page)
+        before = _metric_value(page, "robust optimum on the target")
+        slider = page.get_by_role("slider").nth(1)  # the evaluation radius R
+        start = slider.input_value()
+        slider.focus()
+        for _ in range(10):
+            page.keyboard.press("ArrowRight")
+        assert slider.input_value() != start, "the radius slider did not move"
+        after = _changed_metric(page, "robust optimum on the target", before)
+        page.screenshot(path=str(shots / "robust_moved.png"), full_page=True)
+        assert before != after, f"the robust value stayed at {before} after moving R"
+    finally:
+        page.close()
     print(f"screenshots in {shots}")

@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import streamlit as st
 
-from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import curves, kernels
+from ui import cache, sidebar
 
 SIZE_CHOICES = [1, 5, 10, 50, 100, 500, 1000, 5000, 10000]
 
+sidebar.show("Estimation")
 st.title("📈 Estimation")
 st.markdown(
     "How close does each estimator get to the true target kernel as target samples accumulate? For every "
@@ -21,9 +22,9 @@ st.latex(
     r"\mathrm{TV}\big(\hat P_n(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)"
 )
 
-with _cache.user_errors():
-    cfg = _sidebar.settings()
-    view = _cache.environment_view(cfg.env, cfg.params)
+with cache.user_errors():
+    cfg = sidebar.settings()
+    view = cache.environment_view(cfg.env, cfg.params)
 
 c1, c2, c3 = st.columns([2, 2, 1])
 methods = c1.multiselect("estimators", list(service.ESTIMATORS), key="est_methods",
@@ -32,12 +33,12 @@ sizes = c2.multiselect("sample budgets n", SIZE_CHOICES, key="est_sizes")
 runs = c3.slider("runs", 1, 20, key="est_runs")
 
 bar = st.progress(0.0, text="estimating…")
-with _cache.user_errors():
-    rows = _cache.tv_error_runs(cfg.env, cfg.params, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
+with cache.user_errors():
+    rows = cache.tv_error_runs(cfg.env, cfg.params, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
                                 progress=lambda frac, text: bar.progress(frac, text=text))
 bar.empty()
 
-with _cache.user_errors():
+with cache.user_errors():
     fig = curves.curves_figure(rows, "tv_error", methods=methods, setting="nonrobust",
                                title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
 st.plotly_chart(fig, key="est_curves")
@@ -54,14 +55,14 @@ st.latex(r"C_{ii}=\tfrac1n\big(p_i-p_i^2\big)\ \ \text{(simplex only)}\qquad "
          r"C_{ii}=\tfrac1n\big(p_i-v_i\,p_i^2\big),\ v_i\ge 1\ \ \text{(with a known mean)}")
 states = list(range(view["n_states"]))
 actions = list(range(view["n_actions"]))
-_sidebar.clamp("pair_state", states)
-_sidebar.clamp("pair_action", actions)
+sidebar.clamp("pair_state", states)
+sidebar.clamp("pair_action", actions)
 d1, d2, d3 = st.columns(3)
 s = d1.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
 a = d2.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
 n_crb = d3.select_slider("samples n of this pair", [1, 10, 100, 1000, 10000], key="crb_n")
-with _cache.user_errors():
-    crb = _cache.cramer_rao_view(cfg.env, cfg.params, s, a, n_crb)
+with cache.user_errors():
+    crb = cache.cramer_rao_view(cfg.env, cfg.params, s, a, n_crb)
 left, right = st.columns(2)
 with left:
     st.plotly_chart(
@@ -75,8 +76,8 @@ with left:
 with right:
     c_1 = st.slider("prior: mean of the next state x ∈ [0, 1] is at most", 0.05, 0.5, key="fim_mean_bound",
                     step=0.05, help="The uniform law has mean 0.5, so smaller bounds carry information.")
-    with _cache.user_errors():
-        fim = _cache.fim_view(tuple(SIZE_CHOICES), c_1)
+    with cache.user_errors():
+        fim = cache.fim_view(tuple(SIZE_CHOICES), c_1)
     st.metric("information gained from the prior", f"× {fim['gain']:.2f}",
               help="trace J with the prior divided by trace J without; the same for every n")
     st.plotly_chart(

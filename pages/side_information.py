@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import streamlit as st
 
-from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import kernels
+from ui import cache, sidebar
 
+sidebar.show("Side information")
 st.title("🧭 Side information")
 st.markdown(
     "With few target samples the plain maximum-likelihood estimate is noisy. Side information — something "
@@ -20,15 +21,15 @@ st.latex(
     r"\|p-P_s\|_1\le d\ \ \text{or}\ \ |\Phi^\top p-\Phi^\top P_s|\le\delta\ \ \text{or}\ \ p_j\le B\,P_{s,j}"
 )
 
-with _cache.user_errors():
-    cfg = _sidebar.settings()
-    view = _cache.environment_view(cfg.env, cfg.params)
-    maps = _cache.feature_maps(cfg.env, cfg.params)
+with cache.user_errors():
+    cfg = sidebar.settings()
+    view = cache.environment_view(cfg.env, cfg.params)
+    maps = cache.feature_maps(cfg.env, cfg.params)
 
 c1, c2, c3 = st.columns([1.2, 1, 1])
 kind = c1.selectbox("kind of side information", list(service.KIND_LABELS), key="si_kind",
                     format_func=service.KIND_LABELS.get)
-_sidebar.clamp("si_feature_map", maps)
+sidebar.clamp("si_feature_map", maps)
 feature_map = c1.selectbox("feature map Φ (moment only)", maps, key="si_feature_map",
                            disabled=kind != "moment",
                            help="Which state features' expected values are bounded.")
@@ -42,13 +43,13 @@ else:
     amount = 0.0
 states = list(range(view["n_states"]))
 actions = list(range(view["n_actions"]))
-_sidebar.clamp("pair_state", states)
-_sidebar.clamp("pair_action", actions)
+sidebar.clamp("pair_state", states)
+sidebar.clamp("pair_action", actions)
 s = c3.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
 a = c3.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
 
-with _cache.user_errors():
-    res = _cache.side_info_view(cfg.env, cfg.params, kind, feature_map, mode, amount, cfg.n, cfg.seed, s, a)
+with cache.user_errors():
+    res = cache.side_info_view(cfg.env, cfg.params, kind, feature_map, mode, amount, cfg.n, cfg.seed, s, a)
 
 m = st.columns(4)
 m[0].metric("true target inside the set?", "yes" if res["inside"] else "no")

@@ -1,5 +1,10 @@
 """Shared settings: their defaults (one place), the sidebar that edits them, and a reader.
 
+Streamlit runs ``pages/`` in its folder mode, where a fresh server's first
+request runs the requested page file on its own; so every page (``app.py``
+included) starts with ``show(title)``, which sets the page up and draws the
+navigation and the shared sidebar.
+
 Every setting lives in ``st.session_state`` under the key of the widget that
 edits it.  ``init_state`` fills in the defaults once and, on every run,
 re-assigns the values it already holds, which keeps a page's choices when
@@ -12,8 +17,22 @@ from dataclasses import dataclass
 
 import streamlit as st
 
-from app_pages import _cache
 from ibe_core import service
+from ui import cache
+
+# The pages in lesson order: (script relative to app.py, label, icon).  The
+# default navigation is hidden (``client.showSidebarNavigation``) because
+# folder mode would name the entry page after its file and sort the others
+# alphabetically; ``show`` draws these links instead.
+PAGES = (
+    ("app.py", "Lesson", "🧪"),
+    ("pages/environment.py", "Environment", "🗺️"),
+    ("pages/side_information.py", "Side information", "🧭"),
+    ("pages/estimation.py", "Estimation", "📈"),
+    ("pages/policy.py", "Policy", "🎯"),
+    ("pages/robust.py", "Robust", "🛡️"),
+    ("pages/experiments.py", "Experiments", "🧪"),
+)
 
 # Defaults of every setting, shared (sidebar) and per page.  Environment
 # parameters (``param_<name>``) come from ``envs.parameters`` of the chosen
@@ -82,7 +101,7 @@ def _env_param_defaults(env: str) -> dict[str, object]:
     """Widget values for the environment's default parameters (maps as text)."""
     return {
         f"param_{name}": service.format_map(value) if name == "desc" else value
-        for name, value in _cache.default_params(env)
+        for name, value in cache.default_params(env)
     }
 
 
@@ -119,12 +138,27 @@ def _param_widget(name: str, default: object) -> None:
         st.number_input(label, key=key, step=0.05, format="%.3f")
 
 
+def show(title: str) -> None:
+    """Set up a page: config, settings kept across pages, navigation, shared sidebar."""
+    st.set_page_config(page_title=f"{title} · IBE Lab", page_icon="🧪", layout="wide")
+    init_state()
+    _navigation()
+    render()
+
+
+def _navigation() -> None:
+    with st.sidebar:
+        for path, label, icon in PAGES:
+            st.page_link(path, label=label, icon=icon)
+        st.divider()
+
+
 def render() -> None:
     """The shared sidebar: environment, its parameters, seed and sample budget."""
     with st.sidebar:
-        st.selectbox("Environment", _cache.env_names(), key="env", format_func=pretty,
+        st.selectbox("Environment", cache.env_names(), key="env", format_func=pretty,
                      on_change=reset_env_params)
-        defaults = dict(_cache.default_params(st.session_state["env"]))
+        defaults = dict(cache.default_params(st.session_state["env"]))
         main = [name for name in MAIN_PARAMS if name in defaults]
         for name in main:
             _param_widget(name, defaults[name])
@@ -148,7 +182,7 @@ def settings() -> Settings:
     state = st.session_state
     env = state["env"]
     values = {}
-    for name, _ in _cache.default_params(env):
+    for name, _ in cache.default_params(env):
         value = state[f"param_{name}"]
         values[name] = service.parse_map(value) if name == "desc" else value
     return Settings(env=env, params=service.params_key(values), seed=int(state["seed"]), n=state["n"])

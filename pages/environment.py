@@ -3,15 +3,16 @@ from __future__ import annotations
 
 import streamlit as st
 
-from app_pages import _cache, _sidebar
 from ibe_core.figures import grid, kernels
+from ui import cache, sidebar
 
+sidebar.show("Environment")
 st.title("🗺️ Environment")
 st.markdown(
     "A **source** world is known exactly; the **target** world has the same states, actions and rewards "
     "but moves the agent differently, and we only see a few of its transitions. "
     + ("In these grid worlds an action reaches the intended cell, the opposite cell or any other cell; "
-       if _cache.is_grid(st.session_state["env"]) else
+       if cache.is_grid(st.session_state["env"]) else
        "In these discretised control problems each action leads to two random states or anywhere else; ")
     + "source and target swap the weights α and 1 − α of the two heavy next states, and r_s, r_t set how "
     "concentrated each kernel is. The gap between the two worlds at a state–action pair is the "
@@ -22,9 +23,9 @@ st.latex(
     r"=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|"
 )
 
-with _cache.user_errors():
-    cfg = _sidebar.settings()
-    view = _cache.environment_view(cfg.env, cfg.params)
+with cache.user_errors():
+    cfg = sidebar.settings()
+    view = cache.environment_view(cfg.env, cfg.params)
 
 cols = st.columns(5)
 cols[0].metric("states |S|", view["n_states"])
@@ -46,13 +47,13 @@ with right:
     st.subheader("One pair: where does the agent go next?")
     states = list(range(view["n_states"]))
     actions = list(range(view["n_actions"]))
-    _sidebar.clamp("pair_state", states)
-    _sidebar.clamp("pair_action", actions)
+    sidebar.clamp("pair_state", states)
+    sidebar.clamp("pair_action", actions)
     c1, c2 = st.columns(2)
     s = c1.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
     a = c2.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
-    with _cache.user_errors():
-        rows = _cache.kernel_rows(cfg.env, cfg.params, s, a)
+    with cache.user_errors():
+        rows = cache.kernel_rows(cfg.env, cfg.params, s, a)
     st.plotly_chart(
         kernels.distribution_bars(
             {"source Ps(·|s,a)": rows["source"], "target Pt(·|s,a)": rows["target"]},

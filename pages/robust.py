@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import streamlit as st
 
-from app_pages import _cache, _sidebar
 from ibe_core.figures import kernels
+from ui import cache, sidebar
 
+sidebar.show("Robust")
 st.title("🛡️ Robust")
 st.markdown(
     "A robust policy plans against the worst kernel within total-variation distance **R′** of its model "
@@ -20,15 +21,15 @@ st.latex(
 )
 st.caption("The paper states it for rewards in [0, 1]; here it is scaled by the reward span, and it covers R′ = R.")
 
-with _cache.user_errors():
-    cfg = _sidebar.settings()
+with cache.user_errors():
+    cfg = sidebar.settings()
 
 c1, c2 = st.columns(2)
 r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius", step=0.01)
 r_eval = c2.slider("evaluation radius R", 0.0, 0.5, key="robust_eval_radius", step=0.01)
 
-with _cache.user_errors():
-    table = _cache.robust_evaluation(cfg.env, cfg.params, cfg.n, cfg.seed, r_train, r_eval)
+with cache.user_errors():
+    table = cache.robust_evaluation(cfg.env, cfg.params, cfg.n, cfg.seed, r_train, r_eval)
 
 best = table.iloc[0]
 ours = table.iloc[1:]

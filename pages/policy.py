@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import streamlit as st
 
-from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import grid
+from ui import cache, sidebar
 
+sidebar.show("Policy")
 st.title("🎯 Policy")
 st.markdown(
     "Plan on the estimated kernel P̂, then deploy the policy in the **true target** world. Each arrow is "
@@ -17,9 +18,9 @@ st.markdown(
 st.latex(r"\pi_{\hat P}(s)=\arg\max_a\Big[R(s,a)+\gamma\sum_{s'}\hat P(s'\mid s,a)\,V_{\hat P}(s')\Big],"
          r"\qquad \mathrm{perf}(\pi)=\frac1{|S|}\sum_s V^{\pi}_{P_t}(s)")
 
-with _cache.user_errors():
-    cfg = _sidebar.settings()
-    view = _cache.environment_view(cfg.env, cfg.params)
+with cache.user_errors():
+    cfg = sidebar.settings()
+    view = cache.environment_view(cfg.env, cfg.params)
 
 methods = list(service.ESTIMATORS)
 c1, c2 = st.columns([1, 1])
@@ -27,12 +28,12 @@ method = c1.selectbox("estimator", methods, key="policy_method", format_func=ser
 slices = view["slices"]
 slice_index = 0
 if len(slices) > 1:
-    _sidebar.clamp("policy_slice", list(range(len(slices))))
+    sidebar.clamp("policy_slice", list(range(len(slices))))
     slice_index = c2.select_slider("states shown (other state dimensions fixed at)", list(range(len(slices))),
                                    key="policy_slice", format_func=lambda k: slices[k])
 
-with _cache.user_errors():
-    res = _cache.policy_view(cfg.env, cfg.params, method, cfg.n, cfg.seed)
+with cache.user_errors():
+    res = cache.policy_view(cfg.env, cfg.params, method, cfg.n, cfg.seed)
 
 panels = res["panels"]
 labels = list(panels)

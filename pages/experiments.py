@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import streamlit as st
 
-from app_pages import _cache, _sidebar
 from ibe_core import service
 from ibe_core.figures import curves
+from ui import cache, sidebar
 
 SIZE_CHOICES = [1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000]
 
+sidebar.show("Experiments")
 st.title("🧪 Experiments")
 st.markdown(
     "Reproduce the paper's sweeps for the environment chosen in the sidebar: for every method, sample "
@@ -19,16 +20,16 @@ st.markdown(
 st.latex(r"\mathrm{perf}(\pi_n)=\frac1{|S|}\sum_s V^{\pi_n}_{P_t}(s),\qquad"
          r"\mathrm{perf}_R(\pi_n)=\frac1{|S|}\sum_s\min_{P\in\mathcal P_R(P_t)}V^{\pi_n}_{P}(s)")
 
-with _cache.user_errors():
-    cfg = _sidebar.settings()
+with cache.user_errors():
+    cfg = sidebar.settings()
 
 titles = service.sweep_figures()
 c1, c2 = st.columns([1, 2])
 figure = c1.selectbox("figure", list(titles), key="exp_figure", format_func=titles.get,
-                      on_change=_sidebar.reset_sweep_methods)
+                      on_change=sidebar.reset_sweep_methods)
 spec = service.figure_spec(figure)
 options, _ = service.figure_methods(figure)
-_sidebar.keep_valid("exp_methods", options)
+sidebar.keep_valid("exp_methods", options)
 methods = c2.multiselect("methods", options, key="exp_methods", format_func=service.method_label)
 d1, d2, d3 = st.columns([2, 1, 1])
 sizes = d1.multiselect("sample sizes n", SIZE_CHOICES, key="exp_sizes")
@@ -37,12 +38,12 @@ radius = d3.slider("radius R (robust figures)", 0.0, 0.5, key="exp_radius", step
                    disabled=spec.setting != "robust")
 
 bar = st.progress(0.0, text="sweeping…")
-with _cache.user_errors():
-    rows = _cache.sweep_rows(cfg.env, cfg.params, figure, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
+with cache.user_errors():
+    rows = cache.sweep_rows(cfg.env, cfg.params, figure, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
                              radius, progress=lambda frac, text: bar.progress(frac, text=text))
 bar.empty()
 
-with _cache.user_errors():
+with cache.user_errors():
     if spec.metric == "bound":
         fig = curves.bound_curves_figure(rows, methods=[m for m in methods if m in service.ESTIMATORS] or None,
                                          setting=spec.setting, title=titles[figure])
