@@ -884,3 +884,16 @@ def _evaluate(model: _TVModel, pi: np.ndarray, tol: float, max_iter: int) -> np.
             break
     _warn_not_converged(residual, tol, gamma, max_iter, exhausted=sweep >= max_iter)
     return V
+
+
+_EXTRAS = {"trace": "ibe_core._trace", "Trace": "ibe_core._trace", "adversary": "ibe_core._adversary",
+           "Adversary": "ibe_core._adversary"}
+
+
+def __getattr__(name: str):
+    # The step-by-step views build on the solvers above, so they load on first use (PEP 562, no import cycle).
+    if name in _EXTRAS:
+        import importlib
+
+        return getattr(importlib.import_module(_EXTRAS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
