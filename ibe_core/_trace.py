@@ -110,9 +110,9 @@ def trace(P, R, gamma, radius=0.0, method: str = "vi", tol: float = 1e-8, max_it
     if max_iter * S > MAX_RECORDED:
         raise ValueError(f"max_iter = {max_iter} with S = {S} states would record {max_iter * S:,} values; "
                          f"at most {MAX_RECORDED:,} are kept (lower max_iter)")
-    model = planning._TVModel(P, R, gamma, rho)
+    model = _model(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
-    with planning._single_threaded_blas(S):
+    with _blas(S):
         steps = _vi_steps(model, eps, max_iter) if method == "vi" else _pi_steps(model, eps, tol, max_iter)
         values, policies, residuals = (np.array(x) for x in zip(*steps))
     changed = np.zeros(policies.shape, dtype=bool)
@@ -161,3 +161,12 @@ def _pi_steps(model, eps: float, tol: float, max_iter: int):
         if residual <= eps or np.array_equal(nxt, pi):
             return
         pi = nxt
+
+
+def _model(P, R, gamma, rho):
+    return planning._TVModel(P, R, gamma, rho)
+
+
+def _blas(n_states: int):
+    return planning._single_threaded_blas(n_states)
+
