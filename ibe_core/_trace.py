@@ -164,9 +164,14 @@ def _pi_steps(model, eps: float, tol: float, max_iter: int):
 
 
 def _model(P, R, gamma, rho):
-    return planning._TVModel(P, R, gamma, rho)
+    """The sweep engine of :mod:`ibe_core.planning` for a validated MDP."""
+    engine = getattr(planning, "TVModel", None) or planning._TVModel  # the engine is moving to a private package
+    return engine(P, R, gamma, rho)
 
 
 def _blas(n_states: int):
+    """One BLAS thread for planning-sized algebra, as :func:`planning.solve` runs it."""
+    if hasattr(planning, "single_threaded_blas"):
+        return planning.single_threaded_blas(n_states <= planning._MAX_STATES_FOR_SOLVES)
     return planning._single_threaded_blas(n_states)
 
