@@ -5,9 +5,9 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import curves, kernels
-from ui import cache, sidebar
+from ui import cache, links, sidebar
 
-SIZE_CHOICES = [1, 5, 10, 50, 100, 500, 1000, 5000, 10000]
+SIZE_CHOICES = list(links.EST_SIZES)
 
 sidebar.show("Estimation")
 st.title("📈 Estimation")
@@ -60,7 +60,7 @@ sidebar.clamp("pair_action", actions)
 d1, d2, d3 = st.columns(3)
 s = d1.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
 a = d2.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
-n_crb = d3.select_slider("samples n of this pair", [1, 10, 100, 1000, 10000], key="crb_n")
+n_crb = d3.select_slider("samples n of this pair", list(links.CRB_SIZES), key="crb_n")
 with cache.user_errors():
     crb = cache.cramer_rao_view(cfg.env, cfg.params, s, a, n_crb)
 left, right = st.columns(2)

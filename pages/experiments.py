@@ -5,9 +5,9 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import curves
-from ui import cache, sidebar
+from ui import cache, links, sidebar
 
-SIZE_CHOICES = [1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000]
+SIZE_CHOICES = list(links.EXP_SIZES)
 
 sidebar.show("Experiments")
 st.title("🧪 Experiments")

@@ -15,6 +15,8 @@ import pytest
 import streamlit as st
 from streamlit.testing.v1 import AppTest
 
+from ui import scenarios
+
 APP = str(Path(__file__).resolve().parents[1] / "app.py")
 
 
@@ -362,3 +364,130 @@ def test_returning_to_a_page_does_not_recompute(monkeypatch):
     at.switch_page("pages/policy.py").run()
     assert_fine(at)
     assert len(calls) == 1
+
+
+# --------------------------------------------------------------------------- links
+def query_params(at: AppTest) -> dict[str, str]:
+    return {key: at.query_params[key][-1] if isinstance(at.query_params[key], list) else at.query_params[key]
+            for key in at.query_params}
+
+
+def from_link(page: str, params: dict[str, str]) -> AppTest:
+    """A fresh session (another browser) opening ``page`` with the query ``params``."""
+    at = AppTest.from_file(APP, default_timeout=120)
+    for key, value in params.items():
+        at.query_params[key] = value
+    at.switch_page(f"pages/{page}.py").run()
+    assert not at.exception, at.exception
+    return at
+
+
+def shown(at: AppTest) -> dict[str, str]:
+    return {m.label: m.value for m in at.metric}
+
+
+def test_defaults_make_a_bare_link():
+    at = start("robust")
+    assert query_params(at) == {}
+
+
+@pytest.mark.parametrize("page, controls", [
+    ("robust", {"robust_train_radius": 0.2, "robust_eval_radius": 0.3}),
+    ("policy", {"policy_method": "moment"}),
+    ("side_information", {"si_kind": "moment", "si_mode": "loosened", "si_slack": 0.5, "si_feature_map": "row",
+                          "pair_state": 5, "pair_action": 2}),
+    ("estimation", {"est_methods": ["vanilla", "moment"], "est_sizes": [10, 50], "est_runs": 2,
+                    "crb_n": 1000, "fim_mean_bound": 0.2}),
+    ("experiments", {"exp_figure": 3, "exp_methods": ["vanilla", "dro"], "exp_sizes": [10, 50], "exp_runs": 2}),
+])
+def test_a_link_opens_the_same_view_in_a_new_session(page, controls):
+    at = start(page)
+    at.sidebar.selectbox(key="env").set_value("cliff_walking").run()
+    at.sidebar.number_input(key="param_alpha").set_value(0.4).run()
+    at.sidebar.number_input(key="seed").set_value(3).run()
+    at.sidebar.number_input(key="n").set_value(300).run()
+    for key, value in controls.items():
+        at.session_state[key] = value
+    at.run()
+    assert_fine(at)
+    params = query_params(at)
+    assert params["env"] == "cliff_walking" and params["alpha"] == "0.4" and params["n"] == "300"
+    again = from_link(page, params)
+    assert_fine(again)
+    assert not again.warning or all("Link" not in w.value for w in again.warning)
+    for key, value in {"env": "cliff_walking", "param_alpha": 0.4, "seed": 3, "n": 300, **controls}.items():
+        assert again.session_state[key] == value, key
+    assert shown(again) == shown(at)
+    assert query_params(again) == params
+
+
+def test_a_custom_map_travels_in_the_link():
+    at = start("environment")
+    at.text_area(key="param_desc").set_value("SFH\nFFG").run()
+    params = query_params(at)
+    assert params == {"map": "SFH/FFG"}
+    again = from_link("environment", params)
+    assert_fine(again)
+    assert metric(again, "states") == "6"
+
+
+@pytest.mark.parametrize("params, named", [
+    ({"n": "-5"}, "n=-5"),
+    ({"n": "lots"}, "n=lots"),
+    ({"reval": "7"}, "reval=7"),
+    ({"env": "mars"}, "env=mars"),
+    ({"alpha": "1.5"}, "alpha"),
+    ({"map": "SFX/FFG"}, "map"),
+    ({"map": "SF/F"}, "map=SF/F"),
+    ({"est": "vanilla,oracle"}, "est=vanilla,oracle"),
+    ({"s": "999"}, "s=999"),
+    ({"fig": "99"}, "fig=99"),
+    ({"hack": "<script>"}, "hack"),
+])
+def test_a_hostile_or_stale_link_warns_and_keeps_the_default(params, named):
+    at = from_link("robust", {**params, "rtrain": "0.2"})
+    assert_fine(at)
+    warnings = [w.value for w in at.warning if w.value.startswith("Link")]
+    assert len(warnings) == 1 and named in warnings[0], warnings
+    assert at.session_state["robust_train_radius"] == pytest.approx(0.2)  # the good value is kept
+    assert at.session_state["n"] == 500 and at.session_state["env"] == "frozen_lake"
+    assert metric(at, "robust optimum")
+
+
+def test_a_link_to_the_lesson_sets_the_environment():
+    at = AppTest.from_file(APP, default_timeout=120)
+    at.query_params["env"] = "taxi"
+    at.run()
+    assert_fine(at)
+    assert at.session_state["env"] == "taxi"
+
+
+# --------------------------------------------------------------------------- scenarios
+PAGE_FILES = ["app.py"] + [f"pages/{p}.py" for p in
+                           ("environment", "side_information", "estimation", "policy", "robust", "experiments")]
+
+
+@pytest.mark.parametrize("name", list(scenarios.SCENARIOS))
+def test_every_page_renders_under_each_scenario(name):
+    at = start()
+    at.sidebar.selectbox(key="scenario").set_value(name).run()
+    assert_fine(at)
+    for key, value in scenarios.SCENARIOS[name].values.items():
+        assert at.session_state[key] == value, key
+    assert scenarios.SCENARIOS[name].explanation in [c.value for c in at.sidebar.caption][0]
+    for page in PAGE_FILES[1:]:
+        at.switch_page(page).run()
+        assert_fine(at)
+        assert at.get("plotly_chart"), f"{page} drew no figure under {name}"
+        for key, value in scenarios.SCENARIOS[name].values.items():
+            assert at.session_state[key] == value, (page, key)
+
+
+def test_a_scenario_resets_what_it_does_not_list():
+    at = start("robust")
+    at.slider(key="robust_eval_radius").set_value(0.3).run()
+    at.sidebar.selectbox(key="scenario").set_value("large_shift").run()
+    assert_fine(at)
+    assert at.session_state["robust_eval_radius"] == pytest.approx(0.1)
+    assert at.session_state["param_alpha"] == pytest.approx(0.9)
+    assert query_params(at)["scenario"] == "large_shift"

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import streamlit as st
 
 from ibe_core import service
-from ui import cache
+from ui import cache, links, scenarios
 
 # The pages in lesson order: (script relative to app.py, label, icon).  The
 # default navigation is hidden (``client.showSidebarNavigation``) because
@@ -38,6 +38,7 @@ PAGES = (
 # parameters (``param_<name>``) come from ``envs.parameters`` of the chosen
 # environment instead, see ``_env_param_defaults``.
 DEFAULTS: dict[str, object] = {
+    "scenario": scenarios.DEFAULT_SCENARIO,
     "env": "frozen_lake",
     "seed": 0,
     "n": 500,
@@ -114,6 +115,22 @@ def reset_env_params() -> None:
     st.session_state["policy_slice"] = 0
 
 
+def apply_scenario() -> None:
+    """Put every setting to the chosen scenario's values (one click sets parameters and page controls)."""
+    st.session_state.update(scenarios.settings(st.session_state["scenario"], DEFAULTS, _env_param_defaults))
+
+
+def _scenario_picker() -> None:
+    st.selectbox("Scenario", list(scenarios.SCENARIOS), key="scenario", on_change=apply_scenario,
+                 format_func=lambda name: scenarios.SCENARIOS[name].label,
+                 help="Sets the environment, its parameters and the pages' controls in one click.")
+    name = st.session_state["scenario"]
+    chosen = scenarios.settings(name, DEFAULTS, _env_param_defaults)
+    changed = any(st.session_state.get(key) != value for key, value in chosen.items()
+                  if key in scenarios.SCENARIOS[name].values or key == "env")
+    st.caption(scenarios.SCENARIOS[name].explanation + (" *(Settings changed since.)*" if changed else ""))
+
+
 def init_state() -> None:
     """Defaults for missing settings; keep the others alive across pages."""
     state = st.session_state
@@ -141,9 +158,15 @@ def _param_widget(name: str, default: object) -> None:
 def show(title: str) -> None:
     """Set up a page: config, settings kept across pages, navigation, shared sidebar."""
     st.set_page_config(page_title=f"{title} · IBE Lab", page_icon="🧪", layout="wide")
+    state = st.session_state
+    links.read(state)
     init_state()
     _navigation()
     render()
+    links.show_warnings(state)
+    wanted = links.write(state, {**DEFAULTS, **_env_param_defaults(state["env"])})
+    with st.sidebar:
+        links.link_box(wanted)
 
 
 def _navigation() -> None:
@@ -156,6 +179,7 @@ def _navigation() -> None:
 def render() -> None:
     """The shared sidebar: environment, its parameters, seed and sample budget."""
     with st.sidebar:
+        _scenario_picker()
         st.selectbox("Environment", cache.env_names(), key="env", format_func=pretty,
                      on_change=reset_env_params)
         defaults = dict(cache.default_params(st.session_state["env"]))

@@ -1,0 +1,209 @@
+"""Settings in the URL: read a link once per session, mirror the settings into ``st.query_params`` every run.
+
+The codec itself is :mod:`ui.query` (pure); this module knows the
+dashboard's settings and what is valid for them, which may depend on the
+environment (a state index, a feature map), and checks a link's
+environment parameters with the environment itself, one value at a time,
+so a bad value loses only itself.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from urllib.parse import urlencode
+
+import streamlit as st
+
+from ibe_core import service
+from ui import cache, query, scenarios
+
+READ_FLAG = "_link_read"
+WARNINGS = "_link_warnings"
+# URL keys of environment parameters whose own name would be unclear or clash.
+PARAM_URL = {"desc": "map", "seed": "kseed"}
+MAX_SEED = 2**32 - 1
+RUNS = (1, 20)
+RADIUS = (0.0, 0.5)
+CRB_SIZES = (1, 10, 100, 1000, 10000)
+EST_SIZES = (1, 5, 10, 50, 100, 500, 1000, 5000, 10000)
+EXP_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
+MAX_PARAM_INT = 2**31 - 1
+
+
+def env_field() -> query.Field:
+    return query.choice("env", "env", cache.env_names())
+
+
+def param_fields(env: str) -> list[query.Field]:
+    """One field per parameter of ``env``, typed after its default."""
+    fields = []
+    for name, default in cache.default_params(env):
+        url, key = PARAM_URL.get(name, name), f"param_{name}"
+        if name == "desc":
+            fields.append(query.grid_map(url, key))
+        elif isinstance(default, bool):
+            fields.append(query.flag(url, key))
+        elif isinstance(default, int):
+            fields.append(query.integer(url, key, 0, MAX_PARAM_INT))
+        else:
+            fields.append(query.number(url, key))
+    return fields
+
+
+def page_fields(view: Mapping, maps: list[str], figure: int | None) -> list[query.Field]:
+    """The shared budget and seed and every page's own controls, for one environment ``view``."""
+    estimators = list(service.ESTIMATORS)
+    fields = [
+        query.choice("scenario", "scenario", list(scenarios.SCENARIOS)),
+        query.integer("seed", "seed", 0, MAX_SEED),
+        query.integer("n", "n", 1, service.MAX_BUDGET),
+        query.integer("s", "pair_state", 0, view["n_states"] - 1),
+        query.integer("a", "pair_action", 0, view["n_actions"] - 1),
+        query.choice("si", "si_kind", list(service.KIND_LABELS)),
+        query.choice("phi", "si_feature_map", maps),
+        query.choice("mode", "si_mode", list(service.SIDE_INFO_MODES)),
+        query.number("slack", "si_slack", 0.0, 2.0),
+        query.number("factor", "si_factor", 0.05, 1.5),
+        query.choices("est", "est_methods", estimators),
+        query.choices("sizes", "est_sizes", EST_SIZES),
+        query.integer("runs", "est_runs", *RUNS),
+        query.choice("crb", "crb_n", CRB_SIZES),
+        query.number("prior", "fim_mean_bound", 0.05, 0.5),
+        query.choice("policy", "policy_method", estimators),
+        query.integer("slice", "policy_slice", 0, max(len(view["slices"]), 1) - 1),
+        query.number("rtrain", "robust_train_radius", *RADIUS),
+        query.number("reval", "robust_eval_radius", *RADIUS),
+        query.choice("fig", "exp_figure", list(service.sweep_figures())),
+        query.choices("xsizes", "exp_sizes", EXP_SIZES),
+        query.integer("xruns", "exp_runs", *RUNS),
+        query.number("radius", "exp_radius", *RADIUS),
+    ]
+    if figure is not None:
+        fields.append(query.choices("methods", "exp_methods", service.figure_methods(figure)[0]))
+    return fields
+
+
+def _checked_params(env: str, values: dict, warnings: list[str]) -> dict:
+    """The link's parameter values the environment accepts, each tried alone on top of the defaults."""
+    defaults = dict(cache.default_params(env))
+    fields = {f.key: f for f in param_fields(env)}
+
+    def as_params(widget_values: dict) -> service.Params:
+        merged = dict(defaults)
+        for key, value in widget_values.items():
+            name = key.removeprefix("param_")
+            merged[name] = service.parse_map(value) if name == "desc" else value
+        return service.params_key(merged)
+
+    kept = {}
+    for key, value in values.items():
+        try:
+            cache.environment_view(env, as_params({key: value}))
+        except ValueError as exc:
+            warnings.append(f"{fields[key].url}: {exc}; {fields[key].url} keeps its default")
+        else:
+            kept[key] = value
+    try:
+        cache.environment_view(env, as_params(kept))
+    except ValueError as exc:
+        warnings.append(f"the link's environment parameters do not fit together ({exc}); using the defaults")
+        kept = {}
+    return kept
+
+
+def read(state) -> None:
+    """Fill ``state`` from the URL's query once per session; keep the warnings for ``show_warnings``."""
+    if state.get(READ_FLAG):
+        return
+    state[READ_FLAG] = True
+    given = {key: st.query_params[key] for key in st.query_params}
+    if not given:
+        return
+    warnings: list[str] = []
+    env_values, w = query.decode(given, [env_field()], known=given.keys() - {"env"})
+    warnings += w
+    env = env_values.get("env", state.get("env", "frozen_lake"))
+    params_raw, w = query.decode(given, param_fields(env), known=given.keys() - {f.url for f in param_fields(env)})
+    warnings += w
+    params = _checked_params(env, params_raw, warnings)
+
+    merged = dict(cache.default_params(env))
+    merged.update({k.removeprefix("param_"): (service.parse_map(v) if k == "param_desc" else v)
+                   for k, v in params.items()})
+    key = service.params_key(merged)
+    view = cache.environment_view(env, key)
+    maps = cache.feature_maps(env, key)
+    figure_values, _ = query.decode(given, [query.choice("fig", "exp_figure", list(service.sweep_figures()))],
+                                    known=given.keys())
+    figure = figure_values.get("exp_figure", state.get("exp_figure"))
+    own = {"env", *(f.url for f in param_fields(env))}
+    values, w = query.decode({k: v for k, v in given.items() if k not in own}, page_fields(view, maps, figure))
+    warnings += w
+    if env_values:
+        state["env"] = env
+    state.update(params)
+    state.update(values)
+    state[WARNINGS] = warnings
+
+
+def unknown_page() -> str | None:
+    """The page name a link asked for when no page has it (Streamlit then runs the entry page)."""
+    from streamlit.runtime.scriptrunner import get_script_run_ctx
+
+    ctx = get_script_run_ctx()
+    manager = getattr(ctx, "pages_manager", None)
+    name = getattr(manager, "intended_page_name", None) if manager is not None else None
+    if not name:
+        return None
+    known = {page.get("url_pathname") for page in manager.get_pages().values()}
+    return None if name in known else str(name)
+
+
+def show_warnings(state) -> None:
+    """The link's refused values, once, at the top of the page that opened it."""
+    page = unknown_page()
+    if page is not None:
+        st.warning(f"Link: there is no page {query.safe(page)!s}; this is the lesson page.", icon="🔗")
+    for text in state.pop(WARNINGS, []):
+        st.warning(f"Link: {text}.", icon="🔗")
+
+
+def _state_params(state, env: str) -> service.Params:
+    """The environment parameters the sidebar holds now (``ValueError`` if the typed map is malformed)."""
+    values = {}
+    for name, _ in cache.default_params(env):
+        value = state[f"param_{name}"]
+        values[name] = service.parse_map(value) if name == "desc" else value
+    return service.params_key(values)
+
+
+def current(state, defaults: Mapping[str, object]) -> dict[str, str]:
+    """The query for the settings now in ``state`` (only what differs from ``defaults``)."""
+    env = state["env"]
+    try:
+        params = _state_params(state, env)
+        view = cache.environment_view(env, params)
+        maps = cache.feature_maps(env, params)
+    except ValueError:
+        # A map being typed may be invalid for a moment: mirror the rest with the default map's limits.
+        view = cache.environment_view(env, cache.default_params(env))
+        maps = cache.feature_maps(env, cache.default_params(env))
+    fields = [env_field(), *param_fields(env), *page_fields(view, maps, state.get("exp_figure"))]
+    values = {f.key: state[f.key] for f in fields if f.key in state}
+    return query.encode(values, defaults, fields)
+
+
+def write(state, defaults: Mapping[str, object]) -> dict[str, str]:
+    """Mirror the settings into the URL (only when they changed); returns the query."""
+    wanted = current(state, defaults)
+    if {key: st.query_params[key] for key in st.query_params} != wanted:
+        st.query_params.from_dict(wanted)
+    return wanted
+
+
+def link_box(wanted: Mapping[str, str]) -> None:
+    """The "copy link to this view" control: the full URL in a code box (its copy button copies it)."""
+    base = st.context.url or ""
+    link = f"{base}?{urlencode(wanted)}" if wanted else base or "(the page's address: every setting is at its default)"
+    with st.expander("🔗 Copy link to this view"):
+        st.caption("This address opens this page with these settings; the button at its right copies it.")
+        st.code(link, language=None, wrap_lines=True)
