@@ -182,3 +182,65 @@ def test_every_page_and_the_radius_slider(browser, server, tmp_path_factory):
     finally:
         page.close()
     print(f"screenshots in {shots}")
+
+
+def _slider_right(page, index: int, steps: int) -> None:
+    slider = page.get_by_role("slider").nth(index)
+    slider.focus()
+    for _ in range(steps):
+        page.keyboard.press("ArrowRight")
+
+
+def test_a_link_round_trip_in_a_new_context_and_a_reload(browser, server):
+    page = _new_page(browser)
+    try:
+        page.goto(f"{server}/robust")
+        _wait_idle(page)
+        before = _metric_value(page, "robust optimum on the target")
+        _slider_right(page, 1, 10)  # the evaluation radius R: 0.10 -> 0.20
+        # The slider may send an intermediate value first; the URL follows the last one.
+        deadline = time.monotonic() + 60
+        while "reval=0.2" not in page.url and time.monotonic() < deadline:
+            page.wait_for_timeout(200)
+        _wait_idle(page)
+        after = _metric_value(page, "robust optimum on the target")
+        assert after != before
+        link = page.url
+        assert "/robust?" in link and "reval=0.2" in link, link
+        page.reload()
+        _wait_idle(page)
+        page.wait_for_selector('[data-testid="stMetric"]', timeout=120_000)
+        assert _metric_value(page, "robust optimum on the target") == after, "a reload lost the setting"
+        assert float(page.get_by_role("slider").nth(1).input_value()) == pytest.approx(0.2)
+    finally:
+        page.close()
+    other = browser.new_context(viewport={"width": 1400, "height": 1000})
+    try:
+        fresh = other.new_page()
+        fresh.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+        fresh.goto(link)
+        _wait_idle(fresh)
+        fresh.wait_for_selector('[data-testid="stMetric"]', timeout=120_000)
+        assert _metric_value(fresh, "robust optimum on the target") == after
+        assert fresh.locator("h1").filter(has_text="Robust").count() == 1
+    finally:
+        other.close()
+
+
+def test_a_hostile_link_warns_and_an_unknown_page_falls_back_to_the_lesson(browser, server):
+    page = _new_page(browser)
+    try:
+        page.goto(f"{server}/robust?n=-3&reval=0.2&evil=%3Cscript%3E")
+        _wait_idle(page)
+        page.wait_for_selector('[data-testid="stMetric"]', timeout=120_000)
+        alerts = page.locator('[data-testid="stAlert"]')
+        text = " ".join(alerts.all_inner_texts())
+        assert "n=-3" in text and "evil" in text, text
+        assert page.locator('[data-testid="stException"]').count() == 0
+        page.goto(f"{server}/no_such_page?env=taxi")
+        _wait_idle(page)
+        assert page.locator("h1").filter(has_text="IBE Lab").count() == 1
+        text = " ".join(page.locator('[data-testid="stAlert"]').all_inner_texts())
+        assert "no_such_page" in text, text
+    finally:
+        page.close()
