@@ -1,0 +1,464 @@
+r"""Worst cases over (s, a)-rectangular KL and chi-square balls, vectorised over pairs.
+
+For a nominal row ``p`` (one pair ``(s, a)``), values ``V`` and radius ``r``
+the adversary solves
+
+.. math::
+
+    \sigma(p, V) = \min \{ q \cdot V : q \in \Delta,\ q \ll p,\ D(q \| p) \le r \},
+
+with ``D`` one of
+
+- KL: ``KL(q || p) = sum_j q_j log(q_j / p_j)``;
+- chi-square: ``chi2(q || p) = sum_j (q_j - p_j)^2 / p_j``.
+
+Both sets keep ``q`` on the support of ``p`` (``q_j = 0`` wherever
+``p_j = 0``): the divergence is infinite otherwise.  Write ``m`` for the
+smallest value on the support and ``p(A)`` for the nominal mass of the states
+attaining it; the point mass ``p|_A / p(A)`` is in the ball exactly when
+``r >= -log p(A)`` (KL) or ``r >= 1 / p(A) - 1`` (chi-square), and then
+``sigma = m``.
+
+KL: the one-dimensional dual
+----------------------------
+With ``w = V - m >= 0`` on the support, the minimiser is the exponential tilt
+``q_t ∝ p exp(-t w)`` whose divergence equals the radius,
+``KL(q_t || p) = r``.  ``KL(q_t || p) = -t E_{q_t}[w] - log E_p[exp(-t w)]``
+rises from 0 at ``t = 0`` to ``-log p(A)`` as ``t -> inf`` (its derivative
+is ``t Var_{q_t}(w) > 0``), so the root ``t*`` is unique.  The dual function
+``g(t) = m - (log E_p[exp(-t w)] + r) / t`` is a lower bound for every
+``t > 0`` and equals ``E_{q_t}[V] + (KL(q_t || p) - r) / t``: the primal value
+of ``q_t`` and the dual bound differ by ``|KL(q_t || p) - r| / t``.
+:func:`kl_tilts` finds ``t*`` by Newton's method in ``(log t, log KL)``
+(exact for small radii, where ``KL ≈ t^2 Var_p(w) / 2``), safeguarded by a
+bracket with geometric bisection, and stops when that gap is at most
+``KL_TOL`` times the row's value span.  ``log E_p[exp(-t w)]`` is computed with
+``expm1`` / ``log1p`` so tiny radii keep their digits.
+
+Chi-square: the closed form on sorted values
+--------------------------------------------
+The dual is ``sigma = max_eta { eta - sqrt((1 + r) E_p[(eta - V)_+^2]) }``,
+concave in ``eta``; the minimiser is ``q ∝ p (eta* - V)_+``, so states with
+values above ``eta*`` are emptied (the support shrinks).  With ``V`` sorted,
+the dual's derivative at a breakpoint has the sign of
+``E_p[(b - V)_+^2] - (1 + r) E_p[(b - V)_+]^2`` (cumulative sums over the
+sorted values), positive up to the active set and not after; on the active
+set ``K`` (mass ``P_K``, mean ``mu_K``, variance ``var_K`` of ``V`` under
+``p`` restricted there)
+
+.. math:: \sigma = \mu_K - \sqrt{\mathrm{var}_K\,((1 + r) P_K - 1)},\qquad
+          q_j = \frac{p_j}{P_K}\,\Bigl(1 + \frac{\mu_K - V_j}{\eta^* - \mu_K}\Bigr)_+ .
+
+Ties are decided once per group of equal values, so a group is active or
+emptied as a whole.  The active set comes from the cumulative sums; its mean
+and variance are then recomputed in two passes (no cancellation), so the
+answer is exact up to rounding.  The case ``var_K = 0`` is the point mass on
+the minimisers above.
+
+References
+----------
+Nilim, A. and El Ghaoui, L. (2005). Robust control of Markov decision
+processes with uncertain transition matrices. *Oper. Res.* 53(5), Sec. 6.
+Iyengar, G. N. (2005). Robust dynamic programming. *Math. Oper. Res.* 30(2).
+Duchi, J. and Namkoong, H. (2019). Variance-based regularization with convex
+objectives. *JMLR* 20 (the chi-square dual).
+
+All functions here trust their inputs: rows of ``P2`` (shape ``(N, S)``) are
+probability vectors, ``V`` is finite of shape ``(S,)``, radii ``rho`` are
+nonnegative and finite of shape ``(N,)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: The KL solve stops when the gap between the tilt's value and the dual bound
+#: is at most this times the row's value span on the support.
+KL_TOL = 1e-12
+_KL_MAX_STEPS = 200
+#: Names of the divergence balls implemented here.
+DIVERGENCES = ("kl", "chi2")
+
+
+def _support_min(P2: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Smallest value on each row's support, shape (N,)."""
+    return np.where(P2 > 0, V, np.inf).min(axis=1)
+
+
+def _shifted(P2: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest value on each row's support ``m`` (N,), and ``w = V - m`` (N, S), 0 off the support."""
+    m = _support_min(P2, V)
+    return m, np.where(P2 > 0, V - m[:, None], 0.0)
+
+
+def kl_limit(P2: np.ndarray, V: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``-log p(A)``, the divergence of the point mass on each row's minimisers ``A = {V = m}``, shape (N,)."""
+    mass = np.where(V[None, :] == m[:, None], P2, 0.0).sum(axis=1)
+    return -np.log(mass)
+
+
+class _Tilt:
+    """Rows ``p`` (n, S) with values ``y = V - min V`` (S,) and support minima ``m`` (n,) in the same units.
+
+    :meth:`moments` returns ``KL(q_t || p)`` and ``E_{q_t}[w]``, ``Var_{q_t}(w)``
+    with ``w = y - m``, for the tilts ``q_t ∝ p exp(-t w)``: three passes over
+    ``p`` (an outer product, ``expm1``, a product) and two matrix-vector products.
+    """
+
+    def __init__(self, p: np.ndarray, y: np.ndarray, m: np.ndarray):
+        self.p, self.y, self.y2, self.m = p, y, y * y, m
+        self.total = p.sum(axis=1)
+        self.log_total = np.log(self.total)
+        py, py2 = p @ y, p @ self.y2
+        self.pw = py - m * self.total  # sum_j p_j w_j
+        self.pw2 = py2 - 2.0 * m * py + m * m * self.total
+        self.shifted = bool(m.any())  # rows whose support minimum is not min V
+
+    def take(self, keep: np.ndarray) -> _Tilt:
+        sub = object.__new__(_Tilt)
+        sub.p, sub.y, sub.y2, sub.m = self.p[keep], self.y, self.y2, self.m[keep]
+        for name in ("total", "log_total", "pw", "pw2"):
+            setattr(sub, name, getattr(self, name)[keep])
+        sub.shifted = bool(sub.m.any())
+        return sub
+
+    def moments(self, t: np.ndarray):
+        X = np.multiply.outer(-t, self.y)
+        if self.shifted:
+            X += (t * self.m)[:, None]
+            np.minimum(X, 0.0, out=X)  # off the support (p = 0): keep exp finite
+        np.expm1(X, out=X)
+        X *= self.p  # p (exp(-t w) - 1)
+        zs = X.sum(axis=1)
+        s1 = X @ self.y - self.m * zs
+        s2 = X @ self.y2 - 2.0 * self.m * (X @ self.y) + self.m * self.m * zs
+        Z = self.total + zs
+        mean = (self.pw + s1) / Z
+        var = np.maximum((self.pw2 + s2) / Z - mean * mean, 0.0)
+        kl = -t * mean - np.log1p(zs / self.total) - self.log_total
+        return kl, mean, var
+
+
+def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, t0: np.ndarray | None = None):
+    """The adversary's tilt ``t*`` of every row, and its worst-case value.
+
+    Parameters
+    ----------
+    P2 : ndarray of shape (N, S)
+    V : ndarray of shape (S,)
+    rho : ndarray of shape (N,)
+        KL radii.
+    t0 : ndarray of shape (N,), optional
+        Starting tilts (e.g. from the last sweep); any guess is safe (a
+        nonpositive or infinite one is replaced by the small-radius guess),
+        the bracket does the rest.
+
+    Returns
+    -------
+    sigma : ndarray of shape (N,)
+        ``E_{q_t}[V]``, within ``KL_TOL * span`` of the exact worst case.
+    t : ndarray of shape (N,)
+        ``0`` where ``q = p`` (radius 0 or ``V`` constant on the support),
+        ``inf`` where the worst case is the point mass on the minimisers.
+    """
+    m = _support_min(P2, V)
+    limit = kl_limit(P2, V, m)
+    t = np.zeros(P2.shape[0])
+    sigma = P2 @ V
+    at_min = (rho >= limit) & (rho > 0)
+    t[at_min] = np.inf
+    sigma[at_min] = m[at_min]
+    active = np.flatnonzero((rho > 0) & ~at_min)
+    if active.size:
+        v0 = V.min()
+        full = active.size == P2.shape[0]
+        tilt = _Tilt(P2 if full else P2[active], V - v0, m[active] - v0)
+        span = V.max() - m[active]
+        guess = None if t0 is None else t0[active]
+        t_act, mean = _kl_newton(tilt, rho[active], span, guess)
+        t[active] = t_act
+        sigma[active] = m[active] + mean
+    return sigma, t
+
+
+def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, t0: np.ndarray | None):
+    """Safeguarded Newton for ``KL(q_t || p) = r`` on rows with ``0 < r < -log p(A)``; returns ``(t, E_{q_t}[w])``.
+
+    Certificate.  Every tilt gives the dual lower bound
+    ``E_{q_t}[w] + (KL(q_t || p) - r) / t`` on the worst case (in ``w``
+    units); a feasible tilt (``KL <= r``) gives the upper bound
+    ``E_{q_t}[w]``.  A row stops when the best feasible tilt and the best
+    dual bound seen are within ``KL_TOL span`` (``span`` (n,) bounds ``w``
+    on its row), or when its bracket has shrunk to rounding; the feasible
+    tilt is returned.
+
+    Steps.  Newton in ``(log t, log KL)``, exact for small radii where
+    ``KL ≈ t^2 Var_p(w) / 2``; from the infeasible side the step is
+    lengthened by half (and by half the tolerated width in ``t``, since
+    ``dKL/dt = t Var_{q_t}(w)``) so that the iterates change sides and both
+    bounds tighten.  A step that leaves the bracket ``[lo, hi]`` or does not halve
+    the last one is replaced by bisection (geometric while ``hi > 2 lo``).
+    """
+    n = r.shape[0]
+    t = np.full(n, np.nan) if t0 is None else np.array(t0, dtype=np.float64)
+    cold = ~(np.isfinite(t) & (t > 0))
+    if cold.any():  # exact as r -> 0: KL(q_t || p) = t^2 Var_p(w) / 2 + O(t^3)
+        var_p = tilt.pw2 / tilt.total - (tilt.pw / tilt.total) ** 2
+        t[cold] = np.sqrt(2.0 * r[cold] / np.maximum(var_p[cold], 1e-300))
+    # per row: bracket, value of the feasible end, best dual bound, last step (log t)
+    st = {"lo": np.zeros(n), "hi": np.full(n, np.inf), "upper": tilt.pw / tilt.total,
+          "lower": np.full(n, -np.inf), "last": np.full(n, np.inf)}
+    t_out, mean_out = np.empty(n), np.empty(n)
+    todo = np.arange(n)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for _ in range(_KL_MAX_STEPS):
+            kl, mean, var = tilt.moments(t)
+            rr = r[todo]
+            feasible = kl <= rr
+            lo = np.where(feasible, t, st["lo"][todo])
+            hi = np.where(feasible, st["hi"][todo], t)
+            upper = np.where(feasible, mean, st["upper"][todo])
+            lower = np.maximum(st["lower"][todo], mean + (kl - rr) / t)
+            done = (upper - lower <= KL_TOL * span[todo]) | (np.isfinite(hi) & (hi - lo <= 4e-16 * hi))
+            t_out[todo[done]], mean_out[todo[done]] = lo[done], upper[done]
+            if done.all():
+                return t_out, mean_out
+            keep = ~done
+            last = st["last"][todo]
+            if not keep.all():
+                tilt, todo = tilt.take(keep), todo[keep]
+                t, kl, var, rr, lo, hi, upper, lower, feasible, last = (
+                    x[keep] for x in (t, kl, var, rr, lo, hi, upper, lower, feasible, last))
+            # Newton in (log t, log KL); KL <= 0 (rounding at tiny t) means "far below".
+            step = np.where(kl > 0, (np.log(kl) - np.log(rr)) * kl / (t * t * var), -np.log(4.0))
+            # From the infeasible side: half as far again, and at least half the tolerated width,
+            # so that the next tilt is feasible even when rounding blurs the last digits of KL.
+            step = np.where(feasible, step, 1.5 * step + 0.5 * KL_TOL * span[todo] / (t * var))
+            t_new = t * np.exp(-np.clip(step, -50.0, 50.0))
+            newton = (t_new > lo) & (t_new < hi) & (np.abs(step) <= 0.5 * last)
+            geometric = np.where(lo == 0, 0.25 * hi, np.sqrt(lo * hi))
+            bisect = np.where(np.isinf(hi), 4.0 * lo, np.where(hi > 2.0 * lo, geometric, 0.5 * (lo + hi)))
+            t_next = np.where(newton, t_new, bisect)
+            for name, value in (("lo", lo), ("hi", hi), ("upper", upper), ("lower", lower)):
+                st[name][todo] = value
+            st["last"][todo] = np.abs(np.log(t_next / t))
+            t = t_next
+    raise RuntimeError("the KL worst case did not converge")  # pragma: no cover - a bracket halves in log space
+
+
+def kl_kernel(P2: np.ndarray, V: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The worst-case rows ``q ∝ p exp(-t w)`` for tilts from :func:`kl_tilts`, shape (N, S).
+
+    ``t = 0`` gives ``p``; ``t = inf`` the nominal mass on the minimisers, renormalised.
+    """
+    m, W = _shifted(P2, V)
+    finite = np.isfinite(t)
+    Q = np.where(finite[:, None], P2 * np.exp(-np.where(finite, t, 0.0)[:, None] * W),
+                 np.where(V[None, :] == m[:, None], P2, 0.0))
+    return Q / Q.sum(axis=1, keepdims=True)
+
+
+# --------------------------------------------------------------------------
+# Chi-square
+# --------------------------------------------------------------------------
+
+
+def _chi2_active(p: np.ndarray, v: np.ndarray, rho: np.ndarray, V_sorted: np.ndarray) -> np.ndarray:
+    """Index ``c`` (N,) of the last active entry in sorted order: entries ``0..c`` keep mass.
+
+    ``p`` (N, S) and ``v`` (N, S) are in ascending order ``V_sorted`` (S,) of
+    ``V``; ``v`` is shifted by each row's support minimum.
+    """
+    N, S = p.shape
+    Pc = np.cumsum(p, axis=1)[:, :-1]
+    M1 = np.cumsum(p * v, axis=1)[:, :-1]
+    M2 = np.cumsum(p * v * v, axis=1)[:, :-1]
+    b = v[:, 1:]  # breakpoints; the cumulative sums stop just below each
+    A = Pc * b - M1
+    B = M2 - 2.0 * b * M1 + b * b * Pc
+    rising = np.ones((N, S), dtype=bool)  # the dual's slope at v[0] is 1
+    rising[:, 1:] = (A <= 0) | ((1.0 + rho)[:, None] * A * A < B)
+    # One decision per group of equal values (taken where the group starts).
+    starts = np.ones(S, dtype=bool)
+    starts[1:] = V_sorted[1:] != V_sorted[:-1]
+    first = np.maximum.accumulate(np.where(starts, np.arange(S), 0))
+    return rising[:, first].sum(axis=1) - 1
+
+
+def _chi2_solution(P2: np.ndarray, V: np.ndarray, rho: np.ndarray):
+    """Sorted order and the parameters of every row's minimiser: ``(order, p, v, c, mu, kappa, var, m)``."""
+    order = np.argsort(V, kind="stable")
+    p = P2[:, order]
+    m = _support_min(P2, V)
+    V_sorted = V[order]
+    v = V_sorted[None, :] - m[:, None]
+    c = _chi2_active(p, v, rho, V_sorted)
+    act = np.arange(p.shape[1])[None, :] <= c[:, None]
+    pa = np.where(act, p, 0.0)
+    Pk = pa.sum(axis=1)
+    tail = np.where(act, 0.0, p).sum(axis=1)  # emptied mass, exactly 0 when nothing is emptied
+    mu = (pa * v).sum(axis=1) / Pk
+    var = (pa * (v - mu[:, None]) ** 2).sum(axis=1) / Pk
+    # (1 + r') P_K - 1 with r' = r + 1 - sum(p): the ball in terms of sum q^2 / p.
+    slack = np.maximum(rho * Pk - (1.0 - Pk) ** 2 - tail * Pk, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.where(var > 0, np.sqrt(slack / var), 0.0)
+    return order, p, v, act, mu, kappa, var, m
+
+
+def chi2_sigma(P2: np.ndarray, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Exact chi-square worst-case values ``sigma`` of every row, shape (N,)."""
+    _, _, _, _, mu, kappa, var, m = _chi2_solution(P2, V, rho)
+    return np.where(rho > 0, m + mu - kappa * var, P2 @ V)
+
+
+def chi2_kernel(P2: np.ndarray, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """The chi-square worst-case rows ``q ∝ p (eta* - V)_+``, shape (N, S)."""
+    order, p, v, act, mu, kappa, _, _ = _chi2_solution(P2, V, rho)
+    q_sorted = np.where(act, p * np.maximum(1.0 + kappa[:, None] * (mu[:, None] - v), 0.0), 0.0)
+    Q = np.empty_like(q_sorted)
+    Q[:, order] = q_sorted / q_sorted.sum(axis=1, keepdims=True)
+    return np.where(rho[:, None] > 0, Q, P2)
+
+
+# --------------------------------------------------------------------------
+# Divergences, for checks
+# --------------------------------------------------------------------------
+
+
+def kl_divergence(Q: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """``KL(q || p)`` of every row pair, shape (N,); ``inf`` where ``q`` leaves the support of ``p``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(Q > 0, Q * np.log(Q / P2), 0.0)
+    return terms.sum(axis=1)
+
+
+def chi2_divergence(Q: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """``sum_j (q_j - p_j)^2 / p_j`` of every row pair, shape (N,); ``inf`` off the support of ``p``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(P2 > 0, (Q - P2) ** 2 / P2, np.where(Q > 0, np.inf, 0.0))
+    return terms.sum(axis=1)
+
+
+# --------------------------------------------------------------------------
+# Sweepers: every pair of one kernel, as the planning loops call them
+# --------------------------------------------------------------------------
+
+
+class KLWorstCase:
+    """KL worst case of every pair of one kernel; each sweep starts Newton from the last sweep's tilts.
+
+    ``P2`` (N, S) rows, ``rho`` (N,) radii.  Iterates of a solver move ``V``
+    a little at a time, so the last tilts are good guesses (two or three
+    Newton steps instead of five or more).
+    """
+
+    def __init__(self, P2: np.ndarray, rho: np.ndarray):
+        self.P2, self.rho = P2, rho
+        self._t: np.ndarray | None = None
+
+    def sweep(self, V: np.ndarray) -> np.ndarray:
+        """``sigma`` of every pair, shape (N,)."""
+        sigma, self._t = kl_tilts(self.P2, V, self.rho, self._t)
+        return sigma
+
+    sigma = sweep
+
+    def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The worst-case rows ``q`` (len(rows), S) for ``V``."""
+        P2 = self.P2[rows]
+        _, t = kl_tilts(P2, V, self.rho[rows], None if self._t is None else self._t[rows])
+        return kl_kernel(P2, V, t)
+
+
+class Chi2WorstCase:
+    """Chi-square worst case of every pair of one kernel, with a windowed fast sweep.
+
+    The sweep works on the top ``K`` next states in ``V`` order only (the
+    emptied ones are the highest valued; ``K`` doubles from the last depth
+    until every row has found its first active rank), with the moments of
+    the active set as totals minus the window's cumulative sums.  Rows whose
+    window is not conclusive, whose active set is most of nothing, or whose
+    variance would lose more than three digits to that subtraction are
+    solved by the two-pass closed form (:func:`chi2_sigma`).
+    """
+
+    def __init__(self, P2: np.ndarray, rho: np.ndarray):
+        self.P2, self.rho = P2, rho
+        self.PT = np.ascontiguousarray(P2.T)
+        self.total = P2.sum(axis=1)
+        self._k_hint = min(P2.shape[1], 16)
+
+    def sweep(self, V: np.ndarray) -> np.ndarray:
+        """``sigma`` of every pair, shape (N,)."""
+        S = V.shape[0]
+        v0 = V.min()
+        y = V - v0
+        order = np.argsort(-y, kind="stable")
+        ys = y[order]
+        # last rank of each rank's group of equal values
+        ends = np.empty(S, dtype=np.int64)
+        ends[-1] = S - 1
+        same_next = ys[:-1] == ys[1:]
+        idx = np.arange(S - 1)
+        ends[:-1] = np.where(same_next, S, idx)
+        ends[:-1] = np.minimum.accumulate(ends[:-1][::-1])[::-1]
+        ends = np.minimum(ends, S - 1)
+        T0, T1, T2 = self.total, y @ self.PT, (y * y) @ self.PT
+        r1 = 1.0 + self.rho
+        K = self._k_hint
+        while True:
+            e, ok = self._first_active(order, ys, ends, K, T0, T1, T2, r1)
+            if ok.all() or K == S:
+                break
+            K = min(S, 2 * K)
+        self._k_hint = int(min(S, max(int(e[ok].max(initial=0)) + 2, 2)))
+        sigma = np.empty(self.P2.shape[0])
+        G = self.PT[order[:K]]
+        below = np.zeros((K + 1, G.shape[1]))
+        below[1:] = np.cumsum(G, axis=0)
+        C1 = np.zeros_like(below)
+        C1[1:] = np.cumsum(G * ys[:K, None], axis=0)
+        C2 = np.zeros_like(below)
+        C2[1:] = np.cumsum(G * (ys[:K] ** 2)[:, None], axis=0)
+        cols = np.arange(G.shape[1])
+        e_c = np.where(ok, e, 0)
+        tail = below[e_c, cols]  # emptied mass
+        Pa = T0 - tail
+        M1 = T1 - C1[e_c, cols]
+        M2 = T2 - C2[e_c, cols]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mu = M1 / Pa
+            var = M2 / Pa - mu * mu
+            slack = np.maximum(self.rho * Pa - (1.0 - Pa) ** 2 - tail * Pa, 0.0)
+            sigma = v0 + mu - np.sqrt(np.maximum(var, 0.0) * slack)
+            good = ok & (Pa > 1e-9 * T0) & (var >= 1e-3 * (T2 / Pa + mu * mu))
+        good &= self.rho > 0
+        bad = np.flatnonzero(~good)
+        if bad.size:
+            sigma[bad] = chi2_sigma(self.P2[bad], V, self.rho[bad])
+        return sigma
+
+    sigma = sweep
+
+    def _first_active(self, order, ys, ends, K, T0, T1, T2, r1):
+        """First active rank ``e`` (N,) within the top ``K`` and whether the window decided it."""
+        G = self.PT[order[:K]]
+        C0 = np.cumsum(G, axis=0)
+        C1 = np.cumsum(G * ys[:K, None], axis=0)
+        C2 = np.cumsum(G * (ys[:K] ** 2)[:, None], axis=0)
+        last = ends[:K]
+        inside = last < K
+        li = np.where(inside, last, 0)
+        b = ys[:K, None]
+        Pb = T0 - C0[li]
+        M1 = T1 - C1[li]
+        M2 = T2 - C2[li]
+        A = Pb * b - M1
+        B = M2 - 2.0 * b * M1 + b * b * Pb
+        rising = (r1 * A * A < B) & (Pb > 1e-9 * T0) & inside[:, None]
+        e = rising.argmax(axis=0)
+        return e, rising.any(axis=0)
+
+    def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The worst-case rows ``q`` (len(rows), S) for ``V``."""
+        return chi2_kernel(self.P2[rows], V, self.rho[rows])
