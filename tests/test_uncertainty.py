@@ -87,6 +87,12 @@ def test_worst_case_matches_cvxpy(instance, kind):
         if rho[i] == 0:
             assert sigma[i] == pytest.approx(P2[i] @ V, abs=1e-13 * scale)
             continue
+        if rho[i] < 1e-9:  # conic solvers are unreliable here; the small-radius expansion is not
+            mean = P2[i] @ V
+            var = P2[i] @ (V - mean) ** 2
+            c = 2.0 if kind == "kl" else 1.0  # KL ~ t^2 var / 2; chi2 is exact while no state is emptied
+            assert sigma[i] == pytest.approx(mean - np.sqrt(c * rho[i] * var), abs=1e-9 * scale)
+            continue
         ref = reference(P2[i], V, rho[i], kind)
         # ours is the exact minimum: never above the reference (beyond its accuracy), and close to it
         assert sigma[i] <= ref + 1e-6 * scale
