@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -162,7 +163,10 @@ def _int_list(text: str) -> list[int]:
 
 
 def _name_list(text: str) -> list[str]:
-    return [v for v in text.replace(",", " ").split() if v]
+    names = [v for v in text.replace(",", " ").split() if v]
+    if not names:
+        raise argparse.ArgumentTypeError(f"{text!r} names nothing; give at least one name (comma-separated)")
+    return names
 
 
 def _param(text: str) -> tuple[str, object]:
@@ -268,6 +272,39 @@ def _check_envs(names) -> list[str]:
         if e not in allowed:
             raise CLIError(f"unknown environment {e!r}; allowed: {', '.join(allowed)}")
     return list(dict.fromkeys(names))
+
+
+def _check_stem(name: str) -> str:
+    """``--name``: one plain file name, so every output stays inside ``--out``."""
+    if not name or name in (".", "..") or "/" in name or (os.altsep and os.altsep in name) or os.sep in name:
+        raise CLIError(f"--name {name!r} must be a plain file name (no '/', not '.' or '..'); "
+                       "the outputs go into --out")
+    return name
+
+
+def _check_writable_dir(text: str, flag: str) -> Path:
+    """Create the directory ``text`` and write a probe file into it, before any work is done."""
+    if not text.strip():
+        raise CLIError(f"{flag} is empty; give a directory")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise CLIError(f"{flag} {text!r} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise CLIError(f"{flag} {text!r} cannot be written ({exc.strerror or exc}); give a writable directory") \
+            from None
+    return path
+
+
+def _check_paths(args) -> None:
+    if getattr(args, "name", None) is not None:
+        _check_stem(args.name)
+    if not args.no_cache and not args.cache.strip():
+        raise CLIError("--cache is empty; give a directory, or --no-cache")
+    _check_writable_dir(args.out, "--out")
 
 
 def _run_grid(args, env_names, methods, settings, label: str) -> pd.DataFrame:
@@ -390,8 +427,7 @@ def main(argv=None) -> int:
         if args.command == "methods":
             _methods()
             return 0
-        if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-            raise CLIError(f"--out {args.out!r} exists and is not a directory")
+        _check_paths(args)
         if args.scheduler is not None and args.jobs != -1:
             print("note: --jobs is ignored with --scheduler", file=sys.stderr)
         paths = _reproduce(args) if args.command == "reproduce" else _sweep(args)

@@ -147,3 +147,76 @@ def test_reproduce_figure_11_fim_trace(tmp_path, capsys):
     assert without[10] == pytest.approx(10 * 10**2)  # n k^2 on the 10-point support
     assert (with_prior > without).all()  # the prior raises the worst-case information
     assert (tmp_path / "fig11.html").exists()
+
+
+# --------------------------------------------------------------------------- paths and limits
+
+
+@pytest.mark.parametrize("name", ["../escaped", "/abs/x", "sub/x", "..", ".", ""])
+def test_name_must_be_a_plain_file_name(name, tmp_path, capsys):
+    out = tmp_path / "out"
+    code, _, err = run(["sweep", "--env", "frozen_lake", "--methods", "vanilla", "--name", name,
+                        "--out", str(out), "--no-cache", *TINY], capsys)
+    assert code == 2 and "error: --name" in err and "Traceback" not in err
+    assert err.strip().count("\n") == 0
+    assert not list(tmp_path.rglob("*.csv"))  # nothing written, inside --out or beside it
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--out", "/proc/ibe-out"], "--out '/proc/ibe-out' cannot be written"),
+        (["--out", "/sys/ibe-out"], "--out '/sys/ibe-out' cannot be written"),
+        (["--out", ""], "--out is empty"),
+        (["--cache", "/proc/ibe-cache"], "cache directory '/proc/ibe-cache' cannot be written"),
+        (["--cache", ""], "--cache is empty"),
+        (["--cache", "  "], "--cache is empty"),
+    ],
+)
+def test_unwritable_or_empty_paths_are_one_error_line(extra, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(["sweep", "--env", "frozen_lake", "--methods", "vanilla", "--out", str(tmp_path / "o"),
+                        *TINY, *extra], capsys)
+    assert code == 2, err
+    assert message in err and "error:" in err and "Traceback" not in err
+    assert err.strip().count("\n") == 0
+    assert not list(tmp_path.rglob("*.json"))  # no cache written anywhere (in particular not in the cwd)
+
+
+def test_cache_under_proc_exits_2_from_the_shell(tmp_path):
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    bad = subprocess.run([sys.executable, "-m", "ibe_core", "sweep", "--env", "frozen_lake", "--methods", "vanilla",
+                          "--out", str(tmp_path), "--cache", "/proc/x", *TINY], cwd=tmp_path, env=env,
+                         check=False, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "cannot be written" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.parametrize("flag", ["--methods", "--env"])
+@pytest.mark.parametrize("value", ["", ",", " "])
+def test_empty_name_lists_are_refused(flag, value, capsys):
+    argv = ["sweep", "--env", "taxi", flag, value] if flag == "--methods" else ["sweep", "--env", value]
+    with pytest.raises(SystemExit) as info:
+        cli.main([*argv, "--no-cache"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "names nothing" in err and "Traceback" not in err
+
+
+def test_jobs_capped_at_tasks_and_cores(tmp_path, capsys, monkeypatch):
+    import joblib
+
+    from ibe_core.experiments import engine
+
+    seen = []
+    real = engine._execute_joblib
+    monkeypatch.setattr(engine, "_execute_joblib", lambda ctx, tasks, n: seen.append((len(tasks), n)) or
+                        real(ctx, tasks, n))
+    code, _, err = run(["sweep", "--env", "frozen_lake", "--methods", "vanilla", "--runs", "2", "--sizes", "10",
+                        "--jobs", "16", "--quiet", "--no-cache", "--out", str(tmp_path)], capsys)
+    assert code == 0, err
+    assert seen == [(2, min(2, joblib.cpu_count()))]
+    monkeypatch.setattr(joblib, "cpu_count", lambda: 8)
+    assert engine.worker_count(16, 2) == 2
+    assert engine.worker_count(16, 100) == 8
+    assert engine.worker_count(-1, 3) == 3 and engine.worker_count(-2, 100) == 7
+    assert engine.worker_count(1, 100) == 1 and engine.worker_count(-100, 5) == 1

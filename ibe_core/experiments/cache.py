@@ -11,7 +11,17 @@ Writes are atomic (a temporary file in the same directory, then
 ``os.replace``), so an interrupted sweep leaves only whole files and resumes
 from them.  Each file carries the SHA-256 of its row; a file that does not
 parse, names another key or fails its checksum is deleted and the cell is
-recomputed.
+recomputed, with a warning naming the file (so does a row whose numeric
+columns hold something other than a number, and a directory sitting where a
+cell's file belongs).
+
+:meth:`CellCache.check_writable` probes the directory before a sweep
+computes anything; a write that fails later (a full disk) is reported by
+:meth:`CellCache.store` as ``OSError`` and the engine keeps the remaining
+rows in memory.  Claims (:meth:`CellCache.claim`) let two sweeps share one
+directory without both computing a cell: a claim is a ``<key>.lock`` file
+holding the owner's host and pid; a claim whose owner has died is stale and
+is taken over.
 """
 from __future__ import annotations
 
@@ -20,7 +30,11 @@ import json
 import math
 import numbers
 import os
+import shutil
+import socket
 import tempfile
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +94,12 @@ def cell_key(descriptor: dict, fingerprint: str = "") -> str:
     return hashlib.sha256(_dumps(payload).encode()).hexdigest()
 
 
+#: A claim written on another host cannot be checked for a live owner; it is stale after this long.
+FOREIGN_CLAIM_SECONDS = 24 * 3600.0
+#: An unreadable claim file younger than this may still be being written by its owner.
+UNREADABLE_CLAIM_SECONDS = 10.0
+
+
 def _row_checksum(row: dict) -> str:
     return hashlib.sha256(_dumps(row).encode()).hexdigest()
 
@@ -94,47 +114,60 @@ class CellCache:
     """
 
     def __init__(self, directory) -> None:
+        if isinstance(directory, str) and not directory.strip():
+            raise ValueError("cache directory is an empty string; give a directory path, or no cache")
         self.directory = Path(directory)
         if self.directory.exists() and not self.directory.is_dir():
             raise ValueError(f"cache directory {str(self.directory)!r} exists and is not a directory")
+        self._held: set[str] = set()
 
     def path(self, key: str) -> Path:
         return self.directory / key[:2] / f"{key}.json"
 
-    def load(self, key: str, columns) -> dict | None:
-        """The cached row of ``key``, or ``None`` if absent or corrupted (then deleted).
+    def check_writable(self) -> None:
+        """Create the directory and write a probe file there; ``ValueError`` if that fails."""
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".probe-", dir=self.directory)
+            try:
+                os.write(fd, b"ok")
+            finally:
+                os.close(fd)
+                os.unlink(tmp)
+        except OSError as exc:
+            raise ValueError(
+                f"cache directory {str(self.directory)!r} cannot be written ({exc.strerror or exc}); "
+                "give a writable directory, or no cache"
+            ) from None
+
+    def load(self, key: str, columns, numeric=()) -> dict | None:
+        """The cached row of ``key``, or ``None`` if absent or corrupted (then deleted, with a warning).
 
         Parameters
         ----------
         key : str
         columns : iterable of str
             Columns a valid row must have.
+        numeric : iterable of str
+            Columns that must hold a number (or ``null``, read as NaN).
         """
         path = self.path(key)
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
             return None
-        except (OSError, UnicodeDecodeError):
-            self._discard(path)
+        except (OSError, UnicodeDecodeError) as exc:
+            self._corrupt(path, f"unreadable: {exc.__class__.__name__}")
             return None
-        try:
-            payload = json.loads(text)
-            row = payload["row"]
-            ok = (
-                payload["key"] == key
-                and payload["checksum"] == _row_checksum(row)
-                and all(c in row for c in columns)
-            )
-        except (ValueError, KeyError, TypeError):
-            ok = False
-        if not ok:
-            self._discard(path)
+        problem = _payload_problem(text, key, columns, numeric)
+        if problem:
+            self._corrupt(path, problem)
             return None
+        row = json.loads(text)["row"]
         return {k: (math.nan if v is None else v) for k, v in row.items()}
 
     def store(self, key: str, row: dict, descriptor: dict | None = None) -> None:
-        """Write ``row`` for ``key`` atomically."""
+        """Write ``row`` for ``key`` atomically (``OSError`` if the directory cannot take it)."""
         path = self.path(key)
         path.parent.mkdir(parents=True, exist_ok=True)
         row = canonical(row)
@@ -151,9 +184,111 @@ class CellCache:
                 pass
             raise
 
+    # ----------------------------------------------------------------- claims
+
+    def lock_path(self, key: str) -> Path:
+        return self.directory / key[:2] / f"{key}.lock"
+
+    def claim(self, key: str) -> bool:
+        """Take the claim on ``key`` for this process; ``False`` if a live owner holds it."""
+        path = self.lock_path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        owner = json.dumps({"host": socket.gethostname(), "pid": os.getpid()})
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                if not self._stale(path, key):
+                    return False
+                # The owner died: take its claim over.  Two takers racing here may both
+                # compute the cell; the rows are identical and the writes atomic.
+                self._discard(path)
+                continue
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(owner)
+            self._held.add(key)
+            return True
+        return False
+
+    def claimed_elsewhere(self, key: str) -> bool:
+        """Whether a live process other than this one holds the claim on ``key``."""
+        path = self.lock_path(key)
+        return key not in self._held and path.exists() and not self._stale(path, key)
+
+    def release(self, key: str) -> None:
+        if key in self._held:
+            self._held.discard(key)
+            self._discard(self.lock_path(key))
+
+    def release_all(self) -> None:
+        for key in list(self._held):
+            self.release(key)
+
+    def _stale(self, path: Path, key: str) -> bool:
+        try:
+            owner = json.loads(path.read_text(encoding="utf-8"))
+            host, pid = owner["host"], int(owner["pid"])
+        except FileNotFoundError:
+            return True
+        except (OSError, ValueError, KeyError, TypeError):
+            return _age(path) > UNREADABLE_CLAIM_SECONDS
+        if host != socket.gethostname():
+            return _age(path) > FOREIGN_CLAIM_SECONDS
+        if pid == os.getpid():
+            return key not in self._held  # left by an earlier process that had this pid
+        return not _pid_alive(pid)
+
+    def _corrupt(self, path: Path, why: str) -> None:
+        warnings.warn(f"cache file {path} is corrupt ({why}); deleted, the cell is recomputed",
+                      RuntimeWarning, stacklevel=3)
+        self._discard(path)
+
     @staticmethod
     def _discard(path: Path) -> None:
         try:
-            path.unlink()
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
         except FileNotFoundError:
             pass
+        except OSError:
+            pass  # a read-only directory: the entry stays, and is ignored again next time
+
+
+def _payload_problem(text: str, key: str, columns, numeric) -> str:
+    """Why ``text`` is not a valid cache file for ``key`` (empty string if it is)."""
+    try:
+        payload = json.loads(text)
+        row = payload["row"]
+        if payload["key"] != key:
+            return "it names another key"
+        if payload["checksum"] != _row_checksum(row):
+            return "checksum mismatch"
+    except (ValueError, KeyError, TypeError):
+        return "not a cache entry"
+    missing = [c for c in columns if c not in row]
+    if missing:
+        return f"missing column {missing[0]!r}"
+    for c in numeric:
+        v = row.get(c)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            return f"column {c!r} holds {v!r}, not a number"
+    return ""
+
+
+def _age(path: Path) -> float:
+    try:
+        return time.time() - path.stat().st_mtime
+    except OSError:
+        return math.inf
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, owned by someone else
+    return True

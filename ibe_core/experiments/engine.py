@@ -14,6 +14,10 @@ from __future__ import annotations
 
 import json
 import numbers
+import os
+import threading
+import time
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 
 import pandas as pd
@@ -108,11 +112,40 @@ def _execute_sequential(ctx, tasks) -> Iterator[list[dict]]:
         yield run_task(ctx, n, run, wanted)
 
 
+#: How often a worker process checks that the sweep that started it is still alive.
+PARENT_WATCH_SECONDS = 0.5
+_watching: list[int] = []
+
+
+def _exit_with_parent() -> None:
+    """In a worker: exit at once when the parent process dies (``kill -9`` leaves no one else to stop us).
+
+    Idempotent per process.  The thread polls the parent pid: an orphan is
+    re-parented, so a change means the sweep is gone.
+    """
+    if _watching:
+        return
+    parent = os.getppid()
+    _watching.append(parent)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_WATCH_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="ibe-parent-watch", daemon=True).start()
+
+
+def _run_task_in_worker(ctx, n: int, run: int, wanted: tuple) -> list[dict]:
+    _exit_with_parent()
+    return run_task(ctx, n, run, wanted)
+
+
 def _execute_joblib(ctx, tasks, n_jobs: int) -> Iterator[list[dict]]:
     from joblib import Parallel, delayed
 
     results = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(
-        delayed(run_task)(ctx, n, run, wanted) for n, run, wanted in tasks
+        delayed(_run_task_in_worker)(ctx, n, run, wanted) for n, run, wanted in tasks
     )
     try:
         yield from results
@@ -158,6 +191,117 @@ def _execute_dask(ctx, tasks, scheduler) -> Iterator[list[dict]]:
             client.cancel(futures)
         if owned:
             client.close()
+
+
+def worker_count(n_jobs: int, n_tasks: int) -> int:
+    """Worker processes for ``n_tasks`` tasks: ``n_jobs`` (joblib's negative convention), capped
+    at the task count and at the cores this process may use."""
+    from joblib import cpu_count
+
+    cores = max(1, cpu_count())
+    wanted = n_jobs if n_jobs > 0 else cores + 1 + n_jobs
+    return max(1, min(wanted, cores, n_tasks))
+
+
+def _tasks(missing) -> list[tuple]:
+    """Group cells by ``(n, run)``: one task draws the sample once for all its methods and settings."""
+    by_pair: dict[tuple, list] = {}
+    for m, s, n, r in missing:
+        by_pair.setdefault((n, r), []).append((m, s))
+    # heavy (large-n) tasks first, so the workers finish together
+    return [(n, r, tuple(w)) for (n, r), w in sorted(by_pair.items(), key=lambda kv: (-kv[0][0], kv[0][1]))]
+
+
+#: Seconds between looks at cells that another sweep on the same cache is computing.
+CLAIM_POLL_SECONDS = 0.2
+_NUMERIC_COLUMNS = tuple(c for c in ROW_COLUMNS if c not in ("env", "method", "setting"))
+
+
+class _CellStore:
+    """The cache as the sweep sees it: load, claim, store (or keep in memory if writes fail).
+
+    Without a cache every missing cell is computed here.  With one, a missing
+    cell is computed only after this process claimed it; cells claimed by a
+    live process elsewhere are awaited and read back from the cache when they
+    appear (or taken over if that process dies).
+    """
+
+    def __init__(self, cache: CellCache | None, keys: dict, descriptors: dict) -> None:
+        self.cache, self.keys, self.descriptors = cache, keys, descriptors
+        self.writable = cache is not None
+
+    def load_all(self, cells) -> dict[tuple, dict]:
+        if self.cache is None:
+            return {}
+        loaded = ((c, self.cache.load(self.keys[c], ROW_COLUMNS, _NUMERIC_COLUMNS)) for c in cells)
+        return {c: row for c, row in loaded if row is not None}
+
+    def fill(self, cells, rows: dict, compute: Callable) -> Iterator[dict]:
+        """Yield a row for every cell not in ``rows``: computed (``compute(cells)``) or awaited."""
+        pending = [c for c in cells if c not in rows]
+        if pending and self.cache is not None:
+            self.cache.check_writable()  # before computing anything: a clear error, no lost work
+        while pending:
+            mine = pending if self.cache is None else self._claim(pending)
+            if mine:
+                computed = compute(mine)
+                try:
+                    for row in computed:
+                        self._store(row)
+                        yield row
+                finally:
+                    computed.close()
+            done = set(mine)
+            for c in pending:
+                if c not in done and (row := self._wait_for(c)) is not None:
+                    done.add(c)
+                    yield row
+            if not done:  # claims that can be neither taken nor awaited: compute without them
+                self.cache = None
+            pending = [c for c in pending if c not in done]
+
+    def _claim(self, pending) -> list:
+        """Claim what nobody computes; a cell finished elsewhere in the meantime is read instead."""
+        mine = []
+        for c in pending:
+            if self.cache.claim(self.keys[c]):
+                if self.cache.load(self.keys[c], ROW_COLUMNS, _NUMERIC_COLUMNS) is None:
+                    mine.append(c)
+                else:  # stored and released just before our claim: _wait_for reads it
+                    self.cache.release(self.keys[c])
+        return mine
+
+    def _wait_for(self, c) -> dict | None:
+        """The row another process computes for ``c``, or ``None`` if it stopped without it."""
+        key = self.keys[c]
+        while True:
+            row = self.cache.load(key, ROW_COLUMNS, _NUMERIC_COLUMNS)
+            if row is not None:
+                return row
+            if not self.cache.claimed_elsewhere(key):
+                row = self.cache.load(key, ROW_COLUMNS, _NUMERIC_COLUMNS)  # finished just now?
+                return row
+            time.sleep(CLAIM_POLL_SECONDS)
+
+    def _store(self, row: dict) -> None:
+        c = (row["method"], row["setting"], row["n"], row["run"])
+        if self.cache is None:
+            return
+        if not self.writable:
+            self.cache.release(self.keys[c])
+            return
+        try:
+            self.cache.store(self.keys[c], row, self.descriptors[c])
+        except OSError as exc:
+            self.writable = False
+            warnings.warn(f"cache directory {str(self.cache.directory)!r} stopped taking writes "
+                          f"({exc.strerror or exc}); the remaining cells are kept in memory only",
+                          RuntimeWarning, stacklevel=2)
+        self.cache.release(self.keys[c])
+
+    def release(self) -> None:
+        if self.cache is not None:
+            self.cache.release_all()
 
 
 def sweep(
@@ -240,44 +384,37 @@ def sweep(
     if cache is not None:
         fingerprint = source_fingerprint()
         keys = {c: cell_key(d, fingerprint) for c, d in descriptors.items()}
-    rows: dict[tuple, dict] = {}
-    if cache is not None:
-        for c in cells:
-            row = cache.load(keys[c], ROW_COLUMNS)
-            if row is not None:
-                rows[c] = row
+    store = _CellStore(cache, keys, descriptors)
+    rows = store.load_all(cells)
     total = len(cells)
     if progress is not None:
         progress(len(rows), total)
 
-    missing = [c for c in cells if c not in rows]
-    if missing:
+    def compute(missing) -> Iterator[dict]:
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1):  # small solves: threaded BLAS only adds contention
             ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing})
-        by_pair: dict[tuple, list] = {}
-        for m, s, n, r in missing:
-            by_pair.setdefault((n, r), []).append((m, s))
-        # heavy (large-n) tasks first, so the workers finish together
-        tasks = [(n, r, tuple(w)) for (n, r), w in sorted(by_pair.items(), key=lambda kv: (-kv[0][0], kv[0][1]))]
+        tasks = _tasks(missing)
         if scheduler is not None:
             results = _execute_dask(ctx, tasks, scheduler)
-        elif n_jobs == 1:
-            results = _execute_sequential(ctx, tasks)
         else:
-            results = _execute_joblib(ctx, tasks, n_jobs)
+            workers = worker_count(n_jobs, len(tasks))
+            results = _execute_sequential(ctx, tasks) if workers == 1 else _execute_joblib(ctx, tasks, workers)
         try:
             for task_rows in results:
-                for row in task_rows:
-                    c = (row["method"], row["setting"], row["n"], row["run"])
-                    if cache is not None:
-                        cache.store(keys[c], row, descriptors[c])
-                    rows[c] = row
-                if progress is not None:
-                    progress(len(rows), total)
+                yield from task_rows
         finally:
             results.close()
+
+    try:
+        for row in store.fill(cells, rows, compute):
+            c = (row["method"], row["setting"], row["n"], row["run"])
+            rows[c] = row
+            if progress is not None:
+                progress(len(rows), total)
+    finally:
+        store.release()
     return _frame([rows[c] for c in cells])
 
 

@@ -1,0 +1,291 @@
+"""The sweep cache under faults: unwritable or full directories, odd entries, two sweeps, killed sweeps."""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ibe_core import experiments
+from ibe_core.experiments import cache as cache_mod
+from ibe_core.experiments import engine
+from ibe_core.experiments.cache import CellCache
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = "frozen_lake"
+KW = {"methods": ["vanilla", "q_learning"], "sample_sizes": [10], "runs": 3, "seed": 4}
+NOT_SECONDS = [c for c in experiments.ROW_COLUMNS if c != "seconds"]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return experiments.sweep(ENV, **KW)
+
+
+def _files(directory: Path) -> list[Path]:
+    return sorted(directory.glob("*/*.json"))
+
+
+def _fail_writes(monkeypatch, err: int, after: int = 0):
+    """Make the cache's temporary files fail with ``err`` after ``after`` successful ones."""
+    real = cache_mod.tempfile.mkstemp
+    count = {"n": 0}
+
+    def mkstemp(*args, **kwargs):
+        count["n"] += 1
+        if count["n"] > after:
+            raise OSError(err, os.strerror(err))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cache_mod.tempfile, "mkstemp", mkstemp)
+
+
+# --------------------------------------------------------------------------- unwritable / full
+
+
+def test_unwritable_cache_is_refused_before_computing(tmp_path, monkeypatch):
+    started = []
+    monkeypatch.setattr(engine, "build_context", lambda *a, **k: started.append(1) or pytest.fail("computed"))
+    _fail_writes(monkeypatch, errno.EROFS)
+    with pytest.raises(ValueError, match=r"cache directory '.*' cannot be written \(Read-only file system\)"):
+        experiments.sweep(ENV, cache_dir=tmp_path / "c", **KW)
+    assert not started
+
+
+def test_cache_under_proc_is_refused_in_one_line():
+    with pytest.raises(ValueError, match="cannot be written") as info:
+        experiments.sweep(ENV, cache_dir="/proc/ibe-cache-test", **KW)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_read_only_partial_cache_is_refused(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **{**KW, "runs": 1})
+    os.chmod(tmp_path, 0o555)
+    for d in tmp_path.iterdir():
+        os.chmod(d, 0o555)
+    try:
+        with pytest.raises(ValueError, match="cannot be written"):
+            experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    finally:
+        for d in tmp_path.iterdir():
+            os.chmod(d, 0o755)
+        os.chmod(tmp_path, 0o755)
+
+
+def test_complete_read_only_cache_still_serves(tmp_path, monkeypatch, reference):
+    first = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    _fail_writes(monkeypatch, errno.EROFS)
+    again = experiments.sweep(ENV, cache_dir=tmp_path, **KW)  # nothing to compute, nothing to write
+    pd.testing.assert_frame_equal(again, first)
+
+
+def test_full_disk_mid_sweep_keeps_rows_in_memory(tmp_path, monkeypatch, reference):
+    _fail_writes(monkeypatch, errno.ENOSPC, after=3)  # the probe and two cells fit
+    with pytest.warns(RuntimeWarning, match="stopped taking writes .*No space left.*kept in memory"):
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert len(_files(tmp_path)) == 2
+    assert not list(tmp_path.glob("*/*.lock"))
+
+
+def test_cli_full_disk_still_writes_the_csv(tmp_path, monkeypatch, capsys):
+    from ibe_core import cli
+
+    _fail_writes(monkeypatch, errno.ENOSPC, after=2)
+    with pytest.warns(RuntimeWarning, match="kept in memory"):
+        code = cli.main(["sweep", "--env", ENV, "--methods", "vanilla", "--runs", "3", "--sizes", "10",
+                         "--jobs", "1", "--quiet", "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c")])
+    assert code == 0, capsys.readouterr().err
+    assert len(pd.read_csv(tmp_path / "o" / "sweep.csv")) == 3
+
+
+# --------------------------------------------------------------------------- odd entries
+
+
+def test_directory_in_place_of_a_cache_file_is_a_corrupt_entry(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    victim.unlink()
+    victim.mkdir()
+    (victim / "inner").write_text("x")
+    with pytest.warns(RuntimeWarning, match=f"cache file {victim}.*corrupt"):
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert victim.is_file() and json.loads(victim.read_text())["row"]
+
+
+@pytest.mark.parametrize("value", ["abc", True, [1.0], {"x": 1}])
+def test_non_numeric_value_with_a_valid_checksum_is_recomputed(tmp_path, reference, value):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    payload = json.loads(victim.read_text())
+    payload["row"]["performance"] = value
+    payload["checksum"] = cache_mod._row_checksum(payload["row"])  # a consistent, but wrong, entry
+    victim.write_text(json.dumps(payload))
+    with pytest.warns(RuntimeWarning, match=f"cache file {victim} is corrupt.*'performance'"):
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert isinstance(json.loads(victim.read_text())["row"]["performance"], float)
+
+
+def test_empty_cache_dir_is_refused():
+    with pytest.raises(ValueError, match="empty string"):
+        experiments.sweep(ENV, cache_dir="", **KW)
+
+
+# --------------------------------------------------------------------------- claims
+
+
+def test_claim_is_exclusive_and_released(tmp_path):
+    a, b = CellCache(tmp_path), CellCache(tmp_path)
+    key = "ab" * 32
+    assert a.claim(key)
+    assert not a.claimed_elsewhere(key)
+    owner = json.loads(a.lock_path(key).read_text())
+    assert owner["pid"] == os.getpid()
+    # another process of this host: simulate with a live foreign pid
+    a.lock_path(key).write_text(json.dumps({**owner, "pid": os.getppid()}))
+    assert not b.claim(key) and b.claimed_elsewhere(key)
+    a.lock_path(key).write_text(json.dumps(owner))
+    a.release(key)
+    assert not a.lock_path(key).exists()
+    assert b.claim(key)
+    b.release_all()
+    assert not b.lock_path(key).exists()
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_stale_claim_of_a_dead_process_is_taken_over(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victims = _files(tmp_path)[:2]
+    dead = _dead_pid()
+    cache = CellCache(tmp_path)
+    for f in victims:
+        f.unlink()
+        key = f.stem
+        cache.lock_path(key).write_text(json.dumps({"host": os.uname().nodename, "pid": dead}))
+    start = time.perf_counter()
+    rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    assert time.perf_counter() - start < 30
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert all(f.exists() for f in victims) and not list(tmp_path.glob("*/*.lock"))
+
+
+def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, reference):
+    """A live claim is awaited, not recomputed; when its owner stores the row, the waiter reads it."""
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    stored = victim.read_text()
+    victim.unlink()
+    owner = CellCache(tmp_path)
+    monkeypatch.setattr(CellCache, "_stale", lambda self, path, key: False)  # pretend: the owner is alive
+    owner.lock_path(victim.stem).write_text(json.dumps({"host": "elsewhere", "pid": 1}))
+    computed = []
+    real = engine.run_task
+    monkeypatch.setattr(engine, "run_task", lambda ctx, n, run, wanted: computed.append(wanted) or
+                        real(ctx, n, run, wanted))
+    monkeypatch.setattr(engine, "CLAIM_POLL_SECONDS", 0.01)
+
+    def owner_finishes():
+        time.sleep(0.5)
+        victim.write_text(stored)
+        owner.lock_path(victim.stem).unlink()
+
+    t = threading.Thread(target=owner_finishes)
+    t.start()
+    rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    t.join()
+    pd.testing.assert_frame_equal(rows, experiments.sweep(ENV, cache_dir=tmp_path, **KW))
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert computed == []  # the claimed cell was awaited, every other one came from the cache
+
+
+SWEEP_SCRIPT = textwrap.dedent("""
+    import sys, time
+    from ibe_core import experiments
+    from ibe_core.experiments import engine
+    computed = []
+    real = engine.run_task
+    engine.run_task = lambda ctx, n, run, wanted: computed.extend(wanted) or real(ctx, n, run, wanted)
+    rows = experiments.sweep("frozen_lake", ["vanilla", "density_local", "q_learning"],
+                             sample_sizes=[5, 50, 500], runs=6, seed=int(sys.argv[2]), n_jobs=int(sys.argv[3]),
+                             cache_dir=sys.argv[1] if sys.argv[1] != "-" else None)
+    rows.drop(columns="seconds").to_csv(sys.stdout, index=False)
+    print("DONE", len(computed), flush=True)
+    if len(sys.argv) > 4:
+        time.sleep(float(sys.argv[4]))
+""")
+
+
+def _sweep_process(*args) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-c", SWEEP_SCRIPT, *map(str, args)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_two_concurrent_sweeps_share_the_cells(tmp_path):
+    procs = [_sweep_process(tmp_path, 7, 1) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
+    total = 3 * 3 * 6
+    tables = [o[0].rsplit("DONE", 1) for o in outs]
+    assert tables[0][0] == tables[1][0]
+    assert sum(int(t[1]) for t in tables) == total  # every cell computed once, by one of the two
+    assert len(_files(tmp_path)) == total
+    assert not list(tmp_path.glob("*/*.lock"))
+    alone = _sweep_process("-", 7, 1).communicate(timeout=300)[0]
+    assert alone.rsplit("DONE", 1)[0] == tables[0][0]
+
+
+# --------------------------------------------------------------------------- killed sweeps
+
+
+def _children(pid: int) -> set[int]:
+    out = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        out.update(int(c) for c in text)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def test_workers_exit_when_the_sweep_is_killed(tmp_path):
+    proc = _sweep_process("-", 3, 2, 300)
+    try:
+        for line in proc.stdout:  # the sweep ran on two worker processes, which now sit idle
+            if line.startswith("DONE"):
+                break
+        workers = _children(proc.pid)
+        assert len(workers) >= 2
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    left = [w for w in workers if _alive(w)]
+    for w in left:  # do not leave them behind even when the test fails
+        os.kill(w, signal.SIGKILL)
+    assert not left
