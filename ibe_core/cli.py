@@ -20,6 +20,7 @@ arguments print one line ``error: ...`` and exit with status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -283,12 +284,17 @@ def _check_stem(name: str) -> str:
 
 
 def _check_writable_dir(text: str, flag: str) -> Path:
-    """Create the directory ``text`` and write a probe file into it, before any work is done."""
+    """Check, before any work is done, that files can be written into the directory ``text``.
+
+    Directories created for the probe are removed again: a command refused later
+    leaves nothing behind.
+    """
     if not text.strip():
         raise CLIError(f"{flag} is empty; give a directory")
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise CLIError(f"{flag} {text!r} exists and is not a directory")
+    created = [p for p in (path, *path.parents) if not p.exists()]
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
@@ -296,6 +302,10 @@ def _check_writable_dir(text: str, flag: str) -> Path:
     except OSError as exc:
         raise CLIError(f"{flag} {text!r} cannot be written ({exc.strerror or exc}); give a writable directory") \
             from None
+    finally:
+        for p in created:  # deepest first
+            with contextlib.suppress(OSError):
+                p.rmdir()
     return path
 
 

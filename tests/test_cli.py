@@ -181,6 +181,7 @@ def test_unwritable_or_empty_paths_are_one_error_line(extra, message, tmp_path, 
     assert message in err and "error:" in err and "Traceback" not in err
     assert err.strip().count("\n") == 0
     assert not list(tmp_path.rglob("*.json"))  # no cache written anywhere (in particular not in the cwd)
+    assert not (tmp_path / "o").exists()  # a refused command leaves no empty output directory behind
 
 
 def test_cache_under_proc_exits_2_from_the_shell(tmp_path):
