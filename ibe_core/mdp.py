@@ -79,6 +79,10 @@ class Layout:
         are not moves (pick-up, drop-off, torques are drawn as text).
     axis_names : (str, str)
         What the rows and columns stand for.
+    axis_ticks : (tuple of float, tuple of float), optional
+        The physical value at each row and each column (bin centres of a
+        discretised control problem); ``None`` where rows and columns are
+        just grid positions.
     """
 
     shape: tuple[int, int]
@@ -87,9 +91,15 @@ class Layout:
     action_names: tuple[str, ...]
     action_arrows: np.ndarray
     axis_names: tuple[str, str] = ("row", "column")
+    axis_ticks: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
         rows, cols = (int(v) for v in self.shape)
+        if self.axis_ticks is not None:
+            ticks = tuple(tuple(float(v) for v in axis) for axis in self.axis_ticks)
+            if len(ticks) != 2 or (len(ticks[0]), len(ticks[1])) != (rows, cols):
+                raise ValueError(f"layout axis_ticks must hold {rows} row and {cols} column values")
+            object.__setattr__(self, "axis_ticks", ticks)
         cells = np.asarray(self.cells, dtype=np.int64)
         if cells.ndim != 2 or cells.shape[1] != 2:
             raise ValueError(f"layout cells must have shape (S, 2), got {cells.shape}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core.figures import grid, kernels
-from ui import cache, sidebar
+from ui import cache, charts, clicks, sidebar
 
 sidebar.show("Environment")
 st.title("🗺️ Environment")
@@ -34,27 +34,31 @@ cols[2].metric("discount γ", f"{view['gamma']:.3g}")
 cols[3].metric("mean TV(Ps, Pt)", f"{view['mean_tv']:.3f}")
 cols[4].metric("rewards", f"{view['reward_min']:g} … {view['reward_max']:g}")
 
-left, right = st.columns([1, 1])
-with left:
-    if view["layout"] is not None and grid.has_labels(view["layout"]):
-        st.plotly_chart(grid.map_figure(view["layout"], title="Map", meanings=view["meanings"]), key="env_map")
-    elif view["layout"] is not None:
-        st.plotly_chart(grid.value_map(view["layout"], view["state_reward"], "Reward by state (other dimensions "
-                                       "averaged)", "R(s)"), key="env_map")
-    else:
-        st.info("This environment has no grid picture.")
-with right:
+states = list(range(view["n_states"]))
+actions = list(range(view["n_actions"]))
+sidebar.clamp("pair_state", states)
+sidebar.clamp("pair_action", actions)
+# The map takes the full width (cells sized from the grid, see figures.grid); a click on a cell selects its state.
+pick = clicks.select_state("env_map", view["n_states"])
+if view["layout"] is not None and grid.has_labels(view["layout"]):
+    charts.show(grid.map_figure(view["layout"], title="Map (click a cell to look at its state)",
+                                    meanings=view["meanings"], selected=st.session_state["pair_state"]),
+                    key="env_map", on_select=pick, selection_mode="points")
+elif view["layout"] is not None:
+    charts.show(grid.value_map(view["layout"], view["state_reward"], "Reward by state (other dimensions "
+                                   "averaged; click a cell to look at one of its states)", "R(s)",
+                                   selected=st.session_state["pair_state"]),
+                    key="env_map", on_select=pick, selection_mode="points")
+else:
+    st.info("This environment has no grid picture.")
+with st.container():
     st.subheader("One pair: where does the agent go next?")
-    states = list(range(view["n_states"]))
-    actions = list(range(view["n_actions"]))
-    sidebar.clamp("pair_state", states)
-    sidebar.clamp("pair_action", actions)
     c1, c2 = st.columns(2)
     s = c1.selectbox("state s", states, key="pair_state", format_func=lambda i: view["state_labels"][i])
     a = c2.selectbox("action a", actions, key="pair_action", format_func=lambda i: view["action_names"][i])
     with cache.user_errors():
         rows = cache.kernel_rows(cfg.env, cfg.params, s, a)
-    st.plotly_chart(
+    charts.show(
         kernels.distribution_bars(
             {"source Ps(·|s,a)": rows["source"], "target Pt(·|s,a)": rows["target"]},
             view["state_labels"],
@@ -64,7 +68,7 @@ with right:
     )
     st.caption(f"Reward R(s, a) = {rows['reward']:g}, the same in both worlds.")
 
-st.plotly_chart(
+charts.show(
     kernels.tv_heatmap(view["tv"], view["action_names"], view["state_labels"]),
     key="env_tv",
 )

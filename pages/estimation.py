@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import curves, kernels
-from ui import cache, links, sidebar
+from ui import cache, charts, links, sidebar
 
 SIZE_CHOICES = list(links.EST_SIZES)
 
@@ -41,7 +41,7 @@ bar.empty()
 with cache.user_errors():
     fig = curves.curves_figure(rows, "tv_error", methods=methods, setting="nonrobust",
                                title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
-st.plotly_chart(fig, key="est_curves")
+charts.show(fig, key="est_curves")
 st.download_button("Download these runs (CSV)", rows.to_csv(index=False), file_name=f"tv_error_{cfg.env}.csv",
                    mime="text/csv", key="est_csv")
 
@@ -65,7 +65,7 @@ with cache.user_errors():
     crb = cache.cramer_rao_view(cfg.env, cfg.params, s, a, n_crb)
 left, right = st.columns(2)
 with left:
-    st.plotly_chart(
+    charts.show(
         kernels.cramer_rao_figure(
             {"simplex only": crb["plain"], f"known mean of '{crb['feature']}'": crb["moment"]}, crb["states"],
         ),
@@ -80,7 +80,7 @@ with right:
         fim = cache.fim_view(tuple(SIZE_CHOICES), c_1)
     st.metric("information gained from the prior", f"× {fim['gain']:.2f}",
               help="trace J with the prior divided by trace J without; the same for every n")
-    st.plotly_chart(
+    charts.show(
         kernels.fim_figure(fim["sizes"], {"without prior": fim["without prior"], "with prior": fim["with prior"]}),
         key="est_fim",
     )

@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import curves
-from ui import cache, links, sidebar
+from ui import cache, charts, links, sidebar
 
 SIZE_CHOICES = list(links.EXP_SIZES)
 
@@ -50,7 +50,7 @@ with cache.user_errors():
     else:
         fig = curves.curves_figure(rows, spec.metric, methods=methods, setting=spec.setting,
                                    references=spec.references, title=titles[figure])
-st.plotly_chart(fig, key="exp_curves")
+charts.show(fig, key="exp_curves")
 st.download_button("Download the tidy results (CSV)", rows.to_csv(index=False),
                    file_name=f"fig{figure}_{cfg.env}.csv", mime="text/csv", key="exp_csv")
 st.caption(f"{len(rows)} rows, one per (method, n, run); seed {cfg.seed}. Columns: {', '.join(rows.columns)}.")

@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import grid
-from ui import cache, sidebar
+from ui import cache, charts, clicks, sidebar
 
 sidebar.show("Policy")
 st.title("🎯 Policy")
@@ -54,13 +54,38 @@ if stalled:
 if view["layout"] is None:
     st.info("This environment has no grid picture; the metrics above still compare the policies.")
 else:
+    d1, d2, d3 = st.columns([2, 2, 1])
+    compare = d1.radio("compare the policies", list(sidebar.COMPARE), key="policy_compare", horizontal=True,
+                       format_func=sidebar.COMPARE.get,
+                       help="Side by side shrinks the cells of a wide grid; one at a time or stacked keeps them "
+                            "large for projection (auto: side by side when the cells stay large).")
+    if compare == "auto":
+        side_cell = grid.cell_size(view["layout"].shape, across=len(labels))
+        compare = "side" if side_cell >= grid.READABLE_CELL else "one"
+    shown = labels
+    if compare == "one":
+        sidebar.clamp("policy_panel", list(range(len(labels))))
+        shown = [labels[d2.radio("policy shown", list(range(len(labels))), key="policy_panel", horizontal=True,
+                                 format_func=labels.__getitem__)]]
+    values = d3.toggle("values in cells", key="policy_values")
+    sidebar.clamp("pair_state", list(range(view["n_states"])))
     fig = grid.policy_figure(
         view["layout"],
-        [{"title": label, **panels[label]} for label in labels],
+        [{"title": label, **panels[label]} for label in shown],
         slice_index=slice_index,
         meanings=view["meanings"],
+        stacked=compare == "stacked",
+        show_values=values,
+        selected=st.session_state["pair_state"],
     )
-    st.plotly_chart(fig, key="policy_grid")
+    charts.show(fig, key="policy_grid", on_select=clicks.select_state("policy_grid", view["n_states"]),
+                selection_mode="points")
+    picked = st.session_state["pair_state"]
+    glyphs = grid.action_glyphs(view["layout"])
+    st.markdown(f"**Selected: {view['state_labels'][picked]}** (click a cell to choose another) — " + "; ".join(
+        f"{label}: {view['action_names'][int(panels[label]['policy'][picked])]} "
+        f"{glyphs[int(panels[label]['policy'][picked])]}, value {float(panels[label]['values'][picked]):.3f}"
+        for label in labels))
     notes = [f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value."]
     if view["meanings"]:
         notes.append("Cells: " + ", ".join(f"{k} {v}" for k, v in view["meanings"].items()) + ".")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core.figures import kernels
-from ui import cache, sidebar
+from ui import cache, charts, sidebar
 
 sidebar.show("Robust")
 st.title("🛡️ Robust")
@@ -43,7 +43,7 @@ m[2].metric("evaluation error within bound", f"{int(checked['within_bound'].sum(
 
 left, right = st.columns([1, 1])
 with left:
-    st.plotly_chart(
+    charts.show(
         kernels.value_bars(list(ours["policy"]), list(ours["value"]),
                            title=f"Robust target value at R = {r_eval:.2f}, trained at R′ = {r_train:.2f}",
                            reference=float(best["value"]), reference_label="robust optimum",
@@ -51,7 +51,7 @@ with left:
         key="robust_values",
     )
 with right:
-    st.plotly_chart(
+    charts.show(
         kernels.error_bound_bars(list(checked["policy"]), list(checked["error"]), list(checked["bound"])),
         key="robust_bound",
     )

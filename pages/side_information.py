@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import kernels
-from ui import cache, sidebar
+from ui import cache, charts, sidebar
 
 sidebar.show("Side information")
 st.title("🧭 Side information")
@@ -58,7 +58,7 @@ m[2].metric("TV to target, vanilla", f"{res['tv_vanilla']:.3f}")
 m[3].metric("TV to target, constrained", f"{res['tv_constrained']:.3f}",
             delta=f"{res['tv_constrained'] - res['tv_vanilla']:+.3f}", delta_color="inverse")
 
-st.plotly_chart(
+charts.show(
     kernels.distribution_bars(res["rows"], view["state_labels"],
                               title=f"{view['state_labels'][s]}, action {view['action_names'][a]}"),
     key="si_bars",

@@ -60,6 +60,10 @@ DEFAULTS: dict[str, object] = {
     # Policy page.
     "policy_method": "density_local",
     "policy_slice": 0,
+    "policy_compare": "auto",
+    "policy_panel": 0,
+    "policy_values": False,
+    "present": False,
     # Robust page: the paper's experiments use R = R' = 0.1.
     "robust_train_radius": 0.1,
     "robust_eval_radius": 0.1,
@@ -70,6 +74,16 @@ DEFAULTS: dict[str, object] = {
     "exp_sizes": [10, 100, 1000],
     "exp_radius": 0.1,
 }
+
+# Presentation mode: metrics and body text readable from the back of a room.
+PRESENT_CSS = """<style>
+[data-testid="stMetricValue"] { font-size: 3rem; }
+[data-testid="stMetricLabel"] p { font-size: 1.3rem; }
+.stMainBlockContainer p, .stMainBlockContainer li { font-size: 1.25rem; }
+</style>"""
+
+# How the Policy page lays out its three policies.
+COMPARE = {"auto": "auto", "side": "side by side", "one": "one at a time", "stacked": "stacked"}
 
 # The shift parameters shown first; any other keyword of envs.make goes under "More".
 MAIN_PARAMS = ("r_s", "r_t", "alpha", "gamma")
@@ -163,6 +177,8 @@ def show(title: str) -> None:
     init_state()
     _navigation()
     render()
+    if state["present"]:
+        st.markdown(PRESENT_CSS, unsafe_allow_html=True)
     links.show_warnings(state)
     wanted = links.write(state, {**DEFAULTS, **_env_param_defaults(state["env"])})
     with st.sidebar:
@@ -199,6 +215,9 @@ def render() -> None:
                         help="Seeds the target samples; the same seed gives the same samples on every page.")
         st.number_input("Sample budget n (target transitions)", key="n", step=100,
                         help="n pairs (s, a) drawn uniformly, one next state each from the target.")
+        st.divider()
+        st.toggle("Presentation mode", key="present",
+                  help="For a projector: larger text in figures and metrics, thicker lines, fewer curves.")
 
 
 def settings() -> Settings:

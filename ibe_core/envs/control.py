@@ -153,6 +153,7 @@ def control_layout(spec: ControlSpec) -> Layout:
         action_names=spec.action_names,
         action_arrows=np.zeros((len(spec.action_names), 2)),
         axis_names=(spec.dims[row_dim].name, spec.dims[col_dim].name),
+        axis_ticks=(tuple(spec.dims[row_dim].centres), tuple(spec.dims[col_dim].centres)),
     )
 
 

@@ -18,6 +18,7 @@ import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import plotly.colors as pcolors
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
@@ -145,26 +146,126 @@ def state_labels(layout: Layout | None, n_states: int, slice_names: Sequence[str
     return names
 
 
-def _grid_axes(fig: go.Figure, layout: Layout, row: int | None = None, col: int | None = None) -> None:
+# Sizing: a cell's side in px follows from the grid's shape and the width the
+# figure gets; the figure's height is then set so that square cells of that
+# side fit (plotly keeps them square and shrinks them on a narrower screen).
+NOMINAL_WIDTH = 900  # px of a wide page's main column on a 1400-px window with the sidebar open
+MIN_FONT = 11
+READABLE_CELL = 28  # px: below this a projected cell's arrow is hard to read from the back of a room
+MAX_CELL = 64
+_MARGIN = {"l": 70, "r": 20, "t": 60, "b": 55}
+_COLORBAR = 90
+_PANEL_TITLE = 40
+
+
+def cell_size(shape: tuple[int, int], width: float = NOMINAL_WIDTH, across: int = 1, colorbar: bool = True) -> int:
+    """Side of a cell in px when ``across`` panels of ``shape`` share ``width`` px (at least 8, at most 64)."""
+    rows, cols = (int(v) for v in shape)
+    if rows < 1 or cols < 1 or across < 1:
+        raise ValueError(f"cell_size needs a grid of at least 1 x 1 and at least one panel, got {shape}, {across}")
+    usable = width - _MARGIN["l"] - _MARGIN["r"] - (_COLORBAR if colorbar else 0) - 30 * (across - 1)
+    return int(np.clip(usable / (cols * across), 8, MAX_CELL))
+
+
+def font_size(cell: int) -> int:
+    """Font of a cell's glyph: about 45 % of the cell, never below ``MIN_FONT`` px."""
+    return int(np.clip(0.45 * cell, MIN_FONT, 26))
+
+
+def _height(rows: int, cell: int, stacked: int = 1) -> int:
+    return int(stacked * (rows * cell + _PANEL_TITLE) + _MARGIN["t"] + _MARGIN["b"])
+
+
+def _luminance(rgb: str) -> float:
+    """Relative luminance (WCAG) of ``rgb(r, g, b)`` or ``#rrggbb``."""
+    if rgb.startswith("#"):
+        parts = [int(rgb[i:i + 2], 16) for i in (1, 3, 5)]
+    else:
+        parts = [float(v) for v in rgb[rgb.index("(") + 1:rgb.index(")")].split(",")[:3]]
+    lin = [(c / 255) / 12.92 if c / 255 <= 0.03928 else ((c / 255 + 0.055) / 1.055) ** 2.4 for c in parts]
+    return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+
+
+def text_color(background: str) -> str:
+    """Black or white, whichever contrasts more with ``background`` (WCAG contrast ratio)."""
+    lum = _luminance(background)
+    return "black" if (lum + 0.05) / 0.05 >= 1.05 / (lum + 0.05) else "white"
+
+
+def value_colors(values: np.ndarray, low: float, high: float, colorscale: str = VALUE_COLORSCALE) -> list[str]:
+    """The colour scale's colour at each (finite) value, as ``rgb(...)`` strings."""
+    span = high - low if high > low else 1.0
+    t = np.clip((np.asarray(values, dtype=float) - low) / span, 0.0, 1.0)
+    return pcolors.sample_colorscale(colorscale, list(t))
+
+
+def tick_text(values: Sequence[float]) -> list[str]:
+    """Short labels for physical axis values (3 significant digits, no ``-0``)."""
+    out = []
+    for v in values:
+        text = f"{float(v):.3g}"
+        out.append("0" if text in ("-0", "-0.0") else text)
+    return out
+
+
+def _grid_axes(fig: go.Figure, layout: Layout, cell: int, row: int | None = None, col: int | None = None,
+               anchor: str = "x") -> None:
     rows, cols = layout.shape
+    font = {"size": max(MIN_FONT, min(14, int(0.4 * cell) + 4))}
+
+    def ticks(n: int, axis: int) -> dict:
+        # Physical values (bin centres) where the layout has them; at most one tick per ~40 px.
+        step = max(1, int(np.ceil(40 / max(cell, 1))))
+        positions = list(range(0, n, step))
+        if layout.axis_ticks is None:
+            return {"tickmode": "array", "tickvals": positions, "ticktext": [str(k) for k in positions]}
+        text = tick_text(layout.axis_ticks[axis])
+        return {"tickmode": "array", "tickvals": positions, "ticktext": [text[k] for k in positions]}
+
     # constrain="domain": square cells shrink the plot area instead of widening the ranges.
     fig.update_xaxes(
         title_text=layout.axis_names[1], range=[-0.5, cols - 0.5], showgrid=False, constrain="domain",
-        zeroline=False, tickmode="linear" if cols <= 12 else "auto", row=row, col=col,
+        zeroline=False, tickfont=font, row=row, col=col, **ticks(cols, 1),
     )
     fig.update_yaxes(
         title_text=layout.axis_names[0], range=[rows - 0.5, -0.5], showgrid=False, constrain="domain",
-        zeroline=False, tickmode="linear" if rows <= 12 else "auto", row=row, col=col,
-        scaleanchor=f"x{col if col and col > 1 else ''}", scaleratio=1,
+        zeroline=False, tickfont=font, row=row, col=col, scaleanchor=anchor, scaleratio=1, **ticks(rows, 0),
     )
 
 
-def _font_size(layout: Layout, panels: int = 1) -> int:
-    rows, cols = layout.shape
-    return int(np.clip(300 / (max(rows, cols) * max(panels, 1) ** 0.5), 7, 22))
+def state_at(layout: Layout, row: int, col: int, slice_index: int = 0) -> int | None:
+    """The state drawn at grid cell ``(row, col)`` in slice ``slice_index`` (``None`` if none is)."""
+    states = slice_states(layout, slice_index)
+    hit = states[(layout.cells[states, 0] == int(row)) & (layout.cells[states, 1] == int(col))]
+    return int(hit[0]) if hit.size else None
 
 
-def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] | None = None) -> go.Figure:
+def highlight(fig: go.Figure, layout: Layout, state: int | None, slice_index: int = 0,
+              xref: str = "x", yref: str = "y") -> None:
+    """Frame the cell of ``state`` (if it is drawn in this slice) with a thick outline."""
+    if state is None or not 0 <= int(state) < layout.cells.shape[0]:
+        return
+    if slice_ranks(layout)[int(state)] != int(slice_index):
+        return
+    r, c = (int(v) for v in layout.cells[int(state)])
+    fig.add_shape(type="rect", x0=c - 0.5, x1=c + 0.5, y0=r - 0.5, y1=r + 0.5, xref=xref, yref=yref,
+                  line={"color": "#1f4fff", "width": 4}, fillcolor="rgba(0,0,0,0)", name="selected")
+
+
+def _cell_layer(cells_rc: np.ndarray, text: Sequence[str], colors: Sequence[str], size: int, custom,
+                name: str) -> go.Scatter:
+    """Glyphs drawn over the heat map, each in its own contrasting colour; the transparent squares
+    under them catch clicks (a selection returns the cell) without hiding the colours."""
+    return go.Scatter(
+        x=cells_rc[:, 1], y=cells_rc[:, 0], mode="markers+text", text=list(text),
+        textfont={"size": size, "color": list(colors)}, textposition="middle center",
+        marker={"symbol": "square", "size": max(size * 2, 12), "color": "rgba(0,0,0,0)"},
+        customdata=custom, hoverinfo="skip", showlegend=False, name=name,
+    )
+
+
+def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] | None = None,
+               width: float = NOMINAL_WIDTH, selected: int | None = None) -> go.Figure:
     """The environment's map: one coloured square per cell with its character.
 
     Parameters
@@ -173,12 +274,18 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     title : str
     meanings : mapping character -> meaning, optional
         The environment's alphabet, for the legend and hover.
+    width : float
+        Width in px the figure is drawn for; cells are sized from it and the grid's shape.
+    selected : int, optional
+        A state whose cell is framed.
 
     Returns
     -------
-    plotly Figure with one heatmap (cell kinds) and one legend entry per kind present.
+    plotly Figure: a heatmap (cell kinds, ``text`` the characters), a glyph layer
+    (``customdata`` = state or -1, for clicks), one legend entry per kind present.
     """
     rows, cols = layout.shape
+    cell = cell_size(layout.shape, width - 160, colorbar=False)  # the legend takes ~160 px
     occupied = np.zeros((rows, cols), dtype=bool)
     occupied[layout.cells[:, 0], layout.cells[:, 1]] = True
     labels = np.asarray(layout.labels, dtype=object)
@@ -213,11 +320,17 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     fig = go.Figure(
         go.Heatmap(
             z=codes, zmin=-0.5, zmax=k - 0.5, colorscale=colorscale, showscale=False,
-            text=text, texttemplate="%{text}", textfont={"size": _font_size(layout) + 4},
-            customdata=hover, hovertemplate="%{customdata}<extra></extra>", xgap=2, ygap=2,
-            name="map",
+            text=text, texttemplate="", customdata=hover, hovertemplate="%{customdata}<extra></extra>",
+            xgap=2, ygap=2, name="map",
         )
     )
+    drawn = np.argwhere(~np.isnan(codes))
+    first_state = {rc: states[0] for rc, states in ranks_states.items()}
+    fig.add_trace(_cell_layer(
+        drawn, [text[r, c] for r, c in drawn],
+        [text_color(cell_kind(text[r, c] or ".")[1]) for r, c in drawn], font_size(cell) + 2,
+        [first_state.get((int(r), int(c)), -1) for r, c in drawn], "cells",
+    ))
     for key in kinds:
         meaning, color = cell_kind(key, meanings)
         fig.add_trace(
@@ -227,10 +340,11 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
                 showlegend=True, hoverinfo="skip",
             )
         )
-    _grid_axes(fig, layout)
+    _grid_axes(fig, layout, cell)
+    highlight(fig, layout, selected)
     fig.update_layout(
-        title=title, plot_bgcolor="white", margin={"l": 40, "r": 10, "t": 50, "b": 40},
-        legend={"orientation": "v", "x": 1.02, "y": 1}, height=max(260, min(620, 60 * rows + 120)),
+        title=title, plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell),
+        legend={"orientation": "v", "x": 1.02, "y": 1, "font": {"size": MIN_FONT + 1}},
     )
     return fig
 
@@ -260,13 +374,16 @@ def cell_means(layout: Layout, values: np.ndarray) -> np.ndarray:
     return means.reshape(rows, cols)
 
 
-def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str) -> go.Figure:
+def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
+              width: float = NOMINAL_WIDTH, selected: int | None = None) -> go.Figure:
     """Heat map of a per-state quantity on the layout's grid, averaged over the states of a cell.
 
     Used for layouts without map characters (the control problems: a cell is
     a pair of bins of the two drawn dimensions, the others averaged out).
+    Axes carry the layout's physical values where it has them.
     """
     z = cell_means(layout, values)
+    cell = cell_size(layout.shape, width)
     counts = np.bincount(layout.cells[:, 0] * layout.shape[1] + layout.cells[:, 1],
                          minlength=layout.shape[0] * layout.shape[1]).reshape(layout.shape)
     fig = go.Figure(
@@ -277,9 +394,13 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str) 
                           "<extra></extra>",
         )
     )
-    _grid_axes(fig, layout)
-    fig.update_layout(title=title, plot_bgcolor="white", margin={"l": 40, "r": 10, "t": 50, "b": 40},
-                      height=max(260, min(620, 40 * layout.shape[0] + 160)))
+    # A click on a cell selects the first of its states (slice 0), which is also the one framed.
+    first = slice_states(layout, 0)
+    fig.add_trace(_cell_layer(layout.cells[first], [""] * first.size, ["black"] * first.size, MIN_FONT,
+                              [int(s) for s in first], "cells"))
+    _grid_axes(fig, layout, cell)
+    highlight(fig, layout, selected)
+    fig.update_layout(title=title, plot_bgcolor="white", margin=dict(_MARGIN), height=_height(layout.shape[0], cell))
     return fig
 
 
@@ -289,6 +410,10 @@ def policy_figure(
     slice_index: int = 0,
     value_label: str = "value on target",
     meanings: Mapping[str, str] | None = None,
+    width: float = NOMINAL_WIDTH,
+    stacked: bool = False,
+    show_values: bool = False,
+    selected: int | None = None,
 ) -> go.Figure:
     """Greedy-action arrows over a value heat map, one panel per policy, one colour scale.
 
@@ -303,12 +428,22 @@ def policy_figure(
         Colour-bar title.
     meanings : mapping character -> meaning, optional
         The environment's alphabet, for the hover.
+    width : float
+        Width in px the figure is drawn for; cells are sized from it, the grid's
+        shape and how many panels share a row.
+    stacked : bool
+        Panels one above the other (full width each) instead of side by side.
+    show_values : bool
+        Print each cell's value under its arrow (for projection).
+    selected : int, optional
+        A state whose cell is framed in every panel.
 
     Returns
     -------
     plotly Figure with one heatmap per panel (``z`` the values of the slice's
     states on the grid, ``text`` the arrows, ``customdata`` state/action/kind
-    for the hover) sharing ``coloraxis``.
+    for the hover) sharing ``coloraxis``, and over each a glyph layer whose
+    ``customdata`` is the state (what a click selects).
     """
     if not panels:
         raise ValueError("policy_figure needs at least one panel")
@@ -317,14 +452,23 @@ def policy_figure(
     glyphs = action_glyphs(layout)
     names = layout.action_names
     r_idx, c_idx = layout.cells[states, 0], layout.cells[states, 1]
+    count = len(panels)
+    across = 1 if stacked else count
+    cell = cell_size(layout.shape, width, across=across)
     fig = make_subplots(
-        rows=1, cols=len(panels), subplot_titles=[str(p["title"]) for p in panels],
-        horizontal_spacing=0.04,
+        rows=count if stacked else 1, cols=1 if stacked else count,
+        subplot_titles=[str(p["title"]) for p in panels],
+        horizontal_spacing=0.04 if not stacked else None, vertical_spacing=0.3 / count if stacked else None,
     )
     labels = np.asarray(layout.labels, dtype=object).astype(str)
-    # Special cells (holes, goal, ...) get their letter in a corner, so arrows stay readable.
+    # Special cells (holes, goal, pick-up ...) get their letter in a corner, so arrows stay readable.
     marked = [(r, c) for r in range(rows) for c in range(cols) if labels[r, c] not in ("", "F", ".")]
+    all_values = np.concatenate([np.asarray(p["values"], dtype=float)[states] for p in panels])
+    finite = all_values[np.isfinite(all_values)]
+    low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    glyph_font = font_size(cell) if not show_values else max(MIN_FONT, int(0.8 * font_size(cell)))
     for i, panel in enumerate(panels, start=1):
+        where = {"row": i, "col": 1} if stacked else {"row": 1, "col": i}
         values = np.asarray(panel["values"], dtype=float)
         policy = np.asarray(panel["policy"], dtype=int)
         z = np.full((rows, cols), np.nan)
@@ -337,32 +481,41 @@ def policy_figure(
         custom[r_idx, c_idx, 2] = [cell_kind(labels[r, c] or ".", meanings)[0] for r, c in zip(r_idx, c_idx)]
         fig.add_trace(
             go.Heatmap(
-                z=z, text=text, texttemplate="%{text}", coloraxis="coloraxis",
-                textfont={"size": _font_size(layout, len(panels)), "color": "black"},
+                z=z, text=text, texttemplate="", coloraxis="coloraxis",
                 customdata=custom, xgap=1, ygap=1, name=str(panel["title"]),
                 hovertemplate=(
                     "state %{customdata[0]} (%{y},%{x}), %{customdata[2]}<br>"
                     "action %{customdata[1]}<br>" + value_label + " %{z:.3f}<extra></extra>"
                 ),
             ),
-            row=1, col=i,
+            **where,
         )
+        shown = [glyphs[a] for a in policy[states]]
+        if show_values:
+            shown = [f"{g}<br>{v:.3g}" for g, v in zip(shown, values[states])]
+        colors = [text_color(c) for c in value_colors(values[states], low, high)]
+        fig.add_trace(_cell_layer(np.column_stack([r_idx, c_idx]), shown, colors, glyph_font,
+                                  [int(s) for s in states], f"{panel['title']} (cells)"), **where)
         if marked:
+            under = [value_colors([z[r, c]], low, high)[0] if np.isfinite(z[r, c]) else "#ffffff" for r, c in marked]
             fig.add_trace(
                 go.Scatter(
-                    x=[c - 0.32 for _, c in marked], y=[r - 0.3 for r, _ in marked],
+                    x=[c - 0.3 for _, c in marked], y=[r - 0.28 for r, _ in marked],
                     text=[labels[r, c] for r, c in marked], mode="text", showlegend=False,
-                    textfont={"size": max(8, _font_size(layout, len(panels)) - 6), "color": "#333"},
+                    textfont={"size": max(MIN_FONT, int(0.3 * cell)), "color": [text_color(u) for u in under],
+                              "family": "Arial Black, Arial, sans-serif"},
                     hoverinfo="skip",
                 ),
-                row=1, col=i,
+                **where,
             )
-        _grid_axes(fig, layout, row=1, col=i)
-        if i > 1:
-            fig.update_yaxes(title_text="", row=1, col=i)
+        anchor = f"x{i if i > 1 else ''}"
+        _grid_axes(fig, layout, cell, anchor=anchor, **where)
+        highlight(fig, layout, selected, slice_index, xref=anchor, yref=f"y{i if i > 1 else ''}")
+        if i > 1 and not stacked:
+            fig.update_yaxes(title_text="", **where)
+    fig.update_annotations(font={"size": max(MIN_FONT + 2, min(18, int(0.35 * cell) + 8))})
     fig.update_layout(
         coloraxis={"colorscale": VALUE_COLORSCALE, "colorbar": {"title": {"text": value_label}}},
-        plot_bgcolor="white", margin={"l": 40, "r": 10, "t": 60, "b": 40},
-        height=max(300, min(640, 40 * rows + 160)),
+        plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell, count if stacked else 1),
     )
     return fig

@@ -1,0 +1,41 @@
+"""Every figure goes to the page through ``show``: one plotly config and the presentation style.
+
+Presentation mode (the sidebar's toggle, ``st.session_state["present"]``)
+enlarges fonts and thickens lines for a projector; the camera button of
+every chart saves an SVG for slides.
+"""
+from __future__ import annotations
+
+import plotly.graph_objects as go
+import streamlit as st
+
+PRESENT_KEY = "present"
+PRESENT_FONT = 20  # px, figure text in presentation mode (plotly's default is 12)
+PRESENT_LINE = 4  # px, curve width in presentation mode
+
+
+def config(name: str) -> dict:
+    """Plotly options: the camera button saves an SVG named after the chart; no plotly logo."""
+    return {"toImageButtonOptions": {"format": "svg", "filename": f"ibe_lab_{name}"}, "displaylogo": False}
+
+
+def presenting() -> bool:
+    return bool(st.session_state.get(PRESENT_KEY, False))
+
+
+def present_style(fig: go.Figure) -> go.Figure:
+    """Larger fonts and thicker lines, in place (returns ``fig``)."""
+    fig.update_layout(font={"size": PRESENT_FONT}, title_font={"size": PRESENT_FONT + 4},
+                      legend_font={"size": PRESENT_FONT - 2})
+    fig.update_annotations(font_size=PRESENT_FONT)
+    fig.update_traces(line_width=PRESENT_LINE, selector={"type": "scatter", "mode": "lines"})
+    fig.update_traces(line_width=PRESENT_LINE, selector={"type": "scatter", "mode": "lines+markers"})
+    fig.update_traces(marker_size=12, selector={"type": "scatter", "mode": "lines+markers"})
+    return fig
+
+
+def show(fig: go.Figure, key: str, **kwargs):
+    """``st.plotly_chart`` with the shared config, styled for presentation when the toggle is on."""
+    if presenting():
+        present_style(fig)
+    return st.plotly_chart(fig, key=key, config=config(key), **kwargs)
