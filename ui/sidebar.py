@@ -75,6 +75,11 @@ DEFAULTS: dict[str, object] = {
     "exp_radius": 0.1,
 }
 
+# Always: a wide formula scrolls sideways on a phone instead of being cut.
+BASE_CSS = """<style>
+.katex-display { overflow-x: auto; overflow-y: hidden; padding-bottom: 4px; }
+</style>"""
+
 # Presentation mode: metrics and body text readable from the back of a room.
 PRESENT_CSS = """<style>
 [data-testid="stMetricValue"] { font-size: 3rem; }
@@ -177,8 +182,7 @@ def show(title: str) -> None:
     init_state()
     _navigation()
     render()
-    if state["present"]:
-        st.markdown(PRESENT_CSS, unsafe_allow_html=True)
+    st.markdown(BASE_CSS + (PRESENT_CSS if state["present"] else ""), unsafe_allow_html=True)
     links.show_warnings(state)
     wanted = links.write(state, {**DEFAULTS, **_env_param_defaults(state["env"])})
     with st.sidebar:

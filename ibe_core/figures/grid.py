@@ -153,8 +153,9 @@ NOMINAL_WIDTH = 900  # px of a wide page's main column on a 1400-px window with 
 MIN_FONT = 11
 READABLE_CELL = 28  # px: below this a projected cell's arrow is hard to read from the back of a room
 MAX_CELL = 64
-_MARGIN = {"l": 70, "r": 20, "t": 60, "b": 55}
-_COLORBAR = 90
+# Colour bars and legends sit under the plot (not beside it), so a narrow screen keeps its width for the cells.
+_MARGIN = {"l": 70, "r": 20, "t": 60, "b": 120}
+_COLORBAR = 0
 _PANEL_TITLE = 40
 
 
@@ -174,6 +175,12 @@ def font_size(cell: int) -> int:
 
 def _height(rows: int, cell: int, stacked: int = 1) -> int:
     return int(stacked * (rows * cell + _PANEL_TITLE) + _MARGIN["t"] + _MARGIN["b"])
+
+
+def _under(title: str) -> dict:
+    """A horizontal colour bar at the bottom of the figure, under the x axis."""
+    return {"title": {"text": title, "side": "top"}, "orientation": "h", "yref": "container", "y": 0.01,
+            "yanchor": "bottom", "len": 0.6, "thickness": 14}
 
 
 def _luminance(rgb: str) -> float:
@@ -285,7 +292,7 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     (``customdata`` = state or -1, for clicks), one legend entry per kind present.
     """
     rows, cols = layout.shape
-    cell = cell_size(layout.shape, width - 160, colorbar=False)  # the legend takes ~160 px
+    cell = cell_size(layout.shape, width, colorbar=False)
     occupied = np.zeros((rows, cols), dtype=bool)
     occupied[layout.cells[:, 0], layout.cells[:, 1]] = True
     labels = np.asarray(layout.labels, dtype=object)
@@ -344,7 +351,8 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     highlight(fig, layout, selected)
     fig.update_layout(
         title=title, plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell),
-        legend={"orientation": "v", "x": 1.02, "y": 1, "font": {"size": MIN_FONT + 1}},
+        legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom",
+                "font": {"size": MIN_FONT + 1}},
     )
     return fig
 
@@ -388,7 +396,7 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
                          minlength=layout.shape[0] * layout.shape[1]).reshape(layout.shape)
     fig = go.Figure(
         go.Heatmap(
-            z=z, customdata=counts, colorscale="Viridis", colorbar={"title": {"text": value_label}},
+            z=z, customdata=counts, colorscale="Viridis", colorbar=_under(value_label),
             xgap=1, ygap=1, name=title,
             hovertemplate="(%{y},%{x})<br>" + value_label + " %{z:.3g}<br>mean over %{customdata} states"
                           "<extra></extra>",
@@ -515,7 +523,7 @@ def policy_figure(
             fig.update_yaxes(title_text="", **where)
     fig.update_annotations(font={"size": max(MIN_FONT + 2, min(18, int(0.35 * cell) + 8))})
     fig.update_layout(
-        coloraxis={"colorscale": VALUE_COLORSCALE, "colorbar": {"title": {"text": value_label}}},
+        coloraxis={"colorscale": VALUE_COLORSCALE, "colorbar": _under(value_label)},
         plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell, count if stacked else 1),
     )
     return fig
