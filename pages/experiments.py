@@ -24,33 +24,62 @@ with cache.user_errors():
     cfg = sidebar.settings()
 
 titles = service.sweep_figures()
+# The figures the paper draws for this environment come first; the others run the same study beyond the paper.
+own = [k for k in titles if cfg.env in service.figure_spec(k).envs]
+order = own + [k for k in titles if k not in own]
 c1, c2 = st.columns([1, 2])
-figure = c1.selectbox("figure", list(titles), key="exp_figure", format_func=titles.get,
-                      on_change=sidebar.reset_sweep_methods)
+figure = c1.selectbox("figure", order, key="exp_figure", on_change=sidebar.reset_sweep_methods,
+                      format_func=lambda k: titles[k] + ("" if k in own else " (beyond the paper)"))
 spec = service.figure_spec(figure)
+if figure not in own:
+    drawn = ", ".join(sidebar.pretty(e) for e in spec.envs)
+    st.caption(f"Fig. {figure} shows {drawn}; this is the same study on {sidebar.pretty(cfg.env)}.")
 options, _ = service.figure_methods(figure)
 sidebar.keep_valid("exp_methods", options)
-methods = c2.multiselect("methods", options, key="exp_methods", format_func=service.method_label)
+methods = c2.multiselect("methods", options, key="exp_methods", format_func=service.method_label,
+                         help=f"At most {sidebar.READABLE_CURVES} curves keep the figure readable on a projector.")
 d1, d2, d3 = st.columns([2, 1, 1])
 sizes = d1.multiselect("sample sizes n", SIZE_CHOICES, key="exp_sizes")
 runs = d2.slider("runs", 1, 20, key="exp_runs")
 radius = d3.slider("radius R (robust figures)", 0.0, 0.5, key="exp_radius", step=0.01,
                    disabled=spec.setting != "robust")
 
-bar = st.progress(0.0, text="sweeping…")
+# A sweep a teacher can steer: every finished cell goes to this server's cell cache at once, so Stop keeps
+# them, and a re-run, or more runs, sizes or methods, computes only the cells not computed before.
+request = (cfg.env, cfg.params, figure, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed, radius)
+stopped = st.session_state.get("exp_stopped") == request
 with cache.user_errors():
-    rows = cache.sweep_rows(cfg.env, cfg.params, figure, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed,
-                             radius, progress=lambda frac, text: bar.progress(frac, text=text))
-bar.empty()
+    total = cache.sweep_total(figure, methods, sizes, runs)
+if stopped:
+    with cache.user_errors():
+        rows = cache.sweep_cells(*request, only_cached=True)
+    st.info(f"Stopped after {cache.cell_count(rows)} of {total} cells; the curves below use the finished ones.")
+    st.button("▶ Continue (computes only the missing cells)", key="exp_continue", on_click=sidebar.forget_stop)
+else:
+    stop = st.empty()
+    stop.button("⏹ Stop (keeps the finished cells)", key="exp_stop", on_click=sidebar.remember_stop, args=(request,))
+    bar = st.progress(0.0, text=f"sweeping {total} cells…")
+    watch = cache.SweepProgress(lambda frac, text: bar.progress(frac, text=text))
+    with cache.user_errors():
+        rows = cache.sweep_cells(*request, progress=watch)
+    bar.empty()
+    stop.empty()
+    st.caption(watch.summary())
+if rows.empty:
+    st.warning("No cell is finished yet: press Continue to compute them.")
+    st.stop()
 
+shown = methods[: sidebar.PRESENT_CURVES] if charts.presenting() else methods
 with cache.user_errors():
     if spec.metric == "bound":
-        fig = curves.bound_curves_figure(rows, methods=[m for m in methods if m in service.ESTIMATORS] or None,
+        fig = curves.bound_curves_figure(rows, methods=[m for m in shown if m in service.ESTIMATORS] or None,
                                          setting=spec.setting, title=titles[figure])
     else:
-        fig = curves.curves_figure(rows, spec.metric, methods=methods, setting=spec.setting,
+        fig = curves.curves_figure(rows, spec.metric, methods=shown, setting=spec.setting,
                                    references=spec.references, title=titles[figure])
 charts.show(fig, key="exp_curves")
+if len(shown) < len(methods):
+    st.caption(f"Presentation mode draws the first {len(shown)} of the {len(methods)} chosen methods.")
 st.download_button("Download the tidy results (CSV)", rows.to_csv(index=False),
                    file_name=f"fig{figure}_{cfg.env}.csv", mime="text/csv", key="exp_csv")
 st.caption(f"{len(rows)} rows, one per (method, n, run); seed {cfg.seed}. Columns: {', '.join(rows.columns)}.")

@@ -491,3 +491,102 @@ def test_a_scenario_resets_what_it_does_not_list():
     assert at.session_state["robust_eval_radius"] == pytest.approx(0.1)
     assert at.session_state["param_alpha"] == pytest.approx(0.9)
     assert query_params(at)["scenario"] == "large_shift"
+
+
+# --------------------------------------------------------------------------- steering long work
+from ui import cache as ui_cache  # noqa: E402
+
+SMALL_SWEEP = ("frozen_lake", None, 3, ("vanilla", "distance"), (10, 50), 2, 0, 0.1)
+
+
+def small_sweep(**change):
+    from ibe_core import service
+
+    env, _, figure, methods, sizes, runs, seed, radius = SMALL_SWEEP
+    args = {"env": env, "params": service.default_params(env), "figure": figure, "methods": methods,
+            "sizes": sizes, "runs": runs, "seed": seed, "radius": radius, **change}
+    return args
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_a_stopped_sweep_keeps_its_cells_and_a_rerun_computes_only_the_rest(monkeypatch, tmp_path):
+    monkeypatch.setattr(ui_cache, "cell_dir", lambda: str(tmp_path))
+    args = small_sweep()
+    total = ui_cache.sweep_total(args["figure"], args["methods"], args["sizes"], args["runs"])
+
+    def stop_after_one_task(done, total):
+        if done > 0:
+            raise Interrupt  # what a Stop click does to the running page
+
+    with pytest.raises(Interrupt):
+        ui_cache.sweep_cells(**args, progress=stop_after_one_task)
+    kept = ui_cache.sweep_cells(**args, only_cached=True)
+    assert 0 < len(kept) < total
+    watch = ui_cache.SweepProgress(lambda frac, text: None)
+    full = ui_cache.sweep_cells(**args, progress=watch)
+    assert len(full) == total
+    assert watch.cached == len(kept) and watch.computed == total - len(kept)
+    # More runs: only the new run's cells are computed.
+    watch = ui_cache.SweepProgress(lambda frac, text: None)
+    ui_cache.sweep_cells(**{**args, "runs": 3}, progress=watch)
+    assert watch.cached == total and watch.computed == total // 2
+    # A method taken away and put back costs nothing.
+    watch = ui_cache.SweepProgress(lambda frac, text: None)
+    ui_cache.sweep_cells(**{**args, "methods": ("vanilla",)}, progress=watch)
+    assert watch.computed == 0
+
+
+def test_sweep_progress_reports_cells_and_an_eta():
+    clock = iter([0.0, 10.0, 10.0, 20.0, 20.0])
+    shown = []
+    watch = ui_cache.SweepProgress(lambda frac, text: shown.append((frac, text)), clock=lambda: next(clock))
+    watch(4, 20)  # 4 cells from the cache, the clock starts
+    assert shown[-1] == (0.2, "4 of 20 cells done (4 from earlier runs) · estimating the time left…")
+    watch(8, 20)  # 4 computed in 10 s -> 12 left, 30 s
+    assert shown[-1][1] == "8 of 20 cells done (4 from earlier runs) · about 30 s left"
+    assert watch.summary().startswith("20 cells: 4 computed now, 4 from earlier runs")
+
+
+def test_experiments_stop_button_shows_the_finished_cells_and_continue_resumes():
+    from ibe_core import service
+
+    at = start("experiments", **QUICK_EXP)
+    assert_fine(at)
+    # The Stop button exists only while cells are computed; its callback stores the request it stops.
+    state = at.session_state
+    request = (state["env"], service.default_params(state["env"]), state["exp_figure"], tuple(state["exp_methods"]),
+               tuple(sorted(state["exp_sizes"])), state["exp_runs"], state["seed"], state["exp_radius"])
+    at.session_state["exp_stopped"] = request
+    at.run()
+    assert_fine(at)
+    assert any(i.value.startswith("Stopped after") for i in at.info)
+    assert figure(at, "exp_curves")["data"]
+    at.button(key="exp_continue").click().run()
+    assert_fine(at)
+    assert not at.info
+    assert any("0 computed now" in c.value for c in at.caption)
+
+
+def test_the_figure_list_puts_the_environments_own_figures_first():
+    at = start("experiments", env="pendulum", exp_figure=7, **QUICK_EXP)
+    assert_fine(at)
+    options = at.selectbox(key="exp_figure").options
+    assert options[0].startswith("Fig. 7") and options[1].startswith("Fig. 8")
+    assert all("beyond the paper" in o for o in options[2:])
+    at.selectbox(key="exp_figure").set_value(3).run()
+    assert_fine(at)
+    assert any("Fig. 3 shows Frozen Lake, Cliff Walking, Taxi; this is the same study on Pendulum" in c.value
+               for c in at.caption)
+
+
+def test_choosing_an_environment_picks_one_of_its_own_figures_with_readable_curves():
+    at = start("experiments", **QUICK_EXP)
+    at.selectbox(key="exp_figure").set_value(3).run()
+    assert len(at.multiselect(key="exp_methods").value) <= 6
+    at.sidebar.selectbox(key="env").set_value("cart_pole").run()
+    assert_fine(at)
+    assert at.session_state["exp_figure"] == 7
+    assert 1 <= len(at.multiselect(key="exp_methods").value) <= 6

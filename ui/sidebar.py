@@ -69,7 +69,7 @@ DEFAULTS: dict[str, object] = {
     "robust_eval_radius": 0.1,
     # Experiments page.
     "exp_figure": 2,
-    "exp_methods": service.figure_methods(2)[1],
+    "exp_methods": None,  # filled in below: the figure's readable defaults
     "exp_runs": 3,
     "exp_sizes": [10, 100, 1000],
     "exp_radius": 0.1,
@@ -86,6 +86,11 @@ PRESENT_CSS = """<style>
 [data-testid="stMetricLabel"] p { font-size: 1.3rem; }
 .stMainBlockContainer p, .stMainBlockContainer li { font-size: 1.25rem; }
 </style>"""
+
+# Curves of a sweep figure: a readable default, fewer in presentation mode.
+READABLE_CURVES = 6
+PRESENT_CURVES = 4
+PREFERRED_CURVES = ("vanilla", "distance", "moment", "density_local", "q_learning", "dro", "dro_conservative")
 
 # How the Policy page lays out its three policies.
 COMPARE = {"auto": "auto", "side": "side by side", "one": "one at a time", "stacked": "stacked"}
@@ -132,6 +137,16 @@ def reset_env_params() -> None:
     st.session_state["pair_state"] = 0
     st.session_state["pair_action"] = 0
     st.session_state["policy_slice"] = 0
+
+
+def change_env() -> None:
+    """A new environment: its paper parameters, and a figure the paper draws for it if the current one is not."""
+    reset_env_params()
+    env = st.session_state["env"]
+    own = [k for k in service.sweep_figures() if env in service.figure_spec(k).envs]
+    if own and st.session_state.get("exp_figure") not in own:
+        st.session_state["exp_figure"] = own[0]
+        reset_sweep_methods()
 
 
 def apply_scenario() -> None:
@@ -201,7 +216,7 @@ def render() -> None:
     with st.sidebar:
         _scenario_picker()
         st.selectbox("Environment", cache.env_names(), key="env", format_func=pretty,
-                     on_change=reset_env_params)
+                     on_change=change_env)
         defaults = dict(cache.default_params(st.session_state["env"]))
         main = [name for name in MAIN_PARAMS if name in defaults]
         for name in main:
@@ -235,9 +250,28 @@ def settings() -> Settings:
     return Settings(env=env, params=service.params_key(values), seed=int(state["seed"]), n=state["n"])
 
 
+def readable_methods(figure: int) -> list[str]:
+    """A figure's default curves, at most ``READABLE_CURVES`` of them (the paper's order, preferred ones first)."""
+    defaults = service.figure_methods(figure)[1]
+    preferred = [m for m in defaults if m in PREFERRED_CURVES]
+    return (preferred + [m for m in defaults if m not in preferred])[:READABLE_CURVES]
+
+
 def reset_sweep_methods() -> None:
-    """A newly chosen figure starts from its own default methods."""
-    st.session_state["exp_methods"] = service.figure_methods(st.session_state["exp_figure"])[1]
+    """A newly chosen figure starts from its own readable default methods."""
+    st.session_state["exp_methods"] = readable_methods(st.session_state["exp_figure"])
+
+
+DEFAULTS["exp_methods"] = readable_methods(DEFAULTS["exp_figure"])
+
+
+def remember_stop(request: tuple) -> None:
+    """The Stop button: show the finished cells of this request instead of computing the rest."""
+    st.session_state["exp_stopped"] = request
+
+
+def forget_stop() -> None:
+    st.session_state.pop("exp_stopped", None)
 
 
 def keep_valid(key: str, options: list) -> None:

@@ -318,6 +318,7 @@ def sweep(
     progress: Progress | None = None,
     scheduler=None,
     config: SweepConfig | None = None,
+    only_cached: bool = False,
 ) -> pd.DataFrame:
     """Run every cell of a grid and return one row per cell.
 
@@ -351,6 +352,9 @@ def sweep(
         Run the tasks on this Dask cluster (address like ``"tcp://host:8786"``).
     config : SweepConfig, optional
         Hyper-parameters of the baselines.
+    only_cached : bool
+        Compute nothing: return the rows of the cells already in the cache
+        (needs ``cache_dir``), e.g. to show what a stopped sweep finished.
 
     Returns
     -------
@@ -387,6 +391,10 @@ def sweep(
     store = _CellStore(cache, keys, descriptors)
     rows = store.load_all(cells)
     total = len(cells)
+    if only_cached:
+        if cache is None:
+            raise ValueError("only_cached needs a cache_dir to read the finished cells from")
+        return _frame([rows[c] for c in cells if c in rows])
     if progress is not None:
         progress(len(rows), total)
 
