@@ -6,6 +6,9 @@ import streamlit as st
 from ibe_core.figures import grid, kernels
 from ui import cache, charts, clicks, sidebar
 
+# Gaps within this share of the largest count as "the same" (one colour on a heat map).
+FLAT_TV = 0.01
+
 sidebar.show("Environment")
 st.title("🗺️ Environment")
 st.markdown(
@@ -68,10 +71,12 @@ with st.container():
     )
     st.caption(f"Reward R(s, a) = {rows['reward']:g}, the same in both worlds.")
 
-charts.show(
-    kernels.tv_heatmap(view["tv"], view["action_names"], view["state_labels"]),
-    key="env_tv",
-)
+if view["max_tv"] - view["min_tv"] <= FLAT_TV * max(view["max_tv"], 1e-12):
+    st.info(f"Every state–action pair has the same gap here, TV(Ps, Pt) ≈ {view['mean_tv']:.3f} (from "
+            f"{view['min_tv']:.4f} to {view['max_tv']:.4f}): the shift moves the same share of probability at every "
+            "pair, so a per-pair map would be one flat colour. Taxi's map is the one where the gap varies.")
+else:
+    charts.show(kernels.tv_heatmap(view["tv"], view["action_names"], view["state_labels"]), key="env_tv")
 st.caption(
     f"Gaps range from {view['min_tv']:.3f} to {view['max_tv']:.3f}. A policy planned on the source alone is "
     "judged on the target; the other pages show how a few target samples plus side information close this gap."

@@ -42,6 +42,12 @@ with cache.user_errors():
     fig = curves.curves_figure(rows, "tv_error", methods=methods, setting="nonrobust",
                                title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
 charts.show(fig, key="est_curves")
+pairs = view["n_states"] * view["n_actions"]
+if sizes and max(sizes) < 5 * pairs:
+    st.caption(f"n is the total over all |S|·|A| = {pairs} state–action pairs, so n = {max(sizes)} gives about "
+               f"{max(sizes) / pairs:.2g} samples per pair: most pairs have none (the estimate is the source or "
+               "uniform prior there) or one. A single sample pulls a constrained estimate away from the source, "
+               "so with this few samples per pair the average error can rise with n before it falls.")
 st.download_button("Download these runs (CSV)", rows.to_csv(index=False), file_name=f"tv_error_{cfg.env}.csv",
                    mime="text/csv", key="est_csv")
 
@@ -71,8 +77,15 @@ with left:
         ),
         key="est_crb",
     )
-    st.caption(f"Trace (sum of variance bounds): {crb['trace_plain']:.4g} without, "
-               f"{crb['trace_moment']:.4g} with the moment.")
+    drawn = len(crb["states"])
+    if drawn < view["n_states"]:
+        st.caption(f"The bars show the {drawn} likeliest of the {view['n_states']} next states; the legend's "
+                   f"traces sum those bars ({crb['plain'].sum():.4g} without, {crb['moment'].sum():.4g} with the "
+                   f"moment). Over all {view['n_states']} next states the trace is {crb['trace_plain']:.4g} "
+                   f"without and {crb['trace_moment']:.4g} with the moment.")
+    else:
+        st.caption(f"Trace (sum of variance bounds, as in the legend): {crb['trace_plain']:.4g} without, "
+                   f"{crb['trace_moment']:.4g} with the moment.")
 with right:
     c_1 = st.slider("prior: mean of the next state x ∈ [0, 1] is at most", 0.05, 0.5, key="fim_mean_bound",
                     step=0.05, help="The uniform law has mean 0.5, so smaller bounds carry information.")

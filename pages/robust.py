@@ -23,6 +23,7 @@ st.caption("The paper states it for rewards in [0, 1]; here it is scaled by the 
 
 with cache.user_errors():
     cfg = sidebar.settings()
+    view = cache.environment_view(cfg.env, cfg.params)
 
 c1, c2 = st.columns(2)
 r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius", step=0.01)
@@ -62,8 +63,14 @@ st.caption(
 )
 if abs(r_train - r_eval) > 1e-12:
     st.warning("R′ ≠ R: the bound is proved for R′ = R, so an error above it here is not a contradiction.")
+scale = (view["reward_max"] - view["reward_min"]) / (1 - view["gamma"])
+if len(checked) and float(checked["bound"].min()) >= scale:
+    st.info(f"Here the bound (at least {float(checked['bound'].min()):.3g}) exceeds span(R)/(1 − γ) = {scale:.3g}, "
+            "the largest gap two policies' values can have at all: with this few samples per pair it is vacuous "
+            "(true but it says nothing). It bites when max TV(P̂, Pt) is small, i.e. with many samples per pair.")
+shown_table = table.drop(columns="color").astype(object).where(table.drop(columns="color").notna(), "—")
 st.dataframe(
-    table.drop(columns="color").rename(columns={"value": "robust target value", "error": "evaluation error",
+    shown_table.rename(columns={"value": "robust target value", "error": "evaluation error",
                                                 "within_bound": "error ≤ bound"}),
     hide_index=True, key="robust_table",
 )

@@ -590,3 +590,60 @@ def test_choosing_an_environment_picks_one_of_its_own_figures_with_readable_curv
     assert_fine(at)
     assert at.session_state["exp_figure"] == 7
     assert 1 <= len(at.multiselect(key="exp_methods").value) <= 6
+
+
+# --------------------------------------------------------------------------- smaller defects
+import re  # noqa: E402
+
+
+def test_cramer_rao_caption_and_legend_name_the_same_traces():
+    at = start("estimation", env="taxi", est_runs=1, est_sizes=[10], est_methods=["vanilla"])
+    assert_fine(at)
+    bars = figure(at, "est_crb")["data"]
+    assert len(array(bars[0]["y"])) < 108  # not every next state is drawn
+    legend = float(re.search(r"trace ([\d.e+-]+)\)", bars[0]["name"]).group(1))
+    caption = next(c.value for c in at.caption if "legend" in c.value)
+    said = float(re.search(r"sum those bars \(([\d.e+-]+) without", caption).group(1))
+    assert said == pytest.approx(array(bars[0]["y"]).sum(), rel=1e-3)
+    assert said == pytest.approx(legend, rel=1e-2)
+
+
+@pytest.mark.parametrize("env, flat", [("frozen_lake", True), ("pendulum", True), ("taxi", False)])
+def test_a_flat_tv_map_is_said_in_words(env, flat):
+    at = start("environment", env=env)
+    assert_fine(at)
+    said = any("same gap" in i.value for i in at.info)
+    assert said == flat
+    if not flat:
+        axis = figure(at, "env_tv")["layout"]["xaxis"]
+        assert 20 <= len(axis["ticktext"]) <= 60  # Taxi's 108 states are labelled, every k-th one
+    else:
+        with pytest.raises(KeyError):
+            at.get_by_key("env_tv")
+
+
+def test_robust_table_has_no_none_and_a_vacuous_bound_is_named():
+    at = start("robust")
+    assert_fine(at)
+    table = at.dataframe[0].value
+    assert not table.isna().any().any()
+    assert "None" not in table.astype(str).to_numpy().ravel()
+    assert any("vacuous" in i.value for i in at.info)
+    at.sidebar.number_input(key="n").set_value(1_000_000).run()
+    assert_fine(at)
+    assert not any("vacuous" in i.value for i in at.info)
+
+
+def test_estimation_explains_that_n_is_spread_over_every_pair():
+    at = start("estimation", env="pendulum", est_runs=1, est_sizes=[10, 100], est_methods=["vanilla"])
+    assert_fine(at)
+    assert any("1200 state–action pairs" in c.value for c in at.caption)
+    at = start("estimation", est_runs=1, est_sizes=[1000], est_methods=["vanilla"])
+    assert not any("state–action pairs" in c.value for c in at.caption)
+
+
+def test_bound_figures_have_decade_ticks_and_a_y_title():
+    at = start("experiments", exp_figure=9, exp_methods=["vanilla", "distance"], **QUICK_EXP)
+    assert_fine(at)
+    layout = figure(at, "exp_curves")["layout"]
+    assert layout["yaxis"]["title"]["text"] and layout["yaxis"]["dtick"] == 1 and layout["xaxis"]["dtick"] == 1

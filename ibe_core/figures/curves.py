@@ -239,8 +239,10 @@ def bound_curves_figure(
                 fig.add_trace(band, row=r, col=c)
             fig.add_trace(_mean_curve(t["n"], t["mean"], t["ci_half"], method, True,
                                       name=f"{info.label}: {name}", dash=dash), row=r, col=c)
-    fig.update_xaxes(type="log", title_text=SAMPLE_AXIS)
-    fig.update_yaxes(type="log")
+    # Decades only: plotly labels the minor ticks of a short log range (2, 5, ...), which crowds small panels.
+    fig.update_xaxes(type="log", title_text=SAMPLE_AXIS, dtick=1)
+    fig.update_yaxes(type="log", dtick=1, exponentformat="power")
+    fig.update_yaxes(title_text="‖V^π − V*‖∞ (value units)", col=1)
     fig.update_layout(
         title=title, height=330 * n_rows + 80, width=1200, template="plotly_white",
         margin={"l": 60, "r": 20, "t": 80, "b": 50}, legend={"font": {"size": 10}},

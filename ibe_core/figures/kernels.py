@@ -135,8 +135,12 @@ def tv_heatmap(
             hovertemplate="state %{x}<br>action %{y}<br>TV %{z:.4f}<extra></extra>",
         )
     )
+    # Many states: label every k-th one (about 40 labels), so the axis still says where a column is.
+    step = max(1, -(-tv.shape[0] // 40))
+    ticks = list(state_labels)[::step]
     fig.update_layout(
-        title=title, xaxis={"title": "state s", "showticklabels": tv.shape[0] <= 40},
+        title=title, xaxis={"title": "state s", "tickmode": "array", "tickvals": ticks,
+                            "ticktext": axis_names(ticks), "tickangle": -60},
         yaxis={"title": "action a", "autorange": "reversed"},
         margin={"l": 80, "r": 10, "t": 50, "b": 60}, height=180 + 28 * tv.shape[1],
     )
