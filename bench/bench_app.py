@@ -1,16 +1,22 @@
-"""How fast the dashboard answers: AppTest reruns of the Robust page on Taxi.
+"""How fast the dashboard answers: first visits of every page on every environment, and radius moves.
 
-Run: ``python bench/bench_app.py [--env taxi] [--moves 8]``.
+Run: ``python bench/bench_app.py [--envs taxi pendulum] [--pages robust policy] [--moves 6] [--markdown]``.
 
-Each slider move goes to a value not seen before, so nothing comes from the
-cache; the rerun time is the whole script run (sidebar, page, figures)
-inside AppTest, i.e. the server-side compute of a real slider move.  The
-service calls behind a move are also timed on their own, outside Streamlit.
-Target (issue): under 0.3 s per radius move on Taxi.
+A *first visit* is a fresh AppTest session opening the page as its first
+run with every Streamlit cache and the server's cell cache emptied, i.e. what
+a new visitor waits for on a freshly started server (the server-side compute;
+the browser adds about a second of rendering).  A *radius move* is a rerun
+of the Robust page after its evaluation radius moved to a value not seen
+before.  Each time is reported with its ratio to the reference measured in
+the same run: one rerun of the lesson page, which computes nothing (so the
+ratio says how much of a visit is the page's own work, whatever the load of
+the machine).  Targets: Estimation on Taxi under 2 s, every other first
+visit under 1 s, a radius move under 0.3 s.
 """
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import sys
 import time
@@ -19,75 +25,97 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import streamlit as st  # noqa: E402
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from ibe_core import service  # noqa: E402
+from ui import cache  # noqa: E402
+
+APP = str(ROOT / "app.py")
+PAGES = ("environment", "side_information", "estimation", "policy", "robust", "experiments")
 
 
-def _timed(fn) -> float:
+def target(env: str, page: str) -> float:
+    return 2.0 if (env, page) == ("taxi", "estimation") else 1.0
+
+
+def _fresh() -> None:
+    st.cache_data.clear()
+    st.cache_resource.clear()
+    shutil.rmtree(cache.cell_dir(), ignore_errors=True)
+    st.cache_resource.clear()  # a new cell directory for the next visit
+
+
+def first_visit(env: str, page: str) -> float:
+    _fresh()
+    at = AppTest.from_file(APP, default_timeout=900)
+    at.session_state["env"] = env
+    if env != "frozen_lake":
+        # What the environment choice in the sidebar does: its own figure on the Experiments page.
+        own = [k for k in service.sweep_figures() if env in service.figure_spec(k).envs]
+        at.session_state["exp_figure"] = own[0]
+    at.switch_page(f"pages/{page}.py")
     t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+    at.run()
+    elapsed = time.perf_counter() - t0
+    if at.exception:
+        raise RuntimeError(f"{page} on {env}: {at.exception}")
+    return elapsed
 
 
-def _summary(name: str, times: list[float]) -> str:
-    return (f"{name:<44s} median {1e3 * statistics.median(times):7.1f} ms   "
-            f"min {1e3 * min(times):7.1f}   max {1e3 * max(times):7.1f}   ({len(times)} moves)")
+def lesson_rerun() -> float:
+    at = AppTest.from_file(APP, default_timeout=60).run()
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        at.run()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def radius_moves(env: str, moves: int) -> list[float]:
+    _fresh()
+    at = AppTest.from_file(APP, default_timeout=900)
+    at.session_state["env"] = env
+    at.switch_page("pages/robust.py").run()
+    times = []
+    for k in range(moves):
+        t0 = time.perf_counter()
+        at.slider(key="robust_eval_radius").set_value(round(0.11 + 0.02 * k, 2)).run()
+        times.append(time.perf_counter() - t0)
+        if at.exception:
+            raise RuntimeError(str(at.exception))
+    return times
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="taxi", choices=service.env_names())
-    parser.add_argument("--moves", type=int, default=8)
-    parser.add_argument("--n", type=int, default=None, help="sample budget (default: the app's)")
-    parser.add_argument("--seed", type=int, default=None, help="sampling seed (default: the app's)")
+    parser.add_argument("--envs", nargs="+", default=service.env_names(), choices=service.env_names())
+    parser.add_argument("--pages", nargs="+", default=list(PAGES), choices=PAGES)
+    parser.add_argument("--moves", type=int, default=6)
+    parser.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     args = parser.parse_args(argv)
 
-    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=300)
-    at.session_state["env"] = args.env
-    for key in ("n", "seed"):
-        if getattr(args, key) is not None:
-            at.session_state[key] = getattr(args, key)
-    first = _timed(at.run)
-    robust_first = _timed(lambda: at.switch_page("pages/robust.py").run())
-    assert not at.exception, at.exception
-    params, n, seed = service.default_params(args.env), at.session_state["n"], at.session_state["seed"]
+    reference = lesson_rerun()
+    rows = []
+    for env in args.envs:
+        for page in args.pages:
+            t = first_visit(env, page)
+            rows.append((f"first visit: {page}", env, t, target(env, page)))
+        moves = radius_moves(env, args.moves)
+        rows.append(("Robust: evaluation radius move (median)", env, statistics.median(moves), 0.3))
 
-    eval_values = [round(0.11 + 0.02 * k, 2) for k in range(args.moves)]
-    eval_moves = []
-    for r in eval_values:
-        eval_moves.append(_timed(lambda r=r: at.slider(key="robust_eval_radius").set_value(r).run()))
-        assert not at.exception and not at.error, (at.exception, [e.value for e in at.error])
-    train_moves = []
-    for r in eval_values:
-        train_moves.append(_timed(lambda r=r: at.slider(key="robust_train_radius").set_value(r).run()))
-        assert not at.exception and not at.error
-    # The training moves ran with R fixed at its last value, so these pairs (R', R) are cached.
-    cached = [_timed(lambda r=r: at.slider(key="robust_train_radius").set_value(r).run()) for r in eval_values[:3]]
-    back = _timed(lambda: at.switch_page("pages/policy.py").run())
-    again = _timed(lambda: at.switch_page("pages/robust.py").run())
-
-    t_est = _timed(lambda: service.estimates(args.env, params, n, seed))
-    given = service.estimates(args.env, params, n, seed)
-    training = service.robust_training(args.env, params, n, seed, 0.1, given=given)
-    service_eval = [_timed(lambda r=r: service.robust_evaluation(args.env, params, training, r)) for r in eval_values]
-    service_train = [_timed(lambda r=r: service.robust_training(args.env, params, n, seed, r, given=given))
-                     for r in eval_values]
-
-    print(f"IBE Lab dashboard, {args.env} (n = {n}, seed {seed}), AppTest reruns")
-    print(f"{'first run (Environment page)':<44s} {1e3 * first:7.1f} ms")
-    print(f"{'first visit of the Robust page':<44s} {1e3 * robust_first:7.1f} ms")
-    print(_summary("evaluation radius R move (rerun)", eval_moves))
-    print(_summary("training radius R' move (rerun)", train_moves))
-    print(_summary("move back to a seen value (cached rerun)", cached))
-    print(f"{'switch to Policy page (first visit)':<44s} {1e3 * back:7.1f} ms")
-    print(f"{'return to Robust page (cached)':<44s} {1e3 * again:7.1f} ms")
-    print(f"{'service: the six estimates (once per n, seed)':<44s} {1e3 * t_est:7.1f} ms")
-    print(_summary("service: robust_training on given estimates", service_train))
-    print(_summary("service: robust_evaluation", service_eval))
-    worst = max(statistics.median(eval_moves), statistics.median(train_moves))
-    print(f"target: a radius move under 300 ms -> median of the slower slider {1e3 * worst:.1f} ms "
-          f"({'met' if worst < 0.3 else 'NOT met'})")
+    if args.markdown:
+        print(f"Reference: one rerun of the lesson page, {1e3 * reference:.0f} ms.\n")
+        print("| what | environment | time (s) | × reference | target (s) | met |")
+        print("| --- | --- | ---: | ---: | ---: | --- |")
+        for what, env, t, goal in rows:
+            print(f"| {what} | {env} | {t:.2f} | {t / reference:.0f} | {goal:g} | {'yes' if t < goal else 'no'} |")
+    else:
+        print(f"reference: lesson page rerun {1e3 * reference:.1f} ms")
+        for what, env, t, goal in rows:
+            print(f"{what:<42s} {env:<14s} {t:7.2f} s  x{t / reference:6.0f}  target {goal:g} s  "
+                  f"{'met' if t < goal else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -68,7 +68,11 @@ if len(checked) and float(checked["bound"].min()) >= scale:
     st.info(f"Here the bound (at least {float(checked['bound'].min()):.3g}) exceeds span(R)/(1 − γ) = {scale:.3g}, "
             "the largest gap two policies' values can have at all: with this few samples per pair it is vacuous "
             "(true but it says nothing). It bites when max TV(P̂, Pt) is small, i.e. with many samples per pair.")
-shown_table = table.drop(columns="color").astype(object).where(table.drop(columns="color").notna(), "—")
+# Text cells: "—" where a policy has no bound (not "None"), numbers to four digits.
+shown_table = table.drop(columns="color").copy()
+for column in ("value", "error", "bound"):
+    shown_table[column] = [f"{v:.4g}" if v == v else "—" for v in shown_table[column].astype(float)]
+shown_table["within_bound"] = [{True: "yes", False: "no"}.get(v, "—") for v in shown_table["within_bound"]]
 st.dataframe(
     shown_table.rename(columns={"value": "robust target value", "error": "evaluation error",
                                                 "within_bound": "error ≤ bound"}),
