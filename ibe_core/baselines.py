@@ -59,7 +59,6 @@ estimates, so it needs no function here.
 """
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,13 +66,16 @@ import numpy as np
 from ibe_core import planning
 from ibe_core.checks import (
     as_float_array,
+    as_index_array,
     check_choice,
     check_gamma,
-    check_kernel,
     check_kernel_pair,
+    check_magnitude,
+    check_positive_int,
     check_radius,
     check_rng,
 )
+from ibe_core.limits import MAX_BASELINE_STEPS
 from ibe_core.theory import tv_per_pair
 
 FQI_BACKENDS = ("pairs", "rows")
@@ -94,7 +96,7 @@ class QLearningConfig:
     passes: int = 20
 
     def __post_init__(self) -> None:
-        _check_positive_int(self.passes, "passes")
+        check_positive_int(self.passes, "passes", MAX_BASELINE_STEPS)
 
 
 @dataclass(frozen=True)
@@ -125,16 +127,10 @@ class FQIConfig:
     backend: str = "pairs"
 
     def __post_init__(self) -> None:
-        _check_positive_int(self.n_estimators, "n_estimators")
-        _check_positive_int(self.iterations, "iterations")
-        _check_positive_int(self.min_samples_leaf, "min_samples_leaf")
+        check_positive_int(self.n_estimators, "n_estimators", MAX_BASELINE_STEPS)
+        check_positive_int(self.iterations, "iterations", MAX_BASELINE_STEPS)
+        check_positive_int(self.min_samples_leaf, "min_samples_leaf")
         check_choice(self.backend, FQI_BACKENDS, "FQI backend")
-
-
-def _check_positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} = {value!r}; it must be an integer >= 1")
-    return int(value)
 
 
 def check_transitions(transitions, n_states: int, n_actions: int, name: str = "transitions"):
@@ -153,9 +149,7 @@ def check_transitions(transitions, n_states: int, n_actions: int, name: str = "t
         ) from None
     out = []
     for field, arr, bound in zip(("s", "a", "s_next"), arrays, (n_states, n_actions, n_states)):
-        if arr.ndim != 1 or not (np.issubdtype(arr.dtype, np.integer) or arr.size == 0):
-            raise ValueError(f"{name}.{field} must be a 1-D integer array, got dtype {arr.dtype} shape {arr.shape}")
-        arr = arr.astype(np.int64)
+        arr = as_index_array(arr, f"{name}.{field}")
         if arr.size and (arr.min() < 0 or arr.max() >= bound):
             i = int(np.argwhere((arr < 0) | (arr >= bound))[0, 0])
             raise ValueError(f"{name}.{field}[{i}] = {arr[i]}; it must lie in [0, {bound})")
@@ -193,7 +187,7 @@ def q_learning_values(transitions, R, gamma, rng, config: QLearningConfig = QLea
     ndarray of shape (S, A)
         ``Q``; pairs never seen keep 0.
     """
-    R = as_float_array(R, "R", ndim=2)
+    R = check_magnitude(as_float_array(R, "R", ndim=2), "R")
     S, A = R.shape
     gamma = check_gamma(gamma)
     rng = check_rng(rng)
@@ -258,10 +252,7 @@ def importance_weights(transitions, Ps, Pt) -> np.ndarray:
     -------
     ndarray of shape (n,)
     """
-    Ps = check_kernel(Ps, "Ps")
-    Pt = check_kernel(Pt, "Pt")
-    if Ps.shape != Pt.shape:
-        raise ValueError(f"Ps has shape {Ps.shape} but Pt has {Pt.shape}; they must match")
+    Ps, Pt = check_kernel_pair(Ps, Pt)
     s, a, s_next = check_transitions(transitions, Ps.shape[0], Ps.shape[1], "source transitions")
     ps = Ps[s, a, s_next]
     if (ps <= 0).any():
@@ -368,7 +359,7 @@ def _interpolating_backups(P_hat: np.ndarray, R: np.ndarray, gamma: float, itera
 
 
 def _check_learning_inputs(R, gamma, features, rng):
-    R = as_float_array(R, "R", ndim=2)
+    R = check_magnitude(as_float_array(R, "R", ndim=2), "R")
     gamma = check_gamma(gamma)
     rng = check_rng(rng)
     phi = as_float_array(features, "features", ndim=2)

@@ -6,7 +6,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ibe_core.checks import as_float_array, check_gamma, check_kernel, check_rewards
+from ibe_core.checks import (
+    as_float_array,
+    as_index_array,
+    check_gamma,
+    check_kernel,
+    check_positive_int,
+    check_rewards,
+)
+from ibe_core.limits import MAX_STATES
 
 
 def _freeze(arr: np.ndarray) -> np.ndarray:
@@ -59,6 +67,17 @@ class TabularMDP:
         return TabularMDP(P, self.R, self.gamma, self.name if name is None else name)
 
 
+def _check_names(names, field: str) -> None:
+    if isinstance(names, str) or not isinstance(names, (tuple, list)) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{field} must be a tuple of strings, got {names!r}")
+
+
+def _check_grid_shape(shape) -> tuple[int, int]:
+    if isinstance(shape, str) or not isinstance(shape, (tuple, list)) or len(shape) != 2:
+        raise ValueError(f"layout shape must be a pair (n_rows, n_cols), got {shape!r}")
+    return tuple(check_positive_int(v, "layout shape entry", MAX_STATES) for v in shape)
+
+
 @dataclass(frozen=True, eq=False)
 class Layout:
     """How to draw the states of an environment on a 2-D grid.
@@ -94,13 +113,13 @@ class Layout:
     axis_ticks: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
-        rows, cols = (int(v) for v in self.shape)
+        rows, cols = _check_grid_shape(self.shape)
         if self.axis_ticks is not None:
             ticks = tuple(tuple(float(v) for v in axis) for axis in self.axis_ticks)
             if len(ticks) != 2 or (len(ticks[0]), len(ticks[1])) != (rows, cols):
                 raise ValueError(f"layout axis_ticks must hold {rows} row and {cols} column values")
             object.__setattr__(self, "axis_ticks", ticks)
-        cells = np.asarray(self.cells, dtype=np.int64)
+        cells = as_index_array(np.asarray(self.cells).reshape(-1), "layout cells").reshape(np.shape(self.cells))
         if cells.ndim != 2 or cells.shape[1] != 2:
             raise ValueError(f"layout cells must have shape (S, 2), got {cells.shape}")
         if (cells < 0).any() or (cells[:, 0] >= rows).any() or (cells[:, 1] >= cols).any():
@@ -108,6 +127,7 @@ class Layout:
         labels = np.asarray(self.labels, dtype=object)
         if labels.shape != (rows, cols):
             raise ValueError(f"layout labels must have shape {(rows, cols)}, got {labels.shape}")
+        _check_names(self.action_names, "action_names")
         arrows = as_float_array(self.action_arrows, "action_arrows", ndim=2)
         if arrows.shape != (len(self.action_names), 2):
             raise ValueError("action_arrows must have shape (A, 2) matching action_names")
@@ -120,6 +140,15 @@ class Layout:
     @property
     def n_states(self) -> int:
         return self.cells.shape[0]
+
+
+def _check_extras(layout, feature_names, params) -> None:
+    """The optional fields of a :class:`ShiftProblem` have the right types."""
+    if layout is not None and not isinstance(layout, Layout):
+        raise ValueError(f"layout must be an mdp.Layout or None, got {type(layout).__name__}")
+    _check_names(feature_names, "feature_names")
+    if not isinstance(params, Mapping):
+        raise ValueError(f"params must be a mapping of keyword -> value, got {type(params).__name__}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,6 +194,7 @@ class ShiftProblem:
             )
         if src.gamma != tgt.gamma:
             raise ValueError(f"source gamma {src.gamma} differs from target gamma {tgt.gamma}")
+        _check_extras(self.layout, self.feature_names, self.params)
         feats = as_float_array(self.features, "features", ndim=2)
         if feats.shape[0] != src.n_states or feats.shape[1] == 0:
             raise ValueError(

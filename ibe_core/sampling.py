@@ -14,14 +14,13 @@ inversion, so a seed gives the same sample whatever the caller.
 """
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from ibe_core.checks import check_kernel, check_rng
+from ibe_core.checks import as_index_array, check_budget, check_entries, check_kernel, check_positive_int, check_rng
+from ibe_core.limits import MAX_ACTIONS, MAX_SAMPLES, MAX_STATES
 
-MAX_SAMPLES = 10**7
 _CHUNK = 2**20
 
 
@@ -42,12 +41,7 @@ class Transitions:
     def __post_init__(self) -> None:
         arrays = {}
         for field in ("s", "a", "s_next"):
-            arr = np.asarray(getattr(self, field))
-            if arr.ndim != 1:
-                raise ValueError(f"Transitions.{field} must be one-dimensional, got shape {arr.shape}")
-            if arr.size and not np.issubdtype(arr.dtype, np.integer):
-                raise ValueError(f"Transitions.{field} must hold integers, got dtype {arr.dtype}")
-            arr = np.array(arr, dtype=np.int64)
+            arr = as_index_array(getattr(self, field), f"Transitions.{field}")
             arr.setflags(write=False)
             arrays[field] = arr
         lengths = {field: arr.shape[0] for field, arr in arrays.items()}
@@ -61,12 +55,8 @@ class Transitions:
 
 
 def check_sample_size(n) -> int:
-    """An integer in ``[0, MAX_SAMPLES]`` (bools rejected)."""
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        raise ValueError(f"n must be an integer in [0, {MAX_SAMPLES}], got {n!r}")
-    if not (0 <= n <= MAX_SAMPLES):
-        raise ValueError(f"n = {n}; the number of samples must lie in [0, {MAX_SAMPLES}]")
-    return int(n)
+    """A whole number of transitions in ``[0, MAX_SAMPLES]`` (bools rejected)."""
+    return check_budget(n, "number of samples n", 0, MAX_SAMPLES)
 
 
 def cumulative_rows(P: np.ndarray) -> np.ndarray:
@@ -164,8 +154,9 @@ def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int) -> n
     """
     if not isinstance(tr, Transitions):
         raise ValueError(f"tr must be a sampling.Transitions, got {type(tr).__name__}")
-    S = _check_positive_int(n_states, "n_states")
-    A = _check_positive_int(n_actions, "n_actions")
+    S = check_positive_int(n_states, "n_states", MAX_STATES)
+    A = check_positive_int(n_actions, "n_actions", MAX_ACTIONS)
+    check_entries((S, A, S), "the count tensor")
     for field, upper in (("s", S), ("a", A), ("s_next", S)):
         arr = getattr(tr, field)
         bad = (arr < 0) | (arr >= upper)
@@ -189,8 +180,3 @@ def sample_counts(P, n, rng) -> np.ndarray:
     P_shape = np.shape(P)
     return counts_from_transitions(tr, P_shape[0], P_shape[1])
 
-
-def _check_positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)

@@ -37,12 +37,20 @@ pairs (a capacity within ``FEASIBILITY_TOL`` of 1 is accepted).
 """
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_choice, check_kernel, check_kernel_pair
+from ibe_core.checks import (
+    ROW_SUM_TOL,
+    as_float_array,
+    check_choice,
+    check_kernel,
+    check_kernel_pair,
+    check_magnitude,
+    check_real,
+)
+from ibe_core.limits import MAX_MAGNITUDE
 
 KINDS = ("distance", "moment", "density_global", "density_local")
 FEASIBILITY_TOL = ROW_SUM_TOL
@@ -71,7 +79,7 @@ def _freeze(arr: np.ndarray) -> np.ndarray:
 
 def _check_bound(x, name: str, ndim: int) -> np.ndarray:
     """A finite, nonnegative bound array with ``ndim`` dimensions."""
-    arr = as_float_array(x, name, ndim=ndim)
+    arr = check_magnitude(as_float_array(x, name, ndim=ndim), name)
     if arr.size == 0:
         raise ValueError(f"{name} has shape {arr.shape}; it needs at least one state and one action")
     if (arr < 0).any():
@@ -229,7 +237,7 @@ SideInfo = Distance | Moment | Density
 
 def _check_type(info) -> None:
     if not isinstance(info, (Distance, Moment, Density)):
-        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+        raise ValueError(
             f"side information must be a side_info.Distance, Moment or Density, got {type(info).__name__}"
         )
 
@@ -246,13 +254,8 @@ def check_side_info(info, shape: tuple[int, int, int]) -> SideInfo:
 
 
 def _check_factor(value, name: str, allow_zero: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
-        raise ValueError(f"{name} must be a finite real number, got {value!r}")
-    value = float(value)
-    if value < 0 or (value == 0 and not allow_zero):
-        rule = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} = {value:g}; it must be {rule}")
-    return value
+    """A finite scale factor in ``[0, MAX_MAGNITUDE]`` (``(0, MAX_MAGNITUDE]`` unless ``allow_zero``)."""
+    return check_real(value, name, 0.0, MAX_MAGNITUDE, low_open=not allow_zero)
 
 
 def density_ratio(Ps, Pt) -> np.ndarray:

@@ -83,11 +83,21 @@ parameter Cramér–Rao bound. *IEEE Trans. Signal Processing* 41(6).
 """
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 
-from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_gamma, check_kernel, check_kernel_pair
+from ibe_core.checks import (
+    ROW_SUM_TOL,
+    as_float_array,
+    check_entries,
+    check_gamma,
+    check_kernel,
+    check_kernel_pair,
+    check_magnitude,
+    check_positive_int,
+    check_real,
+    check_rewards,
+)
+from ibe_core.limits import MAX_ARRAY_ENTRIES, MAX_DRAWS, MAX_FIM_MOMENTS, MAX_FIM_SUPPORT, MAX_MAGNITUDE, MIN_DRAWS
 
 #: Default support of the App. E.3 program (the paper does not give one).
 DEFAULT_SUPPORT = np.linspace(0.0, 1.0, 10)
@@ -125,7 +135,7 @@ def max_tv(P_hat, P) -> float:
 
 def reward_span(R) -> float:
     """``max R - min R`` over all pairs (0 for constant rewards)."""
-    R = as_float_array(R, "R")
+    R = check_magnitude(as_float_array(R, "R"), "R")
     if R.size == 0:
         raise ValueError("R is empty; it needs one reward per (s, a) pair")
     return float(R.max() - R.min())
@@ -145,9 +155,7 @@ def training_bound(P_hat, P, gamma, R) -> float:
     """
     gamma = check_gamma(gamma)
     P = check_kernel(P, "P")
-    R = as_float_array(R, "R", ndim=2)
-    if R.shape != P.shape[:2]:
-        raise ValueError(f"R has shape {R.shape}; expected (S, A) = {P.shape[:2]}")
+    R = check_rewards(R, *P.shape[:2])
     return gamma * max_tv(P_hat, P) * reward_span(R) / (1.0 - gamma) ** 2
 
 
@@ -174,9 +182,35 @@ def _check_distribution(p) -> np.ndarray:
 
 
 def _check_n(n) -> float:
-    if isinstance(n, bool) or not isinstance(n, numbers.Real) or not np.isfinite(n) or n <= 0:
-        raise ValueError(f"n = {n!r}; the sample size must be a positive number")
-    return float(n)
+    """The number of draws: past these limits ``1 / n`` or ``n k**2`` leave float64."""
+    return check_real(n, "the number of draws n", MIN_DRAWS, MAX_DRAWS)
+
+
+def _unit_columns(F: np.ndarray) -> np.ndarray:
+    """``F`` with every nonzero column divided by its largest magnitude.
+
+    The CRB depends on ``F`` only through the span of its columns, so this
+    changes nothing but keeps ``F^T diag(p) F`` finite for any finite ``F``.
+    """
+    scale = np.abs(F).max(axis=0)
+    return F / np.where(scale > 0, scale, 1.0)
+
+
+def _projection_factors(p: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``DF = diag(p) F`` and ``G+ = (F^T diag(p) F)^+`` (shapes (k, M) and (M, M)), columns of F scaled."""
+    F = _unit_columns(F)
+    DF = p[:, None] * F
+    return DF, np.linalg.pinv(F.T @ DF, hermitian=True)
+
+
+def _check_constraints(F, k: int) -> np.ndarray:
+    F = as_float_array(F, "F")
+    if F.ndim == 1:
+        F = F[:, None]
+    if F.ndim != 2 or F.shape[0] != k:
+        raise ValueError(f"F has shape {F.shape}; expected (k, M) with k = {k}")
+    check_entries((F.shape[1], F.shape[1]), "the constraint Gram matrix F^T J^-1 F")
+    return F
 
 
 def constrained_crb(p, n, F) -> np.ndarray:
@@ -185,13 +219,14 @@ def constrained_crb(p, n, F) -> np.ndarray:
     ``C = J^-1 - J^-1 F (F^T J^-1 F)^+ F^T J^-1`` with ``J^-1 = diag(p) / n``.
     Written with ``J^-1`` (finite where ``p_j = 0``) and a pseudo-inverse, so
     a redundant constraint (e.g. a feature constant on the support) is simply
-    inactive.
+    inactive.  The columns of ``F`` are rescaled first (``C`` depends only on
+    their span), so any finite ``F`` gives a finite ``C``.
 
     Parameters
     ----------
     p : array_like of shape (k,)
-        A probability vector.
-    n : float > 0
+        A probability vector; ``k * k`` at most ``limits.MAX_ARRAY_ENTRIES``.
+    n : float in [1e-150, 1e150]
     F : array_like of shape (k, M)
         Gradients of the ``M`` equality constraints (column of ones for the simplex).
 
@@ -201,14 +236,11 @@ def constrained_crb(p, n, F) -> np.ndarray:
     """
     p = _check_distribution(p)
     n = _check_n(n)
-    F = as_float_array(F, "F")
-    if F.ndim == 1:
-        F = F[:, None]
-    if F.ndim != 2 or F.shape[0] != p.size:
-        raise ValueError(f"F has shape {F.shape}; expected (k, M) with k = {p.size}")
-    J_inv = np.diag(p) / n
-    JF = J_inv @ F
-    return J_inv - JF @ np.linalg.pinv(F.T @ JF, hermitian=True) @ JF.T
+    check_entries((p.size, p.size), "the Cramér–Rao matrix", MAX_ARRAY_ENTRIES)
+    DF, G_inv = _projection_factors(p, _check_constraints(F, p.size))
+    C = -(DF @ G_inv) @ DF.T
+    C[np.diag_indices_from(C)] += p
+    return C / n
 
 
 def cramer_rao_diagonal(p, n, features=None) -> np.ndarray:
@@ -218,7 +250,7 @@ def cramer_rao_diagonal(p, n, features=None) -> np.ndarray:
     ----------
     p : array_like of shape (k,)
         The true distribution (e.g. ``Pt[s, a]``).
-    n : float > 0
+    n : float in [1e-150, 1e150]
         Number of draws.
     features : None, array_like of shape (k,) or (k, M)
         None: the simplex only, ``(p - p^2) / n``.  A scalar feature ``s``
@@ -226,7 +258,8 @@ def cramer_rao_diagonal(p, n, features=None) -> np.ndarray:
         ``(p - v p^2) / n`` with ``v_i = 1 + (s_i - mu)^2 / Var_p(s)``
         (see the module docstring for the correction to the paper's printed
         ``v_i``).  Several features (k, M): the diagonal of
-        :func:`constrained_crb` with ``F = [1, features]``.
+        :func:`constrained_crb` with ``F = [1, features]``, computed row by
+        row in ``O(k M^2)`` without the ``k x k`` matrix.
 
     Returns
     -------
@@ -237,11 +270,12 @@ def cramer_rao_diagonal(p, n, features=None) -> np.ndarray:
     if features is None:
         return (p - p**2) / n
     s = as_float_array(features, "features")
-    if s.shape[0] != p.size or s.ndim not in (1, 2):
+    if s.shape[0:1] != (p.size,) or s.ndim not in (1, 2):
         raise ValueError(f"features has shape {s.shape}; expected ({p.size},) or ({p.size}, M)")
     if s.ndim == 2:
-        F = np.column_stack([np.ones(p.size), s])
-        return np.clip(np.diag(constrained_crb(p, n, F)), 0.0, None)
+        DF, G_inv = _projection_factors(p, _check_constraints(np.column_stack([np.ones(p.size), s]), p.size))
+        return np.clip((p - ((DF @ G_inv) * DF).sum(axis=1)) / n, 0.0, None)
+    s = _unit_columns(s[:, None])[:, 0]  # v is invariant to the scale of s
     mu = p @ s
     var = p @ (s - mu) ** 2
     # A feature constant on the support of p adds nothing to the simplex.
@@ -260,9 +294,14 @@ def cramer_rao_diagonal(p, n, features=None) -> np.ndarray:
 def fim_trace_unconstrained(n, k: int) -> float:
     """``min_p n sum_j 1/p_j`` over the simplex on ``k`` points: ``n k^2`` (at the uniform ``p``)."""
     n = _check_n(n)
-    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
-        raise ValueError(f"k = {k!r}; the support needs a whole number k >= 1 of points")
+    k = check_positive_int(k, "the number of support points k", MAX_ARRAY_ENTRIES)
     return n * float(k) ** 2
+
+
+#: A bound set whose most even member has an entry below this is refused (the minimum is past ``n / FIM_MIN_ENTRY``).
+FIM_MIN_ENTRY = 1e-9
+#: Relative agreement required between the solver's objective and the trace recomputed from its ``p``.
+_FIM_RTOL = 1e-6
 
 
 def fim_trace(n, moments_bound=None, support=None) -> float:
@@ -273,72 +312,130 @@ def fim_trace(n, moments_bound=None, support=None) -> float:
 
     Parameters
     ----------
-    n : float > 0
+    n : float in [1e-150, 1e150]
         Number of draws.
-    moments_bound : None or sequence of M floats
+    moments_bound : None or sequence of M floats, M <= limits.MAX_FIM_MOMENTS
         ``c_1..c_M``, bounds on the first ``M`` raw moments; None means no
         prior (the value is then ``n k^2``).
-    support : None or array_like of shape (k,)
+    support : None or array_like of shape (k,), k <= limits.MAX_FIM_SUPPORT
         The outcomes ``x_j``; default :data:`DEFAULT_SUPPORT`, 10 equally
-        spaced points on ``[0, 1]`` (the paper does not say).
+        spaced points on ``[0, 1]`` (the paper does not say).  Every power
+        ``x_j^M`` must be finite and at most ``limits.MAX_MAGNITUDE``.
 
     Returns
     -------
     float
         The minimum; ``n k^2`` exactly whenever the uniform distribution meets
         the bounds (it is then the unconstrained minimiser), otherwise the
-        optimum of the convex program solved with cvxpy (``inv_pos``).
+        optimum of the convex program solved with cvxpy (``inv_pos``), checked
+        against the trace of the distribution it returns.
+
+    Raises
+    ------
+    ValueError
+        If no distribution with every entry at least :data:`FIM_MIN_ENTRY`
+        meets the bounds (the trace is then infinite or past ``n / 1e-9``;
+        found by a linear program before the conic solve).
     """
     n = _check_n(n)
     x = DEFAULT_SUPPORT if support is None else as_float_array(support, "support", ndim=1)
     if x.size == 0:
         raise ValueError("support is empty; it needs at least one point")
+    if x.size > MAX_FIM_SUPPORT:
+        raise ValueError(
+            f"support has {x.size:,} points; at most {MAX_FIM_SUPPORT} are supported (the conic solve "
+            "slows down and loses accuracy past it; see ibe_core.limits)"
+        )
     c = _check_moments(moments_bound)
     k = x.size
     if c is None or _meets(np.full(k, 1.0 / k), x, c):
         return fim_trace_unconstrained(n, k)
-    return _fim_program(n, x, c)
+    X = _moment_matrix(x, c.size)
+    if not np.all(np.isfinite(X)) or np.abs(X).max() > MAX_MAGNITUDE:
+        raise ValueError(
+            f"support values up to {np.abs(x).max():.3g} raised to the power {c.size} leave [-{MAX_MAGNITUDE:g}, "
+            f"{MAX_MAGNITUDE:g}]; rescale the support"
+        )
+    if _most_even_entry(X, c) < FIM_MIN_ENTRY:
+        raise ValueError(
+            f"no distribution on the support [{x.min():g}, {x.max():g}] with {k} points has every entry "
+            f"at least {FIM_MIN_ENTRY:g} and meets {_describe_bounds(c)}, so the trace is unbounded; "
+            "loosen moments_bound"
+        )
+    return _fim_program(n, X, c)
 
 
 def _check_moments(moments_bound):
     if moments_bound is None:
         return None
-    c = as_float_array(moments_bound, "moments_bound", ndim=1)
+    c = check_magnitude(as_float_array(moments_bound, "moments_bound", ndim=1), "moments_bound")
     if c.size == 0:
         raise ValueError("moments_bound is empty; give None or at least one bound c_1")
+    if c.size > MAX_FIM_MOMENTS:
+        raise ValueError(f"moments_bound has {c.size} bounds; at most {MAX_FIM_MOMENTS} moments are supported")
     return c
+
+
+def _describe_bounds(c: np.ndarray) -> str:
+    return ", ".join(f"E[x^{m + 1}] <= {cm:g}" for m, cm in enumerate(c))
 
 
 def _moment_matrix(x: np.ndarray, M: int) -> np.ndarray:
     """``X[m - 1, j] = x_j^m`` for ``m = 1..M``."""
-    return np.vstack([x ** (m + 1) for m in range(M)])
+    with np.errstate(over="ignore"):
+        return np.vstack([x ** (m + 1) for m in range(M)])
 
 
 def _meets(p, x, c) -> bool:
     return bool((_moment_matrix(x, c.size) @ p <= c).all())
 
 
-def _fim_program(n: float, x: np.ndarray, c: np.ndarray | None) -> float:
-    """Solve the App. E.3 program with cvxpy (CLARABEL, SCS on failure)."""
+def _most_even_entry(X: np.ndarray, c: np.ndarray) -> float:
+    """``max t`` such that some ``p`` in the simplex with ``p >= t`` meets ``X p <= c`` (a linear program)."""
+    from scipy.optimize import linprog
+
+    M, k = X.shape
+    # variables (p_1..p_k, t); maximise t; t - p_j <= 0, X p <= c, sum p = 1
+    cost = np.zeros(k + 1)
+    cost[-1] = -1.0
+    A_ub = np.vstack([np.hstack([-np.eye(k), np.ones((k, 1))]), np.hstack([X, np.zeros((M, 1))])])
+    b_ub = np.concatenate([np.zeros(k), c])
+    A_eq = np.hstack([np.ones((1, k)), np.zeros((1, 1))])
+    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0, None)] * k + [(None, None)],
+                  method="highs")
+    return float(res.x[-1]) if res.status == 0 else -np.inf
+
+
+def _fim_program(n: float, X: np.ndarray, c: np.ndarray) -> float:
+    """Solve the App. E.3 program with cvxpy (CLARABEL, SCS on failure); accept only a checked answer.
+
+    An answer counts when its distribution meets the bounds (within 1e-7
+    relative), is strictly positive, and its trace ``n sum 1/p`` equals the
+    reported optimum within ``_FIM_RTOL`` (and is at least ``n k^2``).
+    """
     import cvxpy as cp
 
-    k = x.size
+    M, k = X.shape
     p = cp.Variable(k)
-    cons = [cp.sum(p) == 1, p >= 0]
-    if c is not None:
-        cons.append(_moment_matrix(x, c.size) @ p <= c)
+    cons = [cp.sum(p) == 1, p >= 0] + ([X @ p <= c] if M else [])
     prob = cp.Problem(cp.Minimize(n * cp.sum(cp.inv_pos(p))), cons)
     for solver in ("CLARABEL", "SCS"):
         try:
             prob.solve(solver=solver)
         except cp.SolverError:
             continue
-        if prob.status in ("optimal", "optimal_inaccurate"):
+        if prob.status in ("optimal", "optimal_inaccurate") and _fim_answer_ok(n, X, c, p.value, prob.value):
             return float(prob.value)
-        if prob.status in ("infeasible", "infeasible_inaccurate"):
-            break
-    bounds = ", ".join(f"E[x^{m + 1}] <= {cm:g}" for m, cm in enumerate(c if c is not None else []))
-    raise ValueError(
-        f"no distribution on the support [{x.min():g}, {x.max():g}] with {k} points has every entry "
-        f"positive and meets {bounds}; loosen moments_bound"
+    raise RuntimeError(
+        f"the FIM-trace program with {k} support points and bounds {_describe_bounds(c) or 'none'} was not solved to "
+        "the required accuracy by CLARABEL or SCS"
     )
+
+
+def _fim_answer_ok(n: float, X: np.ndarray, c: np.ndarray, p, value) -> bool:
+    if p is None or value is None or not np.all(np.isfinite(p)) or (p <= 0).any():
+        return False
+    k = p.size
+    trace = n * float(np.sum(1.0 / p))
+    feasible = (X @ p <= c + 1e-7 * np.maximum(1.0, np.abs(c))).all() and abs(p.sum() - 1.0) <= 1e-7
+    return bool(feasible and abs(trace - value) <= _FIM_RTOL * trace and value >= n * k * k * (1 - _FIM_RTOL))

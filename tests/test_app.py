@@ -168,7 +168,7 @@ def test_out_of_range_shift_parameter_is_an_error_not_a_traceback():
     at = start("environment")
     at.number_input(key="param_alpha").set_value(1.5).run()
     assert not at.exception
-    assert any("alpha = 1.5" in e for e in errors(at))
+    assert any("alpha must be a number in [0, 1], got 1.5" in e for e in errors(at))
 
 
 # --------------------------------------------------------------------------- Side information

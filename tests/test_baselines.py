@@ -240,17 +240,18 @@ def test_rejects_bad_learning_inputs():
         baselines.fqi(tr, R, GAMMA, np.eye(2), rng)
     with pytest.raises(ValueError, match="rng must be a numpy.random.Generator"):
         baselines.q_learning(tr, R, GAMMA, 0)
-    with pytest.raises(ValueError, match="the discount must lie in"):
+    with pytest.raises(ValueError, match=r"gamma must be a number in \[0, 1\), got 1.0"):
         baselines.q_learning(tr, R, 1.0, rng)
 
 
 @pytest.mark.parametrize(
     "make, match",
     [
-        (lambda: QLearningConfig(passes=0), r"passes = 0; it must be an integer >= 1"),
-        (lambda: FQIConfig(n_estimators=0), r"n_estimators = 0"),
-        (lambda: FQIConfig(iterations=2.5), r"iterations = 2.5"),
-        (lambda: FQIConfig(min_samples_leaf=0), r"min_samples_leaf = 0"),
+        (lambda: QLearningConfig(passes=0), r"passes must be a whole number in \[1, 10,000\], got 0"),
+        (lambda: QLearningConfig(passes=10**9), r"passes must be a whole number in \[1, 10,000\], got 1000000000"),
+        (lambda: FQIConfig(n_estimators=0), r"n_estimators must be a whole number in \[1, 10,000\], got 0"),
+        (lambda: FQIConfig(iterations=2.5), r"iterations must be a whole number in \[1, 10,000\], got 2.5"),
+        (lambda: FQIConfig(min_samples_leaf=0), r"min_samples_leaf must be a whole number ≥ 1, got 0"),
         (lambda: FQIConfig(backend="gpu"), r"Unknown FQI backend 'gpu'; allowed: pairs, rows"),
     ],
 )

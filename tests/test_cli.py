@@ -72,11 +72,11 @@ def test_methods_command_lists_the_registry(capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["reproduce", "--figure", "3", "--sizes", "0,10"], "sample size 0 is not allowed"),
+        (["reproduce", "--figure", "3", "--sizes", "0,10"], "sample size must be a whole number in [1, 10,000,000], got 0"),
         (["reproduce", "--figure", "3", "--env", "mars"], "unknown environment 'mars'; allowed: frozen_lake"),
-        (["reproduce", "--figure", "3", "--runs", "0"], "runs = 0"),
-        (["reproduce", "--figure", "3", "--radius", "2"], "radius = 2.0"),
-        (["reproduce", "--figure", "3", "--env", "taxi", "--param", "r_t=3"], "r_t = 3.0; it must lie in [0, 1]"),
+        (["reproduce", "--figure", "3", "--runs", "0"], "runs must be a whole number ≥ 1, got 0"),
+        (["reproduce", "--figure", "3", "--radius", "2"], "radius must be a number in [0, 1], got 2.0"),
+        (["reproduce", "--figure", "3", "--env", "taxi", "--param", "r_t=3"], "r_t must be a number in [0, 1], got 3"),
         (["sweep", "--env", "taxi", "--methods", "magic"], "Unknown method 'magic'"),
         (["sweep", "--env", "taxi", "--scheduler", "nowhere"], "give a Dask scheduler address"),
     ],
@@ -121,7 +121,7 @@ def test_module_entry_point_help_and_errors():
         assert word in help_.stdout
     bad = subprocess.run([sys.executable, "-m", "ibe_core", "reproduce", "--figure", "3", "--sizes", "-4",
                           "--no-cache"], cwd=ROOT, env=env, check=False, capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "sample size -4 is not allowed" in bad.stderr and "Traceback" not in bad.stderr
+    assert bad.returncode == 2 and "sample size must be a whole number in [1, 10,000,000], got -4" in bad.stderr and "Traceback" not in bad.stderr
 
 
 def test_progress_bar_draws_one_line(capsys):

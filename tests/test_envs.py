@@ -162,15 +162,16 @@ def test_parameters_returns_fresh_copies(env):
     "kwargs, match",
     [
         ({"beta": 1}, r"Unknown \w+ parameter 'beta'; allowed: r_s, r_t, alpha, gamma"),
-        ({"r_s": 1.5}, r"r_s = 1.5; it must lie in \[0, 1\]"),
-        ({"r_t": -0.1}, r"r_t = -0.1; it must lie in \[0, 1\]"),
-        ({"alpha": 2}, r"alpha = 2.0; it must lie in \[0, 1\]"),
-        ({"alpha": "half"}, r"alpha must be a real number in \[0, 1\], got 'half'"),
-        ({"r_s": True}, r"r_s must be a real number"),
-        ({"gamma": 1.0}, r"the discount must lie in \[0, 1\)"),
-        ({"seed": -1}, r"seed = -1; it must be an integer >= 0"),
-        ({"seed": 1.5}, r"seed must be an integer >= 0, got 1.5"),
-        ({"seed": True}, r"seed must be an integer"),
+        ({"r_s": 1.5}, r"r_s must be a number in \[0, 1\], got 1.5"),
+        ({"r_t": -0.1}, r"r_t must be a number in \[0, 1\], got -0.1"),
+        ({"alpha": 2}, r"alpha must be a number in \[0, 1\], got 2"),
+        ({"alpha": "half"}, r"alpha must be a number in \[0, 1\], got 'half'"),
+        ({"r_s": True}, r"r_s must be a number in \[0, 1\], got True"),
+        ({"gamma": 1.0}, r"gamma must be a number in \[0, 1\), got 1.0"),
+        ({"seed": -1}, r"seed must be a whole number ≥ 0, got -1"),
+        ({"seed": 1.5}, r"seed must be a whole number ≥ 0, got 1.5"),
+        ({"seed": True}, r"seed must be a whole number ≥ 0, got True"),
+        ({"seed": 2**70}, r"seed must be a whole number ≥ 0 below 2\^63, got 1180591620717411303424"),
     ],
 )
 def test_bad_parameters_raise(name, kwargs, match):
@@ -188,7 +189,7 @@ def test_control_rejects_desc(name):
 def test_goal_reward_parameter(name):
     prob = envs.make(name, goal_reward=7.5)
     assert prob.R.max() == 7.5
-    with pytest.raises(ValueError, match="goal_reward must be a finite real number, got nan"):
+    with pytest.raises(ValueError, match=r"goal_reward must be a number in \[-1e\+150, 1e\+150\], got nan"):
         envs.make(name, goal_reward=float("nan"))
 
 
@@ -346,25 +347,25 @@ def test_taxi_custom_map_with_walls():
     "name, desc, match",
     [
         ("frozen_lake", ["SFFF", "FHFH", "FFFFF", "HFFG"],
-         r"row 2 has 5 characters, row 0 has 4; all rows must have the same length"),
+         r"map row 3 has 5 characters, row 1 has 4; all rows must have the same length"),
         ("frozen_lake", ["SFFF", "FHFX", "FFFH", "HFFG"],
-         r"unknown character 'X' at row 1, col 3; allowed: S \(start\), F \(frozen\), H \(hole\), P \(prize\), G"),
+         r"unknown character 'X' at row 2, column 4; allowed: S \(start\), F \(frozen\), H \(hole\), P \(prize\), G"),
         ("frozen_lake", ["SFFS", "FFFG"],
-         r"desc has 2 start cells 'S' at \(row 0, col 0\), \(row 0, col 3\); exactly one"),
+         r"desc has 2 start cells 'S' at \(row 1, column 1\), \(row 1, column 4\); exactly one"),
         ("frozen_lake", ["FFFF", "FFFG"], r"desc has 0 start cells 'S'; exactly one is required"),
         ("frozen_lake", ["SFFF", "FFFH"], r"desc has no goal cell 'G'; at least one is required"),
         ("frozen_lake", ["S" + "F" * 30 + "G"], r"desc is 1x32; maps may have at most 30 rows and 30 columns"),
         ("frozen_lake", ["SG"] + ["FF"] * 30, r"desc is 31x2"),
         ("frozen_lake", [], r"desc is empty"),
         ("frozen_lake", "SFFG", r"desc must be a list of strings, one per map row"),
-        ("frozen_lake", ["SF", 12], r"desc row 1 is a int; every row must be a string"),
-        ("frozen_lake", ["", ""], r"desc row 0 is empty"),
+        ("frozen_lake", ["SF", 12], r"desc row 2 is a int; every row must be a string"),
+        ("frozen_lake", ["", ""], r"desc row 1 is empty"),
         ("cliff_walking", ["SHG"],
-         r"unknown character 'H' at row 0, col 1; allowed: S \(start\), F \(free\), C \(cliff\)"),
+         r"unknown character 'H' at row 1, column 2; allowed: S \(start\), F \(free\), C \(cliff\)"),
         ("cliff_walking", ["FFF", "CCG"], r"desc has 0 start cells 'S'"),
         ("taxi", ["PFF", "FFF"], r"desc has 0 drop-off cells 'D'; exactly one is required"),
         ("taxi", ["PFP", "FFD"], r"desc has 2 pick-up cells 'P'"),
-        ("taxi", ["PFS", "FFD"], r"unknown character 'S' at row 0, col 2; allowed: F \(free\), W \(wall\)"),
+        ("taxi", ["PFS", "FFD"], r"unknown character 'S' at row 1, column 3; allowed: F \(free\), W \(wall\)"),
     ],
 )
 def test_malformed_maps_raise(name, desc, match):

@@ -411,8 +411,9 @@ def _good():
         ({"P": np.ones((3, 2, 4)) / 4}, "a kernel must have shape"),
         ({"R": np.zeros((2, 2))}, r"expected \(S, A\) = \(3, 2\)"),
         ({"R": np.full((3, 2), np.nan)}, "must be finite"),
-        ({"gamma": 1.0}, r"the discount must lie in \[0, 1\)"),
-        ({"gamma": "0.9"}, "gamma must be a real number"),
+        ({"gamma": 1.0}, r"gamma must be a number in \[0, 1\), got 1.0"),
+        ({"gamma": "0.9"}, r"gamma must be a number in \[0, 1\), got '0.9'"),
+        ({"gamma": 10**400}, r"gamma must be a number in \[0, 1\), got an integer of 401 digits"),
         ({"radius": -0.1}, "a TV radius must be nonnegative"),
         ({"radius": np.zeros((2, 2))}, "it must be a scalar or an"),
         ({"tol": 0.0}, "the tolerance must be a positive finite number"),
@@ -444,13 +445,13 @@ def test_operator_validation_messages():
         planning.q_values(P, R, 0.9, np.zeros(4))
     with pytest.raises(ValueError, match="must have 1 dimensions"):
         planning.bellman_operator(P, R, 0.9, np.zeros((3, 1)))
-    with pytest.raises(ValueError, match="discount"):
+    with pytest.raises(ValueError, match=r"gamma must be a number in \[0, 1\), got 1.5"):
         planning.greedy_policy(P, R, 1.5, np.zeros(3))
     with pytest.raises(ValueError, match=r"policy\[1\] = 5; actions must lie in \[0, 2\)"):
         planning.evaluate(np.array([0, 5, 1]), P, R, 0.9)
     with pytest.raises(ValueError, match="stochastic policy's rows"):
         planning.evaluate(np.full((3, 2), 0.4), P, R, 0.9)
-    with pytest.raises(ValueError, match="a deterministic policy must hold integer actions"):
+    with pytest.raises(ValueError, match=r"policy\[1\] = 0.5; a deterministic policy must hold whole-number actions"):
         planning.evaluate(np.array([0.0, 0.5, 1.0]), P, R, 0.9)
     with pytest.raises(ValueError, match=r"policy has shape \(4,\); expected \(3,\) ints or \(3, 2\)"):
         planning.evaluate(np.zeros(4, dtype=int), P, R, 0.9)

@@ -147,12 +147,13 @@ GOOD_P = np.full((3, 2, 3), 1 / 3)
 @pytest.mark.parametrize(
     "n, match",
     [
-        (-1, r"n = -1; the number of samples must lie in \[0, 10000000\]"),
-        (10**7 + 1, r"n = 10000001; the number of samples must lie in \[0, 10000000\]"),
-        (1.5, r"n must be an integer in \[0, 10000000\], got 1.5"),
-        (100.0, r"n must be an integer in \[0, 10000000\], got 100.0"),
-        (True, r"n must be an integer in \[0, 10000000\], got True"),
-        ("10", r"n must be an integer"),
+        (-1, r"number of samples n must be a whole number in \[0, 10,000,000\], got -1"),
+        (10**7 + 1, r"number of samples n must be a whole number in \[0, 10,000,000\], got 10000001"),
+        (1.5, r"number of samples n must be a whole number in \[0, 10,000,000\], got 1.5"),
+        (100.0, r"n must be a whole number in \[0, 10,000,000\], got 100.0"),
+        (True, r"n must be a whole number in \[0, 10,000,000\], got True"),
+        ("10", r"n must be a whole number in \[0, 10,000,000\], got '10'"),
+        (10**400, r"n must be a whole number in \[0, 10,000,000\], got an integer of 401 digits"),
     ],
 )
 @pytest.mark.parametrize("fn", [sampling.sample_transitions, sampling.sample_counts])
@@ -198,7 +199,7 @@ def test_bad_transitions_raise():
         sampling.counts_from_transitions(tr, 3, 2)
     with pytest.raises(ValueError, match=r"tr.a\[0\] = 1 is out of range; it must lie in \[0, 1\)"):
         sampling.counts_from_transitions(tr, 4, 1)
-    with pytest.raises(ValueError, match=r"n_states must be a positive integer, got 0"):
+    with pytest.raises(ValueError, match=r"n_states must be a whole number in \[1, 5,000\], got 0"):
         sampling.counts_from_transitions(tr, 0, 2)
     with pytest.raises(ValueError, match=r"tr must be a sampling.Transitions, got tuple"):
         sampling.counts_from_transitions((tr.s, tr.a, tr.s_next), 4, 2)

@@ -35,7 +35,7 @@ def test_parse_map_rejects_an_empty_map():
 
 def test_a_malformed_map_reports_the_cores_message():
     params = service.params_key({**dict(LAKE[1]), "desc": ("SFX", "FFG")})
-    with pytest.raises(ValueError, match="unknown character 'X' at row 0, col 2"):
+    with pytest.raises(ValueError, match="unknown character 'X' at row 1, column 3"):
         service.environment_view("frozen_lake", params)
 
 

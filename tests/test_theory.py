@@ -136,7 +136,7 @@ def test_constant_feature_adds_no_information():
 @pytest.mark.parametrize("n, k", [(1, 1), (10, 3), (100, 10), (1000, 7)])
 def test_fim_program_without_prior_matches_closed_form(n, k):
     x = np.linspace(0, 1, k)
-    assert theory._fim_program(float(n), x, None) == pytest.approx(n * k**2, rel=1e-6)
+    assert theory._fim_program(float(n), np.zeros((0, k)), np.zeros(0)) == pytest.approx(n * k**2, rel=1e-6)
     assert theory.fim_trace(n, support=x) == theory.fim_trace_unconstrained(n, k) == n * k**2
 
 
@@ -170,7 +170,7 @@ def test_validation_messages():
         theory.max_tv(P * 1.1, P)
     with pytest.raises(ValueError, match="R is empty"):
         theory.reward_span(np.zeros((0, 2)))
-    with pytest.raises(ValueError, match="the discount must lie in"):
+    with pytest.raises(ValueError, match=r"gamma must be a number in \[0, 1\), got 1.0"):
         theory.training_bound(P, P, 1.0, R)
     with pytest.raises(ValueError, match=r"R has shape \(2, 2\); expected \(S, A\)"):
         theory.evaluation_bound(P, P, 0.9, np.zeros((2, 2)))
@@ -180,9 +180,9 @@ def test_validation_messages():
         theory.cramer_rao_diagonal([1.5, -0.5], 10)
     with pytest.raises(ValueError, match="p is empty"):
         theory.cramer_rao_diagonal([], 10)
-    with pytest.raises(ValueError, match="the sample size must be a positive number"):
+    with pytest.raises(ValueError, match=r"the number of draws n must be a number in \[1e-150, 1e\+150\], got 0"):
         theory.cramer_rao_diagonal([0.5, 0.5], 0)
-    with pytest.raises(ValueError, match="the sample size must be a positive number"):
+    with pytest.raises(ValueError, match=r"the number of draws n must be a number in .*, got 'many'"):
         theory.fim_trace("many")
     with pytest.raises(ValueError, match=r"features has shape \(3,\); expected \(2,\)"):
         theory.cramer_rao_diagonal([0.5, 0.5], 10, features=[1.0, 2.0, 3.0])
@@ -192,7 +192,7 @@ def test_validation_messages():
         theory.fim_trace(10, support=[])
     with pytest.raises(ValueError, match="moments_bound is empty"):
         theory.fim_trace(10, moments_bound=[])
-    with pytest.raises(ValueError, match=r"meets E\[x\^1\] <= -1; loosen moments_bound"):
+    with pytest.raises(ValueError, match=r"meets E\[x\^1\] <= -1, so the trace is unbounded; loosen moments_bound"):
         theory.fim_trace(10, moments_bound=(-1.0,))
     with pytest.raises(ValueError, match="R must have 2 dimensions"):
         theory.training_bound(P, P, 0.9, np.zeros(3))
@@ -200,7 +200,7 @@ def test_validation_messages():
         theory.cramer_rao_diagonal(np.full((2, 2), 0.25), 10)
     with pytest.raises(ValueError, match="support must have 1 dimensions"):
         theory.fim_trace(10, moments_bound=(0.1,), support=np.zeros((2, 2)))
-    with pytest.raises(ValueError, match="the support needs a whole number k >= 1"):
+    with pytest.raises(ValueError, match=r"the number of support points k must be a whole number in \[1, 134,217,728\], got 0"):
         theory.fim_trace_unconstrained(10, 0)
 
 

@@ -16,7 +16,8 @@ already sums to 1; only merged rows change under the normalisation.
 
 Maps follow gymnasium's ``desc`` convention: a list of equal-length strings,
 one per row, one character per cell.  Moves are clipped at the border (a
-move into the border leaves the agent where it is).
+move into the border leaves the agent where it is).  Error messages count map
+rows and columns from 1, as a reader of the map does.
 """
 from __future__ import annotations
 
@@ -66,7 +67,7 @@ def parse_desc(
     for ch in exactly_one:
         found = positions[ch]
         if len(found) != 1:
-            where = "" if not found else " at " + ", ".join(f"(row {i}, col {j})" for i, j in found)
+            where = "" if not found else " at " + ", ".join(f"({_cell(i, j)})" for i, j in found)
             raise ValueError(
                 f"desc has {len(found)} {alphabet[ch]} cells {ch!r}{where}; exactly one is required"
             )
@@ -86,14 +87,14 @@ def _check_rows(desc) -> tuple[str, ...]:
         raise ValueError("desc is empty; a map needs at least one row")
     for i, row in enumerate(desc):
         if not isinstance(row, str):
-            raise ValueError(f"desc row {i} is a {type(row).__name__}; every row must be a string")
+            raise ValueError(f"desc row {i + 1} is a {type(row).__name__}; every row must be a string")
     width = len(desc[0])
     if width == 0:
-        raise ValueError("desc row 0 is empty; every row needs at least one cell")
+        raise ValueError("desc row 1 is empty; every row needs at least one cell")
     for i, row in enumerate(desc):
         if len(row) != width:
             raise ValueError(
-                f"row {i} has {len(row)} characters, row 0 has {width}; all rows must have the same length"
+                f"map row {i + 1} has {len(row)} characters, row 1 has {width}; all rows must have the same length"
             )
     if len(desc) > MAX_SIDE or width > MAX_SIDE:
         raise ValueError(
@@ -107,7 +108,12 @@ def _check_characters(rows: tuple[str, ...], alphabet: Mapping[str, str]) -> Non
         for j, ch in enumerate(row):
             if ch not in alphabet:
                 allowed = ", ".join(f"{c} ({m})" for c, m in alphabet.items())
-                raise ValueError(f"unknown character {ch!r} at row {i}, col {j}; allowed: {allowed}")
+                raise ValueError(f"unknown character {ch!r} at {_cell(i, j)}; allowed: {allowed}")
+
+
+def _cell(i: int, j: int) -> str:
+    """A map cell as the user counts it: rows and columns from 1."""
+    return f"row {i + 1}, column {j + 1}"
 
 
 def char_grid(rows: tuple[str, ...]) -> np.ndarray:

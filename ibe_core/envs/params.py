@@ -5,36 +5,24 @@ what is allowed; :func:`ibe_core.checks.check_gamma` handles the discount.
 """
 from __future__ import annotations
 
-import math
-import numbers
-
-from ibe_core.checks import check_gamma
+from ibe_core import checks
+from ibe_core.checks import check_gamma, check_probability, check_real
+from ibe_core.limits import MAX_MAGNITUDE
 
 
 def check_unit_interval(value, name: str) -> float:
     """A real number in [0, 1] (``r_s``, ``r_t``, ``alpha``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number in [0, 1], got {value!r}")
-    value = float(value)
-    if not (0.0 <= value <= 1.0):
-        raise ValueError(f"{name} = {value}; it must lie in [0, 1]")
-    return value
+    return check_probability(value, name)
 
 
 def check_seed(seed) -> int:
-    """An integer >= 0 (bools are rejected)."""
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if seed < 0:
-        raise ValueError(f"seed = {seed}; it must be an integer >= 0")
-    return int(seed)
+    """A seed: a whole number in [0, 2^63 - 1] (bools are rejected)."""
+    return checks.check_seed(seed, "seed")
 
 
 def check_reward_value(value, name: str) -> float:
-    """A finite real number (a reward parameter such as ``goal_reward``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite real number, got {value!r}")
-    return float(value)
+    """A finite reward parameter such as ``goal_reward``, within ``±limits.MAX_MAGNITUDE``."""
+    return check_real(value, name, -MAX_MAGNITUDE, MAX_MAGNITUDE)
 
 
 def check_shift(r_s, r_t, alpha, gamma) -> tuple[float, float, float, float]:

@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator, Mapping
 
 import pandas as pd
 
-from ibe_core import envs
+from ibe_core import checks, envs
 from ibe_core.checks import check_choice
 from ibe_core.experiments.cache import (
     CellCache,
@@ -39,6 +39,7 @@ from ibe_core.experiments.cells import (
     stable_id,
 )
 from ibe_core.experiments.registry import check_methods
+from ibe_core.limits import MAX_SAMPLES, MAX_SWEEP_CELLS, MAX_SWEEP_SIZES
 
 #: The paper's grid {1, 5, 10, 50, 100, 150, ..., 10^4}, filled in with 500, 1000 and 5000.
 DEFAULT_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
@@ -51,42 +52,32 @@ DASK_CONNECT_TIMEOUT = "10s"
 
 
 def check_sizes(sample_sizes) -> tuple[int, ...]:
-    """Validate sample sizes: a non-empty list of integers >= 1 (sorted, repeats dropped)."""
-    if isinstance(sample_sizes, numbers.Integral) and not isinstance(sample_sizes, bool):
-        sample_sizes = [sample_sizes]
-    try:
-        sizes = list(sample_sizes)
-    except TypeError:
-        raise ValueError(f"sample_sizes must be a list of integers >= 1, got {sample_sizes!r}") from None
-    if not sizes:
-        raise ValueError("sample_sizes is empty; give at least one sample size >= 1")
-    for n in sizes:
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1 or n > 10**7:
-            raise ValueError(f"sample size {n!r} is not allowed; sample sizes must be integers in [1, 10^7]")
-    return tuple(sorted({int(n) for n in sizes}))
-
-
-def _check_int(value, name: str, low: int, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f"{name} = {value!r}; {what}")
-    return int(value)
+    """Sample sizes: at most ``MAX_SWEEP_SIZES`` whole numbers in [1, 10^7] (sorted, repeats dropped)."""
+    return checks.check_sizes(sample_sizes, "sample_sizes", 1, MAX_SAMPLES, MAX_SWEEP_SIZES)
 
 
 def check_settings(setting) -> tuple[str, ...]:
     """``"nonrobust"``, ``"robust"``, or a list of them -> tuple in :data:`SETTINGS` order."""
-    settings = [setting] if isinstance(setting, str) else list(setting)
-    if not settings:
-        raise ValueError(f"setting is empty; allowed: {', '.join(SETTINGS)}")
-    for s in settings:
-        check_choice(s, SETTINGS, "setting")
+    settings = checks.check_choices(setting, SETTINGS, "setting", "setting")
     return tuple(s for s in SETTINGS if s in settings)
 
 
 def check_sweep_radius(radius) -> float:
     """A TV radius in [0, 1]."""
-    if isinstance(radius, bool) or not isinstance(radius, numbers.Real) or not (0.0 <= float(radius) <= 1.0):
-        raise ValueError(f"radius = {radius!r}; the TV radius of a sweep must be a number in [0, 1]")
-    return float(radius)
+    return checks.check_scalar_radius(radius, "radius")
+
+
+def check_cells(n_methods: int, n_settings: int, n_sizes: int, runs) -> int:
+    """Runs: a whole number >= 1 such that the grid has at most ``MAX_SWEEP_CELLS`` cells."""
+    runs = checks.check_positive_int(runs, "runs")
+    cells = n_methods * n_settings * n_sizes * runs
+    if cells > MAX_SWEEP_CELLS:
+        raise ValueError(
+            f"the sweep would have {n_methods} methods x {n_settings} settings x {n_sizes} sizes x "
+            f"{checks.show(runs)} runs = {checks.show(cells)} cells; at most {MAX_SWEEP_CELLS:,} are supported "
+            "(see ibe_core.limits)"
+        )
+    return runs
 
 
 def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
@@ -95,15 +86,15 @@ def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
     if env_params is None:
         env_params = {}
     if not isinstance(env_params, Mapping):
-        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+        raise ValueError(
             f"env_params must be a mapping of keyword -> value, got {type(env_params).__name__}")
     envs.make(env, **dict(env_params))  # raises ValueError on a bad parameter
     return canonical({**envs.parameters(env), **dict(env_params)})
 
 
 def _check_n_jobs(n_jobs) -> int:
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, numbers.Integral) or n_jobs == 0:
-        raise ValueError(f"n_jobs = {n_jobs!r}; use a positive number of workers, or -1 for all cores")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, numbers.Integral) or n_jobs == 0 or n_jobs < -1:
+        raise ValueError(f"n_jobs must be a whole number ≥ 1, or -1 for all cores, got {checks.show(n_jobs)}")
     return int(n_jobs)
 
 
@@ -365,15 +356,17 @@ def sweep(
     params = resolved_env_params(env, env_params)
     methods = check_methods(methods)
     sizes = check_sizes(sample_sizes)
-    runs = _check_int(runs, "runs", 1, "the number of runs must be an integer >= 1")
     settings = check_settings(setting)
+    runs = check_cells(len(methods), len(settings), len(sizes), runs)
     radius = check_sweep_radius(radius)
-    seed = _check_int(seed, "seed", 0, "the seed must be an integer >= 0")
+    seed = checks.check_seed(seed, "seed")
     n_jobs = _check_n_jobs(n_jobs)
+    cache_dir = checks.check_path(cache_dir, "cache_dir")
+    progress = checks.check_callable(progress, "progress")
     scheduler = check_scheduler(scheduler)
     config = SweepConfig() if config is None else config
     if not isinstance(config, SweepConfig):
-        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
+        raise ValueError(
             f"config must be an experiments.SweepConfig, got {type(config).__name__}")
     cache = CellCache(cache_dir) if cache_dir is not None else None
     env_id = stable_id(json.dumps({"env": env, "env_params": params}, sort_keys=True))

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 from ibe_core import estimation
-from ibe_core.checks import check_choice
+from ibe_core.checks import check_choice, check_choices
 
 KINDS = ("estimator", "model_free", "planner")
 
@@ -98,13 +98,4 @@ def check_methods(methods) -> tuple[str, ...]:
     """Validate a list of method names (``None`` -> every method), keeping order, dropping repeats."""
     if methods is None:
         return METHOD_NAMES
-    if isinstance(methods, str):
-        methods = [methods]
-    out: list[str] = []
-    for m in methods:
-        check_choice(m, METHOD_NAMES, "method")
-        if m not in out:
-            out.append(m)
-    if not out:
-        raise ValueError(f"methods is empty; choose at least one of: {', '.join(METHOD_NAMES)}")
-    return tuple(out)
+    return check_choices(methods, METHOD_NAMES, "methods", "method")

@@ -1,0 +1,62 @@
+"""Size and magnitude limits of :mod:`ibe_core`, in one place.
+
+Every public function refuses, before allocating or computing, an input whose
+size or magnitude is past one of these limits; the message names the limit and
+the size asked.  ``docs/limits.md`` explains how each number was derived.
+
+Sizes are set for a machine with :data:`MEMORY_BYTES` of memory: the largest
+dense array the library builds (a kernel, a count tensor, a ``k x k``
+covariance) is :data:`MAX_ARRAY_BYTES`, and the heaviest pipeline (oracle
+side information plus estimation) peaks at about ten kernel-sized arrays, so
+one request stays under half of the memory.
+
+Magnitudes are set so that float64 arithmetic on accepted inputs stays
+finite: a product of two accepted magnitudes, times the longest horizon
+``1 / (1 - gamma) <= 2**53``, squared, is still below ``1.8e308``.
+"""
+from __future__ import annotations
+
+#: Memory of the machine the size limits were set for (bytes).
+MEMORY_BYTES = 24 * 2**30
+#: Largest dense float64 array the library allocates: 1 GiB.
+MAX_ARRAY_BYTES = 2**30
+#: Entries of that array (``S * A * S`` for a kernel or count tensor, ``k * k`` for a covariance).
+MAX_ARRAY_ENTRIES = MAX_ARRAY_BYTES // 8
+#: States and actions of a kernel (each axis; the product is capped by :data:`MAX_ARRAY_ENTRIES`).
+MAX_STATES = 5000
+MAX_ACTIONS = 100
+
+#: Transitions in one sample.
+MAX_SAMPLES = 10**7
+#: Distinct sample sizes in one sweep.
+MAX_SWEEP_SIZES = 100
+#: Cells (method x setting x sample size x run) in one sweep.
+MAX_SWEEP_CELLS = 200_000
+#: Seeds must fit a signed 64-bit integer (they are stored in int64 columns).
+MAX_SEED = 2**63 - 1
+
+#: Passes, trees and fitted backups of a model-free baseline (the work is their product with the sample size).
+MAX_BASELINE_STEPS = 10_000
+
+#: Support points of the FIM-trace program (the conic solver's time grows quickly past this).
+MAX_FIM_SUPPORT = 500
+#: Moment bounds of the FIM-trace program (powers ``x**m`` up to this order).
+MAX_FIM_MOMENTS = 10
+
+#: Largest reward, side-information bound or count scale accepted, in absolute value.
+MAX_MAGNITUDE = 1e150
+#: Largest value ``|V(s)|`` accepted (rewards times the horizon stay below it).
+MAX_VALUE = 1e200
+#: Range of the number of draws ``n`` in the Cramér–Rao and FIM bounds (``1 / n`` and ``n k**2`` stay finite).
+MIN_DRAWS = 1e-150
+MAX_DRAWS = 1e150
+
+
+def array_bytes(entries: int) -> str:
+    """Human-readable size of ``entries`` float64 numbers ("7.3 TiB")."""
+    size = float(entries) * 8
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if size < 1024 or unit == "PiB":
+            return f"{size:.3g} {unit}"
+        size /= 1024
+    return f"{size:.3g} PiB"  # pragma: no cover
