@@ -67,15 +67,15 @@ from ibe_core import planning
 from ibe_core.checks import (
     as_float_array,
     as_index_array,
+    as_reward_table,
     check_choice,
     check_gamma,
     check_kernel_pair,
-    check_magnitude,
     check_positive_int,
     check_radius,
     check_rng,
 )
-from ibe_core.limits import MAX_BASELINE_STEPS
+from ibe_core.limits import MAX_ACTIONS, MAX_BASELINE_STEPS, MAX_SAMPLES
 from ibe_core.theory import tv_per_pair
 
 FQI_BACKENDS = ("pairs", "rows")
@@ -129,7 +129,7 @@ class FQIConfig:
     def __post_init__(self) -> None:
         check_positive_int(self.n_estimators, "n_estimators", MAX_BASELINE_STEPS)
         check_positive_int(self.iterations, "iterations", MAX_BASELINE_STEPS)
-        check_positive_int(self.min_samples_leaf, "min_samples_leaf")
+        check_positive_int(self.min_samples_leaf, "min_samples_leaf", MAX_SAMPLES)
         check_choice(self.backend, FQI_BACKENDS, "FQI backend")
 
 
@@ -163,7 +163,7 @@ def check_transitions(transitions, n_states: int, n_actions: int, name: str = "t
 
 def greedy_policy(Q: np.ndarray) -> np.ndarray:
     """``argmax_a Q[s, a]`` per state (first maximiser on ties) -> (S,) int64."""
-    return np.argmax(Q, axis=1).astype(np.int64)
+    return np.argmax(as_reward_table(Q, "Q"), axis=1).astype(np.int64)
 
 
 # --------------------------------------------------------------------------- Q-learning
@@ -187,7 +187,7 @@ def q_learning_values(transitions, R, gamma, rng, config: QLearningConfig = QLea
     ndarray of shape (S, A)
         ``Q``; pairs never seen keep 0.
     """
-    R = check_magnitude(as_float_array(R, "R", ndim=2), "R")
+    R = as_reward_table(R)
     S, A = R.shape
     gamma = check_gamma(gamma)
     rng = check_rng(rng)
@@ -232,7 +232,10 @@ def pair_inputs(features, n_actions: int) -> np.ndarray:
     ndarray of shape (S * A, M' + A)
     """
     phi = as_float_array(features, "features", ndim=2)
+    n_actions = check_positive_int(n_actions, "n_actions", MAX_ACTIONS)
     S = phi.shape[0]
+    if S == 0:
+        raise ValueError(f"features has shape {phi.shape}; it needs one row per state")
     if np.unique(phi, axis=0).shape[0] < S:
         phi = np.hstack([phi, np.arange(S, dtype=np.float64)[:, None]])
     onehot = np.eye(n_actions)
@@ -359,7 +362,7 @@ def _interpolating_backups(P_hat: np.ndarray, R: np.ndarray, gamma: float, itera
 
 
 def _check_learning_inputs(R, gamma, features, rng):
-    R = check_magnitude(as_float_array(R, "R", ndim=2), "R")
+    R = as_reward_table(R)
     gamma = check_gamma(gamma)
     rng = check_rng(rng)
     phi = as_float_array(features, "features", ndim=2)

@@ -33,8 +33,8 @@ _NUMERIC_KINDS = "biuf"
 
 __all__ = [
     "MAX_ACTIONS", "MAX_STATES", "ROW_SUM_TOL",
-    "as_float_array", "as_index_array", "check_budget", "check_callable", "check_choice", "check_choices",
-    "check_counts",
+    "as_float_array", "as_index_array", "as_reward_table", "check_budget", "check_callable", "check_choice",
+    "check_choices", "check_counts",
     "check_entries", "check_gamma", "check_int", "check_kernel", "check_kernel_pair", "check_magnitude",
     "check_path", "check_policy", "check_positive_int", "check_probability", "check_radius", "check_real",
     "check_rewards", "check_rng", "check_scalar_radius", "check_seed", "check_sizes", "show",
@@ -245,7 +245,8 @@ def _refuse_non_numeric(arr: np.ndarray, x, name: str) -> None:
     """Strings, complex numbers with an imaginary part and non-numbers are never converted silently."""
     kind = arr.dtype.kind
     if kind in "USV":
-        raise ValueError(f"{name} must be a numeric array, got text {show(x)}")
+        got = f"text {show(x)}" if arr.ndim == 0 else f"text (dtype {arr.dtype})"
+        raise ValueError(f"{name} must be a numeric array, got {got}")
     if kind == "c":
         if np.any(arr.imag != 0):
             where = tuple(int(i) for i in np.argwhere(arr.imag != 0)[0])
@@ -283,6 +284,14 @@ def as_float_array(x, name: str, ndim: int | None = None) -> np.ndarray:
         where = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ValueError(f"{name}{list(where)} is {arr[where]}; all entries must be finite")
     return arr
+
+
+def as_reward_table(R, name: str = "R") -> np.ndarray:
+    """A non-empty ``(S, A)`` table of finite entries within ``±MAX_MAGNITUDE`` (rewards, ``Q`` values)."""
+    R = as_float_array(R, name, ndim=2)
+    if R.size == 0:
+        raise ValueError(f"{name} has shape {R.shape}; it needs at least one state and one action")
+    return check_magnitude(R, name)
 
 
 def check_magnitude(arr: np.ndarray, name: str, limit: float = MAX_MAGNITUDE) -> np.ndarray:

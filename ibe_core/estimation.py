@@ -64,7 +64,9 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     Ps = check_kernel(Ps, "Ps")
     n = check_counts(counts, Ps.shape)
     check_choice(backend, BACKENDS, "backend")
-    prior = check_choice("uniform" if info is None and prior is None else prior or "source", PRIORS, "prior")
+    if prior is None:
+        prior = "uniform" if info is None else "source"
+    prior = check_choice(prior, PRIORS, "prior")
     if info is not None:
         si.check_feasible(info, Ps)
 

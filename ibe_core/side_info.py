@@ -368,6 +368,9 @@ def contains(info: SideInfo, Ps, P, tol: float = 1e-9) -> np.ndarray:
 
 def capacity(info: Density, Ps) -> np.ndarray:
     """Total cap ``Σ_j B[s, a, j] Ps[s, a, j]`` per pair, shape ``(S, A)``."""
+    Ps = check_kernel(Ps, "Ps")
+    if not isinstance(check_side_info(info, Ps.shape), Density):
+        raise ValueError(f"capacity needs density side information, got {info.kind}")
     return info.caps(Ps).sum(axis=2)
 
 

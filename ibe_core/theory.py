@@ -83,11 +83,14 @@ parameter Cramér–Rao bound. *IEEE Trans. Signal Processing* 41(6).
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ibe_core.checks import (
     ROW_SUM_TOL,
     as_float_array,
+    as_reward_table,
     check_entries,
     check_gamma,
     check_kernel,
@@ -135,10 +138,7 @@ def max_tv(P_hat, P) -> float:
 
 def reward_span(R) -> float:
     """``max R - min R`` over all pairs (0 for constant rewards)."""
-    R = check_magnitude(as_float_array(R, "R"), "R")
-    if R.size == 0:
-        raise ValueError("R is empty; it needs one reward per (s, a) pair")
-    return float(R.max() - R.min())
+    return float(np.ptp(as_reward_table(R)))
 
 
 def training_bound(P_hat, P, gamma, R) -> float:
@@ -418,24 +418,28 @@ def _fim_program(n: float, X: np.ndarray, c: np.ndarray) -> float:
     M, k = X.shape
     p = cp.Variable(k)
     cons = [cp.sum(p) == 1, p >= 0] + ([X @ p <= c] if M else [])
-    prob = cp.Problem(cp.Minimize(n * cp.sum(cp.inv_pos(p))), cons)
+    # the minimiser does not depend on n: solve for n = 1 (well scaled for any n) and multiply
+    prob = cp.Problem(cp.Minimize(cp.sum(cp.inv_pos(p))), cons)
     for solver in ("CLARABEL", "SCS"):
-        try:
-            prob.solve(solver=solver)
-        except cp.SolverError:
-            continue
-        if prob.status in ("optimal", "optimal_inaccurate") and _fim_answer_ok(n, X, c, p.value, prob.value):
-            return float(prob.value)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "may be inaccurate": the answer is checked below
+            try:
+                prob.solve(solver=solver)
+            except cp.SolverError:
+                continue
+        if prob.status in ("optimal", "optimal_inaccurate") and _fim_answer_ok(X, c, p.value, prob.value):
+            return n * float(prob.value)
     raise RuntimeError(
         f"the FIM-trace program with {k} support points and bounds {_describe_bounds(c) or 'none'} was not solved to "
         "the required accuracy by CLARABEL or SCS"
     )
 
 
-def _fim_answer_ok(n: float, X: np.ndarray, c: np.ndarray, p, value) -> bool:
+def _fim_answer_ok(X: np.ndarray, c: np.ndarray, p, value) -> bool:
+    """``p`` meets the bounds, is positive, and its ``sum 1/p`` is the reported value (at least ``k^2``)."""
     if p is None or value is None or not np.all(np.isfinite(p)) or (p <= 0).any():
         return False
     k = p.size
-    trace = n * float(np.sum(1.0 / p))
+    trace = float(np.sum(1.0 / p))
     feasible = (X @ p <= c + 1e-7 * np.maximum(1.0, np.abs(c))).all() and abs(p.sum() - 1.0) <= 1e-7
-    return bool(feasible and abs(trace - value) <= _FIM_RTOL * trace and value >= n * k * k * (1 - _FIM_RTOL))
+    return bool(feasible and abs(trace - value) <= _FIM_RTOL * trace and value >= k * k * (1 - _FIM_RTOL))

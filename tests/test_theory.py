@@ -168,7 +168,7 @@ def test_validation_messages():
         theory.max_tv(random_kernel(rng, 2, 2), P)
     with pytest.raises(ValueError, match="each row must sum to 1"):
         theory.max_tv(P * 1.1, P)
-    with pytest.raises(ValueError, match="R is empty"):
+    with pytest.raises(ValueError, match=r"R has shape \(0, 2\); it needs at least one state and one action"):
         theory.reward_span(np.zeros((0, 2)))
     with pytest.raises(ValueError, match=r"gamma must be a number in \[0, 1\), got 1.0"):
         theory.training_bound(P, P, 1.0, R)

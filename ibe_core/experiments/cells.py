@@ -64,7 +64,8 @@ import numpy as np
 
 from ibe_core import baselines, envs, estimation, planning, sampling, theory
 from ibe_core.baselines import FQIConfig, QLearningConfig
-from ibe_core.checks import check_choice
+from ibe_core.checks import check_choice, check_int
+from ibe_core.limits import MAX_SAMPLES
 from ibe_core.mdp import ShiftProblem
 
 SETTINGS = ("nonrobust", "robust")
@@ -105,9 +106,8 @@ class SweepConfig:
             raise ValueError("q_learning must be a baselines.QLearningConfig")  # noqa: TRY004 -- bad input is a ValueError
         if not isinstance(self.fqi, FQIConfig):
             raise ValueError("fqi must be a baselines.FQIConfig")  # noqa: TRY004 -- bad input is a ValueError
-        v = self.iwfqi_source_per_pair
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ValueError(f"iwfqi_source_per_pair = {v!r}; it must be an integer >= 0")
+        check_int(self.iwfqi_source_per_pair, "iwfqi_source_per_pair", 0, MAX_SAMPLES)
+        check_choice(self.estimation_backend, estimation.BACKENDS, "estimation backend")
 
     def method_params(self, method: str) -> dict:
         """The hyper-parameters of ``method`` (part of its cache key)."""

@@ -56,12 +56,7 @@ def summarize(rows: pd.DataFrame, metrics=None, level: float = 0.95) -> pd.DataF
     """
     if isinstance(level, bool) or not isinstance(level, numbers.Real) or not (0.0 < level < 1.0):
         raise ValueError(f"level = {level!r}; a confidence level must lie strictly between 0 and 1")
-    if not isinstance(rows, pd.DataFrame):
-        raise ValueError(  # noqa: TRY004 -- bad input is a ValueError everywhere in ibe_core
-            f"rows must be a pandas DataFrame of sweep rows, got {type(rows).__name__}")
-    missing = [c for c in GROUP if c not in rows.columns]
-    if missing:
-        raise ValueError(f"rows lacks the columns {missing}; pass the output of experiments.sweep")
+    _check_rows(rows)
     if metrics is None:
         metrics = [m for m in METRICS if m in rows.columns]
     elif isinstance(metrics, str):
@@ -76,6 +71,14 @@ def summarize(rows: pd.DataFrame, metrics=None, level: float = 0.95) -> pd.DataF
     out["ci_low"] = out["mean"] - out["ci_half"]
     out["ci_high"] = out["mean"] + out["ci_half"]
     return out[list(SUMMARY_COLUMNS)].reset_index(drop=True)
+
+
+def _check_rows(rows) -> None:
+    if not isinstance(rows, pd.DataFrame):
+        raise ValueError(f"rows must be a pandas DataFrame of sweep rows, got {type(rows).__name__}")
+    missing = [c for c in GROUP if c not in rows.columns]
+    if missing:
+        raise ValueError(f"rows lacks the columns {missing}; pass the output of experiments.sweep")
 
 
 def _cell(mean: float, half: float) -> str:
@@ -110,6 +113,7 @@ def markdown_table(rows: pd.DataFrame, sizes=(100, 1000), metrics=("tv_error", "
     """
     from ibe_core.experiments.registry import method_info
 
+    _check_rows(rows)
     rows = rows[rows["setting"] == setting]
     if rows.empty:
         raise ValueError(f"rows hold no cells of setting {setting!r}")

@@ -1,0 +1,517 @@
+"""The library boundary, probed table by table: every bad input gets a one-line ``ValueError`` naming it.
+
+Two tables:
+
+- ``SPECS``: every public function and class of the numerical modules, with
+  valid arguments and the *kind* of each argument.  Each kind has a list of
+  bad values (NaN, inf, huge integers, text, complex numbers, wrong shapes,
+  empty and absurd sizes); the generic test replaces one argument at a time
+  by each bad value of its kind and expects a ``ValueError`` whose message
+  names that argument.  A new public function joins by adding one ``Spec``
+  (``test_every_public_function_is_probed`` fails until it does).
+- ``ROWS``: specific inputs with the exception type and message fragment
+  they must produce (the size and magnitude limits, silent coercions, ...).
+
+Every call is on tiny problems, or refused before any work, so the module
+runs in a few seconds.
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+import itertools
+import re
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ibe_core import baselines, envs, estimation, experiments, planning, sampling, side_info, theory
+from ibe_core.baselines import FQIConfig, QLearningConfig
+from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
+from ibe_core.sampling import Transitions
+
+S, A = 3, 2
+RNG = np.random.default_rng(0)
+
+
+def _kernel(seed: int) -> np.ndarray:
+    P = np.random.default_rng(seed).random((S, A, S)) + 0.1
+    return P / P.sum(axis=2, keepdims=True)
+
+
+PS, PT = _kernel(1), _kernel(2)
+R = np.arange(S * A, dtype=np.float64).reshape(S, A)
+V = np.array([0.0, 1.0, 2.0])
+PHI = np.array([[0.0], [0.5], [1.0]])
+COUNTS = np.ones((S, A, S))
+TR = Transitions(np.array([0, 1, 2]), np.array([0, 1, 0]), np.array([1, 2, 0]))
+DIST = side_info.oracle("distance", PS, PT)
+DENS = side_info.oracle("density_global", PS, PT)
+MOM = side_info.oracle("moment", PS, PT, features=PHI)
+LAYOUT = Layout((1, 3), np.array([[0, 0], [0, 1], [0, 2]]), np.array([["S", "F", "G"]], dtype=object),
+                ("left", "right"), np.array([[0, -1], [0, 1]]))
+MDP_S, MDP_T = TabularMDP(PS, R, 0.9), TabularMDP(PT, R, 0.9)
+ROWS_DF = pd.DataFrame({"env": ["e"] * 2, "method": ["vanilla"] * 2, "setting": ["nonrobust"] * 2, "n": [5, 5],
+                        "run": [0, 1], "seed": [0, 0], "tv_error": [0.1, 0.2], "performance": [1.0, 2.0]})
+HUGE = 10**400
+
+
+def _big(shape) -> np.ndarray:
+    """A read-only view of an absurd shape (no memory behind it): refused before any copy."""
+    return np.broadcast_to(np.float64(0.5), shape)
+
+
+# --------------------------------------------------------------------------- bad values per kind
+_ARRAY = [
+    ("nan", lambda g: _with(g, np.nan)),
+    ("inf", lambda g: _with(g, -np.inf)),
+    ("text", lambda g: np.full(np.shape(g), "0.5")),
+    ("complex", lambda g: np.asarray(g) + 0.5j),
+    ("objects", lambda g: np.full(np.shape(g), None, dtype=object)),
+    ("huge int", lambda g: _object_with(g, HUGE)),
+    ("extra axis", lambda g: np.asarray(g)[..., None]),
+    ("empty", lambda g: np.zeros((0,) * np.ndim(g))),
+]
+
+
+def _with(g, value) -> np.ndarray:
+    arr = np.array(g, dtype=np.float64)
+    arr.flat[0] = value
+    return arr
+
+
+def _object_with(g, value) -> np.ndarray:
+    arr = np.array(g, dtype=object)
+    arr.flat[0] = value
+    return arr
+
+
+KINDS: dict[str, list] = {
+    "kernel": _ARRAY + [
+        ("not stochastic", lambda g: np.asarray(g) * 2),
+        ("negative", lambda g: _with(g, -0.5)),
+        ("not square", lambda g: np.full((S, A, S + 1), 1 / (S + 1))),
+        ("absurd", lambda g: _big((5000, 100, 5000))),
+    ],
+    "rewards": _ARRAY + [
+        ("wrong shape", lambda g: np.zeros((S + 1, A))),
+        ("overflowing", lambda g: _with(g, 5e307)),
+        ("absurd", lambda g: _big((10**5, 10**4))),
+    ],
+    "vector": _ARRAY + [("absurd", lambda g: _big((3 * 10**8,)))],
+    "values": _ARRAY + [
+        ("wrong length", lambda g: np.zeros(S + 1)),
+        ("overflowing", lambda g: np.array([1e308, -1e308, 0.0])),
+        ("absurd", lambda g: _big((3 * 10**8,))),
+    ],
+    "matrix": _ARRAY + [("absurd", lambda g: _big((10**5, 10**4)))],
+    "bounds": _ARRAY + [
+        ("negative", lambda g: _with(g, -1.0)),
+        ("overflowing", lambda g: _with(g, 1e300)),
+        ("absurd", lambda g: _big((10**5, 10**4) + np.shape(g)[2:])),
+    ],
+    "indices": [
+        ("text", lambda g: np.array(["a"])), ("objects", lambda g: np.array([None], dtype=object)),
+        ("uint64 max", lambda g: np.array([2**64 - 1], dtype=np.uint64)), ("fraction", lambda g: np.array([0.5])),
+        ("nan", lambda g: np.array([np.nan])), ("two-dimensional", lambda g: np.zeros((1, 1), dtype=int)),
+    ],
+    "constraints": _ARRAY[:5] + [("wrong rows", lambda g: np.ones((S + 1, 1)))],
+    "counts": _ARRAY + [
+        ("negative", lambda g: _with(g, -1.0)),
+        ("fraction", lambda g: _with(g, 0.5)),
+        ("wrong shape", lambda g: np.ones((S + 1, A, S + 1))),
+        ("past 2^53", lambda g: _with(g, 5e307)),
+    ],
+    "policy": [
+        ("text", lambda g: np.array(["a"] * S)),
+        ("objects", lambda g: np.array([None] * S, dtype=object)),
+        ("out of range", lambda g: np.array([0, A, 0])),
+        ("uint64 max", lambda g: np.full(S, 2**64 - 1, dtype=np.uint64)),
+        ("fraction", lambda g: np.array([0.0, 0.5, 1.0])),
+        ("nan", lambda g: np.array([0.0, np.nan, 1.0])),
+        ("wrong length", lambda g: np.zeros(S + 1, dtype=int)),
+        ("not stochastic", lambda g: np.full((S, A), 0.4)),
+    ],
+    "features": _ARRAY[:5] + [
+        ("wrong rows", lambda g: np.ones((S + 1, 1))),
+        ("one-dimensional", lambda g: np.ones(S)),
+    ],
+    "distribution": _ARRAY + [
+        ("negative", lambda g: np.array([1.5, -0.5, 0.0])),
+        ("not summing to 1", lambda g: np.array([0.5, 0.6, 0.0])),
+        ("two-dimensional", lambda g: np.full((2, 2), 0.25)),
+    ],
+    "radius": [
+        ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -0.1),
+        ("text", lambda g: "0.5"), ("complex", lambda g: 0.1 + 1j), ("huge int", lambda g: HUGE),
+        ("wrong shape", lambda g: np.zeros((S + 1, A))), ("None", lambda g: None),
+    ],
+    "scalar radius": [
+        ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -0.1), ("above 1", lambda g: 1.5),
+        ("text", lambda g: "0.5"), ("huge int", lambda g: HUGE), ("array", lambda g: np.zeros(2)), ("None", lambda g: None),
+    ],
+    "gamma": [
+        ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -0.1), ("one", lambda g: 1.0),
+        ("huge int", lambda g: HUGE), ("text", lambda g: "0.9"), ("bool", lambda g: True), ("None", lambda g: None),
+        ("complex", lambda g: 0.5 + 0j),
+    ],
+    "positive int": [
+        ("zero", lambda g: 0), ("negative", lambda g: -1), ("fraction", lambda g: 2.5), ("bool", lambda g: True),
+        ("text", lambda g: "3"), ("None", lambda g: None), ("huge int", lambda g: HUGE),
+        ("uint64 max", lambda g: np.uint64(2**64 - 1)),
+    ],
+    "budget": [
+        ("negative", lambda g: -1), ("past 10^7", lambda g: 10**7 + 1), ("huge int", lambda g: HUGE),
+        ("fraction", lambda g: 2.5), ("text", lambda g: "10"), ("None", lambda g: None), ("nan", lambda g: np.nan),
+    ],
+    "seed": [
+        ("negative", lambda g: -1), ("past 2^63", lambda g: 2**70), ("fraction", lambda g: 1.5), ("bool", lambda g: True),
+        ("text", lambda g: "0"), ("None", lambda g: None), ("uint64 max", lambda g: np.uint64(2**64 - 1)),
+    ],
+    "factor": [
+        ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -1.0), ("text", lambda g: "0.5"),
+        ("huge int", lambda g: HUGE), ("None", lambda g: None), ("past 1e150", lambda g: 1e300),
+    ],
+    "draws": [
+        ("zero", lambda g: 0), ("negative", lambda g: -1.0), ("nan", lambda g: np.nan), ("inf", lambda g: np.inf),
+        ("subnormal", lambda g: 1e-320), ("overflowing", lambda g: 1e308), ("huge int", lambda g: HUGE),
+        ("text", lambda g: "many"),
+    ],
+    "rng": [("int", lambda g: 0), ("None", lambda g: None), ("legacy", lambda g: np.random.RandomState(0))],
+    "choice": [
+        ("empty", lambda g: ""), ("unknown", lambda g: "nope"), ("int", lambda g: 5), ("list", lambda g: [g]),
+    ],
+    "info type": [("int", lambda g: 5), ("text", lambda g: "distance"), ("None", lambda g: None)],
+    "info": [
+        ("int", lambda g: 5), ("text", lambda g: "distance"),
+        ("wrong shape", lambda g: side_info.Distance(np.ones((S + 1, A)))),
+    ],
+    "transitions": [
+        ("int", lambda g: 5), ("tuple", lambda g: (g.s, g.a, g.s_next)),
+        ("out of range", lambda g: Transitions([0], [A], [0])),
+    ],
+    "sizes": [
+        ("empty", lambda g: []), ("zero", lambda g: [0]), ("fraction", lambda g: [2.5]), ("text", lambda g: "abc"),
+        ("float", lambda g: 5.0), ("a million", lambda g: range(1, 10**6 + 1)), ("endless", lambda g: itertools.count(1)),
+        ("huge int", lambda g: [HUGE]),
+    ],
+    "names": [("int", lambda g: 5), ("empty", lambda g: []), ("unknown", lambda g: ["nope"])],
+    "path": [("int", lambda g: 5), ("empty", lambda g: "")],
+    "callable": [("int", lambda g: 5), ("text", lambda g: "print")],
+    "mapping": [("int", lambda g: 5), ("pairs", lambda g: [("r_t", 0.5)])],
+    "layout": [("text", lambda g: "x"), ("int", lambda g: 5)],
+    "strings": [("int", lambda g: 5), ("text", lambda g: "ab")],
+    "frame": [("int", lambda g: 5), ("empty", lambda g: pd.DataFrame())],
+    "level": [("zero", lambda g: 0.0), ("one", lambda g: 1.0), ("nan", lambda g: np.nan), ("text", lambda g: "0.9")],
+}
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A public callable, valid keyword arguments, and the kind of each argument to probe.
+
+    ``names`` gives the word the message must contain when it differs from the argument name.
+    """
+
+    fn: object
+    good: dict
+    kinds: dict
+    names: dict = field(default_factory=dict)
+
+    @property
+    def id(self) -> str:
+        return f"{self.fn.__module__.rsplit('.', 1)[-1]}.{self.fn.__qualname__}"
+
+
+def _sweep(**kw):
+    args = {"env": "frozen_lake", "methods": ["vanilla"], "sample_sizes": [5], "runs": 1}
+    return experiments.sweep(**{**args, **kw})
+
+
+FQI = FQIConfig(n_estimators=2, iterations=2)
+SPECS = [
+    # mdp
+    Spec(TabularMDP, {"P": PS, "R": R, "gamma": 0.9}, {"P": "kernel", "R": "rewards", "gamma": "gamma"}),
+    Spec(ShiftProblem, {"source": MDP_S, "target": MDP_T, "features": PHI, "layout": LAYOUT},
+         {"source": "layout", "features": "features", "layout": "layout", "feature_names": "strings",
+          "params": "mapping"}),
+    Spec(Layout, {"shape": (1, 3), "cells": LAYOUT.cells, "labels": LAYOUT.labels, "action_names": ("l", "r"),
+                  "action_arrows": LAYOUT.action_arrows},
+         {"shape": "layout", "action_names": "strings"}),
+    # envs
+    Spec(envs.make, {"name": "frozen_lake"}, {"name": "choice"}, {"name": "environment"}),
+    Spec(envs.parameters, {"name": "taxi"}, {"name": "choice"}, {"name": "environment"}),
+    Spec(envs.is_grid, {"name": "taxi"}, {"name": "choice"}, {"name": "environment"}),
+    # sampling
+    Spec(Transitions, {"s": [0], "a": [0], "s_next": [0]}, {"s": "indices", "s_next": "indices"},
+         {"s": "Transitions.s", "s_next": "Transitions.s_next"}),
+    Spec(sampling.check_sample_size, {"n": 5}, {"n": "budget"}),
+    Spec(sampling.sample_transitions, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng"}),
+    Spec(sampling.sample_counts, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng"}),
+    Spec(sampling.counts_from_transitions, {"tr": TR, "n_states": S, "n_actions": A},
+         {"tr": "transitions", "n_states": "positive int", "n_actions": "positive int"}),
+    # side information
+    Spec(side_info.Distance, {"d": np.ones((S, A))}, {"d": "bounds"}),
+    Spec(side_info.Density, {"B": np.ones((S, A))}, {"B": "bounds"}),
+    Spec(side_info.Density, {"B": np.ones((S, A, S))}, {"B": "bounds"}),
+    Spec(side_info.Moment, {"features": PHI, "delta": np.ones((S, A, 1))}, {"features": "features", "delta": "bounds"}),
+    Spec(side_info.oracle, {"kind": "distance", "Ps": PS, "Pt": PT},
+         {"kind": "choice", "Ps": "kernel", "Pt": "kernel", "slack": "factor"}, {"kind": "side-information kind"}),
+    Spec(side_info.perturb, {"info": DIST, "factor": 0.5}, {"info": "info type", "factor": "factor"},
+         {"info": "side information"}),
+    Spec(side_info.violation, {"info": DIST, "Ps": PS, "P": PT}, {"info": "info", "Ps": "kernel", "P": "kernel"},
+         {"info": "side information"}),
+    Spec(side_info.contains, {"info": DIST, "Ps": PS, "P": PT}, {"Ps": "kernel", "P": "kernel", "tol": "factor"}),
+    Spec(side_info.check_feasible, {"info": DENS, "Ps": PS}, {"info": "info", "Ps": "kernel"},
+         {"info": "side information"}),
+    Spec(side_info.check_side_info, {"info": DIST, "shape": (S, A, S)}, {"info": "info"},
+         {"info": "side information"}),
+    Spec(side_info.capacity, {"info": DENS, "Ps": PS}, {"info": "info", "Ps": "kernel"}, {"info": "side information"}),
+    Spec(side_info.density_ratio, {"Ps": PS, "Pt": PT}, {"Ps": "kernel", "Pt": "kernel"}),
+    # estimation
+    Spec(estimation.estimate, {"counts": COUNTS, "Ps": PS, "info": DIST},
+         {"counts": "counts", "Ps": "kernel", "info": "info", "prior": "choice", "backend": "choice"},
+         {"info": "side information"}),
+    Spec(estimation.estimate_method, {"method": "distance", "counts": COUNTS, "Ps": PS, "Pt": PT},
+         {"method": "choice", "counts": "counts", "Ps": "kernel", "Pt": "kernel", "slack": "factor"}),
+    Spec(estimation.log_likelihood, {"counts": COUNTS, "P": PT}, {"counts": "counts", "P": "kernel"}),
+    # planning
+    *[Spec(fn, {"P": PT, "R": R, "gamma": 0.9},
+           {"P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius", "tol": "factor",
+            "max_iter": "positive int"})
+      for fn in (planning.solve, planning.value_iteration)],
+    Spec(planning.evaluate, {"policy": np.zeros(S, dtype=int), "P": PT, "R": R, "gamma": 0.9},
+         {"policy": "policy", "P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}),
+    *[Spec(fn, {"P": PT, "R": R, "gamma": 0.9, "V": V},
+           {"P": "kernel", "R": "rewards", "gamma": "gamma", "V": "values", "radius": "radius"})
+      for fn in (planning.q_values, planning.bellman_operator, planning.greedy_policy)],
+    Spec(planning.worst_case_tv, {"P": PT, "V": V, "radius": 0.1}, {"P": "kernel", "V": "values", "radius": "radius"}),
+    Spec(planning.performance, {"V": V}, {"V": "vector"}),
+    # theory
+    Spec(theory.tv_per_pair, {"P_hat": PS, "P": PT}, {"P_hat": "kernel", "P": "kernel"}),
+    Spec(theory.max_tv, {"P_hat": PS, "P": PT}, {"P_hat": "kernel", "P": "kernel"}),
+    Spec(theory.reward_span, {"R": R}, {"R": "matrix"}),
+    *[Spec(fn, {"P_hat": PS, "P": PT, "gamma": 0.9, "R": R},
+           {"P_hat": "kernel", "P": "kernel", "gamma": "gamma", "R": "rewards"})
+      for fn in (theory.training_bound, theory.evaluation_bound)],
+    Spec(theory.constrained_crb, {"p": [0.5, 0.5, 0.0], "n": 10, "F": np.ones(3)},
+         {"p": "distribution", "n": "draws", "F": "constraints"}),
+    Spec(theory.cramer_rao_diagonal, {"p": [0.5, 0.5, 0.0], "n": 10, "features": PHI},
+         {"p": "distribution", "n": "draws", "features": "constraints"}),
+    Spec(theory.fim_trace, {"n": 10, "moments_bound": [0.3], "support": [0.0, 0.5, 1.0]},
+         {"n": "draws", "moments_bound": "vector", "support": "vector"}),
+    Spec(theory.fim_trace_unconstrained, {"n": 10, "k": 3}, {"n": "draws", "k": "positive int"}),
+    # baselines
+    Spec(QLearningConfig, {}, {"passes": "positive int"}),
+    Spec(FQIConfig, {}, {"n_estimators": "positive int", "iterations": "positive int",
+                         "min_samples_leaf": "positive int", "backend": "choice"}, {"backend": "FQI backend"}),
+    Spec(baselines.check_transitions, {"transitions": TR, "n_states": S, "n_actions": A},
+         {"transitions": "transitions"}),
+    Spec(baselines.greedy_policy, {"Q": R}, {"Q": "matrix"}),
+    *[Spec(fn, {"transitions": TR, "R": R, "gamma": 0.9, "rng": RNG, "config": QLearningConfig(passes=1)},
+           {"transitions": "transitions", "R": "matrix", "gamma": "gamma", "rng": "rng"})
+      for fn in (baselines.q_learning, baselines.q_learning_values)],
+    *[Spec(fn, {"transitions": TR, "R": R, "gamma": 0.9, "features": PHI, "rng": RNG, "config": FQI},
+           {"transitions": "transitions", "R": "rewards", "gamma": "gamma", "features": "features", "rng": "rng"})
+      for fn in (baselines.fqi, baselines.fqi_values)],
+    *[Spec(fn, {"target_transitions": TR, "source_transitions": TR, "Ps": PS, "Pt": PT, "R": R, "gamma": 0.9,
+                "features": PHI, "rng": RNG, "config": FQI},
+           {"target_transitions": "transitions", "source_transitions": "transitions", "Ps": "kernel", "Pt": "kernel",
+            "R": "rewards", "gamma": "gamma", "features": "features", "rng": "rng"},
+           {"target_transitions": "transitions", "source_transitions": "source transitions"})
+      for fn in (baselines.iwfqi, baselines.iwfqi_values)],
+    Spec(baselines.importance_weights, {"transitions": TR, "Ps": PS, "Pt": PT},
+         {"transitions": "transitions", "Ps": "kernel", "Pt": "kernel"}),
+    Spec(baselines.pair_inputs, {"features": PHI, "n_actions": A}, {"features": "matrix", "n_actions": "positive int"}),
+    Spec(baselines.dro_policy, {"Ps": PS, "R": R, "gamma": 0.9, "radius": 0.1},
+         {"Ps": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}, {"Ps": "P"}),
+    Spec(baselines.over_conservative_radius, {"Ps": PS, "Pt": PT, "radius": 0.1},
+         {"Ps": "kernel", "Pt": "kernel", "radius": "radius"}),
+    Spec(baselines.over_conservative_dro_policy, {"Ps": PS, "Pt": PT, "R": R, "gamma": 0.9, "radius": 0.1},
+         {"Ps": "kernel", "Pt": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}),
+    Spec(baselines.source_optimal_policy, {"Ps": PS, "R": R, "gamma": 0.9},
+         {"Ps": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}, {"Ps": "P"}),
+    Spec(baselines.target_optimal_policy, {"Pt": PT, "R": R, "gamma": 0.9},
+         {"Pt": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}, {"Pt": "P"}),
+    # experiments
+    Spec(_sweep, {}, {"env": "choice", "methods": "names", "sample_sizes": "sizes", "runs": "positive int",
+                      "setting": "names", "radius": "scalar radius", "seed": "seed", "env_params": "mapping",
+                      "cache_dir": "path", "progress": "callable", "config": "int-like"},
+         {"env": "environment", "sample_sizes": "sample size|sample_sizes", "methods": "method"}),
+    Spec(experiments.check_methods, {"methods": ["vanilla"]}, {"methods": "names"}, {"methods": "method"}),
+    Spec(experiments.method_info, {"name": "vanilla"}, {"name": "choice"}, {"name": "method"}),
+    Spec(experiments.summarize, {"rows": ROWS_DF}, {"rows": "frame", "level": "level"}),
+    Spec(experiments.markdown_table, {"rows": ROWS_DF, "sizes": (5,)}, {"rows": "frame", "level": "level"}),
+    Spec(experiments.SweepConfig, {}, {"iwfqi_source_per_pair": "whole", "estimation_backend": "choice"},
+         {"estimation_backend": "backend"}),
+]
+KINDS["whole"] = [k for k in KINDS["positive int"] if k[0] != "zero"] + [("negative", lambda g: -1)]
+KINDS["int-like"] = [("int", lambda g: 5), ("dict", lambda g: {"fqi": 1})]
+
+#: Public names that take no user input, or are documented to trust already-checked arrays.
+EXEMPT = {
+    "envs.names": "takes no arguments",
+    "sampling.cumulative_rows": "inner kernel on a checked kernel (documented)",
+    "sampling.inverse_cdf": "inner kernel on checked arrays (documented)",
+    "side_info.excess": "documented as the unchecked twin of violation()",
+    "side_info.InfeasibleSideInformation": "an exception type",
+    "planning.PlanResult": "a result record built by the solvers",
+    "baselines.fitted_q_values": "documented to take validated transition arrays",
+    "experiments.MethodInfo": "a registry record",
+    "experiments.CellCache": "built by sweep(), which checks cache_dir first",
+}
+PROBED_MODULES = ("mdp", "envs", "sampling", "side_info", "estimation", "planning", "theory", "baselines",
+                  "experiments")
+
+
+def _cases():
+    for spec in SPECS:
+        for arg, kind in spec.kinds.items():
+            yield pytest.param(spec, arg, kind, id=f"{spec.id}-{arg}")
+
+
+def _mentions(message: str, words: str) -> bool:
+    """Whether the message names one of ``words`` ("a|b"), as a word (a plural counts)."""
+    return any(re.search(rf"(?<![A-Za-z_]){re.escape(w)}s?(?![a-z_])", message, flags=re.IGNORECASE)
+               for w in words.split("|"))
+
+
+@pytest.mark.parametrize("spec, arg, kind", list(_cases()))
+def test_bad_argument_is_refused_naming_it(spec, arg, kind):
+    """Each bad value of the argument's kind, in turn: a one-line ValueError that names the argument."""
+    good = spec.good.get(arg, _default(spec.fn, arg))
+    word = spec.names.get(arg, arg)
+    problems = []
+    for label, make in KINDS[kind]:
+        problem = _probe(spec.fn, {**spec.good, arg: make(good)}, word)
+        if problem:
+            problems.append(f"{label}: {problem}")
+    assert not problems, f"{spec.id}({arg}=...):\n  " + "\n  ".join(problems)
+
+
+def _probe(fn, kwargs, word: str) -> str | None:
+    """What is wrong with the way ``fn(**kwargs)`` fails, or None if it fails as it should."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning or ComplexWarning is a silent failure here
+        try:
+            fn(**kwargs)
+        except ValueError as exc:
+            message = str(exc)
+        except Exception as exc:  # noqa: BLE001 - any other exception is what the probe looks for
+            return f"raw {type(exc).__name__}: {exc}"
+        else:
+            return "accepted"
+    if "\n" in message:
+        return f"message spans several lines: {message!r}"
+    if not _mentions(message, word):
+        return f"message does not name {word!r}: {message}"
+    return None
+
+
+def _default(fn, arg):
+    target = experiments.sweep if fn is _sweep else fn
+    param = inspect.signature(target).parameters[arg]
+    return None if param.default is inspect.Parameter.empty else param.default
+
+
+def test_every_public_function_is_probed():
+    probed = [spec.fn for spec in SPECS] + [experiments.sweep]
+    missing = []
+    for short in PROBED_MODULES:
+        module = importlib.import_module(f"ibe_core.{short}")
+        for name in getattr(module, "__all__", dir(module)):
+            obj = getattr(module, name)
+            home = getattr(obj, "__module__", "") or ""
+            if name.startswith("_") or not callable(obj) or not home.startswith(f"ibe_core.{short}"):
+                continue
+            if not any(obj is fn for fn in probed) and f"{short}.{name}" not in EXEMPT:
+                missing.append(f"{short}.{name}")
+    assert not missing, f"add a Spec (or an EXEMPT reason) for: {', '.join(missing)}"
+
+
+def test_the_good_arguments_are_accepted():
+    for spec in SPECS:
+        spec.fn(**spec.good)
+
+
+# --------------------------------------------------------------------------- specific rows
+def _grid_problem_with(**kw):
+    prob = envs.make("frozen_lake")
+    return ShiftProblem(prob.source, prob.target, prob.features, **kw)
+
+
+ROWS = [
+    # allocation bombs: refused before allocating, the message gives the size asked and the limit
+    (lambda: sampling.counts_from_transitions(TR, 10**5, 100), ValueError, r"n_states must be a whole number in \[1, 5,000\]"),
+    (lambda: sampling.counts_from_transitions(TR, 5000, 100), ValueError,
+     r"5,000 x 100 x 5,000 = 2,500,000,000 entries \(18.6 GiB\); at most 134,217,728 \(1 GiB\)"),
+    (lambda: theory.constrained_crb(np.full(40_000, 1 / 40_000), 10, np.ones(40_000)), ValueError,
+     r"Cramér–Rao matrix would have 40,000 x 40,000 = 1,600,000,000 entries"),
+    (lambda: experiments.sweep("frozen_lake", runs=10**8), ValueError, r"= 13000000000 cells; at most 200,000"),
+    (lambda: TabularMDP(_big((5000, 100, 5000)), np.zeros((5000, 100)), 0.9), ValueError,
+     r"P would have 5,000 x 100 x 5,000 = 2,500,000,000 entries"),
+    # hangs: capped
+    (lambda: theory.fim_trace(10, [0.2], support=np.linspace(0, 1, 3000)), ValueError,
+     r"support has 3,000 points; at most 500"),
+    (lambda: _sweep(sample_sizes=range(1, 10**6 + 1)), ValueError, r"sample_sizes must hold at most 100 sizes, got 1,000,000"),
+    # overflow from finite input
+    (lambda: planning.solve(PT, np.full((S, A), 5e307), 0.9), ValueError, r"R\[0, 0\] is 5e\+307; entries must lie in"),
+    (lambda: planning.evaluate(np.zeros(S, int), PT, np.full((S, A), 5e307), 0.9), ValueError, r"R\[0, 0\] is 5e\+307"),
+    (lambda: planning.worst_case_tv(PT, np.array([1e308, -1e308, 0.0]), 0.1), ValueError,
+     r"V\[0\] is 1e\+308; entries must lie in \[-1e\+200, 1e\+200\]"),
+    (lambda: theory.training_bound(PS, PT, 0.9, np.array([[1e308, -1e308]] * S)), ValueError, r"R\[0, 0\] is 1e\+308"),
+    (lambda: theory.cramer_rao_diagonal([0.5, 0.5], 1e-320), ValueError, r"got 1e-320"),
+    (lambda: theory.fim_trace(10, [0.0]), ValueError, r"has every entry at least 1e-09 and meets E\[x\^1\] <= 0"),
+    (lambda: theory.fim_trace(10, [0.5], support=[0.0, 1e200]), ValueError, r"rescale the support"),
+    # huge Python integers
+    (lambda: planning.solve(PT, R, 10**400), ValueError, r"gamma must be a number in \[0, 1\), got an integer of 401 digits"),
+    (lambda: side_info.perturb(DIST, 10**400), ValueError, r"factor must be a number in \(0, 1e\+150\]"),
+    (lambda: _sweep(seed=2**70), ValueError, r"seed must be a whole number ≥ 0 below 2\^63"),
+    # wrong types reaching internals
+    (lambda: _grid_problem_with(params=5), ValueError, r"params must be a mapping"),
+    (lambda: _grid_problem_with(feature_names=5), ValueError, r"feature_names must be a tuple of strings"),
+    (lambda: _grid_problem_with(layout="x"), ValueError, r"layout must be an mdp.Layout or None, got str"),
+    (lambda: planning.evaluate(np.array([None] * S, dtype=object), PT, R, 0.9), ValueError, r"policy must be a numeric"),
+    (lambda: planning.evaluate(np.array(["0"] * S), PT, R, 0.9), ValueError, r"policy must be a numeric array, got text"),
+    (lambda: _sweep(methods=5), ValueError, r"methods must be a name or a list of names"),
+    (lambda: _sweep(setting=None), ValueError, r"setting must be a name or a list of names"),
+    (lambda: _sweep(setting=5), ValueError, r"setting must be a name or a list of names"),
+    (lambda: _sweep(cache_dir=5), ValueError, r"cache_dir must be a directory path"),
+    (lambda: _sweep(progress=5), ValueError, r"progress must be a function"),
+    # silent coercions
+    (lambda: TabularMDP(PT + 0.5j, R, 0.9), ValueError, r"entries must be real \(no imaginary part\)"),
+    (lambda: planning.solve(PT, R, 0.9, radius="0.5"), ValueError, r"radius must be a numeric array, got text '0.5'"),
+    (lambda: estimation.estimate(COUNTS, PS, None, prior=""), ValueError, r"Unknown prior ''; allowed: uniform, source"),
+    (lambda: Transitions(np.array([2**64 - 1], dtype=np.uint64), [0], [0]), ValueError,
+     r"Transitions.s\[0\] = 18446744073709551615 does not fit a signed 64-bit integer"),
+    # maps count rows and columns from 1
+    (lambda: envs.make("frozen_lake", desc=["SFX", "FFG"]), ValueError, r"unknown character 'X' at row 1, column 3"),
+    (lambda: envs.make("frozen_lake", desc=["SF", "FFG"]), ValueError, r"map row 2 has 3 characters, row 1 has 2"),
+    (lambda: envs.make("frozen_lake", desc=["SS", "FG"]), ValueError, r"at \(row 1, column 1\), \(row 1, column 2\)"),
+    (lambda: envs.make("frozen_lake", goal_reward=1e308), ValueError, r"goal_reward must be a number in \[-1e\+150, 1e\+150\]"),
+]
+
+
+@pytest.mark.parametrize("call, error, fragment", ROWS, ids=[f"row{i}" for i in range(len(ROWS))])
+def test_specific_inputs(call, error, fragment):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(error, match=fragment):
+            call()
+
+
+def test_accepted_extremes_give_finite_results():
+    """At the magnitude limits the computations stay finite."""
+    big_R = np.full((S, A), 1e150) * np.array([1.0, -1.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        V_big, _ = planning.solve(PT, big_R, 0.999999, tol=1e140)
+        assert np.isfinite(V_big).all()
+        assert np.isfinite(planning.worst_case_tv(PT, np.array([1e200, -1e200, 0.0]), 0.3)).all()
+        assert np.isfinite(theory.training_bound(PS, PT, 1 - 2**-52, big_R))
+        assert np.isfinite(theory.cramer_rao_diagonal([0.5, 0.5, 0.0], 1e-150, np.array([[1e150], [-1e150], [0]]))).all()
+        assert np.isfinite(theory.constrained_crb([0.5, 0.5], 1e150, np.array([[1e150], [1.0]]))).all()
+        assert np.isfinite(theory.fim_trace(1e150, [0.4], support=[0.0, 0.5, 1.0]))
