@@ -20,10 +20,12 @@ import numpy as np
 from ibe_core.limits import (
     MAX_ACTIONS,
     MAX_ARRAY_ENTRIES,
+    MAX_ITERATIONS,
     MAX_MAGNITUDE,
     MAX_SAMPLES,
     MAX_SEED,
     MAX_STATES,
+    MAX_VALUE,
     array_bytes,
 )
 
@@ -37,7 +39,8 @@ __all__ = [
     "check_choices", "check_counts",
     "check_entries", "check_gamma", "check_int", "check_kernel", "check_kernel_pair", "check_magnitude",
     "check_path", "check_policy", "check_positive_int", "check_probability", "check_radius", "check_real",
-    "check_rewards", "check_rng", "check_scalar_radius", "check_seed", "check_sizes", "show",
+    "check_rewards", "check_rng", "check_scalar_radius", "check_seed", "check_sizes", "check_stopping",
+    "check_values", "show",
 ]
 
 
@@ -218,6 +221,12 @@ def check_choices(values, allowed, name: str, what: str) -> tuple:
     return tuple(out)
 
 
+def check_stopping(tol, max_iter) -> tuple[float, int]:
+    """An iteration's stopping rule: ``tol`` in ``(0, MAX_MAGNITUDE]``, ``max_iter`` in ``[1, MAX_ITERATIONS]``."""
+    tol = check_real(tol, "tol", 0.0, MAX_MAGNITUDE, low_open=True)
+    return tol, check_positive_int(max_iter, "max_iter", MAX_ITERATIONS)
+
+
 def check_rng(rng) -> np.random.Generator:
     """Require an explicit ``numpy.random.Generator``."""
     if not isinstance(rng, np.random.Generator):
@@ -292,6 +301,14 @@ def as_reward_table(R, name: str = "R") -> np.ndarray:
     if R.size == 0:
         raise ValueError(f"{name} has shape {R.shape}; it needs at least one state and one action")
     return check_magnitude(R, name)
+
+
+def check_values(V, n_states: int, name: str = "V") -> np.ndarray:
+    """A value vector of shape ``(n_states,)`` with entries within ``±MAX_VALUE``."""
+    V = as_float_array(V, name, ndim=1)
+    if V.shape != (n_states,):
+        raise ValueError(f"{name} has shape {V.shape}; expected (S,) = ({n_states},)")
+    return check_magnitude(V, name, MAX_VALUE)
 
 
 def check_magnitude(arr: np.ndarray, name: str, limit: float = MAX_MAGNITUDE) -> np.ndarray:

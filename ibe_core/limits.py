@@ -11,8 +11,9 @@ side information plus estimation) peaks at about ten kernel-sized arrays, so
 one request stays under half of the memory.
 
 Magnitudes are set so that float64 arithmetic on accepted inputs stays
-finite: a product of two accepted magnitudes, times the longest horizon
-``1 / (1 - gamma) <= 2**53``, squared, is still below ``1.8e308``.
+finite: a product of two accepted magnitudes is finite, and so is a reward
+span over ``(1 - gamma)**2`` for any float ``gamma < 1`` (``1 - gamma >=
+2**-53``, so at most ``2e150 * 2**106 ~ 1.6e182``).
 """
 from __future__ import annotations
 
@@ -35,6 +36,8 @@ MAX_SWEEP_CELLS = 200_000
 #: Seeds must fit a signed 64-bit integer (they are stored in int64 columns).
 MAX_SEED = 2**63 - 1
 
+#: Iterations of one planning solve or evaluation.
+MAX_ITERATIONS = 10**7
 #: Passes, trees and fitted backups of a model-free baseline (the work is their product with the sample size).
 MAX_BASELINE_STEPS = 10_000
 

@@ -94,6 +94,8 @@ from ibe_core.checks import (
     check_policy,
     check_radius,
     check_rewards,
+    check_stopping,
+    check_values,
 )
 
 # Policy iteration factorises an S x S system per evaluation; past this size
@@ -180,24 +182,8 @@ def _check_mdp(P, R, gamma, radius):
     return P, R, gamma, rho
 
 
-def _check_values(V, n_states: int, name: str = "V") -> np.ndarray:
-    V = as_float_array(V, name, ndim=1)
-    if V.shape != (n_states,):
-        raise ValueError(f"{name} has shape {V.shape}; expected (S,) = ({n_states},)")
-    return V
-
-
-def _check_stopping(tol, max_iter) -> tuple[float, int]:
-    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating, np.integer)):
-        raise ValueError(f"tol must be a positive real number, got {tol!r}")
-    tol = float(tol)
-    if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol = {tol}; the tolerance must be a positive finite number")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)):
-        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-    if max_iter < 1:
-        raise ValueError(f"max_iter = {max_iter}; at least one iteration is needed (max_iter >= 1)")
-    return tol, int(max_iter)
+_check_values = check_values
+_check_stopping = check_stopping
 
 
 def _uniform(rho: np.ndarray):

@@ -251,7 +251,7 @@ def test_rejects_bad_learning_inputs():
         (lambda: QLearningConfig(passes=10**9), r"passes must be a whole number in \[1, 10,000\], got 1000000000"),
         (lambda: FQIConfig(n_estimators=0), r"n_estimators must be a whole number in \[1, 10,000\], got 0"),
         (lambda: FQIConfig(iterations=2.5), r"iterations must be a whole number in \[1, 10,000\], got 2.5"),
-        (lambda: FQIConfig(min_samples_leaf=0), r"min_samples_leaf must be a whole number ≥ 1, got 0"),
+        (lambda: FQIConfig(min_samples_leaf=0), r"min_samples_leaf must be a whole number in \[1, 10,000,000\], got 0"),
         (lambda: FQIConfig(backend="gpu"), r"Unknown FQI backend 'gpu'; allowed: pairs, rows"),
     ],
 )

@@ -416,10 +416,10 @@ def _good():
         ({"gamma": 10**400}, r"gamma must be a number in \[0, 1\), got an integer of 401 digits"),
         ({"radius": -0.1}, "a TV radius must be nonnegative"),
         ({"radius": np.zeros((2, 2))}, "it must be a scalar or an"),
-        ({"tol": 0.0}, "the tolerance must be a positive finite number"),
-        ({"tol": "small"}, "tol must be a positive real number"),
-        ({"max_iter": 0}, r"max_iter >= 1"),
-        ({"max_iter": 2.5}, "max_iter must be an integer"),
+        ({"tol": 0.0}, r"tol must be a number in \(0, 1e\+150\], got 0.0"),
+        ({"tol": "small"}, r"tol must be a number in \(0, 1e\+150\], got 'small'"),
+        ({"max_iter": 0}, r"max_iter must be a whole number in \[1, 10,000,000\], got 0"),
+        ({"max_iter": 2.5}, r"max_iter must be a whole number in \[1, 10,000,000\], got 2.5"),
     ],
 )
 @pytest.mark.parametrize("func", ["solve", "value_iteration", "evaluate"])
@@ -455,7 +455,7 @@ def test_operator_validation_messages():
         planning.evaluate(np.array([0.0, 0.5, 1.0]), P, R, 0.9)
     with pytest.raises(ValueError, match=r"policy has shape \(4,\); expected \(3,\) ints or \(3, 2\)"):
         planning.evaluate(np.zeros(4, dtype=int), P, R, 0.9)
-    with pytest.raises(ValueError, match="the tolerance must be a positive finite number"):
+    with pytest.raises(ValueError, match=r"tol must be a number in \(0, 1e\+150\], got inf"):
         planning.solve(P, R, 0.9, tol=float("inf"))
     with pytest.raises(ValueError, match="V is empty"):
         planning.performance(np.zeros(0))

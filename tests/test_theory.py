@@ -249,3 +249,37 @@ def test_evaluation_error_never_exceeds_the_bound(pipeline, env):
     if failures:
         pytest.xfail(f"bound held in all {checked} checked cases; estimation failed for " + "; ".join(failures))
     assert checked == len(SAMPLE_SIZES) * len(estimation.METHODS) * 2
+
+
+# ---------------------------------------------------------------------------
+# Scale-free computation and the FIM program's domain
+# ---------------------------------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(4, 12), st.sampled_from([1e-120, 1e-3, 1.0, 1e90]))
+def test_crb_matrix_equals_textbook_formula_and_ignores_feature_scale(seed, k, scale):
+    rng = np.random.default_rng(seed)
+    p = rng.dirichlet(np.ones(k))
+    F = np.column_stack([np.ones(k), rng.normal(size=(k, 2))])
+    n = 50.0
+    J_inv = np.diag(p) / n
+    textbook = J_inv - J_inv @ F @ np.linalg.inv(F.T @ J_inv @ F) @ F.T @ J_inv
+    C = theory.constrained_crb(p, n, F)
+    np.testing.assert_allclose(C, textbook, atol=1e-12)
+    np.testing.assert_allclose(theory.constrained_crb(p, n, F * scale), C, atol=1e-12)
+    # the O(k M^2) diagonal equals the diagonal of the matrix
+    diag = theory.cramer_rao_diagonal(p, n, features=F[:, 1:] * scale)
+    np.testing.assert_allclose(diag, np.clip(np.diag(textbook), 0, None), atol=1e-12)
+    np.testing.assert_allclose(theory.cramer_rao_diagonal(p, n, features=F[:, 1] * scale),
+                               theory.cramer_rao_diagonal(p, n, features=F[:, 1]), atol=1e-12)
+
+
+def test_fim_trace_near_the_edge_of_its_domain():
+    # two points {0, 1} with E[x] <= c: p = (1 - c, c), trace n (1/(1-c) + 1/c), until c is too small
+    for c in (1e-12, 0.0):
+        with pytest.raises(ValueError, match="so the trace is unbounded"):
+            theory.fim_trace(10, (c,), support=[0.0, 1.0])
+    # the minimiser does not depend on n, even at the limits of n
+    assert theory.fim_trace(1e150, (0.2,), support=[0.0, 0.5, 1.0]) == pytest.approx(
+        1e150 * theory.fim_trace(1, (0.2,), support=[0.0, 0.5, 1.0]), rel=1e-9)
