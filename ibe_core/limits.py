@@ -41,8 +41,8 @@ MAX_ITERATIONS = 10**7
 #: Passes, trees and fitted backups of a model-free baseline (the work is their product with the sample size).
 MAX_BASELINE_STEPS = 10_000
 
-#: Support points of the FIM-trace program (the conic solver's time grows quickly past this).
-MAX_FIM_SUPPORT = 500
+#: Support points of the FIM-trace program (its dual solve and feasibility LP take well under a second here).
+MAX_FIM_SUPPORT = 20_000
 #: Moment bounds of the FIM-trace program (powers ``x**m`` up to this order).
 MAX_FIM_MOMENTS = 10
 

@@ -91,6 +91,7 @@ from ibe_core.checks import (
     ROW_SUM_TOL,
     as_float_array,
     as_reward_table,
+    check_choice,
     check_entries,
     check_gamma,
     check_kernel,
@@ -300,11 +301,15 @@ def fim_trace_unconstrained(n, k: int) -> float:
 
 #: A bound set whose most even member has an entry below this is refused (the minimum is past ``n / FIM_MIN_ENTRY``).
 FIM_MIN_ENTRY = 1e-9
+#: Largest support on which the conic reference is tried when the dual solver's certificate fails.
+_FIM_CVXPY_SUPPORT = 500
+#: Certificate of the exact dual solver: bound excess and relative duality gap.
+_FIM_DUAL_TOL = 1e-10
 #: Relative agreement required between the solver's objective and the trace recomputed from its ``p``.
 _FIM_RTOL = 1e-6
 
 
-def fim_trace(n, moments_bound=None, support=None) -> float:
+def fim_trace(n, moments_bound=None, support=None, backend: str = "fast") -> float:
     """Minimum trace of the Fisher information over the simplex, with moment bounds (App. E.3).
 
     .. math:: \\min_{p \\in \\Delta_k} n \\sum_j 1/p_j \\quad
@@ -327,8 +332,11 @@ def fim_trace(n, moments_bound=None, support=None) -> float:
     float
         The minimum; ``n k^2`` exactly whenever the uniform distribution meets
         the bounds (it is then the unconstrained minimiser), otherwise the
-        optimum of the convex program solved with cvxpy (``inv_pos``), checked
-        against the trace of the distribution it returns.
+        optimum of the convex program, found exactly through its dual in
+        ``M`` variables (:func:`_fim_dual`, certified by its duality gap);
+        ``backend="cvxpy"`` solves the primal with a conic solver instead
+        (the reference, checked against the trace of the distribution it
+        returns).
 
     Raises
     ------
@@ -338,13 +346,13 @@ def fim_trace(n, moments_bound=None, support=None) -> float:
         found by a linear program before the conic solve).
     """
     n = _check_n(n)
+    check_choice(backend, ("fast", "cvxpy"), "backend")
     x = DEFAULT_SUPPORT if support is None else as_float_array(support, "support", ndim=1)
     if x.size == 0:
         raise ValueError("support is empty; it needs at least one point")
     if x.size > MAX_FIM_SUPPORT:
         raise ValueError(
-            f"support has {x.size:,} points; at most {MAX_FIM_SUPPORT} are supported (the conic solve "
-            "slows down and loses accuracy past it; see ibe_core.limits)"
+            f"support has {x.size:,} points; at most {MAX_FIM_SUPPORT:,} are supported (see ibe_core.limits)"
         )
     c = _check_moments(moments_bound)
     k = x.size
@@ -362,7 +370,15 @@ def fim_trace(n, moments_bound=None, support=None) -> float:
             f"at least {FIM_MIN_ENTRY:g} and meets {_describe_bounds(c)}, so the trace is unbounded; "
             "loosen moments_bound"
         )
-    return _fim_program(n, X, c)
+    if backend == "cvxpy":
+        return _fim_program(n, X, c)
+    try:
+        value, _ = _fim_dual(X, c)
+    except RuntimeError:
+        if k > _FIM_CVXPY_SUPPORT:
+            raise
+        return _fim_program(n, X, c)  # the conic reference, checked, where the dual's certificate failed
+    return n * value
 
 
 def _check_moments(moments_bound):
@@ -391,19 +407,112 @@ def _meets(p, x, c) -> bool:
 
 
 def _most_even_entry(X: np.ndarray, c: np.ndarray) -> float:
-    """``max t`` such that some ``p`` in the simplex with ``p >= t`` meets ``X p <= c`` (a linear program)."""
+    """``max t`` such that some ``p`` in the simplex with ``p >= t`` meets ``X p <= c`` (a linear program).
+
+    Written with ``p = t 1 + r``, ``r >= 0``, so the program has ``M + 1``
+    rows whatever the support size.
+    """
     from scipy.optimize import linprog
 
     M, k = X.shape
-    # variables (p_1..p_k, t); maximise t; t - p_j <= 0, X p <= c, sum p = 1
     cost = np.zeros(k + 1)
-    cost[-1] = -1.0
-    A_ub = np.vstack([np.hstack([-np.eye(k), np.ones((k, 1))]), np.hstack([X, np.zeros((M, 1))])])
-    b_ub = np.concatenate([np.zeros(k), c])
-    A_eq = np.hstack([np.ones((1, k)), np.zeros((1, 1))])
-    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0, None)] * k + [(None, None)],
+    cost[-1] = -1.0  # variables (r_1..r_k, t); maximise t
+    A_ub = np.hstack([X, X.sum(axis=1, keepdims=True)])  # X r + t X 1 <= c
+    A_eq = np.concatenate([np.ones(k), [float(k)]])[None, :]  # sum r + k t = 1
+    res = linprog(cost, A_ub=A_ub, b_ub=c, A_eq=A_eq, b_eq=[1.0], bounds=[(0, None)] * k + [(None, None)],
                   method="highs")
     return float(res.x[-1]) if res.status == 0 else -np.inf
+
+
+def _nu_root(a: np.ndarray) -> tuple[float, np.ndarray]:
+    """The ``nu`` with ``sum_j (nu + a_j)^(-1/2) = 1``: Newton from the left on a convex decreasing function.
+
+    The root lies in ``[1 - min a, k^2 - min a]``; started at the left end,
+    Newton's iterates increase monotonically to it.  Returns ``nu`` and
+    ``w = nu + a`` (computed from ``a - min a``, so no digits are lost when
+    ``a`` is large).
+    """
+    shift = a.min()
+    b = a - shift  # >= 0; solve for mu = nu + shift >= 1
+    mu = 1.0
+    for _ in range(200):
+        w = mu + b
+        f = np.sum(w**-0.5) - 1.0
+        step = f / (0.5 * np.sum(w**-1.5))
+        mu += step
+        if step <= 1e-15 * mu:
+            break
+    return mu - shift, mu + b
+
+
+def _fim_dual(X: np.ndarray, c: np.ndarray, max_iter: int = 500) -> tuple[float, np.ndarray]:
+    """``min sum_j 1/p_j`` over the simplex with ``X p <= c``, exactly, through its dual in ``M`` variables.
+
+    For multipliers ``lam >= 0`` of the moment bounds and ``nu`` of the
+    simplex, the Lagrangian is minimised by ``p_j = (nu + (X^T lam)_j)^(-1/2)``;
+    ``nu`` is fixed by ``sum p = 1`` (:func:`_nu_root`).  The dual
+    ``h(lam) = 2 sum sqrt(w) - nu - lam . c`` is concave with gradient
+    ``X p - c`` and Hessian ``-1/2 sum_j p_j^3 (X_j - Xbar)(X_j - Xbar)^T``;
+    a damped projected Newton ascent with backtracking and a trust region
+    maximises it.  At the end ``p`` sums to one, meets every bound (scaled
+    to unit size) within ``_FIM_DUAL_TOL``, and the duality gap
+    ``lam . (c - X p)`` is below ``_FIM_DUAL_TOL`` of the value: the value is
+    the optimum to that relative accuracy.
+
+    Returns
+    -------
+    (value, p) : float and ndarray of shape (k,)
+
+    Raises
+    ------
+    RuntimeError
+        If the certificate is not reached (never seen; the caller falls back to cvxpy).
+    """
+    M, k = X.shape
+    scale = np.maximum(np.abs(X).max(axis=1), np.abs(c))
+    scale = np.where(scale > 0, scale, 1.0)
+    X, c = X / scale[:, None], c / scale  # each bound to unit size: the same set, better-conditioned steps
+    lam = np.zeros(M)
+
+    def state(lam):
+        nu, w = _nu_root(lam @ X)
+        p = w**-0.5
+        p /= p.sum()  # exact to rounding already; removes the last ulp
+        return p, 2.0 * np.sum(np.sqrt(w)) - nu - lam @ c
+
+    p, h = state(lam)
+    for _ in range(max_iter):
+        g = X @ p - c
+        free = (lam > 0) | (g > 0)
+        gap = float(lam @ (c - X @ p))
+        value = float(np.sum(1.0 / p))
+        if (g <= _FIM_DUAL_TOL).all() and abs(gap) <= _FIM_DUAL_TOL * value:
+            return value, p
+        q = p**3
+        Xc = X - (X @ q / q.sum())[:, None]
+        H = 0.5 * (Xc * q) @ Xc.T  # minus the Hessian
+        d = np.zeros(M)
+        Hf = H[np.ix_(free, free)]
+        # damped Newton: directions without curvature (collinear moments, tiny supports) become gradient steps
+        mu = 1e-9 * np.trace(Hf) + 1e-300
+        d[free] = np.linalg.solve(Hf + mu * np.eye(Hf.shape[0]), g[free])
+        # trust region: the multipliers may at most triple per step (huge steps along flat directions lose all digits)
+        d /= max(1.0, np.abs(d).max() / (1.0 + 2.0 * np.abs(lam).max()))
+        t = 1.0
+        for _ in range(60):
+            lam_new = np.maximum(lam + t * d, 0.0)
+            p_new, h_new = state(lam_new)
+            if h_new >= h - 1e-15 * abs(h):
+                break
+            t *= 0.5
+        if np.array_equal(lam_new, lam):
+            break
+        lam, p, h = lam_new, p_new, h_new
+    g = X @ p - c
+    raise RuntimeError(
+        f"the FIM-trace dual stopped short of its certificate (bound excess {max(g.max(), 0.0):.2g}, "
+        f"duality gap {lam @ (c - X @ p):.2g} of {np.sum(1.0 / p):.6g})"
+    )
 
 
 def _fim_program(n: float, X: np.ndarray, c: np.ndarray) -> float:

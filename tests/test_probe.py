@@ -453,9 +453,9 @@ ROWS = [
     (lambda: experiments.sweep("frozen_lake", runs=10**8), ValueError, r"= 13000000000 cells; at most 200,000"),
     (lambda: TabularMDP(_big((5000, 100, 5000)), np.zeros((5000, 100)), 0.9), ValueError,
      r"P would have 5,000 x 100 x 5,000 = 2,500,000,000 entries"),
-    # hangs: capped
-    (lambda: theory.fim_trace(10, [0.2], support=np.linspace(0, 1, 3000)), ValueError,
-     r"support has 3,000 points; at most 500"),
+    # hangs: capped (and the FIM program solved through its dual, fast up to the cap)
+    (lambda: theory.fim_trace(10, [0.2], support=np.linspace(0, 1, 30_000)), ValueError,
+     r"support has 30,000 points; at most 20,000"),
     (lambda: _sweep(sample_sizes=range(1, 10**6 + 1)), ValueError, r"sample_sizes must hold at most 100 sizes, got 1,000,000"),
     # overflow from finite input
     (lambda: planning.solve(PT, np.full((S, A), 5e307), 0.9), ValueError, r"R\[0, 0\] is 5e\+307; entries must lie in"),

@@ -275,8 +275,32 @@ def test_crb_matrix_equals_textbook_formula_and_ignores_feature_scale(seed, k, s
                                theory.cramer_rao_diagonal(p, n, features=F[:, 1]), atol=1e-12)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 25), st.integers(1, 3))
+def test_fim_dual_matches_the_conic_reference(seed, k, M):
+    rng = np.random.default_rng(seed)
+    x = np.sort(rng.random(k)) * rng.choice([1.0, 3.0])
+    X = theory._moment_matrix(x, M)
+    c = X.mean(axis=1) * rng.uniform(0.3, 1.0, M)
+    if theory._meets(np.full(k, 1 / k), x, c) or theory._most_even_entry(X, c) < 1e-6:
+        return
+    value, p = theory._fim_dual(X, c)
+    assert abs(p.sum() - 1) < 1e-12 and (p > 0).all() and (X @ p <= c + 1e-9).all()
+    assert value == pytest.approx(np.sum(1 / p), rel=1e-12)
+    reference = theory.fim_trace(1.0, c, support=x, backend="cvxpy")
+    # the reference's constraint slack can buy it ~1e-6; it is never better by more
+    assert reference * (1 - 1e-5) <= value <= reference * (1 + 1e-6)
+
+
+def test_fim_trace_is_fast_on_large_supports():
+    x = np.linspace(0.0, 1.0, 3000)
+    value = theory.fim_trace(10, (0.3, 0.15), support=x)
+    assert np.isfinite(value) and value > 10 * 3000**2
+
+
 def test_fim_trace_near_the_edge_of_its_domain():
     # two points {0, 1} with E[x] <= c: p = (1 - c, c), trace n (1/(1-c) + 1/c), until c is too small
+    assert theory.fim_trace(10, (1e-6,), support=[0.0, 1.0]) == pytest.approx(10 * (1 / (1 - 1e-6) + 1e6), rel=1e-9)
     for c in (1e-12, 0.0):
         with pytest.raises(ValueError, match="so the trace is unbounded"):
             theory.fim_trace(10, (c,), support=[0.0, 1.0])
