@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ibe_core import baselines, envs, estimation, experiments, planning, sampling, side_info, theory
+from ibe_core import baselines, envs, estimation, experiments, planning, sampling, side_info, simplex, theory
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
 from ibe_core.sampling import Transitions
@@ -347,6 +347,13 @@ SPECS = [
     Spec(experiments.markdown_table, {"rows": ROWS_DF, "sizes": (5,)}, {"rows": "frame", "level": "level"}),
     Spec(experiments.SweepConfig, {}, {"iwfqi_source_per_pair": "whole", "estimation_backend": "choice"},
          {"estimation_backend": "backend"}),
+    # drawing side information on a simplex slice
+    Spec(simplex.region_on_simplex, {"info": DIST, "Ps": PS, "s": 0, "a": 0, "states": (0, 1, 2)},
+         {"info": "info", "Ps": "kernel", "s": "whole", "a": "whole", "states": "names"},
+         {"info": "side information"}),
+    Spec(simplex.make_slice, {"base": PS[0, 0], "states": (0, 1, 2)}, {"base": "distribution", "states": "names"}),
+    Spec(simplex.loglik_levels, {"counts_row": np.ones(S), "states": (0, 1, 2)},
+         {"counts_row": "vector", "n_rays": "positive int"}, {"counts_row": "counts|states"}),
 ]
 KINDS["whole"] = [k for k in KINDS["positive int"] if k[0] != "zero"] + [("negative", lambda g: -1)]
 KINDS["int-like"] = [("int", lambda g: 5), ("dict", lambda g: {"fqi": 1})]
@@ -362,9 +369,16 @@ EXEMPT = {
     "baselines.fitted_q_values": "documented to take validated transition arrays",
     "experiments.MethodInfo": "a registry record",
     "experiments.CellCache": "built by sweep(), which checks cache_dir first",
+    "simplex.half_planes": "inner step of region_on_simplex, on its checked arguments",
+    "simplex.clip_polygon": "inner step of region_on_simplex, on the half-planes it built",
+    "simplex.polygon_area": "geometry of a polygon the module built (for drawing)",
+    "simplex.to_cartesian": "geometry of points the module built (for drawing)",
+    "simplex.Region": "a result record",
+    "simplex.Slice": "a result record built by make_slice",
+    "simplex.LevelSets": "a result record",
 }
 PROBED_MODULES = ("mdp", "envs", "sampling", "side_info", "estimation", "planning", "theory", "baselines",
-                  "experiments")
+                  "experiments", "simplex")
 
 
 def _cases():
