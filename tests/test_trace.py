@@ -83,7 +83,7 @@ def test_max_iter_exhausted_warns_and_flags():
         ({"max_iter": 0}, "max_iter"),
         ({"max_iter": 10**7}, "would record"),
         ({"radius": -0.1}, "radius"),
-        ({"gamma": 1.0}, "discount"),
+        ({"gamma": 1.0}, r"gamma must be a number in \[0, 1\), got 1.0"),
     ],
 )
 def test_trace_validation(kwargs, match):
