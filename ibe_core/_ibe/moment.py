@@ -83,6 +83,7 @@ _CENTRALITY = 0.25
 _COMPACT_AT = 0.3
 _STEP_FRACTION = 0.99
 _HX_CAP = 1e13
+_NEVER_BINDS = 4.0  # a standardised bound this large is never reached (moments move by at most 2)
 _REPAIR_TOL = 1e-10  # equations met after the repair (scaled units; the contract is 1e-9)
 
 
@@ -113,11 +114,13 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     RuntimeError
         If the interior-point method fails to converge for some row.
     """
+    n = _unit_counts(n)
+    features, delta = _standardised(features, delta)
     frame = _Frame.of(features)
     N = n.sum(axis=1, keepdims=True)
     mle = np.divide(n, N, out=np.zeros_like(n), where=N > 0)
-    if frame.rank == 0:  # every feature constant: the box says nothing
-        return mle
+    if frame.rank == 0:  # every feature constant: the box says nothing (no usable count: the simplex's centre)
+        return np.where(N > 0, mle, 1.0 / n.shape[1])
     scaled = delta[:, frame.keep] / frame.norms
     closed = scaled <= CLOSED_TOL
     excess = ((mle - q) @ frame.B) @ frame.G.T
@@ -146,6 +149,30 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
         coords = _Coords.of(frame, pattern)
         p[todo[rows]] = _solve_group(n[rows], q[rows], coords, coords.bounds(scaled[rows]), seeds[rows], anchor[rows])
     return p
+
+
+def _unit_counts(n: np.ndarray) -> np.ndarray:
+    """Each row divided by its largest count, shape (P, S).
+
+    The maximiser depends on the counts only through their ratios; this keeps
+    every sum finite for counts up to the largest float.
+    """
+    top = n.max(axis=1, keepdims=True, initial=0.0)
+    return np.divide(n, top, out=np.zeros_like(n), where=top > 0)
+
+
+def _standardised(features: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Features divided by their largest magnitude and bounds alike: shapes (S, M) and (P, M).
+
+    The box ``|φ_kᵀ(p − q)| <= δ_k`` is unchanged by dividing both sides by
+    ``c_k = max_j |φ_jk|``; afterwards ``|φ_kᵀ(p − q)| <= ‖p − q‖₁ <= 2``, so a
+    bound above 2 never binds and is clipped to 4 (finite even when ``δ_k / c_k``
+    overflows).  Any finite features and bounds are thus handled in units of order 1.
+    """
+    scale = np.abs(features).max(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    with np.errstate(over="ignore"):
+        return features / scale, np.minimum(delta / scale, _NEVER_BINDS)
 
 
 @dataclass(frozen=True)
