@@ -7,8 +7,9 @@ Run from the project root::
 Each instance is a small estimation problem (``S`` from 2 to 40, one or two
 actions, a few sampled pairs with sparse counts) with moment side
 information: 1–4 features of several styles (Gaussian, grid-like ties,
-duplicated, a constant column, one-hot, wide-range), bounds that are zero,
-binding (the oracle), tight, loose, mixed per feature or absurdly large, and
+duplicated, a constant column, one-hot, wide-range, small integers), bounds
+that are zero, binding (the oracle), tight, loose, mixed per feature,
+absurdly large or nearly zero (slivers of the oracle's width), and
 sometimes samples on states outside the source support.  A few instances
 are extreme: counts near the largest float or features scaled by up to
 ``1e200``.  The script prints how many instances the fast backend solved,
@@ -29,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ibe_core import estimation, side_info
 
-BOUND_STYLES = ("zero", "binding", "tight", "loose", "mixed", "huge")
+BOUND_STYLES = ("zero", "binding", "tight", "loose", "mixed", "huge", "sliver")
 FEATURE_STYLES = ("normal", "ties", "duplicate", "constant", "one_hot", "wide", "integer")
 
 
@@ -116,6 +117,8 @@ def _bounds(rng: np.random.Generator, oracle: np.ndarray, style: str) -> np.ndar
     factor = {"zero": 0.0, "binding": 1.0, "tight": 0.2, "loose": 3.0, "huge": 1e3}.get(style)
     if factor is not None:
         return oracle * factor
+    if style == "sliver":  # nearly closed: boxes 1e-9 to 1e-14 of the oracle's width, around the solver's threshold
+        return oracle * 10.0 ** rng.uniform(-14, -9, size=oracle.shape)
     per_feature = rng.choice([0.0, 0.2, 1.0, 3.0], size=oracle.shape[-1])
     return oracle * per_feature
 

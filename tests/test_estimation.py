@@ -410,7 +410,7 @@ def test_moment_seeds_per_pattern_match_per_row(seed, n_features, n_rows):
     delta = rng.uniform(0.0, 1.0, size=(n_rows, frame.G.shape[0]))
     excess = rng.normal(scale=1.5, size=delta.shape)
     got = moment._extreme_candidates(frame, excess, delta)
-    phi = frame.B @ frame.G.T
+    phi = frame.basis @ frame.G.T
     spread = np.ptp(phi, axis=0)
     for p in range(n_rows):
         sides = []

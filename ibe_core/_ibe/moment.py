@@ -8,14 +8,30 @@ the Schur complement of the diagonal Hessian, to one ``(ρ + 1) × (ρ + 1)``
 system per pair (``ρ <= M`` the rank of the centred features), solved for
 all pairs at once.
 
+Symbols
+-------
+- ``S`` states, ``M`` features (``M'`` of them not constant), ``ρ`` rank of the
+  centred features; ``rows`` the pairs ``(s, a)`` being solved (arrays
+  ``(rows, S)``), ``batch`` the rows still iterating inside the interior
+  point (arrays there are pair-major, ``(entries, batch)``).
+- ``n`` counts, ``w = n / N`` their weights, ``q`` source rows, ``x`` (or ``p``)
+  the estimate, ``δ`` (``delta``) the bounds.
+- ``Ψ`` (``basis``, shape ``(S, ρ)``) orthogonal feature directions, ``ψ_j``
+  its row for state ``j``; ``G`` maps coordinates ``Ψᵀx`` to bounded
+  features; ``m = Ψᵀq`` the source moments; ``r`` the deviation of the free
+  coordinates; ``K`` the columns per row (a working set plus one virtual
+  column, or all ``S`` states); ``Ã = [1, Ψ]`` the columns' coordinates.
+- ``ν``, ``y`` (together ``λ``) the multipliers, ``u_j = ν + ψ_jᵀy`` the prices,
+  ``s±`` the box slacks and ``z±`` their duals, ``τ`` the barrier weight.
+
 Program solved
 --------------
-Centre the features and factor them, ``Φ − 1 φ̄ᵀ = B Gᵀ`` with ``B`` of shape
-``(S, ρ)`` (``Bᵀ1 = 0``) and ``G`` of shape ``(M, ρ)``.  Because
-``Σ p = Σ q = 1``, ``Φᵀ(p − q) = G Bᵀ(p − q)`` exactly, so with ``w = n / N``
-and the moment deviation ``r = Bᵀ(x − q)``::
+Centre the features and factor them, ``Φ − 1 φ̄ᵀ = Ψ Gᵀ`` with ``Ψ`` (``basis``) of shape
+``(S, ρ)`` (``Ψᵀ1 = 0``) and ``G`` of shape ``(M, ρ)``.  Because
+``Σ p = Σ q = 1``, ``Φᵀ(p − q) = G Ψᵀ(p − q)`` exactly, so with ``w = n / N``
+and the moment deviation ``r = Ψᵀ(x − q)``::
 
-    min  −Σ_j w_j log x_j   s.t.  Σ_j x_j = 1,  Bᵀx − r = Bᵀq,  x >= 0,  −δ <= G r <= δ
+    min  −Σ_j w_j log x_j   s.t.  Σ_j x_j = 1,  Ψᵀx − r = Ψᵀq,  x >= 0,  −δ <= G r <= δ
 
 (rows of ``G`` normalised, ``δ`` scaled alike; constant features drop out,
 dependent or duplicated features are harmless).  A bound ``δ_k <= CLOSED_TOL``
@@ -44,13 +60,23 @@ Accuracy: every answer is finally made exactly feasible (the linear
 equations restored by a minimal ``diag(x²)``-weighted correction, see
 :func:`_repair`).  Degenerate rows (huge multipliers, e.g. an observed state
 the box pins to a tiny probability) may stall in the last digits; they are
-accepted within looser tolerances (``LOOSE_*``) or reported by ``RuntimeError``.
+accepted within looser tolerances (``LOOSE_*``).  Rows where the prices span
+more orders of magnitude than the multipliers can resolve (a zero bound that
+squeezes an observed state to ``1e-9 .. 1e-18``) do not converge at all;
+they are solved by the primal barrier of :mod:`.barrier`, which never forms
+the multipliers (same central path, steps in relative coordinates).
+
+Magnitudes: none is limited.  Counts enter only through ``n / max n`` (the
+maximiser is scale-free), so counts up to the largest float are fine; each
+feature and its bound are divided by the feature's largest magnitude (the
+box is unchanged; a bound then above 2 cannot bind and is clipped), so any
+finite features, from ``1e-300`` to ``1e300``, are solved in units of order 1.
 
 Speed: most pairs are first solved on a working set of states (the observed
 ones, and the extreme states of every feature the MLE overshoots) plus one
 virtual column holding the source mass of all the others (the source row is
 then a feasible interior point); the answer is accepted when every state
-outside the set has a positive reduced cost ``ν + b_jᵀ y`` (then none carries
+outside the set has a positive reduced cost ``ν + ψ_jᵀ y`` (then none carries
 mass at the optimum).  Otherwise the most wanted states join and the set is
 solved again; the few pairs left after that are solved on all states.
 """
@@ -61,6 +87,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
+from ibe_core._ibe.barrier import central_point
 from ibe_core._ibe.support import Support
 
 CLOSED_TOL = 1e-12
@@ -95,24 +122,25 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
 
     Parameters
     ----------
-    n : ndarray of shape (P, S)
+    n : ndarray of shape (rows, S)
         Counts per row (each row with at least one count).
-    q : ndarray of shape (P, S)
+    q : ndarray of shape (rows, S)
         Source rows.
     features : ndarray of shape (S, M)
         State features Φ, shared by all rows.
-    delta : ndarray of shape (P, M)
+    delta : ndarray of shape (rows, M)
         Nonnegative bounds on ``|Φᵀ(p − q)|``.
 
     Returns
     -------
-    ndarray of shape (P, S)
+    ndarray of shape (rows, S)
         Stochastic rows meeting the box to about ``1e-12`` times the feature spread.
 
     Raises
     ------
     RuntimeError
-        If the interior-point method fails to converge for some row.
+        If neither the primal–dual method nor the barrier converges for some row
+        (not seen in a soak of ``10^4`` random instances; it would be a bug).
     """
     n = _unit_counts(n)
     features, delta = _standardised(features, delta)
@@ -123,7 +151,7 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
         return np.where(N > 0, mle, 1.0 / n.shape[1])
     scaled = delta[:, frame.keep] / frame.norms
     closed = scaled <= CLOSED_TOL
-    excess = ((mle - q) @ frame.B) @ frame.G.T
+    excess = ((mle - q) @ frame.basis) @ frame.G.T
     mle_ok = (N[:, 0] > 0) & (np.abs(excess) <= np.where(closed, CLOSED_TOL, scaled)).all(axis=1)
     p = np.where(mle_ok[:, None], mle, 0.0)
     todo = np.flatnonzero(~mle_ok)
@@ -152,7 +180,7 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
 
 
 def _unit_counts(n: np.ndarray) -> np.ndarray:
-    """Each row divided by its largest count, shape (P, S).
+    """Each row divided by its largest count, shape (rows, S).
 
     The maximiser depends on the counts only through their ratios; this keeps
     every sum finite for counts up to the largest float.
@@ -162,7 +190,7 @@ def _unit_counts(n: np.ndarray) -> np.ndarray:
 
 
 def _standardised(features: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Features divided by their largest magnitude and bounds alike: shapes (S, M) and (P, M).
+    """Features divided by their largest magnitude and bounds alike: shapes (S, M) and (rows, M).
 
     The box ``|φ_kᵀ(p − q)| <= δ_k`` is unchanged by dividing both sides by
     ``c_k = max_j |φ_jk|``; afterwards ``|φ_kᵀ(p − q)| <= ‖p − q‖₁ <= 2``, so a
@@ -177,12 +205,12 @@ def _standardised(features: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, 
 
 @dataclass(frozen=True)
 class _Frame:
-    """Centred feature directions: ``Φᵀ(x − q) = diag(norms) G Bᵀ(x − q)`` on the kept features.
+    """Centred feature directions: ``Φᵀ(x − q) = diag(norms) G Ψᵀ(x − q)`` on the kept features.
 
     Attributes
     ----------
-    B : ndarray of shape (S, ρ)
-        Orthogonal directions with ``Bᵀ1 = 0``, scaled to entries of order 1.
+    basis : ndarray of shape (S, ρ)
+        Orthogonal directions with ``Ψᵀ1 = 0``, scaled to entries of order 1.
     G : ndarray of shape (M', ρ)
         Unit-norm rows, one per non-constant feature.
     keep : ndarray of shape (M,), bool
@@ -191,7 +219,7 @@ class _Frame:
         Scale of each kept feature (divide ``δ`` by it).
     """
 
-    B: np.ndarray
+    basis: np.ndarray
     G: np.ndarray
     keep: np.ndarray
     norms: np.ndarray
@@ -208,19 +236,19 @@ class _Frame:
 
     @property
     def rank(self) -> int:
-        return self.B.shape[1] if self.G.shape[0] else 0
+        return self.basis.shape[1] if self.G.shape[0] else 0
 
 
 @dataclass(frozen=True)
 class _Coords:
     """Coordinates of one group of rows (same equalities).
 
-    The columns of ``B`` are the fixed coordinates (pinned by equalities, the
+    The columns of ``basis`` are the fixed coordinates (pinned by equalities, the
     first ``n_fixed``) and then the free ones ``r``, boxed by ``|G r| <= δ``.
     ``G is None`` means the box is on the free coordinates themselves.
     """
 
-    B: np.ndarray
+    basis: np.ndarray
     n_fixed: int
     G: np.ndarray | None
     box_rows: np.ndarray  # (n_box,) indices into the frame's features
@@ -228,43 +256,43 @@ class _Coords:
 
     @classmethod
     def of(cls, frame: _Frame, closed: np.ndarray) -> _Coords:
-        B, G = frame.B, frame.G
+        basis, G = frame.basis, frame.G
         n_fixed = 0
         if closed.any():  # rotate so the equalities pin the first coordinates
             _, sigma, Vt = np.linalg.svd(G[closed])
             n_fixed = int((sigma > RANK_TOL * sigma.max()).sum())
-            B, G = B @ Vt.T, G @ Vt.T
+            basis, G = basis @ Vt.T, G @ Vt.T
         G_open = G[~closed][:, n_fixed:]
         open_rows = np.flatnonzero(~closed)
         # free directions no open bound constrains impose nothing: drop them
         _, sigma, Vt = np.linalg.svd(G_open, full_matrices=False)
         n_free = int((sigma > RANK_TOL * max(sigma.max(initial=0.0), 1e-300)).sum())
         W = Vt[:n_free].T
-        B = np.concatenate([B[:, :n_fixed], B[:, n_fixed:] @ W], axis=1)
+        basis = np.concatenate([basis[:, :n_fixed], basis[:, n_fixed:] @ W], axis=1)
         G_open = G_open @ W
         norms = np.linalg.norm(G_open, axis=1)
         live = norms > RANK_TOL
         G_box, box_rows, scale = G_open[live] / norms[live, None], open_rows[live], norms[live]
         if G_box.shape[0] == n_free:  # as many bounds as free directions: box the bounded features directly
-            B = np.concatenate([B[:, :n_fixed], B[:, n_fixed:] @ G_box.T], axis=1)
+            basis = np.concatenate([basis[:, :n_fixed], basis[:, n_fixed:] @ G_box.T], axis=1)
             G_box = None
-        return cls(B, n_fixed, G_box, box_rows, scale)
+        return cls(basis, n_fixed, G_box, box_rows, scale)
 
     def bounds(self, delta: np.ndarray) -> np.ndarray:
-        """Half-widths of the group's box rows, shape (P, n_box)."""
+        """Half-widths of the group's box rows, shape (rows, n_box)."""
         return delta[:, self.box_rows] / self.scale
 
     def box(self, r: np.ndarray) -> np.ndarray:
-        """``G r``, shape (P, n_box)."""
+        """``G r``, shape (rows, n_box)."""
         return r if self.G is None else r @ self.G.T
 
     def box_transpose(self, z: np.ndarray) -> np.ndarray:
-        """``Gᵀ z``, shape (P, n_free)."""
+        """``Gᵀ z``, shape (rows, n_free)."""
         return z if self.G is None else z @ self.G
 
 
 def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """States at the far end of each feature the MLE's moment overshoots, shape (P, S) bool.
+    """States at the far end of each feature the MLE's moment overshoots, shape (rows, S) bool.
 
     If the MLE's moment exceeds the box in feature ``k``, mass must move to
     states with low feature ``k``; when the observed states cannot supply it,
@@ -273,12 +301,12 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     round of column generation in the common case; the rule is only a guess,
     the reduced-cost test still decides.
     """
-    phi = frame.B @ frame.G.T  # (S, M') the bounded features, centred and scaled
+    phi = frame.basis @ frame.G.T  # (S, M') the bounded features, centred and scaled
     spread = np.ptp(phi, axis=0)
     lo = phi <= phi.min(axis=0) + 1e-9 * spread
     hi = phi >= phi.max(axis=0) - 1e-9 * spread
     far = np.concatenate([lo, hi], axis=1)  # (S, 2 M'): the far side of each feature and direction
-    over = np.concatenate([excess > delta, excess < -delta], axis=1)  # (P, 2 M')
+    over = np.concatenate([excess > delta, excess < -delta], axis=1)  # (rows, 2 M')
     # the whole far side of every overshot feature: when one bound ends slack at the optimum,
     # the states along the other's far side tie (all wanted), and the corner is among them;
     # only if that is many states, just the corner (where all the bounds bind)
@@ -290,13 +318,13 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
 
 
 def _seeds_of(over: np.ndarray, far: np.ndarray) -> np.ndarray:
-    """Seeds for overshoot patterns ``over`` (P, 2 M') given the far sides ``far`` (S, 2 M'): (P, S) bool.
+    """Seeds for overshoot patterns ``over`` (rows, 2 M') given the far sides ``far`` (S, 2 M'): (rows, S) bool.
 
     The union of the far sides when it is small (``<= _MAX_UNION`` states),
     else the corner where they meet (or, if they do not meet, their union);
     none for a row with more than ``_MAX_SEED``.
     """
-    hits = over.astype(float) @ far.T  # (P, S) how many overshot far sides hold each state
+    hits = over.astype(float) @ far.T  # (rows, S) how many overshot far sides hold each state
     n_over = over.sum(axis=1, keepdims=True)
     union = hits > 0
     corner = hits >= n_over
@@ -312,12 +340,12 @@ def _seeds_of(over: np.ndarray, far: np.ndarray) -> np.ndarray:
 class _Group:
     """The data of the rows of one group, in its coordinates."""
 
-    n: np.ndarray       # (P, S) counts
-    q: np.ndarray       # (P, S)
+    n: np.ndarray       # (rows, S) counts
+    q: np.ndarray       # (rows, S)
     coords: _Coords
-    delta: np.ndarray   # (P, n_box)
-    m: np.ndarray       # (P, ρ) source moments Bᵀq
-    anchor: np.ndarray  # (P, S) meets the equalities, positive everywhere (with the source)
+    delta: np.ndarray   # (rows, n_box)
+    m: np.ndarray       # (rows, ρ) source moments Ψᵀq
+    anchor: np.ndarray  # (rows, S) meets the equalities, positive everywhere (with the source)
 
     def take(self, rows) -> _Group:
         return _Group(self.n[rows], self.q[rows], self.coords, self.delta[rows], self.m[rows], self.anchor[rows])
@@ -326,7 +354,7 @@ class _Group:
 def _solve_group(n, q, coords: _Coords, delta, seeds, anchor) -> np.ndarray:
     if coords.n_fixed + 1 >= q.shape[1]:  # the equalities pin every coordinate: the source is the only point
         return q.copy()
-    grp = _Group(n, q, coords, delta, q @ coords.B, anchor)
+    grp = _Group(n, q, coords, delta, q @ coords.basis, anchor)
     p, ok = _column_generation(grp, seeds)
     if not ok.all():
         rest = np.flatnonzero(~ok)
@@ -345,7 +373,7 @@ def _reachable_states(frame: _Frame, closed: np.ndarray, q: np.ndarray) -> tuple
     mean of the source and of the maximisers is positive on every reachable state.
     """
     S = q.size
-    A = np.concatenate([np.ones((1, S)), (frame.B @ frame.G[closed].T).T])
+    A = np.concatenate([np.ones((1, S)), (frame.basis @ frame.G[closed].T).T])
     b = A @ q
     reachable = q > 0
     points = [q]
@@ -371,7 +399,7 @@ def _column_generation(grp: _Group, seeds) -> tuple[np.ndarray, np.ndarray]:
     The working set starts as the observed states and the seeds; one virtual
     column holds the source mass of all the others (so the source row stays
     feasible and the restricted program has an interior).  After each solve,
-    states outside the set with a reduced cost ``ν + b_jᵀy <= REDUCED_COST_MARGIN``
+    states outside the set with a reduced cost ``ν + ψ_jᵀy <= REDUCED_COST_MARGIN``
     (the ones the full program would want) join the set, at most
     ``_ADD_PER_ROUND`` per row and round, most negative first.  A row is
     accepted once every allowed state outside its set has a positive reduced
@@ -383,8 +411,8 @@ def _column_generation(grp: _Group, seeds) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    p : ndarray of shape (P, S)
-    ok : ndarray of shape (P,), bool
+    p : ndarray of shape (rows, S)
+    ok : ndarray of shape (rows,), bool
         Rows accepted (the others go to the full program).
     """
     in_set = (grp.n > 0) | (seeds & (grp.q > 0) if grp.coords.n_fixed else seeds)
@@ -418,15 +446,15 @@ def _solve_restricted(grp: _Group, in_set) -> tuple[np.ndarray, np.ndarray, np.n
     Returns the rows (virtual mass spread over the other states in proportion
     to the source), the reduced cost of every state, and convergence flags.
     """
-    B = grp.coords.B
+    basis = grp.coords.basis
     sup = Support.of(in_set)
     q_rest_row = np.where(in_set, 0.0, grp.q)
     q_rest = q_rest_row.sum(axis=1)
     has_virtual = q_rest > 0
-    virtual = np.zeros((q_rest.size, B.shape[1]))
-    np.divide(q_rest_row @ B, q_rest[:, None], out=virtual, where=has_virtual[:, None])
+    virtual = np.zeros((q_rest.size, basis.shape[1]))
+    np.divide(q_rest_row @ basis, q_rest[:, None], out=virtual, where=has_virtual[:, None])
 
-    cols = np.concatenate([B[sup.idx], virtual[:, None, :]], axis=1)
+    cols = np.concatenate([basis[sup.idx], virtual[:, None, :]], axis=1)
     mask = np.concatenate([sup.valid, has_virtual[:, None]], axis=1)
     counts = np.concatenate([sup.gather(grp.n), np.zeros((q_rest.size, 1))], axis=1)
     source_point = np.concatenate([sup.gather(grp.q), q_rest[:, None]], axis=1)
@@ -435,7 +463,7 @@ def _solve_restricted(grp: _Group, in_set) -> tuple[np.ndarray, np.ndarray, np.n
 
     sol = _interior_point(_Columns(cols, mask), grp.coords, _weights(counts), mask, grp.m, grp.delta,
                           np.where(mask, x0, 0.0))
-    reduced = sol.lam[:, :1] + sol.lam[:, 1:] @ B.T  # ν + b_jᵀy for every state
+    reduced = sol.lam[:, :1] + sol.lam[:, 1:] @ basis.T  # ν + ψ_jᵀy for every state
     share = np.zeros_like(q_rest)
     np.divide(sol.x[:, -1], q_rest, out=share, where=has_virtual)
     p = sup.scatter(q_rest_row * share[:, None], sol.x[:, :-1])
@@ -444,22 +472,39 @@ def _solve_restricted(grp: _Group, in_set) -> tuple[np.ndarray, np.ndarray, np.n
 
 def _solve_full(grp: _Group) -> np.ndarray:
     """All states as columns (shared features); the fallback of the working-set method."""
-    x0 = _interior_start(grp, grp.q, grp.anchor, (grp.anchor - grp.q) @ grp.coords.B)
+    x0 = _interior_start(grp, grp.q, grp.anchor, (grp.anchor - grp.q) @ grp.coords.basis)
     mask = np.ones(grp.q.shape, dtype=bool)
-    cols, wt = _Columns(grp.coords.B, mask), _weights(grp.n)
+    cols, wt = _Columns(grp.coords.basis, mask), _weights(grp.n)
     sol = _interior_point(cols, grp.coords, wt, mask, grp.m, grp.delta, x0)
-    if not sol.converged.all():  # last resort: damped centred steps from the start (slow, sure-footed)
-        bad = np.flatnonzero(~sol.converged)
-        again = _interior_point(cols, grp.coords, wt[bad], mask[bad], grp.m[bad], grp.delta[bad], x0[bad],
-                                careful=True)
-        sol.x[bad], sol.converged[bad], sol.residual[bad] = again.x, again.converged, again.residual
-    if not sol.converged.all():
-        bad = np.flatnonzero(~sol.converged)
-        raise RuntimeError(
-            f"moment IBE: the interior-point method did not converge for {bad.size} row(s) "
-            f"(first: {bad[:5].tolist()}); scaled residual {sol.residual[bad].max():.3g}"
-        )
+    bad = np.flatnonzero(~sol.converged)
+    if bad.size:  # prices too far apart for the multipliers to resolve: steps in relative coordinates
+        sol.x[bad] = _solve_barrier(grp.take(bad), x0[bad])
     return sol.x
+
+
+def _solve_barrier(grp: _Group, x0: np.ndarray) -> np.ndarray:
+    """The full program by the primal barrier of :mod:`.barrier` (rows the primal–dual method leaves).
+
+    Variables ``[x | s⁺ | s⁻]`` with the equations ``Σx = 1``, the pinned
+    coordinates ``B_fixedᵀx = B_fixedᵀq`` and the box as ``±G B_freeᵀx + s± = δ ± G m_free``;
+    the start ``x0`` (strictly inside) fixes their right-hand sides.
+    """
+    coords, S = grp.coords, grp.q.shape[1]
+    fixed, free = coords.basis[:, :coords.n_fixed], coords.basis[:, coords.n_fixed:]
+    box = free if coords.G is None else free @ coords.G.T  # (S, n_box)
+    n_box = box.shape[1]
+    zeros, eye = np.zeros((1 + coords.n_fixed, 2 * n_box)), np.eye(n_box)
+    E = np.block([[np.ones((1, S)), zeros[:1]], [fixed.T, zeros[1:]],
+                  [box.T, eye, np.zeros((n_box, n_box))], [-box.T, np.zeros((n_box, n_box)), eye]])
+    moved = (x0 - grp.q) @ box  # G r at the start, |G r| <= δ / 2
+    v0 = np.concatenate([x0, grp.delta - moved, grp.delta + moved], axis=1)
+    w = np.concatenate([_weights(grp.n), np.zeros((x0.shape[0], 2 * n_box))], axis=1)
+    v, converged = central_point(E, v0, w, 0.1 * TOL_GAP)
+    if not converged.all():
+        bad = np.flatnonzero(~converged)
+        raise RuntimeError(f"moment IBE: the barrier method did not converge for {bad.size} row(s) "
+                           f"(first: {bad[:5].tolist()}); this is a bug")
+    return v[:, :S]
 
 
 def _weights(counts: np.ndarray) -> np.ndarray:
@@ -471,7 +516,7 @@ def _weights(counts: np.ndarray) -> np.ndarray:
 def _interior_start(grp: _Group, source, anchor, moves) -> np.ndarray:
     """``(1 − ε)·source + ε·anchor``, strictly inside every open bound.
 
-    ``moves`` (P, ρ) is ``Bᵀ(anchor − source)``.  The source has zero moment
+    ``moves`` (rows, ρ) is ``Ψᵀ(anchor − source)``.  The source has zero moment
     deviation; ``ε`` keeps the mix below half of every bound.  With equalities
     the anchor must meet them too, so the restricted program passes the
     source itself as its anchor.
@@ -489,11 +534,11 @@ def _interior_start(grp: _Group, source, anchor, moves) -> np.ndarray:
 
 # --------------------------------------------------------------------------- interior point
 #
-# KKT of the reduced program, with prices u_j = ν + b_jᵀy (the multiplier of
+# KKT of the reduced program, with prices u_j = ν + ψ_jᵀy (the multiplier of
 # x_j >= 0 is u_j − w_j / x_j) and slacks s± = δ ∓ G r:
 #
 #     x_j u_j = w_j + τ                         (every column; τ → 0)
-#     Σ x = 1,   Bᵀx − r = Bᵀq
+#     Σ x = 1,   Ψᵀx − r = Ψᵀq
 #     y = Gᵀ(z⁺ − z⁻),   s⁺ z⁺ = τ,   s⁻ z⁻ = τ
 #
 # Linearising the products (rather than w / x) keeps the system LP-like.  The
@@ -503,7 +548,7 @@ def _interior_start(grp: _Group, source, anchor, moves) -> np.ndarray:
 
 
 class _Columns:
-    """Column coordinates ``Ã = [1, F]``, stored pair-major: ``(K, ρ+1)`` shared or ``(ρ+1, K, B)`` per row.
+    """Column coordinates ``Ã = [1, F]``, stored pair-major: ``(K, ρ+1)`` shared or ``(ρ+1, K, batch)`` per row.
 
     The interior point keeps every array as ``(entries, rows)`` so that sums
     and maxima over a row's entries run along the leading axis, across all
@@ -522,16 +567,16 @@ class _Columns:
         if self.shared:  # (K, R1)
             self.A = A
             self.outer = (A[:, :, None] * A[:, None, :]).reshape(A.shape[0], -1).T.copy()  # (R1², K)
-        else:  # (R1, K, B)
+        else:  # (R1, K, batch)
             A = np.ascontiguousarray(np.transpose(A * mask[:, :, None], (2, 1, 0)))
             self.A = A
-            self.outer = (A[:, None] * A[None, :]).reshape((-1,) + A.shape[1:])  # (R1², K, B)
+            self.outer = (A[:, None] * A[None, :]).reshape((-1,) + A.shape[1:])  # (R1², K, batch)
 
     def take(self, rows: np.ndarray) -> _Columns:
         return self if self.shared else _Columns(None, A=self.A[:, :, rows], outer=self.outer[:, :, rows])
 
     def price(self, lam: np.ndarray) -> np.ndarray:
-        """``Ã λ``, shape (K, B) for ``λ`` of shape (R1, B)."""
+        """``Ã λ``, shape (K, batch) for ``λ`` of shape (R1, batch)."""
         if self.shared:
             return self.A @ lam
         out = self.A[0] * lam[0]
@@ -540,13 +585,13 @@ class _Columns:
         return out
 
     def moments(self, x: np.ndarray) -> np.ndarray:
-        """``Ãᵀ x`` (total mass, then ``Fᵀx``), shape (R1, B) for ``x`` of shape (K, B)."""
+        """``Ãᵀ x`` (total mass, then ``Fᵀx``), shape (R1, batch) for ``x`` of shape (K, batch)."""
         return self.A.T @ x if self.shared else np.einsum("rkb,kb->rb", self.A, x)
 
     def gram(self, h: np.ndarray) -> np.ndarray:
-        """``Ãᵀ diag(h) Ã`` per row, shape (B, R1, R1) for ``h`` of shape (K, B)."""
-        # einsum contracts without the (R1², K, B) temporary of a broadcast product
-        flat = self.outer @ h if self.shared else np.einsum("pkb,kb->pb", self.outer, h)  # (R1², B)
+        """``Ãᵀ diag(h) Ã`` per row, shape (batch, R1, R1) for ``h`` of shape (K, batch)."""
+        # einsum contracts without the (R1², K, batch) temporary of a broadcast product
+        flat = self.outer @ h if self.shared else np.einsum("pkb,kb->pb", self.outer, h)  # (R1², batch)
         R1 = self.A.shape[1] if self.shared else self.A.shape[0]
         return np.ascontiguousarray(flat.T).reshape(-1, R1, R1)
 
@@ -557,10 +602,10 @@ class _Batch:
 
     cols: _Columns
     coords: _Coords     # fixed / free coordinates and the box, shared
-    wt: np.ndarray      # (K, B) objective weights
-    mask: np.ndarray    # (K, B) valid columns, as 0/1 floats
-    m: np.ndarray       # (ρ, B) source moments Bᵀq
-    delta: np.ndarray   # (n_box, B) half-widths of the box
+    wt: np.ndarray      # (K, batch) objective weights
+    mask: np.ndarray    # (K, batch) valid columns, as 0/1 floats
+    m: np.ndarray       # (ρ, batch) source moments Ψᵀq
+    delta: np.ndarray   # (n_box, batch) half-widths of the box
 
     def __post_init__(self) -> None:
         # complementarity pairs per row: valid columns and two slacks per box row
@@ -581,11 +626,11 @@ class _Batch:
         return 1 + self.coords.n_fixed
 
     def box(self, r: np.ndarray) -> np.ndarray:
-        """``G r``, shape (n_box, B)."""
+        """``G r``, shape (n_box, batch)."""
         return r if self.coords.G is None else self.coords.G @ r
 
     def box_transpose(self, z: np.ndarray) -> np.ndarray:
-        """``Gᵀ z``, shape (n_free, B)."""
+        """``Gᵀ z``, shape (n_free, batch)."""
         return z if self.coords.G is None else self.coords.G.T @ z
 
 
@@ -599,10 +644,10 @@ class _State:
     (and price ``+inf``, see _residuals), which keeps them out of every step.
     """
 
-    v: np.ndarray    # (K + 2 n_box, B) positive variables [x | s⁺ | s⁻]
-    z: np.ndarray    # (2 n_box, B) box duals [z⁺ | z⁻]
-    lam: np.ndarray  # (ρ + 1, B) multipliers (ν, y); prices u = Ã λ > 0 on the mask
-    r: np.ndarray    # (n_free, B) deviation of the free coordinates, Bᵀx − Bᵀq
+    v: np.ndarray    # (K + 2 n_box, batch) positive variables [x | s⁺ | s⁻]
+    z: np.ndarray    # (2 n_box, batch) box duals [z⁺ | z⁻]
+    lam: np.ndarray  # (ρ + 1, batch) multipliers (ν, y); prices u = Ã λ > 0 on the mask
+    r: np.ndarray    # (n_free, batch) deviation of the free coordinates, Ψᵀx − Ψᵀq
 
     def take(self, rows) -> _State:
         return _State(self.v[:, rows], self.z[:, rows], self.lam[:, rows], self.r[:, rows])
@@ -640,24 +685,24 @@ class _Step:
 
 @dataclass
 class _Solution:
-    x: np.ndarray          # (B, K)
-    lam: np.ndarray        # (B, ρ + 1)
-    r: np.ndarray          # (B, n_free)
-    converged: np.ndarray  # (B,) bool
-    residual: np.ndarray   # (B,) largest residual relative to its tolerance
+    x: np.ndarray          # (batch, K)
+    lam: np.ndarray        # (batch, ρ + 1)
+    r: np.ndarray          # (batch, n_free)
+    converged: np.ndarray  # (batch,) bool
+    residual: np.ndarray   # (batch,) largest residual relative to its tolerance
 
 
-def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0, careful: bool = False) -> _Solution:
+def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0) -> _Solution:
     """Batched Mehrotra predictor–corrector from the strictly feasible point ``x0``.
 
-    Inputs and the returned solution are row-major (``(B, K)`` etc.); inside,
+    Inputs and the returned solution are row-major (``(batch, K)`` etc.); inside,
     everything is pair-major.  Rows that meet the stopping rule are frozen
     (and dropped from the batch now and then).  On degenerate rows (huge
     multipliers, prices that must resolve far below their own rounding) the
     last digits can stall; a row that has not improved for ``_PATIENCE``
     iterations leaves with its best iterate, accepted if its residuals meet
     the loose tolerances.  Every answer is then made exactly feasible by
-    :func:`_repair`.  ``careful`` damps every step (see _newton_step).
+    :func:`_repair`.
     """
     n_rows, K = wt.shape
     n_free = m.shape[1] - coords.n_fixed
@@ -671,20 +716,19 @@ def _interior_point(cols: _Columns, coords: _Coords, wt, mask, m, delta, x0, car
     active = np.arange(n_rows)
     stale = np.zeros(n_rows, dtype=int)
     frozen = np.zeros(n_rows, dtype=bool)  # finished rows, kept in the batch with zero steps
-    floor = _CAREFUL_AFTER if careful else 0  # careful: every step damped
     # recent iterates by reference (no copies): a row's best is fetched once, when it freezes
     recent: dict[int, tuple[np.ndarray, _State]] = {}
     for it in range(MAX_ITER):
         res = _residuals(bt, st)
         recent[it] = (active, st)
-        recent.pop(it - _PATIENCE - floor - 2, None)
+        recent.pop(it - _PATIENCE - 2, None)
         # best so far: loose-acceptable iterates first, then the smallest residual
         better = ~frozen & ((res.loose & ~best_loose[active]) | (
             (res.loose == best_loose[active]) & (res.size < best_size[active])))
         rows = active[better]
         best_iter[rows], best_size[rows], best_loose[rows] = it, res.size[better], res.loose[better]
-        stale = np.where(better, floor, stale + 1)
-        newly = ~frozen & (res.converged | (stale > _PATIENCE + floor) | (it == MAX_ITER - 1))
+        stale = np.where(better, 0, stale + 1)
+        newly = ~frozen & (res.converged | (stale > _PATIENCE) | (it == MAX_ITER - 1))
         if newly.any():
             _fetch_best(recent, active[newly], best_iter, K, best_x, best_lam, best_r)
         frozen |= newly
@@ -751,14 +795,14 @@ def _initial_state(bt: _Batch, x0) -> _State:
 
 @dataclass
 class _Residuals:
-    c: np.ndarray    # (K + 2 n_box, B) partners [u | z⁺ | z⁻] of v (u = +inf off the mask)
-    rc: np.ndarray   # (K + 2 n_box, B) v c − [w | 0 | 0] (0 off the mask)
-    req: np.ndarray  # (ρ + 1, B) (Σ x − 1, Bᵀx − [0 | r] − m)
-    rr: np.ndarray   # (n_free, B) −y_free + Gᵀ(z⁺ − z⁻)
-    mu: np.ndarray   # (B,) mean complementarity
-    converged: np.ndarray  # (B,) every residual within its tolerance
-    loose: np.ndarray      # (B,) within the loose tolerances (accepted if nothing better comes)
-    size: np.ndarray       # (B,) largest residual relative to its tolerance
+    c: np.ndarray    # (K + 2 n_box, batch) partners [u | z⁺ | z⁻] of v (u = +inf off the mask)
+    rc: np.ndarray   # (K + 2 n_box, batch) v c − [w | 0 | 0] (0 off the mask)
+    req: np.ndarray  # (ρ + 1, batch) (Σ x − 1, Ψᵀx − [0 | r] − m)
+    rr: np.ndarray   # (n_free, batch) −y_free + Gᵀ(z⁺ − z⁻)
+    mu: np.ndarray   # (batch,) mean complementarity
+    converged: np.ndarray  # (batch,) every residual within its tolerance
+    loose: np.ndarray      # (batch,) within the loose tolerances (accepted if nothing better comes)
+    size: np.ndarray       # (batch,) largest residual relative to its tolerance
 
     def take(self, rows) -> _Residuals:
         return _Residuals(self.c[:, rows], self.rc[:, rows], self.req[:, rows], self.rr[:, rows], self.mu[rows],
@@ -811,12 +855,12 @@ class _Newton:
         [ Eᵀ                0   −(√D G)ᵀ    ] [Δr ] = [r_r          ]
         [ 0            −√D G        I       ] [Δv'] = [c / √D       ]
 
-    ``E = [0; I]`` picks ``y_free`` out of ``λ``.  Matrices are row-major (B, n, n).
+    ``E = [0; I]`` picks ``y_free`` out of ``λ``.  Matrices are row-major (batch, n, n).
     """
 
-    hx: np.ndarray      # (K, B) x / u (0 off the mask)
-    D: np.ndarray       # (n_box, B)
-    matrix: np.ndarray  # (B, n, n)
+    hx: np.ndarray      # (K, batch) x / u (0 off the mask)
+    D: np.ndarray       # (n_box, batch)
+    matrix: np.ndarray  # (batch, n, n)
 
     def take(self, rows) -> _Newton:
         return _Newton(self.hx[:, rows], self.D[:, rows], self.matrix[rows])
@@ -917,7 +961,7 @@ def _merit(bt: _Batch, res: _Residuals, tau) -> np.ndarray:
 def _direction(bt: _Batch, st: _State, res: _Residuals, nw: _Newton, target) -> _Step:
     """Newton step towards ``v c − [w | 0 | 0] = target``, with the linear equations.
 
-    ``target`` is a scalar, a per-row (B,) value, or a full (K + 2 n_box, B) array.
+    ``target`` is a scalar, a per-row (batch,) value, or a full (K + 2 n_box, batch) array.
     """
     K, n_box = bt.K, st.z.shape[0] // 2
     target = np.broadcast_to(target, st.v.shape)
@@ -926,7 +970,7 @@ def _direction(bt: _Batch, st: _State, res: _Residuals, nw: _Newton, target) -> 
     tp, tm = target[K:K + n_box], target[K + n_box:]
     gx = (target[:K] - res.rc[:K]) / res.c[:K]  # Δx = gx − hx ⊙ ÃΔλ; 0 off the mask (u = inf)
     c = (tp / sp - zp) - (tm / sm - zm)  # Δz⁺ − Δz⁻ = c + D G Δr
-    rhs_x = bt.cols.moments(gx) + res.req  # (R1, B)
+    rhs_x = bt.cols.moments(gx) + res.req  # (R1, batch)
     n_lam = rhs_x.shape[0]
     if bt.coords.G is None:
         gr = -res.rr - c  # D Δr = gr + Δy_free
@@ -945,7 +989,7 @@ def _direction(bt: _Batch, st: _State, res: _Residuals, nw: _Newton, target) -> 
 
 
 def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Batched ``matrix⁻¹ rhs`` for ``rhs`` of shape (n, B); a singular system falls back to least squares."""
+    """Batched ``matrix⁻¹ rhs`` for ``rhs`` of shape (n, batch); a singular system falls back to least squares."""
     b = np.ascontiguousarray(rhs.T)[:, :, None]
     try:
         sol = np.linalg.solve(matrix, b)

@@ -69,6 +69,7 @@ def _density_row(n, caps) -> np.ndarray:
 
 
 def _moment_row(n, q, features, delta) -> np.ndarray:
+    features, delta = _in_units(features, delta)
     pinned = np.concatenate([np.ones((q.size, 1)), features[:, delta == 0]], axis=1)
     if np.linalg.matrix_rank(pinned) == q.size:  # zero bounds fix every coordinate: the set is the point q
         return q.copy()
@@ -78,8 +79,22 @@ def _moment_row(n, q, features, delta) -> np.ndarray:
     return _solve(p, n, allowed, [cp.sum(p) == 1, cp.abs(moments) <= delta])
 
 
+def _in_units(features, delta) -> tuple[np.ndarray, np.ndarray]:
+    """Each feature and its bound divided by the feature's largest magnitude (the set is unchanged).
+
+    Keeps the solver's data of order 1 whatever the scale of the features;
+    afterwards a bound above 2 cannot bind (moments move by at most ``‖p − q‖₁ <= 2``)
+    and is clipped to 4, which stays finite.
+    """
+    scale = np.abs(features).max(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    with np.errstate(over="ignore"):
+        return features / scale, np.minimum(delta / scale, 4.0)
+
+
 def _reachable(q, features, delta) -> np.ndarray:
     """States some feasible point gives positive mass: one homogenised LP."""
+    features, delta = _in_units(features, delta)
     x, t, theta = cp.Variable(q.size, nonneg=True), cp.Variable(q.size), cp.Variable(nonneg=True)
     cons = [cp.sum(x) == theta, cp.abs(features.T @ x - (features.T @ q) * theta) <= delta * theta,
             t <= x, t <= 1]
@@ -97,7 +112,9 @@ def _solve(p: cp.Variable, n: np.ndarray, allowed: np.ndarray, constraints) -> n
     if forced.size:
         constraints = constraints + [p[forced] == 0]
     # weights n / N (same maximiser) keep the objective of order 1 for the solver's tolerances
-    weights = n[obs] / n[obs].sum() if obs.size else n[obs]
+    # (divided by the largest count first: the sum of counts near the largest float overflows)
+    weights = n[obs] / n[obs].max() if obs.size else n[obs]
+    weights = weights / weights.sum() if obs.size else weights
     objective = cp.sum(cp.multiply(weights, cp.log(p[obs]))) if obs.size else cp.Constant(0.0)
     problem = cp.Problem(cp.Maximize(objective), constraints)
     # tight CLARABEL, then default CLARABEL, then SCS: the first answer on the simplex wins

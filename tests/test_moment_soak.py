@@ -1,0 +1,71 @@
+"""A derandomised slice of the moment-IBE soak (``bench/bench_moment_soak.py``).
+
+Every instance must be solved by the fast backend (stochastic rows inside the
+box); a subset is compared with the cvxpy reference at the tolerances of
+DESIGN.md (the comparison of ``test_estimation``).  The seeds listed in
+``ONCE_FAILED`` are instances the fast backend used to refuse.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_estimation import FEASIBLE_TOL, _compare
+
+from ibe_core import estimation as est
+from ibe_core import side_info as si
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_moment_soak import instance  # noqa: E402
+
+SOLVED = range(10_000, 10_800)
+COMPARED = range(20_000, 20_120)
+# "did not converge" (zero bounds squeezing observed states to ~1e-9 .. 1e-18), "not a distribution
+# (sum 0)" (every sample on a state the zero bounds forbid), huge features and huge counts
+ONCE_FAILED = (644, 1104, 1139, 1836, 2617, 5979, 7150, 8047, 9692, 3998, 4459, 4575, 8129, 9097, 9281, 9957,
+               9970, 9984, 28, 48, 146, 171, 246)
+
+
+def _assert_solved(counts, Ps, info):
+    P = est.estimate(counts, Ps, info)
+    assert (P >= 0).all()
+    np.testing.assert_allclose(P.sum(axis=2), 1.0, atol=1e-12)
+    sampled = counts.sum(axis=2) > 0
+    tol = FEASIBLE_TOL * max(1.0, float(np.abs(info.features).max()))
+    assert si.violation(info, Ps, P)[sampled].max() <= tol
+    return P
+
+
+def test_soak_slice_is_solved():
+    for seed in SOLVED:
+        _assert_solved(*instance(seed)[:3])
+
+
+@pytest.mark.parametrize("seed", ONCE_FAILED)
+def test_once_failing_instances_are_solved(seed):
+    counts, Ps, info, tag = instance(seed)
+    _assert_solved(counts, Ps, info)
+    if "huge" not in tag and "tiny" not in tag:  # (the comparison's objective overflows with huge counts)
+        _compare(counts, Ps, info)
+
+
+def test_soak_slice_matches_reference():
+    for seed in COMPARED:
+        counts, Ps, info, tag = instance(seed)
+        if "huge" in tag or "tiny" in tag:
+            continue
+        _compare(counts, Ps, info)
+
+
+@pytest.mark.parametrize("seed", range(30_000, 30_040))
+def test_counts_and_feature_scale_change_nothing(seed):
+    # scaling by powers of two is exact, so the answer must be bit-for-bit the same
+    counts, Ps, info, _ = instance(seed)
+    base = est.estimate(counts, Ps, info)
+    huge_counts = counts * 2.0 ** 1000  # sums of these overflow float64
+    np.testing.assert_array_equal(est.estimate(huge_counts, Ps, info), base)
+    for power in (600, -600):
+        scaled = si.Moment(info.features * 2.0 ** power, info.delta * 2.0 ** power)
+        np.testing.assert_array_equal(est.estimate(counts, Ps, scaled), base)
