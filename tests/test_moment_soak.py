@@ -16,10 +16,12 @@ from test_estimation import FEASIBLE_TOL, _compare
 
 from ibe_core import estimation as est
 from ibe_core import side_info as si
+from ibe_core._ibe import moment
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_moment_soak import instance  # noqa: E402
 
+BARRIER_TWIN_TOL = 1e-8     # observed coordinates: both follow the central path to τ ≈ 1e-13
 SOLVED = range(10_000, 10_800)
 COMPARED = range(20_000, 20_120)
 # "did not converge" (zero bounds squeezing observed states to ~1e-9 .. 1e-18), "not a distribution
@@ -69,3 +71,23 @@ def test_counts_and_feature_scale_change_nothing(seed):
     for power in (600, -600):
         scaled = si.Moment(info.features * 2.0 ** power, info.delta * 2.0 ** power)
         np.testing.assert_array_equal(est.estimate(counts, Ps, scaled), base)
+
+
+@pytest.mark.parametrize("seed", range(40_000, 40_030))
+def test_barrier_twin_matches_primal_dual(seed, monkeypatch):
+    # every row forced through the barrier method must give the primal–dual answer on the observed
+    # states (the unobserved ones may be non-unique: both end near the optimal face's centre)
+    counts, Ps, info, _ = instance(seed)
+    base = est.estimate(counts, Ps, info)
+    solve = moment._interior_point
+
+    def unconverged(*args):
+        sol = solve(*args)
+        sol.converged[:] = False
+        return sol
+
+    monkeypatch.setattr(moment, "_interior_point", unconverged)
+    twin = est.estimate(counts, Ps, info)
+    observed = counts > 0
+    assert np.abs(twin - base).max(where=observed, initial=0.0) <= BARRIER_TWIN_TOL
+    _assert_solved(counts, Ps, info)  # (the twin's own rows, with the patch still on)
