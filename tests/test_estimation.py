@@ -107,14 +107,25 @@ def _project(info, Ps, ref, fast):
     if isinstance(info, si.Density):  # entries with a zero cap must be 0: drop the solver's rounding-level mass
         ref = np.where(info.caps(Ps) > 0, ref, 0.0)
         ref /= ref.sum(axis=2, keepdims=True)
-    allowed_excess = si.violation(info, Ps, fast)
+    allowed_excess = _violations(info, Ps, fast)
     lo, hi = np.zeros(Ps.shape[:2]), np.ones(Ps.shape[:2])
-    hi[si.violation(info, Ps, ref) <= allowed_excess] = 0.0
+    hi[(_violations(info, Ps, ref) <= allowed_excess).all(axis=2)] = 0.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        ok = si.violation(info, Ps, ref + mid[:, :, None] * (fast - ref)) <= allowed_excess
+        ok = (_violations(info, Ps, ref + mid[:, :, None] * (fast - ref)) <= allowed_excess).all(axis=2)
         hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
     return ref + hi[:, :, None] * (fast - ref)
+
+
+def _violations(info, Ps, P):
+    """Violation per constraint, shape (S, A, C): per feature for moment side information.
+
+    (Per feature, so that a rounding-level slack the fast row has on one feature does not let
+    the reference buy likelihood on another, e.g. one pinning a state at 1e-24.)
+    """
+    if isinstance(info, si.Moment):
+        return np.maximum(np.abs((P - Ps) @ info.features) - info.delta, 0.0)
+    return si.violation(info, Ps, P)[:, :, None]
 
 
 def _compare(counts, Ps, info):
@@ -137,7 +148,9 @@ def _compare(counts, Ps, info):
     observed = (counts > 0) & allowed
     gap = np.abs(fast - ref).max(axis=2, where=observed, initial=0.0)
     # the reference is visibly suboptimal when the fast answer beats it (as returned, or made feasible)
-    ref_sloppy = (f_obj > r_obj + 1e-12 * scale) | (f_obj > p_obj + 1e-12 * scale)
+    # (or when it is itself outside the set by more than the fast answer may be)
+    ref_sloppy = (f_obj > r_obj + 1e-12 * scale) | (f_obj > p_obj + 1e-12 * scale) | (
+        si.violation(info, Ps, ref) > tol)
     limit = np.where(ref_sloppy, SLOPPY_REF_TOL, COORD_TOL)
     assert (gap <= limit).all(), (gap.max(), np.argwhere(gap > limit)[:3])
     return fast, ref
@@ -246,6 +259,22 @@ def test_moment_zero_bound_forces_states_to_zero():
     counts, Ps = _one_pair([0.6, 0.4, 0.0], [1, 3, 2])
     info = si.Moment(np.eye(3), np.tile([0.1, 0.1, 0.0], (3, 1, 1)))
     np.testing.assert_allclose(est.estimate(counts, Ps, info)[0, 0], [0.5, 0.5, 0.0], atol=1e-10)
+
+
+def test_moment_samples_only_on_forbidden_states():
+    # δ = 0 at a source with all its mass on state 2: every sample contradicts the side information
+    counts, Ps = _one_pair([0.0, 0.0, 1.0], [0, 1, 0])
+    for phi in (np.array([[0.0], [1.0], [2.0]]), np.eye(3)):
+        info = si.Moment(phi, np.zeros((3, 1, phi.shape[1])))
+        np.testing.assert_array_equal(est.estimate(counts, Ps, info)[0, 0], [0.0, 0.0, 1.0])
+        np.testing.assert_allclose(est.estimate(counts, Ps, info, backend="cvxpy")[0, 0], [0.0, 0.0, 1.0], atol=1e-8)
+
+
+def test_moment_zero_bound_pins_an_observed_state_to_a_tiny_mass():
+    # the indicator of state 1 pinned to its source mass 1e-18: the rest splits by the counts
+    counts, Ps = _one_pair([0.1, 1e-18, 0.9], [2, 2, 2])
+    P = est.estimate(counts, Ps, si.Moment(np.eye(3)[:, 1:2], np.zeros((3, 1, 1))))[0, 0]
+    np.testing.assert_allclose(P, [0.5, 1e-18, 0.5], rtol=1e-9)
 
 
 def test_fast_backend_refuses_invalid_answers(monkeypatch):

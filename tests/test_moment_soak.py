@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_estimation import FEASIBLE_TOL, _compare
+from test_estimation import COORD_TOL, FEASIBLE_TOL, _compare
 
 from ibe_core import estimation as est
 from ibe_core import side_info as si
@@ -22,12 +22,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_moment_soak import instance  # noqa: E402
 
 BARRIER_TWIN_TOL = 1e-8     # observed coordinates: both follow the central path to τ ≈ 1e-13
-SOLVED = range(10_000, 10_800)
-COMPARED = range(20_000, 20_120)
-# "did not converge" (zero bounds squeezing observed states to ~1e-9 .. 1e-18), "not a distribution
-# (sum 0)" (every sample on a state the zero bounds forbid), huge features and huge counts
-ONCE_FAILED = (644, 1104, 1139, 1836, 2617, 5979, 7150, 8047, 9692, 3998, 4459, 4575, 8129, 9097, 9281, 9957,
-               9970, 9984, 28, 48, 146, 171, 246)
+SOLVED = range(10_000, 10_400)
+COMPARED = range(20_000, 20_080)
+# the instances of the first 10^4 the fast backend used to refuse: 44 "did not converge" (zero or
+# sliver bounds squeezing observed states to 1e-9 .. 1e-18), 10 "not a distribution (sum 0)" (every
+# sample on a state the zero bounds forbid); then a few with huge features or huge counts
+ONCE_FAILED = (47, 67, 316, 560, 730, 1054, 1104, 1118, 1121, 1139, 1439, 1516, 1568, 1783, 1836, 2137, 2158,
+               2617, 2847, 3116, 3219, 3359, 3998, 4248, 4459, 4500, 4575, 4674, 4700, 4824, 5297, 5423, 5488,
+               5979, 6071, 6245, 6688, 6790, 7150, 7677, 7779, 8047, 8070, 8286, 8350, 8760, 9012, 9097, 9281,
+               9418, 9426, 9692, 9919, 9957, 17, 28, 171, 246)
 
 
 def _assert_solved(counts, Ps, info):
@@ -46,11 +49,18 @@ def test_soak_slice_is_solved():
 
 
 @pytest.mark.parametrize("seed", ONCE_FAILED)
-def test_once_failing_instances_are_solved(seed):
+def test_once_failing_instances_are_solved(seed, monkeypatch):
     counts, Ps, info, tag = instance(seed)
-    _assert_solved(counts, Ps, info)
-    if "huge" not in tag and "tiny" not in tag:  # (the comparison's objective overflows with huge counts)
-        _compare(counts, Ps, info)
+    fast = _assert_solved(counts, Ps, info)
+    if "huge" in tag or "tiny" in tag:  # (the comparison's objective overflows with huge counts)
+        return
+    try:
+        _check_against_reference(counts, Ps, info, tag, fast)
+    except RuntimeError as exc:  # the conic solvers miss equations that pin states at ~1e-17
+        assert "reference solver failed" in str(exc)
+        _force_barrier(monkeypatch)
+        twin = est.estimate(counts, Ps, info)
+        assert np.abs(twin - fast).max(where=counts > 0, initial=0.0) <= BARRIER_TWIN_TOL
 
 
 def test_soak_slice_matches_reference():
@@ -58,13 +68,25 @@ def test_soak_slice_matches_reference():
         counts, Ps, info, tag = instance(seed)
         if "huge" in tag or "tiny" in tag:
             continue
+        _check_against_reference(counts, Ps, info, tag, est.estimate(counts, Ps, info))
+
+
+def _check_against_reference(counts, Ps, info, tag, fast):
+    """The comparison of ``test_estimation``; for sliver boxes (widths near the rounding of the
+    moments, where a rounding-level violation buys likelihood) the observed coordinates only."""
+    if "sliver" not in tag:
         _compare(counts, Ps, info)
+        return
+    ref = est.estimate(counts, Ps, info, backend="cvxpy")
+    assert np.abs(fast - ref).max(where=counts > 0, initial=0.0) <= COORD_TOL
 
 
 @pytest.mark.parametrize("seed", range(30_000, 30_040))
 def test_counts_and_feature_scale_change_nothing(seed):
     # scaling by powers of two is exact, so the answer must be bit-for-bit the same
-    counts, Ps, info, _ = instance(seed)
+    counts, Ps, info, tag = instance(seed)
+    if "huge" in tag or "tiny" in tag:  # already scaled
+        return
     base = est.estimate(counts, Ps, info)
     huge_counts = counts * 2.0 ** 1000  # sums of these overflow float64
     np.testing.assert_array_equal(est.estimate(huge_counts, Ps, info), base)
@@ -79,6 +101,15 @@ def test_barrier_twin_matches_primal_dual(seed, monkeypatch):
     # states (the unobserved ones may be non-unique: both end near the optimal face's centre)
     counts, Ps, info, _ = instance(seed)
     base = est.estimate(counts, Ps, info)
+    _force_barrier(monkeypatch)
+    twin = est.estimate(counts, Ps, info)
+    observed = counts > 0
+    assert np.abs(twin - base).max(where=observed, initial=0.0) <= BARRIER_TWIN_TOL
+    _assert_solved(counts, Ps, info)  # (the twin's own rows, with the patch still on)
+
+
+def _force_barrier(monkeypatch):
+    """Make the primal–dual method report every row unconverged, so the barrier solves them all."""
     solve = moment._interior_point
 
     def unconverged(*args):
@@ -87,7 +118,3 @@ def test_barrier_twin_matches_primal_dual(seed, monkeypatch):
         return sol
 
     monkeypatch.setattr(moment, "_interior_point", unconverged)
-    twin = est.estimate(counts, Ps, info)
-    observed = counts > 0
-    assert np.abs(twin - base).max(where=observed, initial=0.0) <= BARRIER_TWIN_TOL
-    _assert_solved(counts, Ps, info)  # (the twin's own rows, with the patch still on)

@@ -1,6 +1,6 @@
 """Points of a weighted central path by a primal barrier method in relative coordinates.
 
-For a batch of rows, each with positive variables ``v`` (shape ``(P, n)``)
+For a batch of rows, each with positive variables ``v`` (shape ``(rows, n)``)
 and the linear equations ``E v = E v₀`` of a strictly feasible start ``v₀``,
 this follows the minimisers of::
 
@@ -34,29 +34,35 @@ CENTRED = 0.25       # centred: a full Newton step moves no variable by more tha
 MAX_ITER = 400
 _ARMIJO = 0.25
 _BOUNDARY = 0.99     # never step further than this fraction of the way to v_i = 0
+_RESTORE_STEPS = 8
+_RESTORED = 1e-15    # equations met to this, relative to the sizes involved
 
 
-def central_point(E: np.ndarray, v0: np.ndarray, w: np.ndarray, tau_end: float) -> tuple[np.ndarray, np.ndarray]:
+def central_point(E: np.ndarray, target: np.ndarray, v0: np.ndarray, w: np.ndarray,
+                  tau_end: float) -> tuple[np.ndarray, np.ndarray]:
     """The point of the weighted central path at ``τ_end``, for every row.
 
     Parameters
     ----------
     E : ndarray of shape (m, n)
         Equations shared by all rows (full row rank).
-    v0 : ndarray of shape (P, n)
-        Strictly positive starts; their ``E v₀`` are the right-hand sides.
-    w : ndarray of shape (P, n)
+    target : ndarray of shape (rows, m)
+        Their right-hand sides.
+    v0 : ndarray of shape (rows, n)
+        Strictly positive starts, meeting the equations to about ``1e-6``
+        (they are first restored by a few relative least-change steps).
+    w : ndarray of shape (rows, n)
         Nonnegative weights.
     tau_end : float
         Barrier weight at which to stop.
 
     Returns
     -------
-    v : ndarray of shape (P, n)
-        Positive, ``E v = E v₀`` to rounding; centred at ``τ_end`` where converged.
-    converged : ndarray of shape (P,), bool
+    v : ndarray of shape (rows, n)
+        Positive, ``E v = target`` to rounding; centred at ``τ_end`` where converged.
+    converged : ndarray of shape (rows,), bool
     """
-    v = v0.copy()
+    v = _restore(E, target, v0)
     tau = np.full(v.shape[0], TAU_START)
     done = np.zeros(v.shape[0], dtype=bool)
     for _ in range(MAX_ITER):
@@ -75,22 +81,51 @@ def central_point(E: np.ndarray, v0: np.ndarray, w: np.ndarray, tau_end: float) 
     return v, done
 
 
+def _restore(E: np.ndarray, target: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Meet ``E v = target`` by least relative change: ``Δv = V d`` with ``‖d‖`` minimal, a few times."""
+    v = v.copy()
+    for _ in range(_RESTORE_STEPS):
+        residual = target - v @ E.T
+        scale = 1.0 + np.abs(target).max(axis=1) + np.abs(v).max(axis=1)
+        rows = np.flatnonzero(np.abs(residual).max(axis=1) > _RESTORED * scale)
+        if rows.size == 0:
+            break
+        order, Q, R = _sorted_qr(v[rows, :, None] * E.T[None])
+        # d = Q R⁻ᵀ residual, the least-norm solution of (E V) d = residual
+        coef = np.linalg.solve(np.swapaxes(R, 1, 2), residual[rows][:, :, None])[:, :, 0]
+        d = _unsort(order, np.einsum("pnm,pm->pn", Q, coef))
+        v[rows] *= 1.0 + np.minimum(1.0, _BOUNDARY / np.maximum(-d.min(axis=1), 1e-300))[:, None] * d
+    return v
+
+
+def _sorted_qr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reduced QR of each ``M`` (rows, n, m) with its rows sorted by decreasing size.
+
+    Sorted so, Householder QR is accurate row by row on graded matrices: a
+    tiny variable's entries are not swamped by the rounding of the large ones.
+    """
+    order = np.argsort(-np.abs(M).max(axis=2), axis=1)
+    Q, R = np.linalg.qr(np.take_along_axis(M, order[:, :, None], axis=1))
+    return order, Q, R
+
+
+def _unsort(order: np.ndarray, sorted_values: np.ndarray) -> np.ndarray:
+    out = np.empty_like(sorted_values)
+    np.put_along_axis(out, order, sorted_values, axis=1)
+    return out
+
+
 def _newton(E: np.ndarray, v: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Newton step of ``φ_τ`` in relative coordinates ``d = Δv / v``, shape (P, n).
+    """Newton step of ``φ_τ`` in relative coordinates ``d = Δv / v``, shape (rows, n).
 
     Minimising ``−cᵀd + ½ dᵀ C d`` subject to ``E V d = 0`` gives
     ``C^{1/2} d = (I − Q Qᵀ) C^{1/2} 1`` with ``Q`` an orthonormal basis of
     the columns of ``V C^{-1/2} Eᵀ``.
     """
     root = np.sqrt(c)
-    M = (v / root)[:, :, None] * E.T[None]  # (P, n, m)
-    # rows sorted by decreasing norm: Householder QR is then accurate row by row on graded
-    # matrices (a tiny variable's step is not swamped by the rounding of the large ones)
-    order = np.argsort(-np.abs(M).max(axis=2), axis=1)
-    Q = np.linalg.qr(np.take_along_axis(M, order[:, :, None], axis=1))[0]
+    order, Q, _ = _sorted_qr((v / root)[:, :, None] * E.T[None])
     g = np.take_along_axis(root, order, axis=1)
-    y = np.empty_like(root)
-    np.put_along_axis(y, order, g - np.einsum("pnm,pm->pn", Q, np.einsum("pnm,pn->pm", Q, g)), axis=1)
+    y = _unsort(order, g - np.einsum("pnm,pm->pn", Q, np.einsum("pnm,pn->pm", Q, g)))
     return y / root
 
 

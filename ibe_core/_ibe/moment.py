@@ -34,10 +34,12 @@ and the moment deviation ``r = Ψᵀ(x − q)``::
     min  −Σ_j w_j log x_j   s.t.  Σ_j x_j = 1,  Ψᵀx − r = Ψᵀq,  x >= 0,  −δ <= G r <= δ
 
 (rows of ``G`` normalised, ``δ`` scaled alike; constant features drop out,
-dependent or duplicated features are harmless).  A bound ``δ_k <= CLOSED_TOL``
-(relative to the feature's spread) is an equality: the coordinates it pins
-are fixed (``r = 0`` there) and carry no slack, so the central path stays
-well scaled.  Rows are solved in groups that share the same set of equalities.
+dependent or duplicated features are harmless).  A bound ``δ_k = 0`` is an
+equality: the coordinates it pins are fixed (``r = 0`` there) and carry no
+slack, so the central path stays well scaled.  (A bound just above 0 stays
+a box, however thin: treating it as an equality would refuse samples the
+side information allows.)  Rows are solved in groups that share the same
+set of equalities.
 
 Where the program leaves a choice
 ---------------------------------
@@ -85,17 +87,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from scipy.optimize import linprog
 
 from ibe_core._ibe.barrier import central_point
 from ibe_core._ibe.support import Support
 
-CLOSED_TOL = 1e-12
 TOL_PRIMAL = 1e-12
 TOL_DUAL = 1e-10
 TOL_GAP = 1e-12
 MAX_ITER = 200
 REDUCED_COST_MARGIN = 1e-7
+TINY_OBSERVED = 1e-7  # an observed state below this is re-solved in relative coordinates
 RANK_TOL = 1e-10
 LOOSE_PRIMAL = 1e-6   # a stalled row is accepted within these (the repair then fixes feasibility)
 LOOSE_DUAL = 1e-7
@@ -150,9 +153,9 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     if frame.rank == 0:  # every feature constant: the box says nothing (no usable count: the simplex's centre)
         return np.where(N > 0, mle, 1.0 / n.shape[1])
     scaled = delta[:, frame.keep] / frame.norms
-    closed = scaled <= CLOSED_TOL
+    closed = scaled <= 0.0
     excess = ((mle - q) @ frame.basis) @ frame.G.T
-    mle_ok = (N[:, 0] > 0) & (np.abs(excess) <= np.where(closed, CLOSED_TOL, scaled)).all(axis=1)
+    mle_ok = (N[:, 0] > 0) & (np.abs(excess) <= scaled).all(axis=1)
     p = np.where(mle_ok[:, None], mle, 0.0)
     todo = np.flatnonzero(~mle_ok)
     if todo.size == 0:
@@ -175,7 +178,9 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     for g, pattern in enumerate(patterns):
         rows = rest[group.ravel() == g]
         coords = _Coords.of(frame, pattern)
-        p[todo[rows]] = _solve_group(n[rows], q[rows], coords, coords.bounds(scaled[rows]), seeds[rows], anchor[rows])
+        grp = _Group(n[rows], q[rows], coords, coords.bounds(scaled[rows]), q[rows] @ coords.basis, anchor[rows],
+                     _Plain(frame.phi, pattern, delta[rows][:, frame.keep]))
+        p[todo[rows]] = _solve_group(grp, seeds[rows])
     return p
 
 
@@ -217,12 +222,15 @@ class _Frame:
         The non-constant features.
     norms : ndarray of shape (M',)
         Scale of each kept feature (divide ``δ`` by it).
+    phi : ndarray of shape (S, M')
+        The kept features themselves (not centred: exact where they are indicators).
     """
 
     basis: np.ndarray
     G: np.ndarray
     keep: np.ndarray
     norms: np.ndarray
+    phi: np.ndarray
 
     @classmethod
     def of(cls, features: np.ndarray) -> _Frame:
@@ -232,7 +240,7 @@ class _Frame:
         G = Vt[:rank].T * (sigma[:rank] / np.sqrt(S))
         norms = np.linalg.norm(G, axis=1)
         keep = norms > RANK_TOL * max(norms.max(initial=0.0), 1e-300)
-        return cls(np.sqrt(S) * U[:, :rank], G[keep] / norms[keep, None], keep, norms[keep])
+        return cls(np.sqrt(S) * U[:, :rank], G[keep] / norms[keep, None], keep, norms[keep], features[:, keep])
 
     @property
     def rank(self) -> int:
@@ -346,19 +354,36 @@ class _Group:
     delta: np.ndarray   # (rows, n_box)
     m: np.ndarray       # (rows, ρ) source moments Ψᵀq
     anchor: np.ndarray  # (rows, S) meets the equalities, positive everywhere (with the source)
+    plain: _Plain       # the same program in the kept features themselves
 
     def take(self, rows) -> _Group:
-        return _Group(self.n[rows], self.q[rows], self.coords, self.delta[rows], self.m[rows], self.anchor[rows])
+        return _Group(self.n[rows], self.q[rows], self.coords, self.delta[rows], self.m[rows], self.anchor[rows],
+                      _Plain(self.plain.phi, self.plain.closed, self.plain.delta[rows]))
 
 
-def _solve_group(n, q, coords: _Coords, delta, seeds, anchor) -> np.ndarray:
-    if coords.n_fixed + 1 >= q.shape[1]:  # the equalities pin every coordinate: the source is the only point
-        return q.copy()
-    grp = _Group(n, q, coords, delta, q @ coords.basis, anchor)
+@dataclass(frozen=True)
+class _Plain:
+    """The box in the kept (standardised) features, for the barrier method."""
+
+    phi: np.ndarray     # (S, M')
+    closed: np.ndarray  # (M',) bool, the group's equalities
+    delta: np.ndarray   # (rows, M')
+
+
+def _solve_group(grp: _Group, seeds) -> np.ndarray:
+    if grp.coords.n_fixed + 1 >= grp.q.shape[1]:  # the equalities pin every coordinate: the source is the only point
+        return grp.q.copy()
     p, ok = _column_generation(grp, seeds)
-    if not ok.all():
-        rest = np.flatnonzero(~ok)
-        p[rest] = _solve_full(grp.take(rest))
+    rest = np.flatnonzero(~ok)
+    if rest.size:
+        p[rest], ok[rest] = _solve_full(grp.take(rest))
+    # the primal–dual answer is exact to absolute tolerances (about 1e-12): rows where an observed
+    # state gets less than TINY_OBSERVED (its likelihood term then needs relative accuracy), and
+    # the rows it does not converge on, are solved by the barrier in relative coordinates
+    redo = np.flatnonzero(~ok | ((grp.n > 0) & (p < TINY_OBSERVED)).any(axis=1))
+    if redo.size:
+        sub = grp.take(redo)
+        p[redo] = _solve_barrier(sub, _full_start(sub))
     return p
 
 
@@ -470,36 +495,49 @@ def _solve_restricted(grp: _Group, in_set) -> tuple[np.ndarray, np.ndarray, np.n
     return p, reduced, sol.converged
 
 
-def _solve_full(grp: _Group) -> np.ndarray:
-    """All states as columns (shared features); the fallback of the working-set method."""
-    x0 = _interior_start(grp, grp.q, grp.anchor, (grp.anchor - grp.q) @ grp.coords.basis)
+def _solve_full(grp: _Group) -> tuple[np.ndarray, np.ndarray]:
+    """All states as columns (shared features); the fallback of the working-set method.
+
+    Returns the rows (rows, S) and which converged (rows,).
+    """
     mask = np.ones(grp.q.shape, dtype=bool)
     cols, wt = _Columns(grp.coords.basis, mask), _weights(grp.n)
-    sol = _interior_point(cols, grp.coords, wt, mask, grp.m, grp.delta, x0)
-    bad = np.flatnonzero(~sol.converged)
-    if bad.size:  # prices too far apart for the multipliers to resolve: steps in relative coordinates
-        sol.x[bad] = _solve_barrier(grp.take(bad), x0[bad])
-    return sol.x
+    sol = _interior_point(cols, grp.coords, wt, mask, grp.m, grp.delta, _full_start(grp))
+    return sol.x, sol.converged
+
+
+def _full_start(grp: _Group) -> np.ndarray:
+    """A strictly feasible start on all states, shape (rows, S)."""
+    return _interior_start(grp, grp.q, grp.anchor, (grp.anchor - grp.q) @ grp.coords.basis)
 
 
 def _solve_barrier(grp: _Group, x0: np.ndarray) -> np.ndarray:
     """The full program by the primal barrier of :mod:`.barrier` (rows the primal–dual method leaves).
 
-    Variables ``[x | s⁺ | s⁻]`` with the equations ``Σx = 1``, the pinned
-    coordinates ``B_fixedᵀx = B_fixedᵀq`` and the box as ``±G B_freeᵀx + s± = δ ± G m_free``;
-    the start ``x0`` (strictly inside) fixes their right-hand sides.
+    Variables ``[x | s⁺ | s⁻]`` and equations ``Σx = 1``, ``φ_kᵀx = φ_kᵀq`` for
+    the closed features (an independent subset), ``±φ_kᵀx + s± = δ_k ± φ_kᵀq`` for
+    the open ones, written in the features themselves rather than the centred
+    basis: an indicator feature pinning a state to ``1e-18`` is then an exact
+    equation on that state alone, which no rotation could keep.
     """
-    coords, S = grp.coords, grp.q.shape[1]
-    fixed, free = coords.basis[:, :coords.n_fixed], coords.basis[:, coords.n_fixed:]
-    box = free if coords.G is None else free @ coords.G.T  # (S, n_box)
-    n_box = box.shape[1]
-    zeros, eye = np.zeros((1 + coords.n_fixed, 2 * n_box)), np.eye(n_box)
-    E = np.block([[np.ones((1, S)), zeros[:1]], [fixed.T, zeros[1:]],
-                  [box.T, eye, np.zeros((n_box, n_box))], [-box.T, np.zeros((n_box, n_box)), eye]])
-    moved = (x0 - grp.q) @ box  # G r at the start, |G r| <= δ / 2
-    v0 = np.concatenate([x0, grp.delta - moved, grp.delta + moved], axis=1)
+    plain, S = grp.plain, grp.q.shape[1]
+    pinned = plain.phi[:, plain.closed]
+    eq = np.concatenate([np.ones((S, 1)), pinned], axis=1)
+    _, R, order = scipy.linalg.qr(eq, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    eq = eq[:, np.sort(order[diag > RANK_TOL * diag[0]])]  # independent equations (the ones column first)
+    box, delta = plain.phi[:, ~plain.closed], plain.delta[:, ~plain.closed]
+    n_eq, n_box = eq.shape[1], box.shape[1]
+    E = np.block([[eq.T, np.zeros((n_eq, 2 * n_box))],
+                  [box.T, np.eye(n_box), np.zeros((n_box, n_box))],
+                  [-box.T, np.zeros((n_box, n_box)), np.eye(n_box)]])
+    source = grp.q @ box
+    target = np.concatenate([grp.q @ eq, delta + source, delta - source], axis=1)
+    moved = x0 @ box - source
+    # slacks of bounds implied by the equations may start a rounding below δ/2: the start is restored
+    v0 = np.concatenate([x0, np.maximum(delta - moved, 0.5 * delta), np.maximum(delta + moved, 0.5 * delta)], axis=1)
     w = np.concatenate([_weights(grp.n), np.zeros((x0.shape[0], 2 * n_box))], axis=1)
-    v, converged = central_point(E, v0, w, 0.1 * TOL_GAP)
+    v, converged = central_point(E, target, v0, w, 0.1 * TOL_GAP)
     if not converged.all():
         bad = np.flatnonzero(~converged)
         raise RuntimeError(f"moment IBE: the barrier method did not converge for {bad.size} row(s) "

@@ -73,10 +73,25 @@ def _moment_row(n, q, features, delta) -> np.ndarray:
     pinned = np.concatenate([np.ones((q.size, 1)), features[:, delta == 0]], axis=1)
     if np.linalg.matrix_rank(pinned) == q.size:  # zero bounds fix every coordinate: the set is the point q
         return q.copy()
-    p = cp.Variable(q.size, nonneg=True)
-    moments = features.T @ (p - q)
     allowed = _reachable(q, features, delta) if ((delta == 0).any() and (q <= 0).any()) else np.ones(q.size, bool)
-    return _solve(p, n, allowed, [cp.sum(p) == 1, cp.abs(moments) <= delta])
+    try:
+        return _moment_program(n, q, features, delta, allowed, np.ones(q.size))
+    except RuntimeError:
+        # bounds that pin states at tiny source entries defeat the conic solvers' absolute
+        # tolerances: the same program with each state in units of its source mass
+        return _moment_program(n, q, features, delta, allowed, np.where(q > 0, q, 1.0))
+
+
+def _moment_program(n, q, features, delta, allowed, unit) -> np.ndarray:
+    """The moment program in the variables ``t = p / unit``."""
+    t = cp.Variable(q.size, nonneg=True)
+    p = cp.multiply(unit, t)
+    # log p_j = log t_j + log unit_j: the same maximiser with the objective on t
+    # zero bounds as equations: a box of width 0 has no interior for the conic solver
+    closed = delta == 0
+    constraints = [cp.sum(p) == 1, features[:, closed].T @ (p - q) == 0,
+                   cp.abs(features[:, ~closed].T @ (p - q)) <= delta[~closed]]
+    return _solve(p, n, allowed, constraints, logs_of=t)
 
 
 def _in_units(features, delta) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +121,12 @@ def _reachable(q, features, delta) -> np.ndarray:
     return t.value > 0.5
 
 
-def _solve(p: cp.Variable, n: np.ndarray, allowed: np.ndarray, constraints) -> np.ndarray:
+def _solve(p: cp.Expression, n: np.ndarray, allowed: np.ndarray, constraints, logs_of=None) -> np.ndarray:
+    """Maximise ``Σ w_j log p_j`` subject to ``constraints``.
+
+    ``logs_of`` (default ``p``) is what the logarithms are taken of: ``p`` divided by
+    positive constants, which changes the objective by a constant only.
+    """
     obs = np.flatnonzero((n > 0) & allowed)
     forced = np.flatnonzero(~allowed)
     if forced.size:
@@ -115,7 +135,8 @@ def _solve(p: cp.Variable, n: np.ndarray, allowed: np.ndarray, constraints) -> n
     # (divided by the largest count first: the sum of counts near the largest float overflows)
     weights = n[obs] / n[obs].max() if obs.size else n[obs]
     weights = weights / weights.sum() if obs.size else weights
-    objective = cp.sum(cp.multiply(weights, cp.log(p[obs]))) if obs.size else cp.Constant(0.0)
+    logs_of = p if logs_of is None else logs_of
+    objective = cp.sum(cp.multiply(weights, cp.log(logs_of[obs]))) if obs.size else cp.Constant(0.0)
     problem = cp.Problem(cp.Maximize(objective), constraints)
     # tight CLARABEL, then default CLARABEL, then SCS: the first answer on the simplex wins
     attempts = ((cp.CLARABEL, _CLARABEL), (cp.CLARABEL, {}), (cp.SCS, _SCS))
