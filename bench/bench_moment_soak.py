@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the suite's comparison helpers
 
 from ibe_core import estimation, side_info
 
@@ -131,10 +132,11 @@ def run(seeds, compare: set[int] = frozenset()) -> dict:
     dict
         ``solved``, ``failures`` (list of (seed, tag, message)), ``compared``,
         ``max_gap`` (observed coordinates), ``max_objective_loss`` (relative,
-        fast below reference), ``max_violation`` (scaled), ``seconds``.
+        fast below reference), ``reference_outside`` (rows), ``max_violation``
+        (scaled), ``seconds``.
     """
     out = {"solved": 0, "failures": [], "compared": 0, "max_gap": 0.0, "max_objective_loss": 0.0,
-           "max_violation": 0.0, "seconds": 0.0, "reference_failures": []}
+           "max_violation": 0.0, "seconds": 0.0, "reference_failures": [], "reference_outside": 0}
     for seed in seeds:
         counts, Ps, info, tag = instance(seed)
         start = time.perf_counter()
@@ -157,28 +159,36 @@ def run(seeds, compare: set[int] = frozenset()) -> dict:
         except RuntimeError as exc:
             out["reference_failures"].append((seed, tag, str(exc)))
             continue
-        gap, loss = deviation(counts, Ps, info, fast, ref)
+        gap, loss, outside = deviation(counts, Ps, info, fast, ref)
         out["compared"] += 1
+        out["reference_outside"] += outside
         out["max_gap"] = max(out["max_gap"], gap)
         out["max_objective_loss"] = max(out["max_objective_loss"], loss)
     return out
 
 
-def deviation(counts, Ps, info, fast, ref) -> tuple[float, float]:
-    """Largest gap on the observed, allowed coordinates and the fast objective's relative shortfall."""
-    from ibe_core._ibe import reference
+def deviation(counts, Ps, info, fast, ref) -> tuple[float, float, int]:
+    """The fast answer against the reference, as the test suite compares them.
 
-    allowed = np.ones(Ps.shape, dtype=bool)
-    for s, a in np.argwhere((info.delta == 0).any(axis=2) & (Ps <= 0).any(axis=2)):
-        allowed[s, a] = reference._reachable(Ps[s, a], info.features, info.delta[s, a])
-    n = np.where(allowed, counts, 0.0)
-    n = n / np.maximum(n.sum(axis=2, keepdims=True), 1e-300)  # weights: the huge-count instances stay finite
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f_obj = np.where(n > 0, n * np.log(np.where(n > 0, fast, 1.0)), 0.0).sum(axis=2)
-        r_obj = np.where(n > 0, n * np.log(np.where(n > 0, ref, 1.0)), 0.0).sum(axis=2)
-    loss = float(np.max((r_obj - f_obj) / np.maximum(1.0, np.abs(r_obj)), initial=0.0))
-    gap = float(np.abs(fast - ref).max(where=n > 0, initial=0.0))
-    return gap, loss
+    Returns the largest gap on the observed, allowed coordinates; the fast
+    objective's largest relative shortfall against the reference moved
+    towards the fast answer until it exceeds no bound by more than the fast
+    one does (DESIGN.md: never worse than what the reference's slack can
+    buy); and the number of sampled rows where the reference itself is
+    outside the set by more than ``1e-9`` (times the feature scale).
+    """
+    from test_estimation import _allowed, _objective, _project
+
+    weights = counts / np.maximum(counts.max(axis=2, keepdims=True), 1.0)  # (huge counts: finite objectives)
+    allowed = _allowed(info, Ps)
+    sampled = counts.sum(axis=2) > 0
+    f_obj = _objective(weights, fast, allowed)
+    p_obj = _objective(weights, _project(info, Ps, ref, fast), allowed)
+    scale = np.maximum(1.0, np.abs(_objective(weights, ref, allowed)))
+    loss = float(np.max(np.where(sampled, (p_obj - f_obj) / scale, 0.0), initial=0.0))
+    gap = float(np.abs(fast - ref).max(where=(counts > 0) & allowed, initial=0.0))
+    outside = side_info.violation(info, Ps, ref) > 1e-9 * max(1.0, float(np.abs(info.features).max()))
+    return gap, loss, int((sampled & outside).sum())
 
 
 def main(n_instances: int = 10_000, n_compared: int = 300) -> dict:
@@ -193,8 +203,9 @@ def main(n_instances: int = 10_000, n_compared: int = 300) -> dict:
         print(f"  seed {seed} ({tag}): {message[:160]}")
     print(f"largest constraint violation (relative to max |features|): {out['max_violation']:.3g}")
     print(f"against cvxpy on {out['compared']} instances: observed coordinates within {out['max_gap']:.3g}, "
-          f"objective shortfall at most {out['max_objective_loss']:.3g} (relative); "
-          f"{len(out['reference_failures'])} reference failures")
+          f"objective shortfall at most {out['max_objective_loss']:.3g} (relative, against the reference made "
+          f"no less feasible); cvxpy outside the set by > 1e-9 on {out['reference_outside']} rows, "
+          f"failed on {len(out['reference_failures'])} instances")
     for seed, tag, message in out["reference_failures"][:5]:
         print(f"  reference seed {seed} ({tag}): {message[:160]}")
     return out

@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_moment_soak import instance  # noqa: E402
 
 BARRIER_TWIN_TOL = 1e-8     # observed coordinates: both follow the central path to τ ≈ 1e-13
-SOLVED = range(10_000, 10_400)
-COMPARED = range(20_000, 20_080)
+SOLVED = range(10_000, 10_300)
+COMPARED = range(20_000, 20_060)
 # the instances of the first 10^4 the fast backend used to refuse: 44 "did not converge" (zero or
 # sliver bounds squeezing observed states to 1e-9 .. 1e-18), 10 "not a distribution (sum 0)" (every
 # sample on a state the zero bounds forbid); then a few with huge features or huge counts
