@@ -65,8 +65,11 @@ the box pins to a tiny probability) may stall in the last digits; they are
 accepted within looser tolerances (``LOOSE_*``).  Rows where the prices span
 more orders of magnitude than the multipliers can resolve (a zero bound that
 squeezes an observed state to ``1e-9 .. 1e-18``) do not converge at all;
-they are solved by the primal barrier of :mod:`.barrier`, which never forms
-the multipliers (same central path, steps in relative coordinates).
+they, and every row whose answer gives an observed state less than
+``TINY_OBSERVED`` (its likelihood term needs relative accuracy the absolute
+tolerances above do not give), are solved again by the primal barrier of
+:mod:`.barrier`, which never forms the multipliers (same central path, steps
+in relative coordinates, equations written in the features themselves).
 
 Magnitudes: none is limited.  Counts enter only through ``n / max n`` (the
 maximiser is scale-free), so counts up to the largest float are fine; each
