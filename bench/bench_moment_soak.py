@@ -11,8 +11,9 @@ duplicated, a constant column, one-hot, wide-range, small integers), bounds
 that are zero, binding (the oracle), tight, loose, mixed per feature,
 absurdly large or nearly zero (slivers of the oracle's width), and
 sometimes samples on states outside the source support.  A few instances
-are extreme: counts near the largest float or features scaled by up to
-``1e200``.  The script prints how many instances the fast backend solved,
+are extreme: counts near the largest accepted (``2^53``), features scaled
+by up to ``1e200`` (bounds alike, up to the accepted ``1e150``) or down to
+``1e-200``.  The script prints how many instances the fast backend solved,
 the failures by message, and, on a subset, the largest deviation from the
 cvxpy reference (observed coordinates and objective).  Target: no failure in
 ``10^4`` instances.  Timings depend on the machine's load.
@@ -30,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the suite's comparison helpers
 
 from ibe_core import estimation, side_info
+from ibe_core.limits import MAX_MAGNITUDE
 
 BOUND_STYLES = ("zero", "binding", "tight", "loose", "mixed", "huge", "sliver")
 FEATURE_STYLES = ("normal", "ties", "duplicate", "constant", "one_hot", "wide", "integer")
@@ -80,12 +82,12 @@ def instance(seed: int) -> tuple[np.ndarray, np.ndarray, side_info.Moment, str]:
 
     tag = f"S={S} M={phi.shape[1]} {style}/{bound}" + (" off-model" if off_model else "")
     extreme = rng.random()
-    if extreme < 0.03:  # counts near the largest float (scale-free: the argmax is unchanged)
-        counts *= 5e307 / max(counts.max(), 1.0)
-        counts = np.floor(counts)
+    if extreme < 0.03:  # counts near the largest accepted (2^53; sums of them lose integrality)
+        counts = np.floor(counts * (2.0**53 / max(counts.max(), 1.0)))
         tag += " huge-counts"
-    elif extreme < 0.06:  # features (and bounds alike) scaled by 1e150–1e200
+    elif extreme < 0.06:  # features scaled by 1e150–1e200 (bounds alike, up to the accepted 1e150)
         factor = 10.0 ** rng.uniform(150, 200)
+        factor = min(factor, MAX_MAGNITUDE / max(float(delta.max()), 1e-300))
         phi, delta = phi * factor, delta * factor
         tag += " huge-features"
     elif extreme < 0.08:  # tiny features
