@@ -14,12 +14,12 @@ would change nothing), and ties in ``V`` are ranked by state index.
 """
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from ibe_core.checks import ROW_SUM_TOL, as_float_array
+from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_real, check_values
+from ibe_core.limits import MAX_MAGNITUDE
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,12 +85,8 @@ def adversary(p, V, radius: float) -> Adversary:
     Adversary
     """
     p = _check_row(p, "row p")
-    V = as_float_array(V, "V", ndim=1)
-    if V.shape != p.shape:
-        raise ValueError(f"V has shape {V.shape} but the row has shape {p.shape}; they must match")
-    if isinstance(radius, bool) or not isinstance(radius, numbers.Real) or not np.isfinite(radius) or radius < 0:
-        raise ValueError(f"radius = {radius!r}; a TV radius must be a finite number >= 0")
-    rho = min(float(radius), 1.0)
+    V = check_values(V, p.size)
+    rho = min(check_real(radius, "radius", 0.0, MAX_MAGNITUDE), 1.0)
     ranking = np.argsort(-V, kind="stable")
     receiver = int(ranking[-1])
     above = V[ranking] > V[receiver]  # only these can give mass usefully

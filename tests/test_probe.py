@@ -290,6 +290,11 @@ SPECS = [
       for fn in (planning.q_values, planning.bellman_operator, planning.greedy_policy)],
     Spec(planning.worst_case_tv, {"P": PT, "V": V, "radius": 0.1}, {"P": "kernel", "V": "values", "radius": "radius"}),
     Spec(planning.performance, {"V": V}, {"V": "vector"}),
+    Spec(planning.trace, {"P": PT, "R": R, "gamma": 0.9, "max_iter": 5},
+         {"P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius", "method": "choice",
+          "tol": "factor", "max_iter": "positive int"}),
+    Spec(planning.adversary, {"p": PT[0, 0], "V": V, "radius": 0.1},
+         {"p": "distribution", "V": "values", "radius": "factor"}),
     # theory
     Spec(theory.tv_per_pair, {"P_hat": PS, "P": PT}, {"P_hat": "kernel", "P": "kernel"}),
     Spec(theory.max_tv, {"P_hat": PS, "P": PT}, {"P_hat": "kernel", "P": "kernel"}),
@@ -366,6 +371,8 @@ EXEMPT = {
     "side_info.excess": "documented as the unchecked twin of violation()",
     "side_info.InfeasibleSideInformation": "an exception type",
     "planning.PlanResult": "a result record built by the solvers",
+    "planning.Trace": "a result record built by trace()",
+    "planning.Adversary": "a result record built by adversary()",
     "baselines.fitted_q_values": "documented to take validated transition arrays",
     "experiments.MethodInfo": "a registry record",
     "experiments.CellCache": "built by sweep(), which checks cache_dir first",
@@ -436,10 +443,12 @@ def test_every_public_function_is_probed():
     missing = []
     for short in PROBED_MODULES:
         module = importlib.import_module(f"ibe_core.{short}")
-        for name in getattr(module, "__all__", dir(module)):
+        # names a module loads on first use (PEP 562) are public too
+        lazy = list(getattr(module, "_EXTRAS", ()))
+        for name in list(getattr(module, "__all__", dir(module))) + lazy:
             obj = getattr(module, name)
             home = getattr(obj, "__module__", "") or ""
-            if name.startswith("_") or not callable(obj) or not home.startswith(f"ibe_core.{short}"):
+            if name.startswith("_") or not callable(obj) or not (home.startswith(f"ibe_core.{short}") or name in lazy):
                 continue
             if not any(obj is fn for fn in probed) and f"{short}.{name}" not in EXEMPT:
                 missing.append(f"{short}.{name}")

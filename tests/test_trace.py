@@ -138,7 +138,9 @@ def test_adversary_example():
     "p, V, radius, match",
     [
         ([0.5, 0.6], [0.0, 1.0], 0.1, "probability vector"),
-        ([0.5, 0.5], [0.0, 1.0, 2.0], 0.1, "must match"),
+        ([0.5, 0.5], [0.0, 1.0, 2.0], 0.1, r"V has shape \(3,\); expected \(S,\) = \(2,\)"),
+        ([0.5, 0.5], [1e308, -1e308], 0.1, r"V\[0\] is 1e\+308; entries must lie in \[-1e\+200, 1e\+200\]"),
+        ([0.5, 0.5], [0.0, 1.0], 10**400, r"radius must be a number in \[0, 1e\+150\], got an integer of 401 digits"),
         ([0.5, 0.5], [0.0, np.nan], 0.1, "finite"),
         ([0.5, 0.5], [0.0, 1.0], -0.1, "radius"),
         ([], [], 0.1, "empty"),
