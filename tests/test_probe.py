@@ -290,7 +290,7 @@ SPECS = [
       for fn in (planning.q_values, planning.bellman_operator, planning.greedy_policy)],
     Spec(planning.worst_case_tv, {"P": PT, "V": V, "radius": 0.1}, {"P": "kernel", "V": "values", "radius": "radius"}),
     Spec(planning.performance, {"V": V}, {"V": "vector"}),
-    Spec(planning.trace, {"P": PT, "R": R, "gamma": 0.9, "max_iter": 5},
+    Spec(planning.trace, {"P": PT, "R": R, "gamma": 0.9, "method": "pi"},
          {"P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius", "method": "choice",
           "tol": "factor", "max_iter": "positive int"}),
     Spec(planning.adversary, {"p": PT[0, 0], "V": V, "radius": 0.1},
