@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ui import sidebar
+from ui import lesson, sidebar
 
 sidebar.show("Lesson")
 st.title("🧪 IBE Lab")
@@ -23,6 +23,7 @@ st.markdown(
 st.latex(r"\hat P=\arg\max_{P\in\mathcal C}\ \sum_{s,a,s'} n(s,a,s')\,\log P(s'\mid s,a),"
          r"\qquad \mathcal C=\{P:\ \text{side information holds}\}")
 st.markdown("Follow the pages in order; the sidebar's settings are shared by all of them.")
+lesson.show()
 for path, label, icon in sidebar.PAGES[1:]:
     st.page_link(path, label=label, icon=icon)
 st.caption(

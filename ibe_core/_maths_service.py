@@ -344,3 +344,28 @@ def trace_view(env: str, params: Params, n: int, seed: int, kernel: str, radius:
 def check_iteration(k, n_iterations: int) -> int:
     """An iteration index in ``[0, n_iterations)``."""
     return service._check_count(k, "iteration", 0, n_iterations - 1)
+
+
+def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, train_radius: float,
+                    eval_radius: float, given: np.ndarray | None = None) -> dict:
+    """One estimator's plain (R′ = 0) and robust (R′) plug-in policies, with their robust target values at R.
+
+    Returns
+    -------
+    dict with ``plain`` and ``robust`` panels ({``title``, ``policy`` (S,) int, ``values`` (S,) robust
+    target values at R, ``performance`` float}) and ``differ`` (int: states where they act differently).
+    """
+    prob = service.problem(env, params)
+    check_choice(method, service.ESTIMATORS, "method")
+    r_train = service._check_radius(train_radius, "training radius R′")
+    r_eval = service._check_radius(eval_radius, "evaluation radius R")
+    P = given if given is not None else service.estimate(env, params, n, seed, method)
+    Pt, R, gamma = prob.target.P, prob.R, prob.gamma
+    panels = {}
+    for key, r, title in (("plain", 0.0, "plain (R′ = 0)"), ("robust", r_train, f"robust (R′ = {r_train:.2f})")):
+        pol = planning.solve(P, R, gamma, radius=r).policy
+        values = planning.evaluate(pol, Pt, R, gamma, radius=r_eval)
+        panels[key] = {"title": f"{service.method_label(method)}, {title}", "policy": np.asarray(pol),
+                       "values": np.asarray(values), "performance": planning.performance(values)}
+    panels["differ"] = int((panels["plain"]["policy"] != panels["robust"]["policy"]).sum())
+    return panels

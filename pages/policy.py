@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import grid
-from ui import cache, charts, clicks, sidebar
+from ui import cache, charts, clicks, maths, sidebar
 
 sidebar.show("Policy")
 st.title("🎯 Policy")
@@ -97,3 +97,5 @@ else:
         notes.append(f"Showing the states with {slices[slice_index]}{note}.")
     notes.append("Change the budget n in the sidebar to see the estimator's policy approach the optimal one.")
     st.caption(" ".join(notes))
+
+maths.ab_policy_section(cfg, method, res, view)

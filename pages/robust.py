@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core.figures import kernels
-from ui import cache, charts, sidebar
+from ui import cache, charts, maths, sidebar
 
 sidebar.show("Robust")
 st.title("🛡️ Robust")
@@ -79,3 +79,11 @@ st.dataframe(
     hide_index=True, key="robust_table",
 )
 st.caption(f"n = {cfg.n} target samples (seed {cfg.seed}). Values are state averages, as in the paper's Fig. 4.")
+
+with cache.user_errors():
+    view = cache.environment_view(cfg.env, cfg.params)
+maths.keep()
+maths.adversary_section(cfg, view, r_train)
+maths.robust_plain_section(cfg, view, r_train, r_eval)
+maths.price_section(cfg, r_train, r_eval)
+maths.ab_robust_section(cfg, r_train, r_eval, table, view)

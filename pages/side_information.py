@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import kernels
-from ui import cache, charts, sidebar
+from ui import cache, charts, maths, sidebar
 
 sidebar.show("Side information")
 st.title("🧭 Side information")
@@ -69,3 +69,6 @@ st.caption(
     f"{100 * res['inside_share']:.0f} % of the pairs. Pairs without samples fall back to the source "
     "(constrained) or to the uniform law (vanilla)."
 )
+
+maths.keep()
+maths.simplex_section(cfg, view, kind, feature_map, mode, amount, s, a)

@@ -30,6 +30,7 @@ PAGES = (
     ("pages/side_information.py", "Side information", "🧭"),
     ("pages/estimation.py", "Estimation", "📈"),
     ("pages/policy.py", "Policy", "🎯"),
+    ("pages/planning.py", "Planning", "🧮"),
     ("pages/robust.py", "Robust", "🛡️"),
     ("pages/experiments.py", "Experiments", "🧪"),
 )

@@ -1,0 +1,86 @@
+"""What robustness does: the adversary at one pair, the price-of-robustness curve, two policies side by side.
+
+Pure plotly (no Streamlit).  Inputs are the outputs of
+:func:`ibe_core.service.adversary_view` and :func:`ibe_core.service.price_of_robustness`.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+from ibe_core.figures import grid
+from ibe_core.figures.kernels import axis_names
+from ibe_core.figures.planning import mark_states
+from ibe_core.mdp import Layout
+
+
+def adversary_figure(view: Mapping) -> go.Figure:
+    """Nominal and worst-case rows of one pair over the next states ranked by V, the mass moved, and V.
+
+    Bars: nominal row, worst-case row; a red bar below zero is the mass taken
+    from a state, the receiver's gain is the difference of its two bars.  The
+    line (right axis) is V, decreasing from left to right.
+    """
+    x = axis_names(view["labels"])
+    fig = make_subplots(specs=[[{"secondary_y": True}]])
+    fig.add_trace(go.Bar(x=x, y=view["nominal"], name="nominal row P̂(·|s,a)", marker_color="#1f77b4"))
+    fig.add_trace(go.Bar(x=x, y=view["worst"], name="worst case in the TV ball", marker_color="#d62728"))
+    fig.add_trace(go.Bar(x=x, y=-np.asarray(view["removed"]), name="mass taken away", marker_color="#f4a6a6"))
+    fig.add_trace(go.Scatter(x=x, y=view["values"], mode="lines+markers", name="V (robust value)",
+                             line={"color": "#333", "dash": "dot"}), secondary_y=True)
+    fig.update_yaxes(title_text="probability", secondary_y=False)
+    fig.update_yaxes(title_text="V", showgrid=False, secondary_y=True)
+    fig.update_layout(
+        barmode="group", height=400, margin={"l": 60, "r": 60, "t": 60, "b": 100},
+        title=(f"{view['state']}, action {view['action']}: the adversary moves {view['moved']:.3f} of mass onto "
+               f"{view['receiver']}"),
+        legend={"orientation": "h", "y": -0.35},
+    )
+    return fig
+
+
+def price_figure(rows: pd.DataFrame, tv_mean: float, tv_max: float, train_radius: float | None = None,
+                 column: str = "robust") -> go.Figure:
+    """Target value of the policy trained at R′, against R′, one line per method; TV(Ps, Pt) marked.
+
+    Parameters
+    ----------
+    rows : DataFrame of :func:`service.price_of_robustness`
+    column : "robust" or "nominal"
+    train_radius : float, optional
+        The R′ the rest of the page uses (a vertical line).
+    """
+    fig = go.Figure()
+    for label, part in rows.groupby("policy", sort=False):
+        dash = "dash" if label == "Target-optimal" else None
+        fig.add_trace(go.Scatter(x=part["radius"], y=part[column], mode="lines+markers", name=label,
+                                 line={"color": part["color"].iloc[0], "dash": dash}, marker={"size": 5}))
+    fig.add_vline(x=tv_mean, line={"color": "#888", "dash": "dot"}, annotation_text="mean TV(Ps, Pt)",
+                  annotation_position="top right")
+    fig.add_vline(x=tv_max, line={"color": "#bbb", "dash": "dot"}, annotation_text="max TV(Ps, Pt)",
+                  annotation_position="bottom right")
+    if train_radius is not None:
+        fig.add_vline(x=train_radius, line={"color": "#444", "width": 1})
+    what = "robust target value at R" if column == "robust" else "target value (nominal)"
+    fig.update_layout(xaxis_title="training radius R′", yaxis_title=what, height=420,
+                      margin={"l": 60, "r": 10, "t": 30, "b": 40}, legend={"orientation": "h", "y": -0.2})
+    return fig
+
+
+def policy_pair_figure(layout: Layout, left: Mapping, right: Mapping, slice_index: int = 0,
+                       meanings: Mapping[str, str] | None = None, value_label: str = "value on target") -> go.Figure:
+    """Two policies' arrows over their values, side by side, with the cells where they act differently ringed.
+
+    ``left`` and ``right`` are panels as for :func:`grid.policy_figure` (``title``, ``values``, ``policy``).
+    """
+    fig = grid.policy_figure(layout, [left, right], slice_index=slice_index, meanings=meanings,
+                             value_label=value_label)
+    differ = np.asarray(left["policy"]) != np.asarray(right["policy"])
+    for col in (1, 2):
+        mark_states(fig, layout, differ, slice_index, col=col, name="different action", showlegend=col == 1)
+    fig.update_layout(legend={"orientation": "h", "y": -0.12})
+    return fig
