@@ -15,17 +15,29 @@ layer; the pages draw what they return with :mod:`ibe_core.figures.simplex`,
 """
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
-from ibe_core import baselines, estimation, planning, service, side_info, simplex
+from ibe_core import baselines, estimation, experiments, planning, service, side_info, simplex
 from ibe_core.checks import check_choice
 from ibe_core.mdp import ShiftProblem, TabularMDP
 from ibe_core.theory import tv_per_pair
 
 Params = service.Params
+
+
+def _color(method: str) -> str:
+    """A method's colour in every figure (the experiments registry)."""
+    return experiments.method_info(method).color
+
+
+def _check_radius(value, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= float(value) <= 1.0:
+        raise ValueError(f"{name} = {value!r}; a TV radius must lie in [0, 1]")
+    return float(value)
 
 WORLDS = ("pair", "teaching")
 TEACHING = "teaching"
@@ -59,8 +71,8 @@ def _world(env: str, params: Params, world: str, s, a) -> tuple[ShiftProblem, in
     if world == TEACHING:
         return teaching_problem(), 0, 0, list(TEACHING_LABELS)
     prob = service.problem(env, params)
-    s, a = service._check_pair(prob, s, a)
-    return prob, s, a, service._labels(prob)
+    s, a = simplex._check_pair(s, a, prob.n_states, prob.n_actions)
+    return prob, s, a, list(service.environment_view(env, params)["state_labels"])
 
 
 def _one_pair_info(info: side_info.SideInfo, s: int, a: int, S: int) -> side_info.SideInfo:
@@ -216,19 +228,20 @@ def adversary_view(env: str, params: Params, n: int, seed: int, kernel: str, rad
     ``radius`` (float), ``action`` (str: the robust policy's action at s), ``state`` (str).
     """
     prob = service.problem(env, params)
-    s, a = service._check_pair(prob, s, a)
-    r = service._check_radius(radius, "training radius R′")
+    s, a = simplex._check_pair(s, a, prob.n_states, prob.n_actions)
+    r = _check_radius(radius, "training radius R′")
     P = _kernel(env, params, n, seed, kernel, given)
     plan = planning.solve(P, prob.R, prob.gamma, radius=r)
     adv = planning.adversary(P[s, a], plan.values, r)
-    labels = service._labels(prob)
+    env_view = service.environment_view(env, params)
+    labels = env_view["state_labels"]
     keep = (adv.nominal > 1e-4) | (adv.worst > 1e-4) | (adv.removed > 0)
     order = [int(j) for j in adv.ranking if keep[j]]
     if len(order) > MAX_SHOWN:  # the largest movers and holders, then back in V order
         weight = adv.nominal + adv.worst + adv.removed
         top = set(sorted(order, key=lambda j: -weight[j])[:MAX_SHOWN]) | {adv.receiver}
         order = [j for j in order if j in top]
-    names = service._action_names(prob)
+    names = env_view["action_names"]
     return {
         "labels": [labels[j] for j in order], "values": plan.values[order],
         "nominal": adv.nominal[order], "worst": adv.worst[order], "removed": adv.removed[order],
@@ -240,7 +253,7 @@ def adversary_view(env: str, params: Params, n: int, seed: int, kernel: str, rad
 
 # --------------------------------------------------------------------------- the price of robustness
 def _check_radii(radii: Sequence[float]) -> tuple[float, ...]:
-    radii = tuple(sorted({service._check_radius(r, "training radius R′") for r in radii}))
+    radii = tuple(sorted({_check_radius(r, "training radius R′") for r in radii}))
     if not 1 <= len(radii) <= MAX_RADII:
         raise ValueError(f"{len(radii)} radii given; choose between 1 and {MAX_RADII}")
     return radii
@@ -271,12 +284,12 @@ def robust_policies_over_radii(env: str, params: Params, n: int, seed: int, meth
     for m in methods:
         label = service.method_label(m)
         policies[label] = np.array([planning.solve(kernels[m], R, gamma, radius=r).policy for r in radii])
-        colors[label] = service._color(m)
+        colors[label] = _color(m)
     policies[service.DRO] = np.array([baselines.dro_policy(Ps, R, gamma, r) for r in radii])
-    colors[service.DRO] = service._color("dro")
+    colors[service.DRO] = _color("dro")
     policies[service.OVER_CONSERVATIVE] = np.array(
         [baselines.over_conservative_dro_policy(Ps, Pt, R, gamma, r) for r in radii])
-    colors[service.OVER_CONSERVATIVE] = service._color("dro_conservative")
+    colors[service.OVER_CONSERVATIVE] = _color("dro_conservative")
     tv = tv_per_pair(Ps, Pt)
     return {"radii": radii, "policies": policies, "colors": colors,
             "tv_mean": float(tv.mean()), "tv_max": float(tv.max())}
@@ -297,7 +310,7 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
     as rows of policy ``"Target-optimal"`` (one per radius, the same value).
     """
     prob = service.problem(env, params)
-    r_eval = service._check_radius(eval_radius, "evaluation radius R")
+    r_eval = _check_radius(eval_radius, "evaluation radius R")
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
     seen: dict[bytes, tuple[float, float]] = {}
 
@@ -315,7 +328,7 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
             rows.append((label, r, nominal, robust, training["colors"][label]))
     best_nominal = planning.performance(planning.solve(Pt, R, gamma).values)
     best_robust = planning.performance(planning.solve(Pt, R, gamma, radius=r_eval).values)
-    color = service._color("target_optimal")
+    color = _color("target_optimal")
     rows += [("Target-optimal", r, best_nominal, best_robust, color) for r in training["radii"]]
     return pd.DataFrame(rows, columns=["policy", "radius", "nominal", "robust", "color"])
 
@@ -333,17 +346,12 @@ def trace_view(env: str, params: Params, n: int, seed: int, kernel: str, radius:
     state-average target value of each iterate's policy — its plain value on the true target).
     """
     prob = service.problem(env, params)
-    r = service._check_radius(radius, "planning radius")
+    r = _check_radius(radius, "planning radius")
     P = _kernel(env, params, n, seed, kernel, given)
     tr = planning.trace(P, prob.R, prob.gamma, radius=r, method=method)
     return {"values": tr.values, "policies": tr.policies, "residuals": tr.residuals,
             "contraction": tr.contraction, "n_changed": tr.n_changed, "changed": tr.changed,
             "converged": tr.converged, "gamma": tr.gamma, "method": method}
-
-
-def check_iteration(k, n_iterations: int) -> int:
-    """An iteration index in ``[0, n_iterations)``."""
-    return service._check_count(k, "iteration", 0, n_iterations - 1)
 
 
 def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, train_radius: float,
@@ -357,8 +365,8 @@ def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, tr
     """
     prob = service.problem(env, params)
     check_choice(method, service.ESTIMATORS, "method")
-    r_train = service._check_radius(train_radius, "training radius R′")
-    r_eval = service._check_radius(eval_radius, "evaluation radius R")
+    r_train = _check_radius(train_radius, "training radius R′")
+    r_eval = _check_radius(eval_radius, "evaluation radius R")
     P = given if given is not None else service.estimate(env, params, n, seed, method)
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
     panels = {}

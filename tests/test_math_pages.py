@@ -144,3 +144,72 @@ def test_lesson_step_opens_its_page_with_its_scenario(index, title):
     at.button(key=f"lesson_{index + 1}").click().run()
     assert_fine(at)
     assert at.title[0].value.endswith(title)
+
+
+# --------------------------------------------------------------------------- the service views behind them
+from ibe_core import _maths_service as views  # noqa: E402
+from ibe_core import planning, service, simplex  # noqa: E402
+
+FL = service.default_params("frozen_lake")
+
+
+def test_price_curve_agrees_with_the_robust_page_at_each_radius():
+    training = views.robust_policies_over_radii("frozen_lake", FL, 300, 0, ["distance", "vanilla"],
+                                                radii=(0.0, 0.1, 0.3))
+    rows = views.price_of_robustness("frozen_lake", FL, training, 0.1)
+    for r in (0.0, 0.1, 0.3):
+        table = service.robust_evaluation("frozen_lake", FL, service.robust_training("frozen_lake", FL, 300, 0, r), 0.1)
+        for label in (service.method_label("distance"), service.DRO, service.OVER_CONSERVATIVE):
+            mine = rows[(rows.policy == label) & (rows.radius == r)]["robust"].item()
+            theirs = table[table.policy == label]["value"].item()
+            assert mine == pytest.approx(theirs, abs=1e-9)
+    best = rows[rows.policy == "Target-optimal"]
+    assert (rows["robust"] <= best["robust"].iloc[0] + 1e-9).all()
+    assert (rows["robust"] <= rows["nominal"] + 1e-9).all()  # a TV ball around the target only lowers values
+
+
+def test_adversary_view_matches_the_library():
+    prob = service.problem("frozen_lake", FL)
+    res = views.adversary_view("frozen_lake", FL, 300, 0, "target", 0.2, 6, 1)
+    V = planning.solve(prob.target.P, prob.R, prob.gamma, radius=0.2).values
+    assert res["worst_value"] == pytest.approx(planning.worst_case_tv(prob.target.P, V, 0.2)[6, 1], abs=1e-10)
+    assert (np.diff(res["values"]) <= 1e-12).all()  # drawn best first
+    assert res["moved"] == pytest.approx(0.2)
+
+
+def test_simplex_view_teaching_world_is_exact():
+    res = views.simplex_view("frozen_lake", FL, "distance", service.ALL_FEATURES, "oracle", 0.0, 90, 0, 0, 0,
+                             (0, 1, 2), world="teaching")
+    assert all(res["exact"][name] for name in res["points"])  # three states: every row is on the triangle
+    assert res["inside"] and simplex.polygon_area(res["region"]) < 1
+    np.testing.assert_allclose(res["points"]["target Pt"], views.TEACHING_TARGET)
+
+
+def test_simplex_view_zero_counts_and_bad_states():
+    res = views.simplex_view("frozen_lake", FL, "distance", service.ALL_FEATURES, "oracle", 0.0, 1, 0, 0, 0, (0, 1, 2))
+    assert res["levels"] is None and any("flat" in note for note in res["notes"])
+    with pytest.raises(ValueError, match="repeat a next state"):
+        views.simplex_view("frozen_lake", FL, "distance", service.ALL_FEATURES, "oracle", 0.0, 100, 0, 0, 0, (1, 1, 2))
+    with pytest.raises(ValueError, match="state s = 99"):
+        views.simplex_view("frozen_lake", FL, "distance", service.ALL_FEATURES, "oracle", 0.0, 100, 0, 99, 0, (0, 1, 2))
+    with pytest.raises(ValueError, match="Unknown world"):
+        views.simplex_view("frozen_lake", FL, "distance", service.ALL_FEATURES, "oracle", 0.0, 100, 0, 0, 0, (0, 1, 2),
+                           world="moon")
+
+
+def test_infeasible_pair_is_a_note_not_a_crash():
+    res = views.simplex_view("frozen_lake", FL, "density_global", service.ALL_FEATURES, "mis-specified", 0.1, 300, 0,
+                             1, 0, views.default_states("frozen_lake", FL, 1, 0))
+    assert res["empty"] and res["points"]["constrained MLE"] is None
+    assert any("infeasible" in note for note in res["notes"])
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: views.trace_view("frozen_lake", FL, 100, 0, "target", 1.5, "vi"), "TV radius"),
+    (lambda: views.trace_view("frozen_lake", FL, 100, 0, "oracle", 0.0, "vi"), "Unknown kernel"),
+    (lambda: views.robust_policies_over_radii("frozen_lake", FL, 100, 0, ["nope"]), "Unknown method"),
+    (lambda: views.robust_policies_over_radii("frozen_lake", FL, 100, 0, ["distance"], radii=()), "radii given"),
+])
+def test_service_validation(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
