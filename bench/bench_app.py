@@ -32,7 +32,7 @@ from ibe_core import service  # noqa: E402
 from ui import cache  # noqa: E402
 
 APP = str(ROOT / "app.py")
-PAGES = ("environment", "side_information", "estimation", "policy", "robust", "experiments")
+PAGES = ("environment", "side_information", "estimation", "policy", "planning", "robust", "experiments")
 
 
 def target(env: str, page: str) -> float:
@@ -116,6 +116,10 @@ def main(argv=None) -> None:
         for what, env, t, goal in rows:
             print(f"{what:<42s} {env:<14s} {t:7.2f} s  x{t / reference:6.0f}  target {goal:g} s  "
                   f"{'met' if t < goal else 'NOT met'}")
+    if "taxi" in args.envs:
+        from bench_maths import report  # reruns of the newer figures and the price-of-robustness curve, on Taxi
+
+        report("taxi")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Experiments"]
+PAGES = ["Environment", "Side information", "Estimation", "Policy", "Planning", "Robust", "Experiments"]
 # URL path of each page (folder mode: the file name) and its title; "" is the lesson.
 DEEP_LINKS = [("", "IBE Lab")] + [(title.lower().replace(" ", "_"), title) for title in PAGES]
 IDLE = ('[data-testid="stApp"][data-test-connection-state="CONNECTED"]'

@@ -75,14 +75,17 @@ def residual_figure(residuals: np.ndarray, contraction: np.ndarray, n_changed: n
         fig.add_trace(go.Scatter(x=steps, y=np.maximum(contraction, 1e-16), mode="lines", name="residual₀ · γᵏ",
                                  line={"color": "#ff7f0e", "dash": "dash"}), secondary_y=False)
     if tolerance is not None:
-        fig.add_hline(y=tolerance, line={"color": "#2ca02c", "dash": "dot"}, annotation_text="stop: tol (1 − γ)",
-                      annotation_position="bottom left")
+        fig.add_trace(go.Scatter(x=[0, max(len(steps) - 1, 1)], y=[tolerance, tolerance], mode="lines",
+                                 name="stop at tol (1 − γ)", line={"color": "#2ca02c", "dash": "dot"}),
+                      secondary_y=False)
     fig.add_vline(x=k, line={"color": "#444", "width": 1})
     fig.add_trace(go.Scatter(x=[k], y=[floor[k]], mode="markers", name=f"iteration {k}",
                              marker={"size": 12, "color": "#d62728", "symbol": "circle-open", "line": {"width": 2}}),
                   secondary_y=False)
     fig.update_yaxes(type="log", title_text="residual", exponentformat="power", secondary_y=False)
-    fig.update_yaxes(title_text="actions changed", rangemode="tozero", showgrid=False, secondary_y=True)
+    top = int(np.max(n_changed)) if len(n_changed) else 0
+    fig.update_yaxes(title_text="actions changed", rangemode="tozero", showgrid=False, secondary_y=True,
+                     dtick=max(1, int(np.ceil(top / 4))))
     fig.update_xaxes(title_text="policy-iteration step" if method == "pi" else "value-iteration sweep k")
     fig.update_layout(height=360, margin={"l": 60, "r": 60, "t": 30, "b": 40}, legend={"orientation": "h", "y": -0.25},
                       bargap=0.1)
