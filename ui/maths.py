@@ -108,7 +108,9 @@ def _corner_widgets(view_env: dict, cfg, s: int, a: int, world: str) -> tuple[in
     labels = view_env["state_labels"]
     options = list(range(len(labels)))
     owner = (cfg.env, cfg.params, s, a)
-    if st.session_state.get("si_corners_for") != owner:
+    corner_keys = [f"si_corner_{i}" for i in range(3)]
+    # A new pair, or corners forgotten while another page ran: start from the default corners.
+    if st.session_state.get("si_corners_for") != owner or any(k not in st.session_state for k in corner_keys):
         st.session_state["si_corners_for"] = owner
         for i, j in enumerate(default_states(cfg.env, cfg.params, s, a, world)):
             st.session_state[f"si_corner_{i}"] = j
