@@ -16,16 +16,22 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench_app import _timed  # noqa: E402
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from ibe_core import _maths_service as views  # noqa: E402
 from ibe_core import planning, service  # noqa: E402
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def _line(name: str, times: list[float]) -> str:

@@ -7,7 +7,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures import planning as planning_figures
-from ui import cache, maths, sidebar
+from ui import cache, charts, maths, sidebar
 
 sidebar.show("Planning")
 maths.keep(maths.PLANNING_DEFAULTS)
@@ -67,9 +67,11 @@ def draw(step: int, tag: str = "") -> None:
         fig = planning_figures.iterate_figure(view["layout"], res["values"][step], res["policies"][step],
                                               res["changed"][step], title, slice_index=slice_index,
                                               meanings=view["meanings"])
-    grid_spot.plotly_chart(fig, key=f"plan_grid{tag}")
-    curve_spot.plotly_chart(planning_figures.residual_figure(res["residuals"], res["contraction"], res["n_changed"],
-                                                             step, tolerance, method), key=f"plan_curve{tag}")
+    with grid_spot.container():
+        charts.show(fig, key=f"plan_grid{tag}")
+    with curve_spot.container():
+        charts.show(planning_figures.residual_figure(res["residuals"], res["contraction"], res["n_changed"], step,
+                                                     tolerance, method), key=f"plan_curve{tag}")
 
 
 if play and K > 1:

@@ -16,7 +16,7 @@ import streamlit as st
 from ibe_core import _maths_service as views
 from ibe_core import service
 from ibe_core.figures import grid, robustness, simplex
-from ui import cache
+from ui import cache, charts
 
 _data = st.cache_data(show_spinner=False, max_entries=128)
 
@@ -144,7 +144,7 @@ def simplex_section(cfg, view_env: dict, kind: str, feature_map: str, mode: str,
         left, right = st.columns([1.15, 1])
         with left:
             title = "teaching world" if world == views.TEACHING else f"{res['mass']:.3f} of the row's mass on the slice"
-            st.plotly_chart(simplex.simplex_figure(res, title=title), key="si_simplex")
+            charts.show(simplex.simplex_figure(res, title=title), key="si_simplex")
         with right:
             m = st.columns(3)
             m[0].metric("samples of this pair", res["samples"])
@@ -181,7 +181,7 @@ def adversary_section(cfg, view_env: dict, r_train: float) -> None:
         m[1].metric("… in the worst case", f"{res['worst_value']:.3f}",
                     delta=f"{res['worst_value'] - res['nominal_value']:+.3f}")
         m[2].metric("mass moved", f"{res['moved']:.3f}", help=f"at most R′ = {r_train:.2f}")
-        st.plotly_chart(robustness.adversary_figure(res), key="robust_adversary")
+        charts.show(robustness.adversary_figure(res), key="robust_adversary")
         st.caption("Next states are ordered by V, best first (the dotted line, right axis). Robust policy's "
                    f"action at this state: {res['policy_action']}.")
 
@@ -205,8 +205,8 @@ def price_section(cfg, r_train: float, r_eval: float) -> None:
     with section_errors():
         training = price_training(cfg.env, cfg.params, cfg.n, cfg.seed, tuple(methods))
         rows = price_of_robustness(cfg.env, cfg.params, cfg.n, cfg.seed, tuple(methods), r_eval)
-        st.plotly_chart(robustness.price_figure(rows, training["tv_mean"], training["tv_max"], r_train, column),
-                        key="robust_price")
+        charts.show(robustness.price_figure(rows, training["tv_mean"], training["tv_max"], r_train, column),
+                    key="robust_price")
         st.caption("The DRO baselines plan around the source; the over-conservative one adds TV(Ps, Pt) to R′ "
                    "pair by pair. The solid vertical line is the R′ of the sliders above.")
 
@@ -231,7 +231,7 @@ def robust_plain_section(cfg, view_env: dict, r_train: float, r_eval: float) -> 
         if view_env["layout"] is None:
             st.info("This environment has no grid picture; the metrics above compare the two policies.")
         else:
-            st.plotly_chart(_plain_robust_figure(view_env, res, _slice(view_env)), key="robust_plain_maps")
+            charts.show(_plain_robust_figure(view_env, res, _slice(view_env)), key="robust_plain_maps")
 
 
 def _slice(view_env: dict) -> int:
@@ -271,13 +271,12 @@ def _maps_side_by_side(a_view, a_panel, b_view, b_panel, key: str) -> None:
     if a_view["layout"].shape == b_view["layout"].shape and a_view["n_states"] == b_view["n_states"]:
         fig = robustness.policy_pair_figure(b_view["layout"], a_panel, b_panel, slice_index=_slice(b_view),
                                             meanings=b_view["meanings"])
-        st.plotly_chart(fig, key=key)
+        charts.show(fig, key=key)
         return
     cols = st.columns(2)
     for col, view, panel, tag in ((cols[0], a_view, a_panel, "a"), (cols[1], b_view, b_panel, "b")):
         with col:
-            st.plotly_chart(grid.policy_figure(view["layout"], [panel], meanings=view["meanings"]),
-                            key=f"{key}_{tag}")
+            charts.show(grid.policy_figure(view["layout"], [panel], meanings=view["meanings"]), key=f"{key}_{tag}")
 
 
 def ab_policy_section(cfg, method: str, res: dict, view_env: dict) -> None:
