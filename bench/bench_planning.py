@@ -44,6 +44,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from ibe_core import planning  # noqa: E402
+from ibe_core._planning import TVModel  # noqa: E402
 
 GAMMA, RADIUS, TOL = 0.9, 0.1, 1e-8
 
@@ -126,7 +127,7 @@ def time_sweeps(P2, worst, V, V_other, rounds: int) -> dict[str, list[float]]:
 def uncached_value_iteration(P, R, gamma):
     """Robust value iteration exactly as :func:`planning.value_iteration`, every sweep from scratch."""
     S, A, _ = P.shape
-    model = planning._TVModel(P, R, gamma, np.full((S, A), RADIUS))
+    model = TVModel(P, R, gamma, np.full((S, A), RADIUS))
     model.sigma = lambda V, cached=True: model.worst.sweep(V)
     with threadpool_limits(1, user_api="blas"):
         return planning._value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
@@ -138,7 +139,7 @@ def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: i
     nominal = planning.solve(P, R, gamma, tol=TOL)
     V = robust.values
     P2 = P.reshape(S * A, S)
-    worst = planning._TVModel(P, R, gamma, np.full((S, A), RADIUS)).worst
+    worst = TVModel(P, R, gamma, np.full((S, A), RADIUS)).worst
     V_other = other_ranking(V, np.random.default_rng(1))
     sweeps = time_sweeps(P2, worst, V, V_other, max(repeats, 25))
     med = {k: float(np.median(v)) for k, v in sweeps.items()}
@@ -149,7 +150,7 @@ def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: i
     assert np.allclose(reference, worst.sweep(V), atol=1e-12)  # from scratch
     numpy_t = _times(lambda: numpy_robust_sweep(PT, V, RADIUS), repeats)
     # kernels built inside a whole value iteration (the private loop on a model we can inspect)
-    model = planning._TVModel(P, R, gamma, np.full((S, A), RADIUS))
+    model = TVModel(P, R, gamma, np.full((S, A), RADIUS))
     planning._value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
     vi = planning.value_iteration(P, R, gamma, RADIUS, tol=TOL)
     V_unc, _, _, unc_sweeps = uncached_value_iteration(P, R, gamma)

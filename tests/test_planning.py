@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from ibe_core import planning
+from ibe_core._planning import TVModel
 
 SETTINGS = settings(max_examples=60, deadline=None)
 
@@ -511,7 +512,7 @@ def test_sweep_hints_never_change_the_answer(kernel, radius):
         P[:h] = 0.3 / S
         P[np.arange(h), :, rng.integers(0, S, h)] += 0.7
     rho = rng.uniform(0.05, 0.3, (S, A)) if radius == "per-pair" else np.full((S, A), radius)
-    worst = planning._TVModel(P, R, 0.9, rho).worst
+    worst = TVModel(P, R, 0.9, rho).worst
     V0 = rng.normal(size=S)
     folded = 0
     for i in range(60):
@@ -561,7 +562,7 @@ def value_sequence(rng, S, n):
 def assert_cached_sweeps_exact(rng, P, rho, n):
     """Drive one sweeper through a value sequence; every answer must match the uncached ones."""
     S, A, _ = P.shape
-    model = planning._TVModel(P, np.zeros((S, A)), 0.9, np.broadcast_to(rho, (S, A)))
+    model = TVModel(P, np.zeros((S, A)), 0.9, np.broadcast_to(rho, (S, A)))
     hits = 0
     for V in value_sequence(rng, S, n):
         hit = model.worst is not None and model.worst._built and model.worst.same_ranking(V)
@@ -604,7 +605,7 @@ def test_cache_reused_exactly_when_the_ranking_allows():
     rng = np.random.default_rng(13)
     S, A = 60, 2
     P, _ = random_mdp(rng, S, A)
-    worst = planning._TVModel(P, np.zeros((S, A)), 0.9, np.full((S, A), 0.2)).worst
+    worst = TVModel(P, np.zeros((S, A)), 0.9, np.full((S, A), 0.2)).worst
     V = rng.permutation(np.arange(S, dtype=float))
     cases = {  # name: (positions in the cached order, their new values from u = V[order]), still valid
         "top set permuted": (lambda f, K: (np.arange(f), rng.permutation(f)), True),
@@ -644,7 +645,7 @@ def test_cached_sweeps_when_the_top_set_is_the_whole_depth():
     P[pairs + (rng.integers(3, S, (S, A)),)] += 0.5
     P[0, 0] = 0.0
     P[0, 0, [0, 5]] = 0.5  # a row on top state 0 and deep state 5
-    worst = planning._TVModel(P, np.zeros((S, A)), 0.9, np.full((S, A), 0.5)).worst
+    worst = TVModel(P, np.zeros((S, A)), 0.9, np.full((S, A), 0.5)).worst
     base = -np.arange(S, dtype=float)
     degenerate_hits = 0
     for i in range(50):
@@ -667,7 +668,7 @@ def test_value_iteration_builds_few_kernels():
     # The ranking of the iterates settles early: after that every sweep is Q @ V.
     rng = np.random.default_rng(14)
     P, R = random_mdp(rng, 80, 4)
-    model = planning._TVModel(P, R, 0.9, np.full((80, 4), 0.1))
+    model = TVModel(P, R, 0.9, np.full((80, 4), 0.1))
     V, _, residual, sweeps = planning._value_iteration(model, np.zeros(80), 1e-9, 10_000)
     assert residual <= 1e-9 and sweeps > 100
     assert 1 <= model.worst.builds <= 10
