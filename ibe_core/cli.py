@@ -26,10 +26,8 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ibe_core import envs
@@ -37,70 +35,16 @@ from ibe_core.experiments import (
     DEFAULT_RADIUS,
     DEFAULT_RUNS,
     DEFAULT_SIZES,
-    ESTIMATOR_METHODS,
+    FIGURES,
+    FIM_SIZES,
     REGISTRY,
     SETTINGS,
+    fim_rows,
     summarize,
     sweep,
 )
 
-TOY_TEXT = ("frozen_lake", "cliff_walking", "taxi")
-CONTROL = ("cart_pole", "acrobot", "pendulum")
 DEFAULT_CACHE = ".ibe_cache"
-FIM_SIZES = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
-
-_PERFORMANCE_METHODS = (*ESTIMATOR_METHODS, "q_learning", "fqi", "iwfqi", "dro", "source_optimal", "target_optimal")
-_ROBUST_METHODS = (*ESTIMATOR_METHODS, "q_learning", "fqi", "iwfqi", "dro_conservative",
-                   "source_optimal", "target_optimal")
-
-
-@dataclass(frozen=True)
-class FigureSpec:
-    """What one paper figure shows.
-
-    Attributes
-    ----------
-    number : int
-    caption : str
-    envs : tuple of str
-        Default panels.
-    setting : str
-    metric : str
-        Column drawn (``"bound"``: error and bound panels; ``"fim"``: Fig. 11).
-    methods : tuple of str
-    references : tuple of str
-        Methods drawn as horizontal lines.
-    """
-
-    number: int
-    caption: str
-    envs: tuple[str, ...]
-    setting: str
-    metric: str
-    methods: tuple[str, ...]
-    references: tuple[str, ...] = ("source_optimal", "target_optimal")
-
-
-FIGURES = {
-    2: FigureSpec(2, "Mean TV distance between the estimated and the target kernels (toy text)",
-                  TOY_TEXT, "nonrobust", "tv_error",
-                  tuple(m for m in ESTIMATOR_METHODS if m != "vanilla_source") + ("source_optimal",),
-                  references=("source_optimal",)),
-    3: FigureSpec(3, "Target performance, non-robust setting (toy text)", TOY_TEXT, "nonrobust",
-                  "performance", _PERFORMANCE_METHODS),
-    4: FigureSpec(4, f"Robust target performance, robust setting R = {DEFAULT_RADIUS} (toy text)", TOY_TEXT,
-                  "robust", "robust_performance", _ROBUST_METHODS),
-    7: FigureSpec(7, "Target performance, non-robust setting (classic control)", CONTROL, "nonrobust",
-                  "performance", _PERFORMANCE_METHODS),
-    8: FigureSpec(8, f"Robust target performance, robust setting R = {DEFAULT_RADIUS} (classic control)",
-                  CONTROL, "robust", "robust_performance", _ROBUST_METHODS),
-    9: FigureSpec(9, "Evaluation error and its bound, non-robust setting (Frozen Lake)", ("frozen_lake",),
-                  "nonrobust", "bound", ESTIMATOR_METHODS, references=()),
-    10: FigureSpec(10, "Evaluation error and its bound, robust setting (Frozen Lake)", ("frozen_lake",),
-                   "robust", "bound", ESTIMATOR_METHODS, references=()),
-    11: FigureSpec(11, "Trace of the Fisher information vs n, without and with a moment prior (App. E.3)",
-                   (), "nonrobust", "fim", ()),
-}
 
 
 class CLIError(ValueError):
@@ -348,64 +292,31 @@ def _write(out: Path, stem: str, rows: pd.DataFrame, figs: dict) -> list[Path]:
     return paths
 
 
-def fim_rows(sizes) -> pd.DataFrame:
-    """Fig. 11 data: ``theory.fim_trace`` per ``n``, without and with the default moment prior.
-
-    Returns
-    -------
-    pandas.DataFrame
-        Columns ``n, prior, trace, inverse_trace``.
-    """
-    from ibe_core import theory
-
-    out = []
-    for n in sizes:
-        for prior, kwargs in FIM_PRIORS:
-            trace = float(theory.fim_trace(int(n), **kwargs))
-            out.append({"n": int(n), "prior": prior, "trace": trace, "inverse_trace": 1.0 / trace})
-    return pd.DataFrame(out)
-
-
-#: The two scenarios of App. E.3: no constraint, and bounds on the first two moments of the next
-#: state on theory.DEFAULT_SUPPORT (the paper gives no values; E[x] <= 0.4 binds, uniform has 0.5).
-FIM_PRIORS = (("without prior", {}), ("with prior", {"moments_bound": (0.4, 0.25)}))
-
-
 def _reproduce(args) -> list[Path]:
+    from ibe_core.figures import figure_for
+
     spec = FIGURES[args.figure]
     out = Path(args.out)
-    if spec.metric == "fim":
-        from ibe_core.figures.kernels import fim_figure
-
+    stem = f"fig{spec.number}"
+    title = f"Figure {spec.number}: {spec.caption}"
+    if not spec.is_sweep:
         sizes = _flatten(args.sizes) or list(FIM_SIZES)
         if any(n < 1 for n in sizes):
             raise CLIError("--sizes for figure 11 must be integers >= 1")
         rows = fim_rows(sizes)
-        traces = {p: rows.loc[rows["prior"] == p, "trace"].to_numpy() for p, _ in FIM_PRIORS}
-        fig = fim_figure(np.array(sorted(set(sizes))), traces)
-        fig.update_layout(title=f"Figure 11: {spec.caption}")
-        return _write(out, "fig11", rows, {"fig11": fig})
+        return _write(out, stem, rows, {stem: figure_for(spec, rows, title=title)})
     env_names = _check_envs(_flatten(args.env)) if args.env else list(spec.envs)
     methods = list(spec.methods)
     if args.methods:
         methods = list(dict.fromkeys([*_flatten(args.methods), *spec.references]))
-    rows = _run_grid(args, env_names, methods, (spec.setting,), f"fig{spec.number}")
-    title = f"Figure {spec.number}: {spec.caption}"
-    stem = f"fig{spec.number}"
+    rows = _run_grid(args, env_names, methods, (spec.setting,), stem)
     if spec.metric == "bound":
-        from ibe_core.figures.curves import bound_curves_figure, env_title
-
         # one file per environment (each figure has a panel per method)
-        bounded = [m for m in methods if m in ESTIMATOR_METHODS or m in ("source_optimal", "target_optimal")]
-        figs = {(stem if i == 0 else f"{stem}_{e}"): bound_curves_figure(
-                    rows[rows["env"] == e], methods=bounded or None, title=f"{title} — {env_title(e)}")
+        figs = {(stem if i == 0 else f"{stem}_{e}"): figure_for(
+                    spec, rows[rows["env"] == e], methods=methods, title=f"{title} — {envs.title(e)}")
                 for i, e in enumerate(env_names)}
     else:
-        from ibe_core.figures.curves import curves_figure
-
-        curve_methods = [m for m in methods if m not in spec.references]
-        figs = {stem: curves_figure(rows, spec.metric, methods=curve_methods, envs=env_names,
-                                    references=spec.references, title=title)}
+        figs = {stem: figure_for(spec, rows, methods=methods, envs=env_names, title=title)}
     return _write(out, stem, rows, figs)
 
 

@@ -1,7 +1,7 @@
 """Tabular MDPs and the source/target shift problem, validated at construction."""
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -140,6 +140,56 @@ class Layout:
     @property
     def n_states(self) -> int:
         return self.cells.shape[0]
+
+    # Several states may share a cell.  Slice ``k`` holds, in every cell, the
+    # ``k``-th state placed there in state order.  For the paper's environments
+    # the state index is a mixed-radix number whose fastest digits are the
+    # hidden dimensions, so a slice fixes those dimensions.
+
+    def slice_ranks(self) -> np.ndarray:
+        """Rank of each state among the states sharing its cell, in state order.
+
+        Returns
+        -------
+        ndarray of shape (S,), int
+            ``ranks[s] = k`` when ``s`` is the ``k``-th state placed on its cell.
+        """
+        cell_id = self.cells[:, 0] * self.shape[1] + self.cells[:, 1]
+        order = np.argsort(cell_id, kind="stable")
+        sorted_ids = cell_id[order]
+        # Position within each run of equal cell ids = index minus the run's first index.
+        first = np.searchsorted(sorted_ids, sorted_ids, side="left")
+        ranks = np.empty_like(cell_id)
+        ranks[order] = np.arange(cell_id.size) - first
+        return ranks
+
+    def n_slices(self) -> int:
+        """How many states share the most crowded cell (1 for a plain grid)."""
+        return int(self.slice_ranks().max()) + 1
+
+    def slice_states(self, slice_index: int) -> np.ndarray:
+        """States of slice ``slice_index`` (one per cell at most), as an int array."""
+        count = self.n_slices()
+        if not 0 <= int(slice_index) < count:
+            raise ValueError(f"slice_index = {slice_index}; this layout has slices 0..{count - 1}")
+        return np.flatnonzero(self.slice_ranks() == int(slice_index))
+
+    def state_labels(self, slice_names: Sequence[str] | None = None) -> list[str]:
+        """Readable state names, ``s5 (1,1) H``: index, cell and the cell's character.
+
+        Where states share a cell, their slice is named too: ``slice_names[k]``
+        if given (e.g. ``passenger 2/3``), else ``#k``.
+        """
+        multi = self.n_slices() > 1
+        ranks = self.slice_ranks()
+        names = []
+        for s, (r, c) in enumerate(self.cells):
+            label = str(self.labels[r, c])
+            text = f"s{s} ({r},{c})" + (f" {label}" if label else "")
+            if multi:
+                text += f", {slice_names[ranks[s]]}" if slice_names is not None else f" #{ranks[s]}"
+            names.append(text)
+        return names
 
 
 def _check_extras(layout, feature_names, params) -> None:

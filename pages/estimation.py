@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import curves, kernels
+from ibe_core.figures import figure_for, kernels
 from ui import cache, charts, links, sidebar
 
 SIZE_CHOICES = list(links.EST_SIZES)
@@ -39,8 +39,8 @@ with cache.user_errors():
 bar.empty()
 
 with cache.user_errors():
-    fig = curves.curves_figure(rows, "tv_error", methods=methods, setting="nonrobust",
-                               title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
+    fig = figure_for(service.figure_spec(2), rows, methods=methods,
+                     title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
 charts.show(fig, key="est_curves")
 pairs = view["n_states"] * view["n_actions"]
 if sizes and max(sizes) < 5 * pairs:
@@ -88,15 +88,14 @@ with left:
                    f"{crb['trace_moment']:.4g} with the moment.")
 with right:
     c_1 = st.slider("prior: mean of the next state x ∈ [0, 1] is at most", 0.05, 0.5, key="fim_mean_bound",
-                    step=0.05, help="The uniform law has mean 0.5, so smaller bounds carry information.")
+                    step=0.05, help=f"The prior also says E[x²] ≤ {service.FIM_SECOND_MOMENT_BOUND}. The uniform "
+                                    "law has E[x] = 0.5 and E[x²] ≈ 0.35, so smaller bounds carry information.")
     with cache.user_errors():
         fim = cache.fim_view(tuple(SIZE_CHOICES), c_1)
     st.metric("information gained from the prior", f"× {fim['gain']:.2f}",
               help="trace J with the prior divided by trace J without; the same for every n")
-    charts.show(
-        kernels.fim_figure(fim["sizes"], {"without prior": fim["without prior"], "with prior": fim["with prior"]}),
-        key="est_fim",
-    )
+    charts.show(figure_for(service.FIM_FIGURE, fim["rows"]), key="est_fim")
     st.caption("Worst-case Fisher information min trace J(p) = min n Σ 1/p_j over laws p on 10 points, "
-               "without and with the bound on the mean (App. E.3, Fig. 11). More information means a "
-               "lower achievable variance.")
+               f"without and with the prior E[x] ≤ c, E[x²] ≤ {service.FIM_SECOND_MOMENT_BOUND} (App. E.3; "
+               f"c = {service.FIM_MEAN_BOUND} gives Fig. 11 of the command line). "
+               "More information means a lower achievable variance.")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import curves
+from ibe_core.figures import figure_for
 from ui import cache, charts, links, sidebar
 
 SIZE_CHOICES = list(links.EXP_SIZES)
@@ -71,12 +71,7 @@ if rows.empty:
 
 shown = methods[: sidebar.PRESENT_CURVES] if charts.presenting() else methods
 with cache.user_errors():
-    if spec.metric == "bound":
-        fig = curves.bound_curves_figure(rows, methods=[m for m in shown if m in service.ESTIMATORS] or None,
-                                         setting=spec.setting, title=titles[figure])
-    else:
-        fig = curves.curves_figure(rows, spec.metric, methods=shown, setting=spec.setting,
-                                   references=spec.references, title=titles[figure])
+    fig = figure_for(spec, rows, methods=shown, title=titles[figure])
 charts.show(fig, key="exp_curves")
 if len(shown) < len(methods):
     st.caption(f"Presentation mode draws the first {len(shown)} of the {len(methods)} chosen methods.")

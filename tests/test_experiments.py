@@ -102,6 +102,56 @@ def test_cells_do_not_depend_on_which_methods_run():
     assert one["tv_error"].iloc[0] != one["tv_error"].iloc[1]
 
 
+@pytest.mark.parametrize("metrics", [("tv_error",), ("tv_error", "max_tv", "eval_bound")])
+def test_a_kernel_metric_sweep_reports_the_full_sweeps_numbers_and_nothing_else(all_rows, metrics):
+    rows = experiments.sweep(ENV, None, sample_sizes=[5, 200], runs=2, setting=BOTH, seed=3, metrics=metrics)
+    assert list(rows.columns) == list(experiments.ROW_COLUMNS)
+    key = ["method", "setting", "n", "run"]
+    pd.testing.assert_frame_equal(rows[key], all_rows[key])
+    for m in experiments.METRICS:
+        if m in metrics:
+            np.testing.assert_array_equal(rows[m], all_rows[m])
+        else:
+            assert rows[m].isna().all(), m
+
+
+def test_a_kernel_metric_sweep_plans_nothing(monkeypatch):
+    def no_planning(*args, **kwargs):
+        raise AssertionError("planned")
+
+    monkeypatch.setattr(cells.planning, "solve", no_planning)
+    monkeypatch.setattr(cells.planning, "evaluate", no_planning)
+    monkeypatch.setattr(cells.baselines, "fqi", no_planning)
+    rows = experiments.sweep(ENV, ["vanilla", "fqi", "dro", "target_optimal"], sample_sizes=[10], runs=1,
+                             setting=BOTH, metrics="tv_error")
+    assert rows.query("method == 'target_optimal'")["tv_error"].eq(0.0).all()
+    assert rows.query("method == 'fqi'")["tv_error"].isna().all()
+
+
+def test_a_kernel_metric_sweep_has_its_own_cache_entries(tmp_path):
+    tv = experiments.sweep(ENV, ["vanilla"], sample_sizes=[10], runs=1, cache_dir=tmp_path, metrics=["tv_error"])
+    full = experiments.sweep(ENV, ["vanilla"], sample_sizes=[10], runs=1, cache_dir=tmp_path)
+    assert tv["performance"].isna().all() and full["performance"].notna().all()
+    assert len(list(tmp_path.glob("*/*.json"))) == 2
+
+
+@pytest.mark.parametrize("metrics, match", [((), "metrics is empty"), (("speed",), "Unknown metric 'speed'")])
+def test_sweep_rejects_unknown_metrics(metrics, match):
+    with pytest.raises(ValueError, match=match):
+        experiments.sweep(ENV, ["vanilla"], sample_sizes=[10], runs=1, metrics=metrics)
+
+
+def test_cell_counts_are_the_sample_every_method_of_the_cell_sees():
+    counts = experiments.cell_counts(ENV, 200, 1, seed=3)
+    prob = cells.envs.make(ENV)
+    assert counts.shape == prob.target.P.shape and counts.sum() == 200
+    P_hat = estimation.estimate_method("density_local", counts, prob.source.P, prob.target.P)
+    row = experiments.sweep(ENV, ["density_local"], sample_sizes=[200], runs=2, seed=3, metrics="tv_error")
+    assert row.query("run == 1")["tv_error"].item() == cells.mean_tv(P_hat, prob.target.P)
+    with pytest.raises(ValueError, match="run = -1"):
+        experiments.cell_counts(ENV, 200, -1)
+
+
 def test_identical_rows_for_any_n_jobs():
     kw = {"methods": FAST, "sample_sizes": [5, 50, 500], "runs": 3, "setting": BOTH, "seed": 11}
     local = experiments.sweep(ENV, n_jobs=1, **kw)
@@ -365,3 +415,28 @@ def test_markdown_table(all_rows):
     assert fqi.split(" | ")[1] == "–" and "±" in fqi.split(" | ")[3]
     with pytest.raises(ValueError, match="sample size 1000 is not in the rows"):
         experiments.markdown_table(all_rows, sizes=(1000,))
+
+
+def test_figure_registry_fields_compose_the_captions():
+    figs = experiments.FIGURES
+    assert list(figs) == [2, 3, 4, 7, 8, 9, 10, 11] and experiments.sweep_figure_numbers() == [2, 3, 4, 7, 8, 9, 10]
+    assert figs[4].caption == "Robust target performance, robust setting R = 0.1 (toy text)"
+    assert figs[7].caption == "Target performance, non-robust setting (classic control)"
+    assert figs[9].caption == "Evaluation error and its bound, non-robust setting (Frozen Lake)"
+    assert figs[11].caption.endswith("moment prior (App. E.3)") and not figs[11].is_sweep
+    for spec in figs.values():
+        assert "(" not in spec.title and "R =" not in spec.title
+        assert (spec.radius is not None) == (spec.setting == "robust")
+        assert set(spec.references) <= set(spec.methods) or not spec.is_sweep
+        experiments.check_methods(spec.methods or None)
+    assert figs[2].curve_methods == tuple(m for m in figs[2].methods if m != "source_optimal")
+    with pytest.raises(ValueError, match="Unknown figure 5"):
+        experiments.figure_spec(5)
+
+
+def test_fim_rows_are_fig11s_prior_table():
+    rows = experiments.fim_rows([10, 1, 10])
+    assert list(rows["n"]) == [1, 1, 10, 10] and list(rows["prior"][:2]) == ["without prior", "with prior"]
+    np.testing.assert_allclose(rows.query("prior == 'without prior'")["trace"], [100.0, 1000.0])
+    assert (rows.query("prior == 'with prior'")["trace"].to_numpy() > [100.0, 1000.0]).all()
+    np.testing.assert_allclose(rows["inverse_trace"], 1.0 / rows["trace"])

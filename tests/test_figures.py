@@ -42,15 +42,15 @@ def test_short_names_fit_a_cell():
 
 def test_slices_group_states_sharing_a_cell():
     layout = stacked_layout()
-    assert grid.n_slices(layout) == 2
-    np.testing.assert_array_equal(grid.slice_ranks(layout), [0, 0, 0, 0, 1, 1, 1, 1])
-    np.testing.assert_array_equal(grid.slice_states(layout, 1), [4, 5, 6, 7])
-    assert grid.n_slices(lake_layout()) == 1
+    assert layout.n_slices() == 2
+    np.testing.assert_array_equal(layout.slice_ranks(), [0, 0, 0, 0, 1, 1, 1, 1])
+    np.testing.assert_array_equal(layout.slice_states(1), [4, 5, 6, 7])
+    assert lake_layout().n_slices() == 1
 
 
 def test_slice_index_out_of_range_is_an_error():
     with pytest.raises(ValueError, match="slices 0..1"):
-        grid.slice_states(stacked_layout(), 2)
+        stacked_layout().slice_states(2)
 
 
 def test_map_figure_paints_each_cell_kind_and_explains_it():
@@ -112,12 +112,12 @@ def test_policy_figure_needs_a_panel():
 
 
 def test_state_labels_name_cell_and_slice():
-    labels = grid.state_labels(stacked_layout(), 8)
+    labels = stacked_layout().state_labels()
     assert labels[0] == "s0 (0,0) P #0"
     assert labels[7] == "s7 (1,1) D #1"
-    named = grid.state_labels(stacked_layout(), 8, slice_names=["empty", "full"])
+    named = stacked_layout().state_labels(slice_names=["empty", "full"])
     assert named[5] == "s5 (0,1) F, full"
-    assert grid.state_labels(None, 3) == ["s0", "s1", "s2"]
+    assert lake_layout().state_labels()[0] == "s0 (0,0) S"
 
 
 def test_distribution_bars_keep_heavy_states_and_report_the_rest():
@@ -195,3 +195,28 @@ def test_long_state_names_shorten_on_the_axis_but_stay_in_the_hover():
     assert kernels.axis_names(["s0 (0,0) S"]) == ["s0 (0,0) S"]
     fig = kernels.distribution_bars({"p": np.array([0.5, 0.5])}, labels)
     assert list(fig.data[0].x) == ["s0", "s1"] and list(fig.data[0].customdata) == labels
+
+
+def test_environment_titles_come_from_each_module():
+    assert [envs.title(e) for e in envs.names()] == [
+        "Frozen Lake", "Cliff Walking", "Taxi", "Cart Pole", "Acrobot", "Pendulum"]
+    with pytest.raises(ValueError, match="Unknown environment"):
+        envs.title("lake")
+
+
+def test_figure_for_draws_what_the_spec_asks():
+    from ibe_core import experiments
+    from ibe_core.figures import figure_for
+
+    rows = experiments.sweep("frozen_lake", ["vanilla", "distance", "source_optimal"], sample_sizes=[5, 50], runs=2,
+                             metrics="tv_error")
+    fig = figure_for(experiments.FIGURES[2], rows, methods=["distance"], title="t")
+    names = {t.name for t in fig.data if t.mode and t.name}
+    assert names == {"Distance IBE", "Source"} and fig.layout.title.text == "t"
+    assert fig.layout.annotations[0].text == "Frozen Lake"
+    bound_rows = experiments.sweep("frozen_lake", ["vanilla", "q_learning", "source_optimal"], sample_sizes=[5, 50],
+                                   runs=2, setting="robust")
+    bound = figure_for(experiments.FIGURES[10], bound_rows, methods=["vanilla", "q_learning", "source_optimal"])
+    assert [a.text for a in bound.layout.annotations] == ["Vanilla IBE", "Source"]  # the learner has no bound
+    fim = figure_for(experiments.FIGURES[11], experiments.fim_rows([1, 10]))
+    assert [t.name for t in fim.data if t.showlegend] == ["without prior", "with prior"]

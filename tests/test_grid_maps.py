@@ -141,7 +141,7 @@ def test_a_selected_state_is_framed_where_it_is_drawn():
 def test_a_click_maps_back_to_its_state():
     layout = envs.make("taxi").layout
     for s in (0, 17, 107):
-        rank = grid.slice_ranks(layout)[s]
+        rank = layout.slice_ranks()[s]
         assert grid.state_at(layout, *layout.cells[s], slice_index=rank) == s
     fig = grid.policy_figure(layout, panels_for(layout, 1), slice_index=2)
     layer = glyph_layers(fig)[0]

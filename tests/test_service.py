@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ibe_core import envs, estimation, planning, sampling, service, side_info, theory
+from ibe_core import envs, estimation, experiments, planning, service, side_info, theory
 
 LAKE = ("frozen_lake", service.default_params("frozen_lake"))
 
@@ -126,9 +126,10 @@ def test_tv_error_runs_are_reproducible_and_exact():
     again = service.tv_error_runs(*LAKE, ["vanilla", "distance"], [100, 10], 2, 3)
     pd.testing.assert_frame_equal(rows, again)
     assert set(rows["method"]) == {"vanilla", "distance", "source_optimal"}
-    assert len(rows) == 2 * 2 * 3
+    assert len(rows) == 2 * 2 * 3 and list(rows.columns) == list(service.TV_COLUMNS)
     prob = envs.make("frozen_lake")
-    counts = sampling.sample_counts(prob.target.P, 100, np.random.default_rng([3, 1, 100]))
+    counts = experiments.cell_counts("frozen_lake", 100, 1, seed=3)
+    assert counts.sum() == 100
     P_hat = estimation.estimate_method("distance", counts, prob.source.P, prob.target.P, features=prob.features)
     expected = 0.5 * np.abs(P_hat - prob.target.P).sum(axis=2).mean()
     got = rows.query("method == 'distance' and n == 100 and run == 1")["tv_error"].item()
@@ -137,10 +138,34 @@ def test_tv_error_runs_are_reproducible_and_exact():
     assert np.allclose(gap, service.environment_view(*LAKE)["mean_tv"])
 
 
+@pytest.mark.parametrize("env, params", [LAKE, ("taxi", (("r_t", 0.9),))])
+def test_fig2_on_the_estimation_and_experiments_pages_is_one_data_path(env, params):
+    """Same (env, n, seed, run): identical counts behind, identical TV errors on both pages."""
+    methods = ["vanilla", "moment", "density_local"]
+    tv_rows = service.tv_error_runs(env, params, methods, [5, 50], 3, 7)
+    sweep_rows = service.sweep_rows(env, params, 2, methods, [5, 50], 3, 7)
+    prob = service.problem(env, params)
+    key = ["method", "n", "run"]
+    both = tv_rows.merge(sweep_rows, on=key, suffixes=("_est", "_exp"), validate="one_to_one")
+    assert len(both) == len(tv_rows) == len(sweep_rows) == (len(methods) + 1) * 2 * 3
+    np.testing.assert_array_equal(both["tv_error_est"], both["tv_error_exp"])
+    kwargs = dict(seed=7, env_params=service.params.make_kwargs(params))
+    for n in (5, 50):
+        for run in range(3):
+            counts = experiments.cell_counts(env, n, run, **kwargs)
+            assert counts.sum() == n
+            for m in methods:
+                P_hat = estimation.estimate_method(m, counts, prob.source.P, prob.target.P, features=prob.features)
+                cell = both.query("method == @m and n == @n and run == @run")
+                assert cell["tv_error_est"].item() == theory.tv_per_pair(P_hat, prob.target.P).mean()
+    # Another cell draws another sample.
+    assert not np.array_equal(experiments.cell_counts(env, 50, 0, **kwargs), experiments.cell_counts(env, 50, 1, **kwargs))
+
+
 def test_tv_error_runs_progress_reaches_one():
     seen = []
     service.tv_error_runs(*LAKE, ["vanilla"], [5, 10], 2, 0, progress=lambda f, t: seen.append(f))
-    assert seen == sorted(seen) and seen[-1] == 1.0 and len(seen) == 4
+    assert seen == sorted(seen) and seen[-1] == 1.0 and len(seen) == 2
 
 
 @pytest.mark.parametrize("kwargs, match", [({"methods": []}, "at least one estimator"),
@@ -233,8 +258,11 @@ def test_fim_view_prior_raises_the_worst_case_information():
     # The prior constrains the minimisation, so the worst-case information can only grow.
     assert np.all(fim["with prior"] > fim["without prior"])
     assert fim["gain"] == pytest.approx(fim["with prior"][1] / fim["without prior"][1], rel=1e-6)
-    # A bound the uniform law meets carries no information.
-    assert service.fim_view([5], 0.5)["gain"] == pytest.approx(1.0)
+    # A prior the uniform law meets carries no information (E[x] = 0.5, E[x^2] = 0.35 there).
+    assert service.fim_view([5], 0.5, 1.0)["gain"] == pytest.approx(1.0)
+    # At Fig. 11's bounds the view is Fig. 11.
+    pd.testing.assert_frame_equal(service.fim_view([1, 10], service.FIM_MEAN_BOUND)["rows"],
+                                  experiments.fim_rows([1, 10]))
 
 
 def test_fim_view_infeasible_prior():

@@ -57,14 +57,15 @@ def side_info_view(env, params, kind, feature_map, mode, amount, n, seed, s, a) 
 
 
 @_data
-def _tv_error_cell(env, params, methods, n, run, seed):
-    return service.tv_error_cell(env, params, methods, n, run, seed)
+def _tv_error_size(env, params, methods, n, runs, seed):
+    return service.tv_error_size(env, params, methods, n, runs, seed)
 
 
 def tv_error_runs(env, params, methods, sizes, runs, seed, progress=None):
-    # Cached cell by cell (not as a whole): a cached function must not touch page
-    # elements such as the progress bar, and a new size or run reuses the others.
-    return service.tv_error_runs(env, params, methods, sizes, runs, seed, progress=progress, cell=_tv_error_cell)
+    # Cached size by size (not as a whole): a cached function must not touch page
+    # elements such as the progress bar, and a new size reuses the others.
+    return service.tv_error_runs(env, params, methods, sizes, runs, seed, progress=progress,
+                                 size_run=_tv_error_size)
 
 
 @_data

@@ -57,7 +57,7 @@ DEFAULTS: dict[str, object] = {
     "est_sizes": [10, 50, 100, 500, 1000],
     "est_runs": 5,
     "crb_n": 100,
-    "fim_mean_bound": 0.3,
+    "fim_mean_bound": service.FIM_MEAN_BOUND,
     # Policy page.
     "policy_method": "density_local",
     "policy_slice": 0,
@@ -120,7 +120,7 @@ class Settings:
 
 def pretty(env: str) -> str:
     """``frozen_lake`` -> ``Frozen Lake``."""
-    return env.replace("_", " ").title()
+    return service.env_title(env)
 
 
 def _env_param_defaults(env: str) -> dict[str, object]:

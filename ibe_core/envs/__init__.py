@@ -37,7 +37,7 @@ _MODULES = MappingProxyType({
 })
 _GRID = frozenset({"frozen_lake", "cliff_walking", "taxi"})
 
-__all__ = ["names", "parameters", "make", "is_grid"]
+__all__ = ["names", "title", "parameters", "make", "is_grid"]
 
 
 def names() -> list[str]:
@@ -47,6 +47,11 @@ def names() -> list[str]:
 
 def _module(name: str) -> ModuleType:
     return _MODULES[check_choice(name, tuple(_MODULES), "environment")]
+
+
+def title(name: str) -> str:
+    """Display name of environment ``name``, its module's ``TITLE`` (``"frozen_lake"`` -> ``"Frozen Lake"``)."""
+    return str(_module(name).TITLE)
 
 
 def parameters(name: str) -> dict[str, object]:

@@ -29,6 +29,7 @@ import numpy as np
 from ibe_core.envs.control import ControlSpec, Dimension, maker
 
 NAME = "acrobot"
+TITLE = "Acrobot"
 
 
 def reward(centres: np.ndarray) -> np.ndarray:

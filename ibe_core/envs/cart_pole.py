@@ -36,6 +36,7 @@ import numpy as np
 from ibe_core.envs.control import ControlSpec, Dimension, maker
 
 NAME = "cart_pole"
+TITLE = "Cart Pole"
 ANGLE = Dimension("pole angle (deg)", -24.0, 24.0, 5)
 
 

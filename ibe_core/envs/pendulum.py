@@ -28,6 +28,7 @@ import numpy as np
 from ibe_core.envs.control import ControlSpec, Dimension, maker
 
 NAME = "pendulum"
+TITLE = "Pendulum"
 
 
 def reward(centres: np.ndarray) -> np.ndarray:

@@ -5,19 +5,30 @@
 ...                          sample_sizes=[10, 100], runs=3, setting=["nonrobust", "robust"])
 >>> table = experiments.summarize(rows)          # mean and 95 % t-interval per (env, method, setting, n)
 
-Modules: :mod:`.registry` (method names, labels, colours), :mod:`.cells`
+Modules: :mod:`.registry` (method names, labels, colours), :mod:`.figures`
+(the paper's figures: metric, setting, methods, environments), :mod:`.cells`
 (what a cell computes; the columns), :mod:`.engine` (the sweep, joblib and
 Dask back ends), :mod:`.cache` (per-cell on-disk cache), :mod:`.summary`.
 """
 from __future__ import annotations
 
 from ibe_core.experiments.cache import CODE_VERSION, CellCache
-from ibe_core.experiments.cells import METRICS, ROW_COLUMNS, SETTINGS, SweepConfig
+from ibe_core.experiments.cells import KERNEL_METRICS, METRICS, ROW_COLUMNS, SETTINGS, SweepConfig
 from ibe_core.experiments.engine import (
     DEFAULT_RADIUS,
     DEFAULT_RUNS,
     DEFAULT_SIZES,
+    cell_counts,
     sweep,
+)
+from ibe_core.experiments.figures import (
+    FIGURES,
+    FIM_SIZES,
+    FigureSpec,
+    figure_spec,
+    fim_priors,
+    fim_rows,
+    sweep_figure_numbers,
 )
 from ibe_core.experiments.registry import (
     ESTIMATOR_METHODS,
@@ -36,7 +47,10 @@ __all__ = [
     "DEFAULT_RUNS",
     "DEFAULT_SIZES",
     "ESTIMATOR_METHODS",
+    "FIGURES",
+    "FIM_SIZES",
     "METHOD_NAMES",
+    "KERNEL_METRICS",
     "METRICS",
     "REFERENCE_METHODS",
     "REGISTRY",
@@ -44,11 +58,17 @@ __all__ = [
     "SETTINGS",
     "SUMMARY_COLUMNS",
     "CellCache",
+    "FigureSpec",
     "MethodInfo",
     "SweepConfig",
+    "cell_counts",
     "check_methods",
+    "figure_spec",
+    "fim_priors",
+    "fim_rows",
     "markdown_table",
     "method_info",
     "summarize",
     "sweep",
+    "sweep_figure_numbers",
 ]

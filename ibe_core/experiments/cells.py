@@ -41,6 +41,12 @@ no robust variant; they learn the same policy in both settings.  In the
 robust setting DRO and the source policy coincide (both plan robustly on the
 source kernel with radius ``R``).
 
+Metric sets.  A sweep may ask for a subset of :data:`METRICS`; the others are
+NaN.  Without ``performance``, ``robust_performance`` and ``eval_error`` no
+policy is needed, so nothing is planned or learned (:data:`KERNEL_METRICS`
+alone cost one estimate per cell: the TV-error curves of Fig. 2).  The
+metrics computed are the same numbers as in a full sweep.
+
 Randomness.  Every cell of ``(env, n, run)`` draws from generators built
 from ``SeedSequence(seed, spawn_key=(env_id, n, run, ...))``: one stream
 samples the target transitions (shared by every method of that ``(n, run)``,
@@ -76,6 +82,8 @@ ROW_COLUMNS = (
     "eval_error", "eval_bound", "seconds",
 )
 METRICS = ("tv_error", "max_tv", "performance", "robust_performance", "eval_error", "eval_bound")
+#: The metrics of a kernel alone: a sweep asking only for these plans nothing.
+KERNEL_METRICS = ("tv_error", "max_tv", "eval_bound")
 
 _MODEL_FREE = ("q_learning", "fqi", "iwfqi")
 _PLANNERS = ("dro", "dro_conservative", "source_optimal", "target_optimal")
@@ -125,6 +133,21 @@ class SweepConfig:
         return {}
 
 
+def check_metrics(metrics) -> tuple[str, ...]:
+    """A non-empty subset of :data:`METRICS` (a name or a list), in :data:`METRICS` order."""
+    chosen = [metrics] if isinstance(metrics, str) else list(metrics)
+    if not chosen:
+        raise ValueError(f"metrics is empty; choose from: {', '.join(METRICS)}")
+    for m in chosen:
+        check_choice(m, METRICS, "metric")
+    return tuple(m for m in METRICS if m in chosen)
+
+
+def needs_policy(metrics) -> bool:
+    """Whether any of ``metrics`` judges a policy (so cells must plan or learn)."""
+    return any(m not in KERNEL_METRICS for m in metrics)
+
+
 def setting_radius(setting: str, radius: float) -> float:
     """Planning radius of a setting: 0 (non-robust) or ``radius`` (robust)."""
     return 0.0 if check_choice(setting, SETTINGS, "setting") == "nonrobust" else float(radius)
@@ -162,6 +185,8 @@ class EnvContext:
         Value of the target-optimal policy, evaluated as in that setting.
     planned : mapping (method, setting) -> dict
         Finished metrics of the planner methods (independent of ``n``, run).
+    metrics : tuple of str
+        The metrics the rows report (the others are NaN).
     """
 
     env: str
@@ -172,6 +197,7 @@ class EnvContext:
     config: SweepConfig
     v_star: Mapping[str, np.ndarray] = field(default_factory=dict)
     planned: Mapping[tuple, dict] = field(default_factory=dict)
+    metrics: tuple[str, ...] = METRICS
 
 
 class _Evaluator:
@@ -194,7 +220,6 @@ class _Evaluator:
 
     def metrics(self, setting: str, pi, P_hat, plug_in: bool) -> tuple[dict, float]:
         """Metrics of one row (see the module docstring) and the evaluation time."""
-        prob = self.ctx.problem
         V_nom, t_nom = self.value(pi, robust=False)
         V_rob, t_rob = self.value(pi, robust=True)
         V_set = V_rob if setting == "robust" else V_nom
@@ -202,16 +227,24 @@ class _Evaluator:
             "performance": planning.performance(V_nom),
             "robust_performance": planning.performance(V_rob),
             "eval_error": float(np.abs(V_set - self.ctx.v_star[setting]).max()),
-            "tv_error": math.nan,
-            "max_tv": math.nan,
-            "eval_bound": math.nan,
+            **self.kernel_metrics(P_hat, plug_in),
         }
+        return out, t_nom + t_rob
+
+    def kernel_metrics(self, P_hat, plug_in: bool) -> dict:
+        """The :data:`KERNEL_METRICS` of the kernel a method plans on (NaN without one)."""
+        prob = self.ctx.problem
+        out = dict.fromkeys(KERNEL_METRICS, math.nan)
         if P_hat is not None:
             out["tv_error"] = mean_tv(P_hat, prob.target.P)
             out["max_tv"] = float(theory.max_tv(P_hat, prob.target.P))
             if plug_in:
                 out["eval_bound"] = float(theory.evaluation_bound(P_hat, prob.target.P, prob.gamma, prob.R))
-        return out, t_nom + t_rob
+        return out
+
+    def without_policy(self, P_hat, plug_in: bool) -> dict:
+        """The metrics of a row when no policy is judged: the kernel's, the rest NaN."""
+        return {**dict.fromkeys(METRICS, math.nan), **self.kernel_metrics(P_hat, plug_in)}
 
 
 def _plan(P, prob, radius) -> tuple[np.ndarray, float]:
@@ -221,7 +254,7 @@ def _plan(P, prob, radius) -> tuple[np.ndarray, float]:
 
 
 def build_context(env: str, env_params: Mapping, radius: float, seed: int, config: SweepConfig,
-                  env_id: int, needed: set) -> EnvContext:
+                  env_id: int, needed: set, metrics: tuple[str, ...] = METRICS) -> EnvContext:
     """Build the problem, the target optima and the planner rows a set of cells needs.
 
     Parameters
@@ -229,9 +262,14 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
     needed : set of (method, setting)
         The missing cells' methods and settings (planner rows are computed
         only for these).
+    metrics : tuple of str
+        What the rows report (:func:`check_metrics`); without a policy metric
+        nothing is planned.
     """
     prob = envs.make(env, **dict(env_params))
-    settings = sorted({s for _, s in needed}, key=SETTINGS.index)
+    reported = tuple(metrics)
+    plans = needs_policy(reported)
+    settings = sorted({s for _, s in needed}, key=SETTINGS.index) if plans else []
     v_star, target_pi = {}, {}
     for setting in settings:
         target_pi[setting] = _plan(prob.target.P, prob, setting_radius(setting, radius))
@@ -245,23 +283,30 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
     for method, setting in sorted(needed):
         if method not in _PLANNERS:
             continue
-        r_set = setting_radius(setting, radius)
+        # The kernel each planner plans on, and whether its policy is that kernel's (robust) optimum.
+        kernel = Pt if method == "target_optimal" else Ps
+        plug_in = method in ("target_optimal", "source_optimal") or (method == "dro" and setting == "robust")
+        if not plans:
+            planned[(method, setting)] = {**evaluator.without_policy(kernel, plug_in), "seconds": 0.0}
+            continue
         if method == "target_optimal":
             pi, t_plan = target_pi[setting]  # the very policy behind v_star: error exactly 0
-            kernel, plug_in = Pt, True
         elif method == "source_optimal":
-            pi, t_plan = _plan(Ps, prob, r_set)
-            kernel, plug_in = Ps, True
+            pi, t_plan = _plan(Ps, prob, setting_radius(setting, radius))
         elif method == "dro":
             pi, t_plan = _plan(Ps, prob, radius)
-            kernel, plug_in = Ps, setting == "robust"
         else:  # dro_conservative
             pi, t_plan = _plan(Ps, prob, baselines.over_conservative_radius(Ps, Pt, radius))
-            kernel, plug_in = Ps, False
-        metrics, t_eval = evaluator.metrics(setting, pi, kernel, plug_in)
-        planned[(method, setting)] = {**metrics, "seconds": t_plan + t_eval}
+        row, t_eval = evaluator.metrics(setting, pi, kernel, plug_in)
+        planned[(method, setting)] = {**row, "seconds": t_plan + t_eval}
     return EnvContext(env, env_id, prob, float(radius), int(seed), config,
-                      MappingProxyType(v_star), MappingProxyType(planned))
+                      MappingProxyType(v_star), MappingProxyType(planned), reported)
+
+
+def target_sample(ctx: EnvContext, n: int, run: int) -> np.ndarray:
+    """The ``n`` target transitions of cell ``(env, n, run)``, shared by every method; shape (n, 3)."""
+    rng = cell_generator(ctx.seed, ctx.env_id, n, run, 0)
+    return sampling.sample_transitions(ctx.problem.target.P, n, rng)
 
 
 def _learn_model_free(ctx: EnvContext, method: str, tr, rng) -> np.ndarray:
@@ -309,13 +354,16 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     methods = list(dict.fromkeys(m for m, _ in wanted))
     need_sample = any(m not in _PLANNERS for m in methods)
     if need_sample:
-        tr = sampling.sample_transitions(prob.target.P, n, cell_generator(ctx.seed, ctx.env_id, n, run, 0))
+        tr = target_sample(ctx, n, run)
         counts = sampling.counts_from_transitions(tr, S, A)
+    plans = needs_policy(ctx.metrics)
     rows = []
     for method in methods:
         settings = [s for m, s in wanted if m == method]
         fitted = None  # (kernel or None, policy or None, seconds)
-        if method in estimation.METHODS:
+        if method in _MODEL_FREE and not plans:
+            fitted = (None, None, 0.0)  # nothing to report: a learner has no kernel
+        elif method in estimation.METHODS:
             t0 = time.perf_counter()
             P_hat = estimation.estimate_method(method, counts, prob.source.P, prob.target.P,
                                                features=prob.features, backend=ctx.config.estimation_backend)
@@ -328,6 +376,9 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
         for setting in settings:
             if method in _PLANNERS:
                 metrics = dict(ctx.planned[(method, setting)])
+            elif not plans:
+                P_hat, _, seconds = fitted
+                metrics = {**evaluator.without_policy(P_hat, plug_in=P_hat is not None), "seconds": seconds}
             else:
                 P_hat, pi, seconds = fitted
                 if P_hat is not None:
@@ -335,6 +386,9 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
                     seconds += t_plan
                 metrics, t_eval = evaluator.metrics(setting, pi, P_hat, plug_in=P_hat is not None)
                 metrics["seconds"] = seconds + t_eval
+            for m in METRICS:  # a metric not asked for is not reported
+                if m not in ctx.metrics:
+                    metrics[m] = math.nan
             rows.append({"env": ctx.env, "method": method, "setting": setting, "radius": ctx.radius,
                          "n": int(n), "run": int(run), "seed": ctx.seed, **metrics})
     return rows

@@ -31,10 +31,12 @@ from ibe_core.experiments.cache import (
     source_fingerprint,
 )
 from ibe_core.experiments.cells import (
+    METRICS,
     ROW_COLUMNS,
     SETTINGS,
     SweepConfig,
     build_context,
+    check_metrics,
     run_task,
     stable_id,
 )
@@ -310,6 +312,7 @@ def sweep(
     scheduler=None,
     config: SweepConfig | None = None,
     only_cached: bool = False,
+    metrics=METRICS,
 ) -> pd.DataFrame:
     """Run every cell of a grid and return one row per cell.
 
@@ -346,6 +349,11 @@ def sweep(
     only_cached : bool
         Compute nothing: return the rows of the cells already in the cache
         (needs ``cache_dir``), e.g. to show what a stopped sweep finished.
+    metrics : list of str, optional
+        The metrics to report (default: all of :data:`METRICS`); the others are
+        NaN.  Asking only for kernel metrics (``("tv_error",)``) plans and
+        learns nothing, so such a sweep costs one estimate per cell; the
+        values are the same as in a full sweep.
 
     Returns
     -------
@@ -368,8 +376,9 @@ def sweep(
     if not isinstance(config, SweepConfig):
         raise ValueError(
             f"config must be an experiments.SweepConfig, got {type(config).__name__}")
+    metrics = check_metrics(metrics)
     cache = CellCache(cache_dir) if cache_dir is not None else None
-    env_id = stable_id(json.dumps({"env": env, "env_params": params}, sort_keys=True))
+    env_id = _env_id(env, params)
 
     cells = [(m, s, n, r) for m in methods for s in settings for n in sizes for r in range(runs)]
     descriptors = {
@@ -377,6 +386,9 @@ def sweep(
             "n": c[2], "run": c[3], "seed": seed, "method_params": config.method_params(c[0])}
         for c in cells
     }
+    if metrics != METRICS:  # a cell reporting fewer metrics is another cache entry
+        for d in descriptors.values():
+            d["metrics"] = list(metrics)
     keys = {}
     if cache is not None:
         fingerprint = source_fingerprint()
@@ -395,7 +407,8 @@ def sweep(
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1):  # small solves: threaded BLAS only adds contention
-            ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing})
+            ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing},
+                                metrics)
         tasks = _tasks(missing)
         if scheduler is not None:
             results = _execute_dask(ctx, tasks, scheduler)
@@ -417,6 +430,29 @@ def sweep(
     finally:
         store.release()
     return _frame([rows[c] for c in cells])
+
+
+def _env_id(env: str, params: Mapping) -> int:
+    """Stable id of an environment and its resolved parameters (it seeds the cells)."""
+    return stable_id(json.dumps({"env": env, "env_params": params}, sort_keys=True))
+
+
+def cell_counts(env: str, n: int, run: int, seed: int = 0, env_params: Mapping | None = None):
+    """The target sample a sweep's cell ``(env, n, run)`` draws, as ``(S, A, S)`` counts.
+
+    Every method of that cell sees these counts, in any sweep with the same
+    ``seed`` and ``env_params``, whatever else the sweep runs.
+    """
+    from ibe_core import sampling
+    from ibe_core.experiments.cells import EnvContext, target_sample
+
+    params = resolved_env_params(env, env_params)
+    n = check_sizes([n])[0]
+    run = _check_int(run, "run", 0, "the run must be an integer >= 0")
+    seed = _check_int(seed, "seed", 0, "the seed must be an integer >= 0")
+    prob = envs.make(env, **params)
+    ctx = EnvContext(env, _env_id(env, params), prob, 0.0, seed, SweepConfig())
+    return sampling.counts_from_transitions(target_sample(ctx, n, run), prob.n_states, prob.n_actions)
 
 
 def _frame(rows: list[dict]) -> pd.DataFrame:

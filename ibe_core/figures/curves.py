@@ -21,6 +21,7 @@ import pandas as pd
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from ibe_core.envs import title as title_of
 from ibe_core.experiments.registry import REFERENCE_METHODS, method_info
 from ibe_core.experiments.summary import summarize
 
@@ -34,11 +35,6 @@ METRIC_TITLES = {
     "seconds": "seconds per cell",
 }
 SAMPLE_AXIS = "number of target samples n"
-
-
-def env_title(env: str) -> str:
-    """``"frozen_lake"`` -> ``"Frozen Lake"``."""
-    return env.replace("_", " ").title()
 
 
 def band_color(color: str, alpha: float = 0.18) -> str:
@@ -147,7 +143,7 @@ def curves_figure(
     if methods is None:
         methods = [m for m in dict.fromkeys(rows["method"]) if m not in references]
     table = summarize(rows, metrics=[metric], level=level)
-    fig = make_subplots(rows=1, cols=len(envs), subplot_titles=[env_title(e) for e in envs],
+    fig = make_subplots(rows=1, cols=len(envs), subplot_titles=[title_of(e) for e in envs],
                         horizontal_spacing=0.06 if len(envs) > 1 else 0.0)
     shown: set[str] = set()
     for col, env in enumerate(envs, start=1):

@@ -7,10 +7,7 @@ goal, ``C`` cliff, ...).
 
 Several states may share a cell (Taxi's passenger status, the hidden
 dimensions of a discretised control problem).  The pictures then show one
-*slice* at a time: slice ``k`` holds, in every cell, the ``k``-th state placed
-there in state order (:func:`slice_ranks`).  For the environments of the paper
-the state index is a mixed-radix number whose fastest digits are the hidden
-dimensions, so a slice fixes those dimensions.
+*slice* at a time (:meth:`ibe_core.mdp.Layout.slice_states`).
 """
 from __future__ import annotations
 
@@ -59,38 +56,6 @@ def cell_kind(label: str, meanings: Mapping[str, str] | None = None) -> tuple[st
     return meaning, color
 
 
-def slice_ranks(layout: Layout) -> np.ndarray:
-    """Rank of each state among the states sharing its cell, in state order.
-
-    Returns
-    -------
-    ndarray of shape (S,), int
-        ``ranks[s] = k`` when ``s`` is the ``k``-th state placed on its cell.
-    """
-    rows, cols = layout.shape
-    cell_id = layout.cells[:, 0] * cols + layout.cells[:, 1]
-    order = np.argsort(cell_id, kind="stable")
-    sorted_ids = cell_id[order]
-    # Position within each run of equal cell ids = index minus the run's first index.
-    first = np.searchsorted(sorted_ids, sorted_ids, side="left")
-    ranks = np.empty_like(cell_id)
-    ranks[order] = np.arange(cell_id.size) - first
-    return ranks
-
-
-def n_slices(layout: Layout) -> int:
-    """How many states share the most crowded cell (1 for a plain grid)."""
-    return int(slice_ranks(layout).max()) + 1
-
-
-def slice_states(layout: Layout, slice_index: int) -> np.ndarray:
-    """States of slice ``slice_index`` (one per cell at most), as an int array."""
-    count = n_slices(layout)
-    if not 0 <= int(slice_index) < count:
-        raise ValueError(f"slice_index = {slice_index}; this layout has slices 0..{count - 1}")
-    return np.flatnonzero(slice_ranks(layout) == int(slice_index))
-
-
 def short_name(name: str) -> str:
     """A cell-sized label for an action that is not a move.
 
@@ -122,28 +87,6 @@ def glyph_legend(layout: Layout) -> str:
     glyphs = action_glyphs(layout)
     return ", ".join(f"{g} = {name}" for g, name, (dr, dc) in zip(glyphs, layout.action_names, layout.action_arrows)
                      if dr == 0 and dc == 0)
-
-
-def state_labels(layout: Layout | None, n_states: int, slice_names: Sequence[str] | None = None) -> list[str]:
-    """Readable state names: ``s5 (1,1) H`` on a grid, ``s5`` otherwise.
-
-    Where states share a cell, their slice is named too: ``slice_names[k]``
-    if given (e.g. ``passenger 2/3``), else ``#k``.
-    """
-    if layout is None:
-        return [f"s{s}" for s in range(n_states)]
-    names = []
-    multi = n_slices(layout) > 1
-    ranks = slice_ranks(layout)
-    for s, (r, c) in enumerate(layout.cells):
-        label = str(layout.labels[r, c])
-        text = f"s{s} ({r},{c})"
-        if label:
-            text += f" {label}"
-        if multi:
-            text += f", {slice_names[ranks[s]]}" if slice_names is not None else f" #{ranks[s]}"
-        names.append(text)
-    return names
 
 
 # Sizing: a cell's side in px follows from the grid's shape and the width the
@@ -242,7 +185,7 @@ def _grid_axes(fig: go.Figure, layout: Layout, cell: int, row: int | None = None
 
 def state_at(layout: Layout, row: int, col: int, slice_index: int = 0) -> int | None:
     """The state drawn at grid cell ``(row, col)`` in slice ``slice_index`` (``None`` if none is)."""
-    states = slice_states(layout, slice_index)
+    states = layout.slice_states(slice_index)
     hit = states[(layout.cells[states, 0] == int(row)) & (layout.cells[states, 1] == int(col))]
     return int(hit[0]) if hit.size else None
 
@@ -252,7 +195,7 @@ def highlight(fig: go.Figure, layout: Layout, state: int | None, slice_index: in
     """Frame the cell of ``state`` (if it is drawn in this slice) with a thick outline."""
     if state is None or not 0 <= int(state) < layout.cells.shape[0]:
         return
-    if slice_ranks(layout)[int(state)] != int(slice_index):
+    if layout.slice_ranks()[int(state)] != int(slice_index):
         return
     r, c = (int(v) for v in layout.cells[int(state)])
     fig.add_shape(type="rect", x0=c - 0.5, x1=c + 0.5, y0=r - 0.5, y1=r + 0.5, xref=xref, yref=yref,
@@ -403,7 +346,7 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
         )
     )
     # A click on a cell selects the first of its states (slice 0), which is also the one framed.
-    first = slice_states(layout, 0)
+    first = layout.slice_states(0)
     fig.add_trace(_cell_layer(layout.cells[first], [""] * first.size, ["black"] * first.size, MIN_FONT,
                               [int(s) for s in first], "cells"))
     _grid_axes(fig, layout, cell)
@@ -431,7 +374,7 @@ def policy_figure(
     panels : sequence of mappings with keys
         ``title`` (str), ``values`` (ndarray of shape (S,)), ``policy`` (int ndarray of shape (S,)).
     slice_index : int
-        Which slice of states sharing a cell to draw (see :func:`slice_states`).
+        Which slice of states sharing a cell to draw (see :meth:`ibe_core.mdp.Layout.slice_states`).
     value_label : str
         Colour-bar title.
     meanings : mapping character -> meaning, optional
@@ -455,7 +398,7 @@ def policy_figure(
     """
     if not panels:
         raise ValueError("policy_figure needs at least one panel")
-    states = slice_states(layout, slice_index)
+    states = layout.slice_states(slice_index)
     rows, cols = layout.shape
     glyphs = action_glyphs(layout)
     names = layout.action_names

@@ -1,0 +1,134 @@
+"""What every page family shares: hashable parameters, the problem they build, the page-level checks.
+
+A page passes an environment as its name and its parameters as a tuple of
+``(name, value)`` items (:func:`params_key`), so that every entry point can
+be cached on its arguments.
+"""
+from __future__ import annotations
+
+import numbers
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from ibe_core import envs, estimation, experiments, sampling
+from ibe_core.mdp import ShiftProblem
+
+Params = tuple[tuple[str, object], ...]
+Progress = Callable[[float, str], None]
+
+ESTIMATORS: tuple[str, ...] = tuple(estimation.METHODS)
+
+MAX_BUDGET = 1_000_000
+MAX_RUNS = 100
+MAX_SIZES = 30
+
+
+def method_label(method: str) -> str:
+    """Display name of a method, from the experiments registry (shared by every figure)."""
+    return experiments.method_info(method).label
+
+
+def method_color(method: str) -> str:
+    """Colour of a method in every figure, from the experiments registry."""
+    return experiments.method_info(method).color
+
+
+def params_key(params: Mapping[str, object]) -> Params:
+    """Hashable form of ``envs.make`` keywords: sorted items, maps as tuples of rows.
+
+    Parameters
+    ----------
+    params : mapping keyword -> value
+
+    Returns
+    -------
+    tuple of (str, value) pairs, sorted by name; values are floats, ints,
+    strings or tuples of strings.
+    """
+    items = []
+    for name, value in sorted(params.items()):
+        if isinstance(value, (list, tuple)):
+            value = tuple(value)
+        elif isinstance(value, np.generic):
+            value = value.item()
+        items.append((str(name), value))
+    return tuple(items)
+
+
+def default_params(env: str) -> Params:
+    """The environment's default parameters as a :func:`params_key`."""
+    return params_key(envs.parameters(env))
+
+
+def make_kwargs(params: Params) -> dict[str, object]:
+    """A :func:`params_key` back to ``envs.make`` keywords (maps as lists of rows)."""
+    return {name: (list(value) if isinstance(value, tuple) else value) for name, value in params}
+
+
+def problem(env: str, params: Params) -> ShiftProblem:
+    """Build the shift problem ``envs.make(env, **params)`` (which validates both)."""
+    return envs.make(env, **make_kwargs(params))
+
+
+def check_budget(n) -> int:
+    """A sample budget: an integer in [1, MAX_BUDGET]."""
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+        raise ValueError(f"sample budget must be a whole number of transitions, got {n!r}")
+    if not 1 <= int(n) <= MAX_BUDGET:
+        raise ValueError(
+            f"sample budget n = {n}; it must lie in [1, {MAX_BUDGET:,}] transitions "
+            "(the paper uses up to 10,000)"
+        )
+    return int(n)
+
+
+def check_count(value, name: str, low: int, high: int) -> int:
+    """A whole number in ``[low, high]`` (runs, a state, an action)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not low <= int(value) <= high:
+        raise ValueError(f"{name} = {value!r}; it must be a whole number in [{low}, {high}]")
+    return int(value)
+
+
+def check_pair(prob: ShiftProblem, s, a) -> tuple[int, int]:
+    """A state-action pair of ``prob``."""
+    s = check_count(s, "state s", 0, prob.n_states - 1)
+    a = check_count(a, "action a", 0, prob.n_actions - 1)
+    return s, a
+
+
+def check_sizes(sizes: Sequence[int]) -> tuple[int, ...]:
+    """A grid of sample budgets: 1 to MAX_SIZES distinct budgets, each valid, sorted."""
+    sizes = tuple(sorted({check_budget(n) for n in sizes}))
+    if not 1 <= len(sizes) <= MAX_SIZES:
+        raise ValueError(f"{len(sizes)} sample sizes given; choose between 1 and {MAX_SIZES}")
+    return sizes
+
+
+def check_tv_radius(value, name: str) -> float:
+    """A scalar TV radius in [0, 1], named as the page names it."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= float(value) <= 1.0:
+        raise ValueError(f"{name} = {value!r}; a TV radius must lie in [0, 1]")
+    return float(value)
+
+
+def target_counts(prob: ShiftProblem, n: int, seed: int) -> np.ndarray:
+    """The page's target samples: ``sample_counts(Pt, n, default_rng(seed))``, shape (S, A, S)."""
+    return sampling.sample_counts(prob.target.P, check_budget(n), np.random.default_rng(seed))
+
+
+def size_by_size(sizes: Sequence[int], one_size: Callable[[int], pd.DataFrame],
+                 progress: Progress | None = None) -> pd.DataFrame:
+    """``one_size(n)`` for each of the valid ``sizes`` (:func:`check_sizes`), concatenated, size-major.
+
+    A caller caches ``one_size`` so that a size already computed is not redone;
+    ``progress(fraction, text)`` is called after each size, outside that cache.
+    """
+    sizes = check_sizes(sizes)
+    frames = []
+    for done, n in enumerate(sizes, start=1):
+        frames.append(one_size(n))
+        if progress is not None:
+            progress(done / len(sizes), f"n = {n} done ({done} of {len(sizes)} sizes)")
+    return pd.concat(frames, ignore_index=True)
