@@ -145,7 +145,9 @@ def test_deep_link_as_a_fresh_servers_first_request(browser, path, title):
             page.wait_for_selector('[data-testid="stSidebar"] [data-testid="stSelectbox"]', timeout=120_000)
             assert page.locator("h1").filter(has_text=title).count() == 1, f"no title on /{path}"
             assert page.locator('[data-testid="stException"]').count() == 0, f"exception on /{path}"
-            assert page.locator('[data-testid="stAlert"]').count() == 0, f"deep link to /{path} shows an alert"
+            # An info note is page content (e.g. a flat TV map said in words); an error or warning is not.
+            problems = page.locator('[data-testid="stAlertContentError"], [data-testid="stAlertContentWarning"]')
+            assert problems.count() == 0, f"deep link to /{path} shows an error or a warning"
             assert _nav(page, "Experiments").count() == 1, "navigation links missing"
             if path:
                 page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
