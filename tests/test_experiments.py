@@ -148,7 +148,7 @@ def test_cell_counts_are_the_sample_every_method_of_the_cell_sees():
     P_hat = estimation.estimate_method("density_local", counts, prob.source.P, prob.target.P)
     row = experiments.sweep(ENV, ["density_local"], sample_sizes=[200], runs=2, seed=3, metrics="tv_error")
     assert row.query("run == 1")["tv_error"].item() == cells.mean_tv(P_hat, prob.target.P)
-    with pytest.raises(ValueError, match="run = -1"):
+    with pytest.raises(ValueError, match="run must be a whole number"):
         experiments.cell_counts(ENV, 200, -1)
 
 

@@ -68,7 +68,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ibe_core import baselines, envs, estimation, planning, sampling, theory
+from ibe_core import baselines, checks, envs, estimation, planning, sampling, theory
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.checks import check_choice, check_int
 from ibe_core.limits import MAX_SAMPLES
@@ -135,11 +135,7 @@ class SweepConfig:
 
 def check_metrics(metrics) -> tuple[str, ...]:
     """A non-empty subset of :data:`METRICS` (a name or a list), in :data:`METRICS` order."""
-    chosen = [metrics] if isinstance(metrics, str) else list(metrics)
-    if not chosen:
-        raise ValueError(f"metrics is empty; choose from: {', '.join(METRICS)}")
-    for m in chosen:
-        check_choice(m, METRICS, "metric")
+    chosen = checks.check_choices(metrics, METRICS, "metrics", "metric")
     return tuple(m for m in METRICS if m in chosen)
 
 

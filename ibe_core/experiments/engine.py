@@ -448,8 +448,8 @@ def cell_counts(env: str, n: int, run: int, seed: int = 0, env_params: Mapping |
 
     params = resolved_env_params(env, env_params)
     n = check_sizes([n])[0]
-    run = _check_int(run, "run", 0, "the run must be an integer >= 0")
-    seed = _check_int(seed, "seed", 0, "the seed must be an integer >= 0")
+    run = checks.check_int(run, "run", 0, MAX_SWEEP_CELLS - 1)  # a sweep never has more runs than cells
+    seed = checks.check_seed(seed)
     prob = envs.make(env, **params)
     ctx = EnvContext(env, _env_id(env, params), prob, 0.0, seed, SweepConfig())
     return sampling.counts_from_transitions(target_sample(ctx, n, run), prob.n_states, prob.n_actions)

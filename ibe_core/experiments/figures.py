@@ -14,6 +14,7 @@ from types import MappingProxyType
 
 import pandas as pd
 
+from ibe_core import checks
 from ibe_core import envs as _envs
 from ibe_core.checks import check_choice
 from ibe_core.experiments.engine import DEFAULT_RADIUS
@@ -147,7 +148,7 @@ def fim_rows(sizes: Sequence[int] = FIM_SIZES, priors: Sequence[tuple[str, dict]
 
     priors = fim_priors() if priors is None else priors
     out = []
-    for n in sorted({int(n) for n in sizes}):
+    for n in checks.check_sizes(sizes, "sizes"):
         for prior, kwargs in priors:
             trace = float(theory.fim_trace(int(n), **kwargs))
             out.append({"n": int(n), "prior": prior, "trace": trace, "inverse_trace": 1.0 / trace})
