@@ -46,12 +46,12 @@ pick = clicks.select_state("env_map", view["n_states"])
 if view["layout"] is not None and grid.has_labels(view["layout"]):
     charts.show(grid.map_figure(view["layout"], title="Map (click a cell to look at its state)",
                                     meanings=view["meanings"], selected=st.session_state["pair_state"]),
-                    key="env_map", on_select=pick, selection_mode="points")
+                    key="env_map", on_select=pick, selection_mode="points", columns=view["layout"].shape[1])
 elif view["layout"] is not None:
     charts.show(grid.value_map(view["layout"], view["state_reward"], "Reward by state (other dimensions "
                                    "averaged; click a cell to look at one of its states)", "R(s)",
                                    selected=st.session_state["pair_state"]),
-                    key="env_map", on_select=pick, selection_mode="points")
+                    key="env_map", on_select=pick, selection_mode="points", columns=view["layout"].shape[1])
 else:
     st.info("This environment has no grid picture.")
 with st.container():

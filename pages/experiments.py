@@ -48,6 +48,8 @@ radius = d3.slider("radius R (robust figures)", 0.0, 0.5, key="exp_radius", step
 # them, and a re-run, or more runs, sizes or methods, computes only the cells not computed before.
 request = (cfg.env, cfg.params, figure, tuple(methods), tuple(sorted(sizes)), runs, cfg.seed, radius)
 stopped = st.session_state.get("exp_stopped") == request
+if not stopped:
+    sidebar.forget_stop()  # a Stop holds for the request it stopped; any change computes again
 with cache.user_errors():
     total = cache.sweep_total(figure, methods, sizes, runs)
 if stopped:

@@ -79,7 +79,7 @@ else:
         selected=st.session_state["pair_state"],
     )
     charts.show(fig, key="policy_grid", on_select=clicks.select_state("policy_grid", view["n_states"]),
-                selection_mode="points")
+                selection_mode="points", columns=view["layout"].shape[1])
     picked = st.session_state["pair_state"]
     glyphs = grid.action_glyphs(view["layout"])
     st.markdown(f"**Selected: {view['state_labels'][picked]}** (click a cell to choose another) — " + "; ".join(

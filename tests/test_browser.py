@@ -246,3 +246,78 @@ def test_a_hostile_link_warns_and_an_unknown_page_falls_back_to_the_lesson(brows
         assert "no_such_page" in text, text
     finally:
         page.close()
+
+
+def _caption_with(page, text: str, timeout_s: float = 180.0) -> str:
+    """The first caption containing ``text`` once the page has finished running."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        _wait_idle(page)
+        found = page.locator('[data-testid="stCaptionContainer"]').filter(has_text=text)
+        if found.count():
+            return found.first.inner_text()
+        page.wait_for_timeout(300)
+    raise AssertionError(f"no caption with {text!r}")
+
+
+def test_stop_mid_sweep_keeps_cells_and_only_new_cells_are_computed(browser, server):
+    # Robust performance (Fig. 4) on Frozen Lake, n = 5000 and 10000: 7 curves, about 1 s per (n, run).
+    page = _new_page(browser)
+    try:
+        page.goto(f"{server}/experiments?fig=4&xsizes=5000,10000&xruns=1")
+        _caption_with(page, "computed now")
+        runs = page.get_by_role("slider").nth(0)
+        runs.focus()
+        for _ in range(11):  # 12 runs: 168 cells, the first run's 14 already finished
+            page.keyboard.press("ArrowRight")
+        bar = page.locator('[data-testid="stProgress"]')
+        text, deadline = "", time.monotonic() + 120
+        while time.monotonic() < deadline:
+            text = bar.first.inner_text() if bar.count() else ""
+            # (the slider may send an intermediate number of runs first)
+            if "of 168 cells done" in text and int(text.split(" ")[0]) > 20:
+                break
+            page.wait_for_timeout(100)
+        assert "from earlier runs" in text and "left" in text, text
+        page.get_by_role("button").filter(has_text="keeps the finished cells").click()
+        _wait_idle(page)
+        info = page.locator('[data-testid="stAlert"]').filter(has_text="Stopped after").first.inner_text()
+        kept = int(info.split("Stopped after ")[1].split(" ")[0])
+        assert 14 < kept < 168, info
+        page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=60_000)
+
+        radius = page.get_by_role("slider").nth(1)
+        radius.focus()
+        page.keyboard.press("ArrowRight")  # R = 0.11: every cell is new
+        assert "168 cells: 168 computed now, 0 from earlier runs" in _caption_with(page, "168 computed now")
+        radius.focus()
+        page.keyboard.press("ArrowLeft")  # back to R = 0.10: only the cells the Stop cut off are computed
+        summary = _caption_with(page, f"{kept} from earlier runs")
+        assert f"168 cells: {168 - kept} computed now, {kept} from earlier runs" in summary, summary
+    finally:
+        page.close()
+
+
+SHOTS = [("policy", "/policy?env=pendulum"), ("environment", "/environment?env=cliff_walking"),
+         ("experiments", "/experiments"), ("lesson", "/")]
+
+
+def test_screenshots_for_the_docs_at_desktop_and_phone_width(browser, server):
+    docs = ROOT / "docs"
+    for width, height in ((1400, 1800), (390, 2400)):
+        page = _new_page(browser, width, height)
+        try:
+            for name, path in SHOTS:
+                page.goto(f"{server}{path}")
+                _wait_idle(page)
+                if path != "/":
+                    page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
+                assert page.locator('[data-testid="stException"]').count() == 0, f"exception on {path}"
+                if name == "policy" and width == 1400:
+                    # Pendulum's 12 x 20 policy cells are at least 28 px wide on a 1400-px window.
+                    box = page.locator('[data-testid="stPlotlyChart"] .nsewdrag').first.bounding_box()
+                    assert box["width"] / 20 >= 28 and box["height"] / 12 >= 28, box
+                page.wait_for_timeout(500)
+                page.screenshot(path=str(docs / f"screenshot_{name}_{width}.png"))
+        finally:
+            page.close()

@@ -34,8 +34,19 @@ def present_style(fig: go.Figure) -> go.Figure:
     return fig
 
 
-def show(fig: go.Figure, key: str, **kwargs):
-    """``st.plotly_chart`` with the shared config, styled for presentation when the toggle is on."""
+# A grid with more columns than this has cells too small for their glyphs on a phone (see BASE_CSS in sidebar).
+PHONE_COLUMNS = 8
+
+
+def show(fig: go.Figure, key: str, columns: int = 0, **kwargs):
+    """``st.plotly_chart`` with the shared config, styled for presentation when the toggle is on.
+
+    ``columns``: the grid's width in cells, for maps; a wide grid's glyphs are hidden on a phone
+    (the colours and the hover stay), since the server cannot know the screen is narrow.
+    """
     if presenting():
         present_style(fig)
+    if columns > PHONE_COLUMNS:
+        with st.container(key=f"wide_grid_{key}"):
+            return st.plotly_chart(fig, key=key, config=config(key), **kwargs)
     return st.plotly_chart(fig, key=key, config=config(key), **kwargs)

@@ -79,6 +79,7 @@ DEFAULTS: dict[str, object] = {
 # Always: a wide formula scrolls sideways on a phone instead of being cut.
 BASE_CSS = """<style>
 .katex-display { overflow-x: auto; overflow-y: hidden; padding-bottom: 4px; }
+@media (max-width: 700px) { [class*="st-key-wide_grid"] .textpoint { display: none; } }
 </style>"""
 
 # Presentation mode: metrics and body text readable from the back of a room.
