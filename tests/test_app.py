@@ -647,3 +647,23 @@ def test_bound_figures_have_decade_ticks_and_a_y_title():
     assert_fine(at)
     layout = figure(at, "exp_curves")["layout"]
     assert layout["yaxis"]["title"]["text"] and layout["yaxis"]["dtick"] == 1 and layout["xaxis"]["dtick"] == 1
+
+
+def test_an_estimator_taken_away_and_put_back_is_not_recomputed(monkeypatch):
+    from ibe_core import service
+
+    calls = []
+    real = service.tv_error_size
+    monkeypatch.setattr(service, "tv_error_size", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
+    at = start("estimation", **QUICK_EST)
+    first = len(calls)
+    assert first == 3 * 2  # estimators x sizes, one cache entry each
+    curves = {t["name"]: array(t["y"]) for t in figure(at, "est_curves")["data"] if t.get("name") and not t.get("fill")}
+    at.multiselect(key="est_methods").unselect("distance").run()
+    at.multiselect(key="est_methods").select("distance").run()
+    assert_fine(at)
+    assert len(calls) == first
+    again = {t["name"]: array(t["y"]) for t in figure(at, "est_curves")["data"] if t.get("name") and not t.get("fill")}
+    assert again.keys() == curves.keys()
+    for name in curves:
+        np.testing.assert_allclose(again[name], curves[name])

@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import pandas as pd
 import streamlit as st
 
 from ibe_core import experiments, service
@@ -61,11 +62,19 @@ def _tv_error_size(env, params, methods, n, runs, seed):
     return service.tv_error_size(env, params, methods, n, runs, seed)
 
 
+def _tv_error_methods(env, params, methods, n, runs, seed):
+    # One cache entry per estimator: taking an estimator away, or putting it back, computes nothing.
+    rows = pd.concat([_tv_error_size(env, params, (method,), n, runs, seed) for method in methods],
+                     ignore_index=True)
+    # Every entry also carries the source's reference rows; keep one copy.
+    return rows.drop_duplicates(["method", "n", "run"], ignore_index=True)
+
+
 def tv_error_runs(env, params, methods, sizes, runs, seed, progress=None):
-    # Cached size by size (not as a whole): a cached function must not touch page
-    # elements such as the progress bar, and a new size reuses the others.
+    # Cached size by size and estimator by estimator (not as a whole): a cached function must not
+    # touch page elements such as the progress bar, and a new size or estimator reuses the others.
     return service.tv_error_runs(env, params, methods, sizes, runs, seed, progress=progress,
-                                 size_run=_tv_error_size)
+                                 size_run=_tv_error_methods)
 
 
 @_data
