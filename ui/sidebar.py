@@ -54,8 +54,8 @@ DEFAULTS: dict[str, object] = {
     "si_factor": 0.5,
     # Estimation page (small by default so the page answers in seconds).
     "est_methods": ["vanilla", "vanilla_source", "distance", "moment", "density_global", "density_local"],
-    "est_sizes": [10, 50, 100, 500, 1000],
-    "est_runs": 5,
+    "est_sizes": [10, 100, 1000],
+    "est_runs": 3,
     "crb_n": 100,
     "fim_mean_bound": service.FIM_MEAN_BOUND,
     # Policy page.
