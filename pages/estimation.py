@@ -39,7 +39,8 @@ with cache.user_errors():
 bar.empty()
 
 with cache.user_errors():
-    fig = figure_for(service.figure_spec(2), rows, methods=methods,
+    fig = figure_for(service.figure_spec(2), rows,
+                     methods=methods[: sidebar.PRESENT_CURVES] if charts.presenting() else methods,
                      title=f"TV error vs n, {runs} run{'s' if runs != 1 else ''}")
 charts.show(fig, key="est_curves")
 pairs = view["n_states"] * view["n_actions"]

@@ -667,3 +667,57 @@ def test_an_estimator_taken_away_and_put_back_is_not_recomputed(monkeypatch):
     assert again.keys() == curves.keys()
     for name in curves:
         np.testing.assert_allclose(again[name], curves[name])
+
+
+# --------------------------------------------------------------------------- presentation
+def test_every_figure_saves_an_svg():
+    for page in ("environment", "estimation", "robust", "experiments"):
+        at = start(page, **QUICK_EST, **QUICK_EXP)
+        charts = at.get("plotly_chart")
+        assert charts, page
+        for chart in charts:
+            config = json.loads(chart.proto.config)
+            assert config["toImageButtonOptions"]["format"] == "svg", page
+
+
+def test_presentation_mode_enlarges_text_thickens_lines_and_draws_fewer_curves():
+    at = start("experiments", exp_figure=3, exp_methods=["vanilla", "distance", "moment", "density_local",
+                                                         "q_learning", "dro"], **QUICK_EXP)
+    plain = figure(at, "exp_curves")
+    at.sidebar.toggle(key="present").set_value(True).run()
+    assert_fine(at)
+    big = figure(at, "exp_curves")
+    assert big["layout"]["font"]["size"] >= 20 > plain["layout"].get("font", {}).get("size", 12)
+    widths = [t["line"]["width"] for t in big["data"] if t.get("mode") in ("lines", "lines+markers")
+              and "width" in t.get("line", {})]
+    assert widths and min(widths) >= 4
+    curves = lambda fig: {t.get("name") for t in fig["data"] if t.get("mode") == "lines+markers"}  # noqa: E731
+    assert len(curves(big)) < len(curves(plain))
+    assert any("Presentation mode draws the first 4" in c.value for c in at.caption)
+    assert query_params(at)["present"] == "1"
+
+
+def test_the_toolbar_has_no_deploy_button():
+    import tomllib
+
+    config = tomllib.loads((Path(APP).parent / ".streamlit" / "config.toml").read_text())
+    assert config["client"]["toolbarMode"] == "viewer"
+
+
+@pytest.mark.parametrize("compare", ["one", "side", "stacked"])
+def test_policy_comparison_layouts(compare):
+    at = start("policy", env="pendulum", policy_compare=compare)
+    assert_fine(at)
+    heats = [t for t in figure(at, "policy_grid")["data"] if t["type"] == "heatmap"]
+    assert len(heats) == (1 if compare == "one" else 3)
+    if compare == "one":
+        at.radio(key="policy_panel").set_value(1).run()
+        assert_fine(at)
+        assert figure(at, "policy_grid")["layout"]["annotations"][0]["text"] == "Target-optimal"
+
+
+def test_auto_comparison_keeps_pendulum_cells_readable_and_small_maps_side_by_side():
+    at = start("policy", env="pendulum")
+    assert len([t for t in figure(at, "policy_grid")["data"] if t["type"] == "heatmap"]) == 1
+    at = start("policy")
+    assert len([t for t in figure(at, "policy_grid")["data"] if t["type"] == "heatmap"]) == 3
