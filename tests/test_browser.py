@@ -321,3 +321,23 @@ def test_screenshots_for_the_docs_at_desktop_and_phone_width(browser, server):
                 page.screenshot(path=str(docs / f"screenshot_{name}_{width}.png"))
         finally:
             page.close()
+
+
+def test_clicking_a_map_cell_selects_its_state(browser, server):
+    page = _new_page(browser, 1400, 1400)
+    try:
+        page.goto(f"{server}/environment?env=cliff_walking")
+        _wait_idle(page)
+        page.wait_for_selector('[data-testid="stPlotlyChart"] .main-svg', timeout=120_000)
+        box = page.locator('[data-testid="stPlotlyChart"] .nsewdrag').first.bounding_box()
+        # Cliff Walking is 4 x 12: the centre of cell (row 1, column 5) is state 17.
+        page.mouse.click(box["x"] + box["width"] * 5.5 / 12, box["y"] + box["height"] * 1.5 / 4)
+        deadline = time.monotonic() + 60
+        while "s=17" not in page.url and time.monotonic() < deadline:
+            page.wait_for_timeout(200)
+        _wait_idle(page)
+        state = page.locator('[data-testid="stSelectbox"]').filter(has_text="state s").first.locator("input")
+        assert state.input_value().startswith("s17 (1,5)"), state.input_value()
+        assert "s=17" in page.url
+    finally:
+        page.close()

@@ -203,14 +203,18 @@ def highlight(fig: go.Figure, layout: Layout, state: int | None, slice_index: in
 
 
 def _cell_layer(cells_rc: np.ndarray, text: Sequence[str], colors: Sequence[str], size: int, custom,
-                name: str) -> go.Scatter:
-    """Glyphs drawn over the heat map, each in its own contrasting colour; the transparent squares
-    under them catch clicks (a selection returns the cell) without hiding the colours."""
+                name: str, hover: Sequence[str]) -> go.Scatter:
+    """Glyphs drawn over the heat map, each in its own contrasting colour.
+
+    The transparent squares under them carry the hover text and catch clicks
+    (plotly selects scatter points, not heat-map cells), without hiding the colours.
+    """
     return go.Scatter(
         x=cells_rc[:, 1], y=cells_rc[:, 0], mode="markers+text", text=list(text),
         textfont={"size": size, "color": list(colors)}, textposition="middle center",
         marker={"symbol": "square", "size": max(size * 2, 12), "color": "rgba(0,0,0,0)"},
-        customdata=custom, hoverinfo="skip", showlegend=False, name=name,
+        customdata=custom, hovertext=list(hover), hovertemplate="%{hovertext}<extra></extra>",
+        showlegend=False, name=name,
     )
 
 
@@ -270,7 +274,7 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     fig = go.Figure(
         go.Heatmap(
             z=codes, zmin=-0.5, zmax=k - 0.5, colorscale=colorscale, showscale=False,
-            text=text, texttemplate="", customdata=hover, hovertemplate="%{customdata}<extra></extra>",
+            text=text, texttemplate="", customdata=hover, hoverinfo="skip",
             xgap=2, ygap=2, name="map",
         )
     )
@@ -279,7 +283,7 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     fig.add_trace(_cell_layer(
         drawn, [text[r, c] for r, c in drawn],
         [text_color(cell_kind(text[r, c] or ".")[1]) for r, c in drawn], font_size(cell) + 2,
-        [first_state.get((int(r), int(c)), -1) for r, c in drawn], "cells",
+        [first_state.get((int(r), int(c)), -1) for r, c in drawn], "cells", [hover[r, c] for r, c in drawn],
     ))
     for key in kinds:
         meaning, color = cell_kind(key, meanings)
@@ -340,15 +344,15 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
     fig = go.Figure(
         go.Heatmap(
             z=z, customdata=counts, colorscale="Viridis", colorbar=_under(value_label),
-            xgap=1, ygap=1, name=title,
-            hovertemplate="(%{y},%{x})<br>" + value_label + " %{z:.3g}<br>mean over %{customdata} states"
-                          "<extra></extra>",
+            xgap=1, ygap=1, name=title, hoverinfo="skip",
         )
     )
     # A click on a cell selects the first of its states (slice 0), which is also the one framed.
     first = layout.slice_states(0)
-    fig.add_trace(_cell_layer(layout.cells[first], [""] * first.size, ["black"] * first.size, MIN_FONT,
-                              [int(s) for s in first], "cells"))
+    cells = layout.cells[first]
+    hover = [f"({r},{c})<br>{value_label} {z[r, c]:.3g}<br>mean over {counts[r, c]} states" for r, c in cells]
+    fig.add_trace(_cell_layer(cells, [""] * first.size, ["black"] * first.size, MIN_FONT,
+                              [int(s) for s in first], "cells", hover))
     _grid_axes(fig, layout, cell)
     highlight(fig, layout, selected)
     fig.update_layout(title=title, plot_bgcolor="white", margin=dict(_MARGIN), height=_height(layout.shape[0], cell))
@@ -433,11 +437,7 @@ def policy_figure(
         fig.add_trace(
             go.Heatmap(
                 z=z, text=text, texttemplate="", coloraxis="coloraxis",
-                customdata=custom, xgap=1, ygap=1, name=str(panel["title"]),
-                hovertemplate=(
-                    "state %{customdata[0]} (%{y},%{x}), %{customdata[2]}<br>"
-                    "action %{customdata[1]}<br>" + value_label + " %{z:.3f}<extra></extra>"
-                ),
+                customdata=custom, xgap=1, ygap=1, name=str(panel["title"]), hoverinfo="skip",
             ),
             **where,
         )
@@ -445,8 +445,10 @@ def policy_figure(
         if show_values:
             shown = [f"{g}<br>{v:.3g}" for g, v in zip(shown, values[states])]
         colors = [text_color(c) for c in value_colors(values[states], low, high)]
+        hover = [f"state {s} ({r},{c}), {custom[r, c, 2]}<br>action {custom[r, c, 1]}<br>{value_label} {v:.3f}"
+                 for s, r, c, v in zip(states, r_idx, c_idx, values[states])]
         fig.add_trace(_cell_layer(np.column_stack([r_idx, c_idx]), shown, colors, glyph_font,
-                                  [int(s) for s in states], f"{panel['title']} (cells)"), **where)
+                                  [int(s) for s in states], f"{panel['title']} (cells)", hover), **where)
         if marked:
             under = [value_colors([z[r, c]], low, high)[0] if np.isfinite(z[r, c]) else "#ffffff" for r, c in marked]
             fig.add_trace(
