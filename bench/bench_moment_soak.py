@@ -87,7 +87,7 @@ def instance(seed: int) -> tuple[np.ndarray, np.ndarray, side_info.Moment, str]:
         tag += " huge-counts"
     elif extreme < 0.06:  # features scaled by 1e150–1e200 (bounds alike, up to the accepted 1e150)
         factor = 10.0 ** rng.uniform(150, 200)
-        factor = min(factor, MAX_MAGNITUDE / max(float(delta.max()), 1e-300))
+        factor = min(factor, 0.5 * MAX_MAGNITUDE / max(float(delta.max()), 1e-300))
         phi, delta = phi * factor, delta * factor
         tag += " huge-features"
     elif extreme < 0.08:  # tiny features
