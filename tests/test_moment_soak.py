@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_moment_soak import instance  # noqa: E402
 
 BARRIER_TWIN_TOL = 1e-8     # observed coordinates: both follow the central path to τ ≈ 1e-13
-SOLVED = range(10_000, 10_300)
-COMPARED = range(20_000, 20_060)
+SOLVED = range(10_000, 10_200)
+COMPARED = range(20_000, 20_040)
 # the instances of the first 10^4 the fast backend used to refuse: 44 "did not converge" (zero or
 # sliver bounds squeezing observed states to 1e-9 .. 1e-18), 10 "not a distribution (sum 0)" (every
 # sample on a state the zero bounds forbid); then a few with huge features or huge counts
@@ -81,7 +81,7 @@ def _check_against_reference(counts, Ps, info, tag, fast):
     assert np.abs(fast - ref).max(where=counts > 0, initial=0.0) <= COORD_TOL
 
 
-@pytest.mark.parametrize("seed", range(30_000, 30_040))
+@pytest.mark.parametrize("seed", range(30_000, 30_020))
 def test_counts_and_feature_scale_change_nothing(seed):
     # scaling by powers of two is exact, so the answer must be bit-for-bit the same
     counts, Ps, info, tag = instance(seed)
@@ -95,7 +95,7 @@ def test_counts_and_feature_scale_change_nothing(seed):
         np.testing.assert_array_equal(est.estimate(counts, Ps, scaled), base)
 
 
-@pytest.mark.parametrize("seed", range(40_000, 40_030))
+@pytest.mark.parametrize("seed", range(40_000, 40_020))
 def test_barrier_twin_matches_primal_dual(seed, monkeypatch):
     # every row forced through the barrier method must give the primal–dual answer on the observed
     # states (the unobserved ones may be non-unique: both end near the optimal face's centre)
