@@ -4,7 +4,7 @@ Every function here takes plain, hashable arguments — an environment name,
 its parameters as a tuple of ``(name, value)`` items (:func:`params_key`), a
 seed, a sample budget, a method name, radii — and returns plain arrays,
 dicts and DataFrames.  Nothing here imports Streamlit: the app wraps these
-functions in ``st.cache_data`` (``app_pages/_cache.py``), and scripts or
+functions in ``st.cache_data`` (``ui/cache.py``), and scripts or
 notebooks can call them directly, as ``service.X`` for every name below.
 
 One module per page family:
