@@ -236,7 +236,7 @@ def test_estimation_without_sizes_is_an_error():
     at = start("estimation", **QUICK_EST)
     at.multiselect(key="est_sizes").unselect(10).unselect(100).run()
     assert not at.exception
-    assert any("0 sample sizes" in e for e in errors(at))
+    assert any("sample sizes is empty" in e for e in errors(at))
 
 
 # --------------------------------------------------------------------------- Policy
@@ -281,7 +281,7 @@ def test_absurd_budget_is_an_error():
     at = start("policy")
     at.sidebar.number_input(key="n").set_value(10**9).run()
     assert not at.exception
-    assert any("sample budget n = 1000000000" in e for e in errors(at))
+    assert any("sample budget n must be a whole number in [1, 1,000,000], got 1000000000" in e for e in errors(at))
 
 
 # --------------------------------------------------------------------------- Robust

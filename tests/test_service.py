@@ -44,7 +44,8 @@ def test_unknown_environment():
         service.problem("mars", ())
 
 
-@pytest.mark.parametrize("n, match", [(0, r"\[1, 1,000,000\]"), (-3, "must lie in"), (10**9, "must lie in"),
+@pytest.mark.parametrize("n, match", [(0, r"\[1, 1,000,000\]"), (-3, r"sample budget n must be a whole number in \[1, 1,000,000\], got -3"),
+                                      (10**9, r"sample budget n must be a whole number in .*, got 1000000000"),
                                       (2.5, "whole number"), (True, "whole number")])
 def test_absurd_budgets_are_rejected(n, match):
     with pytest.raises(ValueError, match=match):
@@ -76,7 +77,7 @@ def test_kernel_rows_are_the_kernels_rows():
 
 
 def test_pair_out_of_range():
-    with pytest.raises(ValueError, match=r"state s = 16; it must be a whole number in \[0, 15\]"):
+    with pytest.raises(ValueError, match=r"state s must be a whole number in \[0, 15\], got 16"):
         service.kernel_rows(*LAKE, 16, 0)
 
 
@@ -169,8 +170,8 @@ def test_tv_error_runs_progress_reaches_one():
 
 
 @pytest.mark.parametrize("kwargs, match", [({"methods": []}, "at least one estimator"),
-                                           ({"sizes": []}, "0 sample sizes"),
-                                           ({"runs": 0}, r"runs = 0"),
+                                           ({"sizes": []}, "sample sizes is empty"),
+                                           ({"runs": 0}, r"runs must be a whole number in \[1, 100\], got 0"),
                                            ({"methods": ["magic"]}, "Unknown method 'magic'")])
 def test_tv_error_runs_bad_arguments(kwargs, match):
     args = {"methods": ["vanilla"], "sizes": [10], "runs": 1, **kwargs}
@@ -229,7 +230,7 @@ def test_robust_values_fall_as_the_evaluation_radius_grows():
 
 @pytest.mark.parametrize("radius", [-0.1, 1.5, "big"])
 def test_bad_radius(radius):
-    with pytest.raises(ValueError, match="a TV radius must lie in"):
+    with pytest.raises(ValueError, match=r"must be a number in \[0, 1\], got"):
         service.robust_training(*LAKE, 100, 0, radius)
 
 

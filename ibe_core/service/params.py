@@ -6,13 +6,12 @@ be cached on its arguments.
 """
 from __future__ import annotations
 
-import numbers
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
-from ibe_core import envs, estimation, experiments, sampling
+from ibe_core import checks, envs, estimation, experiments, sampling
 from ibe_core.mdp import ShiftProblem
 
 Params = tuple[tuple[str, object], ...]
@@ -73,22 +72,13 @@ def problem(env: str, params: Params) -> ShiftProblem:
 
 
 def check_budget(n) -> int:
-    """A sample budget: an integer in [1, MAX_BUDGET]."""
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        raise ValueError(f"sample budget must be a whole number of transitions, got {n!r}")
-    if not 1 <= int(n) <= MAX_BUDGET:
-        raise ValueError(
-            f"sample budget n = {n}; it must lie in [1, {MAX_BUDGET:,}] transitions "
-            "(the paper uses up to 10,000)"
-        )
-    return int(n)
+    """A sample budget: a whole number of transitions in [1, MAX_BUDGET]."""
+    return checks.check_budget(n, "sample budget n", 1, MAX_BUDGET)
 
 
 def check_count(value, name: str, low: int, high: int) -> int:
     """A whole number in ``[low, high]`` (runs, a state, an action)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not low <= int(value) <= high:
-        raise ValueError(f"{name} = {value!r}; it must be a whole number in [{low}, {high}]")
-    return int(value)
+    return checks.check_int(value, name, low, high)
 
 
 def check_pair(prob: ShiftProblem, s, a) -> tuple[int, int]:
@@ -100,17 +90,12 @@ def check_pair(prob: ShiftProblem, s, a) -> tuple[int, int]:
 
 def check_sizes(sizes: Sequence[int]) -> tuple[int, ...]:
     """A grid of sample budgets: 1 to MAX_SIZES distinct budgets, each valid, sorted."""
-    sizes = tuple(sorted({check_budget(n) for n in sizes}))
-    if not 1 <= len(sizes) <= MAX_SIZES:
-        raise ValueError(f"{len(sizes)} sample sizes given; choose between 1 and {MAX_SIZES}")
-    return sizes
+    return checks.check_sizes(sizes, "sample sizes", 1, MAX_BUDGET, MAX_SIZES, item="sample budget n")
 
 
 def check_tv_radius(value, name: str) -> float:
     """A scalar TV radius in [0, 1], named as the page names it."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= float(value) <= 1.0:
-        raise ValueError(f"{name} = {value!r}; a TV radius must lie in [0, 1]")
-    return float(value)
+    return checks.check_scalar_radius(value, name)
 
 
 def target_counts(prob: ShiftProblem, n: int, seed: int) -> np.ndarray:
