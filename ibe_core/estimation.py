@@ -60,6 +60,19 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
         Invalid counts, kernel, side information, prior or backend.
     side_info.InfeasibleSideInformation
         Density caps that sum below one for some pair.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ibe_core import envs, estimation, sampling, side_info
+    >>> prob = envs.make("frozen_lake")
+    >>> counts = sampling.sample_counts(prob.target.P, n=200, rng=np.random.default_rng(0))
+    >>> info = side_info.oracle("distance", prob.source.P, prob.target.P)
+    >>> P_hat = estimation.estimate(counts, prob.source.P, info)
+    >>> P_hat.shape, bool(np.allclose(P_hat.sum(axis=2), 1.0))
+    ((16, 4, 16), True)
+    >>> bool(side_info.contains(info, prob.source.P, P_hat).all())   # inside the constraint set
+    True
     """
     Ps = check_kernel(Ps, "Ps")
     n = check_counts(counts, Ps.shape)

@@ -331,6 +331,18 @@ def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) ->
     PlanResult
         ``values`` (S,), ``policy`` (S,) int, ``iterations``, ``converged``,
         ``residual``, ``sweeps``, ``solves``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ibe_core import envs, planning
+    >>> prob = envs.make("frozen_lake")
+    >>> V, pi = planning.solve(prob.target.P, prob.R, prob.gamma)
+    >>> round(planning.performance(V), 2), pi.shape
+    (19.86, (16,))
+    >>> robust = planning.solve(prob.target.P, prob.R, prob.gamma, radius=0.1)
+    >>> robust.converged, bool((robust.values <= V + 1e-9).all())   # the worst case can only cost
+    (True, True)
     """
     P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
     tol, max_iter = _check_stopping(tol, max_iter)

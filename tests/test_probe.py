@@ -431,7 +431,7 @@ def _probe(fn, kwargs, word: str) -> str | None:
             fn(**kwargs)
         except ValueError as exc:
             message = str(exc)
-        except Exception as exc:  # noqa: BLE001 - any other exception is what the probe looks for
+        except Exception as exc:  # any other exception is what the probe looks for
             return f"raw {type(exc).__name__}: {exc}"
         else:
             return "accepted"

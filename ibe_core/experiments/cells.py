@@ -111,9 +111,9 @@ class SweepConfig:
 
     def __post_init__(self) -> None:
         if not isinstance(self.q_learning, QLearningConfig):
-            raise ValueError("q_learning must be a baselines.QLearningConfig")  # noqa: TRY004 -- bad input is a ValueError
+            raise ValueError("q_learning must be a baselines.QLearningConfig")
         if not isinstance(self.fqi, FQIConfig):
-            raise ValueError("fqi must be a baselines.FQIConfig")  # noqa: TRY004 -- bad input is a ValueError
+            raise ValueError("fqi must be a baselines.FQIConfig")
         check_int(self.iwfqi_source_per_pair, "iwfqi_source_per_pair", 0, MAX_SAMPLES)
         check_choice(self.estimation_backend, estimation.BACKENDS, "estimation backend")
 
