@@ -24,8 +24,8 @@ sys.path.insert(0, str(ROOT))
 
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
-from ibe_core import _maths_service as views  # noqa: E402
 from ibe_core import planning, service  # noqa: E402
+from ibe_core.service import maths as views  # noqa: E402
 
 
 def _timed(fn) -> float:

@@ -147,8 +147,8 @@ def test_lesson_step_opens_its_page_with_its_scenario(index, title):
 
 
 # --------------------------------------------------------------------------- the service views behind them
-from ibe_core import _maths_service as views  # noqa: E402
 from ibe_core import planning, service, simplex  # noqa: E402
+from ibe_core.service import maths as views  # noqa: E402
 
 FL = service.default_params("frozen_lake")
 

@@ -1,4 +1,4 @@
-"""The objects behind the numbers: feasible sets, the adversary, planning step by step, the price of robustness.
+"""Maths views: feasible sets, the adversary, planning step by step, the price of robustness.
 
 Pure entry points with hashable arguments, like the rest of the service
 layer; the pages draw what they return with :mod:`ibe_core.figures.simplex`,
@@ -15,29 +15,22 @@ layer; the pages draw what they return with :mod:`ibe_core.figures.simplex`,
 """
 from __future__ import annotations
 
-import numbers
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
-from ibe_core import baselines, estimation, experiments, planning, service, side_info, simplex
+from ibe_core import baselines, estimation, planning, service, side_info, simplex
 from ibe_core.checks import check_choice
 from ibe_core.mdp import ShiftProblem, TabularMDP
+from ibe_core.service.params import check_tv_radius
 from ibe_core.theory import tv_per_pair
 
 Params = service.Params
 
 
-def _color(method: str) -> str:
-    """A method's colour in every figure (the experiments registry)."""
-    return experiments.method_info(method).color
-
-
-def _check_radius(value, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= float(value) <= 1.0:
-        raise ValueError(f"{name} = {value!r}; a TV radius must lie in [0, 1]")
-    return float(value)
+_color = service.method_color
+_check_radius = check_tv_radius
 
 WORLDS = ("pair", "teaching")
 TEACHING = "teaching"
