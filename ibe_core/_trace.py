@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ibe_core import planning
+from ibe_core._planning import TVModel, single_threaded_blas
 from ibe_core.checks import check_choice
 
 METHODS = ("vi", "pi")
@@ -110,9 +111,9 @@ def trace(P, R, gamma, radius=0.0, method: str = "vi", tol: float = 1e-8, max_it
     if max_iter * S > MAX_RECORDED:
         raise ValueError(f"max_iter = {max_iter} with S = {S} states would record {max_iter * S:,} values; "
                          f"at most {MAX_RECORDED:,} are kept (lower max_iter)")
-    model = _model(P, R, gamma, rho)
+    model = TVModel(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
-    with _blas(S):
+    with single_threaded_blas(S <= planning._MAX_STATES_FOR_SOLVES):
         steps = _vi_steps(model, eps, max_iter) if method == "vi" else _pi_steps(model, eps, tol, max_iter)
         values, policies, residuals = (np.array(x) for x in zip(*steps))
     changed = np.zeros(policies.shape, dtype=bool)
@@ -161,17 +162,3 @@ def _pi_steps(model, eps: float, tol: float, max_iter: int):
         if residual <= eps or np.array_equal(nxt, pi):
             return
         pi = nxt
-
-
-def _model(P, R, gamma, rho):
-    """The sweep engine of :mod:`ibe_core.planning` for a validated MDP."""
-    engine = getattr(planning, "TVModel", None) or planning._TVModel  # the engine is moving to a private package
-    return engine(P, R, gamma, rho)
-
-
-def _blas(n_states: int):
-    """One BLAS thread for planning-sized algebra, as :func:`planning.solve` runs it."""
-    if hasattr(planning, "single_threaded_blas"):
-        return planning.single_threaded_blas(n_states <= planning._MAX_STATES_FOR_SOLVES)
-    return planning._single_threaded_blas(n_states)
-

@@ -17,16 +17,10 @@ from ibe_core.mdp import Layout
 MARK_COLOR = "#6a3d9a"
 
 
-def _slice_states(layout: Layout, slice_index: int) -> np.ndarray:
-    # Slicing is moving from figures.grid onto the Layout itself; either answers the same.
-    own = getattr(layout, "slice_states", None)
-    return own(slice_index) if own is not None else grid.slice_states(layout, slice_index)
-
-
 def mark_states(fig: go.Figure, layout: Layout, marked: np.ndarray, slice_index: int = 0, col: int = 1,
                 name: str = "changed", showlegend: bool = True) -> None:
     """Ring the cells of the slice's states where ``marked`` (bool, shape (S,)) holds, in panel ``col``."""
-    states = _slice_states(layout, slice_index)
+    states = layout.slice_states(slice_index)
     states = states[np.asarray(marked, dtype=bool)[states]]
     cells = layout.cells[states]
     fig.add_trace(
