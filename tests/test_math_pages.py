@@ -205,7 +205,7 @@ def test_infeasible_pair_is_a_note_not_a_crash():
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda: views.trace_view("frozen_lake", FL, 100, 0, "target", 1.5, "vi"), "TV radius"),
+    (lambda: views.trace_view("frozen_lake", FL, 100, 0, "target", 1.5, "vi"), "planning radius"),
     (lambda: views.trace_view("frozen_lake", FL, 100, 0, "oracle", 0.0, "vi"), "Unknown kernel"),
     (lambda: views.robust_policies_over_radii("frozen_lake", FL, 100, 0, ["nope"]), "Unknown method"),
     (lambda: views.robust_policies_over_radii("frozen_lake", FL, 100, 0, ["distance"], radii=()), "radii given"),
