@@ -205,7 +205,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(sw)
 
     sub.add_parser("methods", help="list the method names and what they are")
+    app = sub.add_parser("app", help="start the dashboard (streamlit run app.py)",
+                         description="Start the Streamlit dashboard of the source checkout.")
+    app.add_argument("--port", type=int, default=8501, help="port to serve on (default 8501)")
+    app.add_argument("--dry-run", action="store_true", help="print the streamlit command instead of running it")
     return parser
+
+
+def _app(args) -> int:
+    """Run ``streamlit run app.py`` from the checkout this package lives in."""
+    import subprocess
+
+    script = Path(__file__).resolve().parents[1] / "app.py"
+    if not script.is_file():
+        raise CLIError(f"no app.py beside the ibe_core package ({script.parent}); the dashboard runs from the "
+                       "source checkout: install it with 'pip install -e .'")
+    command = [sys.executable, "-m", "streamlit", "run", str(script), "--server.port", str(args.port)]
+    if args.dry_run:
+        print(" ".join(command))
+        return 0
+    return subprocess.call(command)
 
 
 # --------------------------------------------------------------------------- commands
@@ -348,6 +367,8 @@ def main(argv=None) -> int:
         if args.command == "methods":
             _methods()
             return 0
+        if args.command == "app":
+            return _app(args)
         _check_paths(args)
         if args.scheduler is not None and args.jobs != -1:
             print("note: --jobs is ignored with --scheduler", file=sys.stderr)

@@ -25,6 +25,7 @@ from types import MappingProxyType, ModuleType
 from ibe_core.checks import check_choice
 from ibe_core.envs import acrobot, cart_pole, cliff_walking, frozen_lake, pendulum, taxi
 from ibe_core.envs.params import check_seed
+from ibe_core.envs.physics_worlds import FAMILIES as _PHYSICS
 from ibe_core.mdp import ShiftProblem
 
 _MODULES = MappingProxyType({
@@ -34,10 +35,12 @@ _MODULES = MappingProxyType({
     "cart_pole": cart_pole,
     "acrobot": acrobot,
     "pendulum": pendulum,
+    # physics-based shift from gymnasium's dynamics (see physics.py, physics_worlds.py)
+    **_PHYSICS,
 })
 _GRID = frozenset({"frozen_lake", "cliff_walking", "taxi"})
 
-__all__ = ["names", "title", "parameters", "make", "is_grid"]
+__all__ = ["names", "title", "parameters", "make", "is_grid", "is_physics", "describe_shift", "from_gymnasium"]
 
 
 def names() -> list[str]:
@@ -71,6 +74,32 @@ def is_grid(name: str) -> bool:
     """Whether environment ``name`` accepts a custom map ``desc``."""
     _module(name)
     return name in _GRID
+
+
+def is_physics(name: str) -> bool:
+    """Whether ``name`` is simulated from gymnasium's dynamics (source and target physical constants)."""
+    _module(name)
+    return name in _PHYSICS
+
+
+def describe_shift(prob: ShiftProblem) -> list[str]:
+    """What changed physically between source and target, one line per constant.
+
+    ``["pole half-length 0.5 → 1 m (2×)"]`` for the default ``cart_pole_physics``;
+    an empty list when nothing physical changed or ``prob`` is not a physics problem.
+    """
+    if prob.name not in _PHYSICS:
+        return []
+    from ibe_core.envs.physics import changes
+
+    return [str(c) for c in changes(_PHYSICS[prob.name].SPEC, prob.params)]
+
+
+def from_gymnasium(env_id: str, source_kwargs=None, target_kwargs=None, **options) -> ShiftProblem:
+    """Two configurations of one gymnasium toy-text world; see :mod:`.gymnasium_worlds`."""
+    from ibe_core.envs.gymnasium_worlds import from_gymnasium as build
+
+    return build(env_id, source_kwargs, target_kwargs, **options)
 
 
 def make(name: str, **params) -> ShiftProblem:
