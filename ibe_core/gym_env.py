@@ -53,7 +53,7 @@ class TabularEnv(gymnasium.Env):
     start state and every next state.  ``terminated`` is always ``False``.
     """
 
-    metadata = {"render_modes": ["ansi"]}
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
 
     def __init__(self, P, R, gamma: float = 0.9, initial=None, render_mode: str | None = None) -> None:
         self.P = check_kernel(P, "P")

@@ -32,11 +32,12 @@ def tv(P, Q):
 # ---------------------------------------------------------------- registry
 
 def test_names_are_the_papers_six_in_order():
-    assert envs.names() == list(PAPER)
+    # the physics-based environments follow them (tests/test_physics.py)
+    assert envs.names()[:6] == list(PAPER)
 
 
 def test_is_grid():
-    assert [envs.is_grid(n) for n in envs.names()] == [True, True, True, False, False, False]
+    assert [envs.is_grid(n) for n in list(PAPER)] == [True, True, True, False, False, False]
 
 
 def test_unknown_environment_raises():
