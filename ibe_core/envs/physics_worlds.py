@@ -267,10 +267,11 @@ SCENARIOS: dict[str, dict[str, dict[str, float]]] = {
 
 
 class Family:
-    """The registry entry of one physics family: its ``SPEC`` and its ``make``."""
+    """The registry entry of one physics family: its ``SPEC``, ``TITLE`` and ``make``."""
 
     def __init__(self, spec: PhysicsSpec) -> None:
         self.SPEC = spec
+        self.TITLE = spec.title
         self.make = physics.maker(spec)
 
 
