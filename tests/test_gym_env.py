@@ -78,7 +78,7 @@ def test_an_estimate_can_be_wrapped_and_run(lake):
 @pytest.mark.parametrize("kwargs, match", [
     ({"P": np.full((2, 1, 2), 0.4)}, r"P\[0, 0\] sums to 0.8"),
     ({"R": np.zeros((3, 1))}, r"R has shape \(3, 1\)"),
-    ({"gamma": 1.5}, "the discount must lie in"),
+    ({"gamma": 1.5}, r"gamma must be a number in \[0, 1\)"),
     ({"initial": 5}, r"a start state must be an integer in \[0, 2\)"),
     ({"initial": [0.5, 0.6]}, "probability vector of shape"),
     ({"render_mode": "human"}, "render_mode must be None or 'ansi'"),

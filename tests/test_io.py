@@ -108,7 +108,7 @@ def with_(**changes):
     (npz(**with_(P_source=np.full((3, 2, 3), 0.3))), r"P_source\[0, 0\] sums to 0.9; each row must sum to 1"),
     (npz(**with_(P_target=np.where(np.eye(3)[:, None, :] > 0, np.nan, 0.5))), r"P_target\[0, 0, 0\] is nan"),
     (npz(**with_(P_source=-valid_arrays()["P_source"])), "probabilities must be nonnegative"),
-    (npz(**with_(gamma=np.array(1.0))), "the discount must lie in"),
+    (npz(**with_(gamma=np.array(1.0))), r"gamma must be a number in \[0, 1\)"),
     (npz(**with_(gamma=np.array([0.9, 0.9]))), "gamma must have 0 dimensions"),
     (npz(**with_(R=np.array([["a", "b"]] * 3))), "R must be a numeric array"),
     (npz(**with_(features=np.zeros((2, 1)))), r"features has shape \(2, 1\)"),

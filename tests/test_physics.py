@@ -300,8 +300,8 @@ def test_bad_physical_constants_are_refused(value, match):
     ({"samples": 0}, "samples = 0"),
     ({"samples": 10_000}, "simulated steps; at most"),
     ({"pseudo_count": -1}, "pseudo_count must be a finite number >= 0"),
-    ({"gamma": 1.0}, "the discount must lie in"),
-    ({"seed": -1}, "seed = -1"),
+    ({"gamma": 1.0}, r"gamma must be a number in \[0, 1\)"),
+    ({"seed": -1}, "seed must be a whole number"),
     ({"target_length": 1.0}, "Unknown pendulum_physics parameter 'target_length'"),
 ])
 def test_bad_keywords_are_refused(params, match):
