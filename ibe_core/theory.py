@@ -84,6 +84,7 @@ parameter Cramér–Rao bound. *IEEE Trans. Signal Processing* 41(6).
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -552,3 +553,73 @@ def _fim_answer_ok(X: np.ndarray, c: np.ndarray, p, value) -> bool:
     trace = float(np.sum(1.0 / p))
     feasible = (X @ p <= c + 1e-7 * np.maximum(1.0, np.abs(c))).all() and abs(p.sum() - 1.0) <= 1e-7
     return bool(feasible and abs(trace - value) <= _FIM_RTOL * trace and value >= k * k * (1 - _FIM_RTOL))
+
+
+# --------------------------------------------------------------------------
+# A certified lower bound (Sec. 6)
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class LowerBound:
+    """Result of :func:`lower_bound`.
+
+    Attributes
+    ----------
+    values : ndarray of shape (S,)
+        Robust values of the policy on the TV ball around ``P_hat``, minus the
+        evaluation tolerance: a lower bound on its target values wherever
+        ``TV(Pt, P_hat) <= radius`` on every pair.
+    performance : float
+        ``values.mean()``, a lower bound on the target performance.
+    assumption : bool or None
+        Whether ``TV(Pt[s, a], P_hat[s, a]) <= radius[s, a]`` on every pair
+        (``None`` when ``Pt`` is not given).
+    target : ndarray of shape (S,) or None
+        The policy's exact values on ``Pt`` (``None`` without ``Pt``).
+    """
+
+    values: np.ndarray
+    performance: float
+    assumption: bool | None
+    target: np.ndarray | None
+
+
+def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) -> LowerBound:
+    """The Sec. 6 guarantee: robust value on the ball around ``P_hat`` lower-bounds the target value.
+
+    If ``TV(Pt[s, a], P_hat[s, a]) <= radius[s, a]`` on every pair, ``Pt``
+    lies in the (s, a)-rectangular TV set around ``P_hat``, and the robust
+    value -- a minimum over that set -- is at most the value under ``Pt``,
+    state by state.  The robust evaluation is certified to ``tol``, which is
+    subtracted.  A radius from :mod:`ibe_core.radius` makes the assumption
+    hold with probability at least ``1 - delta``.
+
+    Parameters
+    ----------
+    policy : array_like of shape (S,) int, or (S, A) probabilities
+        Typically the plug-in policy planned on ``P_hat``.
+    P_hat : array_like of shape (S, A, S)
+    R : array_like of shape (S, A)
+    gamma : float in [0, 1)
+    radius : float or array_like of shape (S, A)
+        TV radius.
+    Pt : array_like of shape (S, A, S), optional
+        The true target, when known: the assumption is then checked and the
+        target values reported.
+    tol : float > 0
+
+    Returns
+    -------
+    LowerBound
+    """
+    from ibe_core import planning  # planning does not need theory; keep the import local to this bound
+
+    values = planning.evaluate(policy, P_hat, R, gamma, radius=radius, tol=tol) - tol
+    assumption = target = None
+    if Pt is not None:
+        S, A = np.shape(P_hat)[:2]
+        rho = np.broadcast_to(np.asarray(radius, dtype=float), (S, A))
+        assumption = bool((tv_per_pair(Pt, P_hat) <= rho + 1e-12).all())
+        target = planning.evaluate(policy, Pt, R, gamma)
+    return LowerBound(values, float(values.mean()), assumption, target)
