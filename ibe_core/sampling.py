@@ -108,7 +108,7 @@ def inverse_cdf(F: np.ndarray, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
     return lo
 
 
-def sample_transitions(P, n, rng) -> Transitions:
+def sample_transitions(P, n, rng, per_pair: bool = False) -> Transitions:
     """Draw ``n`` transitions: pairs uniform over ``S * A``, ``s' ~ P[s, a]``.
 
     Parameters
@@ -117,17 +117,32 @@ def sample_transitions(P, n, rng) -> Transitions:
         The (target) kernel.
     n : int in [0, 10**7]
     rng : numpy.random.Generator
+    per_pair : bool
+        ``True``: ``n`` next states for *every* pair (the setting of the
+        paper's Sec. 4.3), pair-major order, ``S * A * n <= 10**7``; the
+        generator is then used for ``rng.random(S * A * n)`` only.
 
     Returns
     -------
     Transitions
-        Arrays ``s, a, s_next`` of shape ``(n,)``.
+        Arrays ``s, a, s_next`` of shape ``(n,)`` (``(S * A * n,)`` per pair).
     """
     P = check_kernel(P, "P")
     n = check_sample_size(n)
     rng = check_rng(rng)
     S, A = P.shape[:2]
-    pairs = rng.integers(0, S * A, size=n)
+    if not isinstance(per_pair, (bool, np.bool_)):
+        raise ValueError(f"per_pair must be True or False, got {per_pair!r}")
+    if per_pair:
+        if S * A * n > MAX_SAMPLES:
+            raise ValueError(
+                f"n = {n} per pair with per_pair=True is {S * A * n} samples on {S * A} pairs; "
+                f"at most {MAX_SAMPLES} in all (n <= {MAX_SAMPLES // (S * A)})"
+            )
+        pairs = np.repeat(np.arange(S * A), n)
+        n = pairs.size
+    else:
+        pairs = rng.integers(0, S * A, size=n)
     u = rng.random(n)
     F = cumulative_rows(P)
     s_next = np.empty(n, dtype=np.int64)
@@ -167,16 +182,16 @@ def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int) -> n
     return np.bincount(flat, minlength=S * A * S).astype(np.int64).reshape(S, A, S)
 
 
-def sample_counts(P, n, rng) -> np.ndarray:
-    """Counts of ``n`` sampled transitions; equals
-    ``counts_from_transitions(sample_transitions(P, n, rng), S, A)``.
+def sample_counts(P, n, rng, per_pair: bool = False) -> np.ndarray:
+    """Counts of ``n`` sampled transitions (``n`` for every pair if ``per_pair``); equals
+    ``counts_from_transitions(sample_transitions(P, n, rng, per_pair), S, A)``.
 
     Returns
     -------
     ndarray of shape (S, A, S), int64
-        Sums to ``n``.
+        Sums to ``n`` (each row to ``n`` if ``per_pair``).
     """
-    tr = sample_transitions(P, n, rng)
+    tr = sample_transitions(P, n, rng, per_pair)
     P_shape = np.shape(P)
     return counts_from_transitions(tr, P_shape[0], P_shape[1])
 
