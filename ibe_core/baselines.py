@@ -64,6 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ibe_core import planning
+from ibe_core._ties import break_ties, check_ties, relative_tolerance
 from ibe_core.checks import (
     as_float_array,
     as_index_array,
@@ -161,9 +162,16 @@ def check_transitions(transitions, n_states: int, n_actions: int, name: str = "t
     return tuple(out)
 
 
-def greedy_policy(Q: np.ndarray) -> np.ndarray:
-    """``argmax_a Q[s, a]`` per state (first maximiser on ties) -> (S,) int64."""
-    return np.argmax(as_reward_table(Q, "Q"), axis=1).astype(np.int64)
+def greedy_policy(Q: np.ndarray, ties: str = "first", rng=None) -> np.ndarray:
+    """``argmax_a Q[s, a]`` per state -> (S,) int64.
+
+    ``ties="first"`` takes the first maximiser; ``"random"`` picks uniformly,
+    from ``rng``, among the actions within ``1e-9 (1 + max |Q|)`` of the best
+    (see :mod:`ibe_core._ties`).
+    """
+    ties, rng = check_ties(ties, rng)
+    Q = as_reward_table(Q, "Q")
+    return break_ties(Q, np.argmax(Q, axis=1), ties, rng, relative_tolerance(Q))
 
 
 # --------------------------------------------------------------------------- Q-learning
@@ -209,9 +217,11 @@ def q_learning_values(transitions, R, gamma, rng, config: QLearningConfig = QLea
     return np.array(Q, dtype=np.float64).reshape(S, A)
 
 
-def q_learning(transitions, R, gamma, rng, config: QLearningConfig = QLearningConfig()) -> np.ndarray:
-    """Greedy policy of :func:`q_learning_values` -> (S,) int64."""
-    return greedy_policy(q_learning_values(transitions, R, gamma, rng, config))
+def q_learning(transitions, R, gamma, rng, config: QLearningConfig = QLearningConfig(),
+               ties: str = "first", tie_rng=None) -> np.ndarray:
+    """Greedy policy of :func:`q_learning_values` -> (S,) int64 (ties as in :func:`greedy_policy`, from ``tie_rng``)."""
+    check_ties(ties, tie_rng)
+    return greedy_policy(q_learning_values(transitions, R, gamma, rng, config), ties, tie_rng)
 
 
 # --------------------------------------------------------------------------- FQI / IWFQI
@@ -388,9 +398,11 @@ def fqi_values(transitions, R, gamma, features, rng, config: FQIConfig = FQIConf
     return fitted_q_values(s, a, s_next, np.ones(s.size), R, gamma, phi, rng, config)
 
 
-def fqi(transitions, R, gamma, features, rng, config: FQIConfig = FQIConfig()) -> np.ndarray:
-    """Greedy policy of :func:`fqi_values` -> (S,) int64."""
-    return greedy_policy(fqi_values(transitions, R, gamma, features, rng, config))
+def fqi(transitions, R, gamma, features, rng, config: FQIConfig = FQIConfig(),
+        ties: str = "first", tie_rng=None) -> np.ndarray:
+    """Greedy policy of :func:`fqi_values` -> (S,) int64 (ties as in :func:`greedy_policy`, from ``tie_rng``)."""
+    check_ties(ties, tie_rng)
+    return greedy_policy(fqi_values(transitions, R, gamma, features, rng, config), ties, tie_rng)
 
 
 def iwfqi_values(
@@ -427,10 +439,13 @@ def iwfqi_values(
 
 
 def iwfqi(
-    target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config: FQIConfig = FQIConfig()
+    target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config: FQIConfig = FQIConfig(),
+    ties: str = "first", tie_rng=None,
 ) -> np.ndarray:
-    """Greedy policy of :func:`iwfqi_values` -> (S,) int64."""
-    return greedy_policy(iwfqi_values(target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config))
+    """Greedy policy of :func:`iwfqi_values` -> (S,) int64 (ties as in :func:`greedy_policy`, from ``tie_rng``)."""
+    check_ties(ties, tie_rng)
+    Q = iwfqi_values(target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config)
+    return greedy_policy(Q, ties, tie_rng)
 
 
 # --------------------------------------------------------------------------- planners

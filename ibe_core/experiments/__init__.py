@@ -39,6 +39,7 @@ from ibe_core.experiments.registry import (
     check_methods,
     method_info,
 )
+from ibe_core.experiments.selection import Selection, select_side_info, selection_study
 from ibe_core.experiments.summary import SUMMARY_COLUMNS, markdown_table, summarize
 
 __all__ = [
@@ -66,8 +67,11 @@ __all__ = [
     "figure_spec",
     "fim_priors",
     "fim_rows",
+    "Selection",
     "markdown_table",
     "method_info",
+    "select_side_info",
+    "selection_study",
     "summarize",
     "sweep",
     "sweep_figure_numbers",
