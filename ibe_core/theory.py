@@ -613,7 +613,7 @@ def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) ->
     -------
     LowerBound
     """
-    from ibe_core import planning  # planning does not need theory; keep the import local to this bound
+    from ibe_core import planning
 
     values = planning.evaluate(policy, P_hat, R, gamma, radius=radius, tol=tol) - tol
     assumption = target = None
@@ -623,3 +623,43 @@ def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) ->
         assumption = bool((tv_per_pair(Pt, P_hat) <= rho + 1e-12).all())
         target = planning.evaluate(policy, Pt, R, gamma)
     return LowerBound(values, float(values.mean()), assumption, target)
+
+
+#: Uncertainty sets and the TV radius of a ball that contains each (see :func:`tv_radius`).
+TV_CONTAINMENT = {
+    "tv": "the set itself",
+    "kl": "Pinsker: TV(q, p) <= sqrt(KL(q || p) / 2)",
+    "chi2": "Cauchy-Schwarz: TV(q, p) <= sqrt(chi2(q || p)) / 2",
+}
+
+
+def tv_radius(radius, uncertainty: str = "tv"):
+    r"""TV radius of a ball containing the ``uncertainty`` ball of ``radius`` around the same row.
+
+    The value bounds above and :func:`lower_bound` are stated for TV balls.
+    A KL ball of radius ``r`` lies in the TV ball of radius ``sqrt(r / 2)``
+    (Pinsker) and a chi-square ball in the TV ball of radius ``sqrt(r) / 2``
+    (Cauchy--Schwarz, ``sum |q - p| = sum (|q - p| / sqrt p) sqrt p <=
+    sqrt(chi2)``), so the TV form applies to them with that radius: for
+    instance, a robust value over the KL ball is at least the robust value
+    over the TV ball of radius ``sqrt(r / 2)``, and if ``KL(Pt || P_hat) <=
+    r`` on every pair then ``TV(Pt, P_hat) <= sqrt(r / 2)`` there.
+
+    Parameters
+    ----------
+    radius : float or ndarray, nonnegative
+    uncertainty : {"tv", "kl", "chi2"}
+
+    Returns
+    -------
+    float or ndarray
+        The TV radius, capped at 1 (the whole simplex).
+    """
+    if uncertainty not in TV_CONTAINMENT:
+        raise ValueError(f"Unknown uncertainty {uncertainty!r}; allowed: {', '.join(TV_CONTAINMENT)}")
+    r = as_float_array(radius, "radius")
+    if (r < 0).any():
+        raise ValueError("radius has a negative entry; a radius must be nonnegative")
+    tv = {"tv": r, "kl": np.sqrt(r / 2.0), "chi2": np.sqrt(r) / 2.0}[uncertainty]
+    out = np.minimum(tv, 1.0)
+    return float(out) if out.ndim == 0 else out

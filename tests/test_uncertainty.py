@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ibe_core import _uncertainty as U
-from ibe_core import planning
+from ibe_core import planning, theory
 
 SETTINGS = settings(max_examples=40, deadline=None)
 RADII = [0.0, 1e-12, 1e-6, 0.05, 0.3, 1.0, 4.0, 1e6]
@@ -160,7 +160,8 @@ def test_balls_sit_inside_their_tv_balls(instance, kind):
     # Pinsker: TV <= sqrt(KL / 2); Cauchy-Schwarz: TV <= sqrt(chi2) / 2.  A smaller set has a larger minimum.
     P2, V, rho = build(instance)
     sigma, _, _ = solve_rows(kind, P2, V, rho)
-    tv = np.sqrt(rho / 2) if kind == "kl" else np.sqrt(rho) / 2
+    tv = theory.tv_radius(rho, kind)
+    np.testing.assert_allclose(tv, np.minimum(np.sqrt(rho / 2) if kind == "kl" else np.sqrt(rho) / 2, 1.0))
     S, N = V.size, P2.shape[0]  # every state of a kernel with these rows as its actions
     tv_sigma = planning.worst_case_tv(np.broadcast_to(P2, (S, N, S)), V, np.broadcast_to(tv, (S, N)))[0]
     assert (sigma >= tv_sigma - 1e-12 * (1 + np.abs(V).max())).all()
@@ -174,3 +175,13 @@ def test_worst_case_falls_as_the_radius_grows(seed, kind):
     radii = np.array(sorted(RADII))
     sigma = np.array([solve_rows(kind, P2, V, np.array([r]))[0][0] for r in radii])
     assert (np.diff(sigma) <= 1e-12 * (1 + np.abs(V).max())).all()
+
+
+def test_tv_radius_refuses_bad_input():
+    with pytest.raises(ValueError, match="Unknown uncertainty 'wasserstein'; allowed: tv, kl, chi2"):
+        theory.tv_radius(0.1, "wasserstein")
+    with pytest.raises(ValueError, match="negative"):
+        theory.tv_radius(-0.1, "kl")
+    with pytest.raises(ValueError, match="must be finite"):
+        theory.tv_radius(float("nan"), "chi2")
+    assert theory.tv_radius(0.3) == 0.3 and theory.tv_radius(100.0, "kl") == 1.0
