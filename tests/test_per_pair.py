@@ -54,3 +54,15 @@ def test_zero_per_pair_is_empty(frozen_lake_P):
 def test_bad_input_is_refused(frozen_lake_P, kwargs, match):
     with pytest.raises(ValueError, match=match):
         sampling.sample_counts(frozen_lake_P, rng=np.random.default_rng(0), **kwargs)
+
+
+def test_sweep_with_per_pair_sampling():
+    from ibe_core import experiments
+
+    config = experiments.SweepConfig(sampling="per-pair")
+    rows = experiments.sweep("frozen_lake", ["vanilla"], sample_sizes=[3], runs=2, config=config)
+    total = experiments.sweep("frozen_lake", ["vanilla"], sample_sizes=[3], runs=2)
+    # 3 per pair covers every pair: a far smaller TV error than 3 transitions in all
+    assert (rows.tv_error < total.tv_error).all()
+    with pytest.raises(ValueError, match="Unknown sampling 'pairs'; allowed: total, per-pair"):
+        experiments.SweepConfig(sampling="pairs")

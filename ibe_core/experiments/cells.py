@@ -75,6 +75,7 @@ from ibe_core.limits import MAX_SAMPLES
 from ibe_core.mdp import ShiftProblem
 
 SETTINGS = ("nonrobust", "robust")
+SAMPLING = ("total", "per-pair")
 
 ROW_COLUMNS = (
     "env", "method", "setting", "radius", "n", "run", "seed",
@@ -102,12 +103,16 @@ class SweepConfig:
         IWFQI's source sample size per state-action pair.
     estimation_backend : str
         Passed to ``estimation.estimate_method``.
+    sampling : {"total", "per-pair"}
+        ``n`` transitions in all, pairs uniform (the paper's Sec. 5;
+        default), or ``n`` next states for every pair (its Sec. 4.3).
     """
 
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
     fqi: FQIConfig = field(default_factory=FQIConfig)
     iwfqi_source_per_pair: int = 10
     estimation_backend: str = "fast"
+    sampling: str = "total"
 
     def __post_init__(self) -> None:
         if not isinstance(self.q_learning, QLearningConfig):
@@ -116,9 +121,14 @@ class SweepConfig:
             raise ValueError("fqi must be a baselines.FQIConfig")  # noqa: TRY004 -- bad input is a ValueError
         check_int(self.iwfqi_source_per_pair, "iwfqi_source_per_pair", 0, MAX_SAMPLES)
         check_choice(self.estimation_backend, estimation.BACKENDS, "estimation backend")
+        check_choice(self.sampling, SAMPLING, "sampling")
 
     def method_params(self, method: str) -> dict:
-        """The hyper-parameters of ``method`` (part of its cache key)."""
+        """The hyper-parameters of ``method`` (part of its cache key); a non-default sampling joins them."""
+        shared = {} if self.sampling == "total" else {"sampling": self.sampling}
+        return {**self._own_params(method), **shared}
+
+    def _own_params(self, method: str) -> dict:
         if method == "q_learning":
             return {"passes": self.q_learning.passes, "step_size": "(H+1)/(H+k)"}
         if method in ("fqi", "iwfqi"):
@@ -302,7 +312,7 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
 def target_sample(ctx: EnvContext, n: int, run: int) -> np.ndarray:
     """The ``n`` target transitions of cell ``(env, n, run)``, shared by every method; shape (n, 3)."""
     rng = cell_generator(ctx.seed, ctx.env_id, n, run, 0)
-    return sampling.sample_transitions(ctx.problem.target.P, n, rng)
+    return sampling.sample_transitions(ctx.problem.target.P, n, rng, per_pair=ctx.config.sampling == "per-pair")
 
 
 def _learn_model_free(ctx: EnvContext, method: str, tr, rng) -> np.ndarray:
