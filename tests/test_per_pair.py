@@ -48,7 +48,7 @@ def test_zero_per_pair_is_empty(frozen_lake_P):
     [
         ({"n": 10**6, "per_pair": True}, r"n = 1000000 per pair with per_pair=True is 64000000 samples on 64 pairs; .*\(n <= 156250\)"),
         ({"n": 5, "per_pair": "yes"}, r"per_pair must be True or False"),
-        ({"n": -1, "per_pair": True}, r"n = -1; the number of samples must lie in"),
+        ({"n": -1, "per_pair": True}, r"number of samples n must be a whole number in \[0, 10,000,000\], got -1"),
     ],
 )
 def test_bad_input_is_refused(frozen_lake_P, kwargs, match):
