@@ -13,7 +13,10 @@ with ``D`` one of
 - chi-square: ``chi2(q || p) = sum_j (q_j - p_j)^2 / p_j``.
 
 Both sets keep ``q`` on the support of ``p`` (``q_j = 0`` wherever
-``p_j = 0``): the divergence is infinite otherwise.  Write ``m`` for the
+``p_j = 0``): the divergence is infinite otherwise.  Rows sum to one only up
+to rounding (and the validation tolerance); the KL divergence is taken from
+the row divided by its computed sum, since ``log sum(p)`` -- about ``1e-16``
+-- would otherwise swamp tiny radii.  Write ``m`` for the
 smallest value on the support and ``p(A)`` for the nominal mass of the states
 attaining it; the point mass ``p|_A / p(A)`` is in the ball exactly when
 ``r >= -log p(A)`` (KL) or ``r >= 1 / p(A) - 1`` (chi-square), and then
@@ -71,28 +74,32 @@ from __future__ import annotations
 
 import numpy as np
 
+from ibe_core._planning import TVModel
+
 #: The KL solve stops when the gap between the tilt's value and the dual bound
 #: is at most this times the row's value span on the support.
-KL_TOL = 1e-12
+KL_TOL = 1e-14
 _KL_MAX_STEPS = 200
 #: Names of the divergence balls implemented here.
 DIVERGENCES = ("kl", "chi2")
 
 
-def _support_min(P2: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """Smallest value on each row's support, shape (N,)."""
-    return np.where(P2 > 0, V, np.inf).min(axis=1)
-
-
-def _shifted(P2: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Smallest value on each row's support ``m`` (N,), and ``w = V - m`` (N, S), 0 off the support."""
-    m = _support_min(P2, V)
-    return m, np.where(P2 > 0, V - m[:, None], 0.0)
+def _support_min(P2: np.ndarray, V: np.ndarray, full: np.ndarray | None = None) -> np.ndarray:
+    """Smallest value on each row's support, shape (N,); ``full`` (N,) marks rows known to have full support."""
+    if full is None:
+        return np.where(P2 > 0, V, np.inf).min(axis=1)
+    m = np.full(P2.shape[0], V.min())
+    if not full.all():
+        m[~full] = np.where(P2[~full] > 0, V, np.inf).min(axis=1)
+    return m
 
 
 def kl_limit(P2: np.ndarray, V: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``-log p(A)``, the divergence of the point mass on each row's minimisers ``A = {V = m}``, shape (N,)."""
-    mass = np.where(V[None, :] == m[:, None], P2, 0.0).sum(axis=1)
+    if (m == m[0]).all():  # one minimum for all rows (e.g. full supports): a few columns
+        mass = P2[:, V == m[0]].sum(axis=1)
+    else:
+        mass = np.where(V[None, :] == m[:, None], P2, 0.0).sum(axis=1)
     return -np.log(mass)
 
 
@@ -107,7 +114,6 @@ class _Tilt:
     def __init__(self, p: np.ndarray, y: np.ndarray, m: np.ndarray):
         self.p, self.y, self.y2, self.m = p, y, y * y, m
         self.total = p.sum(axis=1)
-        self.log_total = np.log(self.total)
         py, py2 = p @ y, p @ self.y2
         self.pw = py - m * self.total  # sum_j p_j w_j
         self.pw2 = py2 - 2.0 * m * py + m * m * self.total
@@ -116,7 +122,7 @@ class _Tilt:
     def take(self, keep: np.ndarray) -> _Tilt:
         sub = object.__new__(_Tilt)
         sub.p, sub.y, sub.y2, sub.m = self.p[keep], self.y, self.y2, self.m[keep]
-        for name in ("total", "log_total", "pw", "pw2"):
+        for name in ("total", "pw", "pw2"):
             setattr(sub, name, getattr(self, name)[keep])
         sub.shifted = bool(sub.m.any())
         return sub
@@ -134,11 +140,12 @@ class _Tilt:
         Z = self.total + zs
         mean = (self.pw + s1) / Z
         var = np.maximum((self.pw2 + s2) / Z - mean * mean, 0.0)
-        kl = -t * mean - np.log1p(zs / self.total) - self.log_total
+        kl = -t * mean - np.log1p(zs / self.total)  # KL(q_t || p / sum(p)), see the module docstring
         return kl, mean, var
 
 
-def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, t0: np.ndarray | None = None):
+def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, u0: np.ndarray | None = None,
+             full: np.ndarray | None = None):
     """The adversary's tilt ``t*`` of every row, and its worst-case value.
 
     Parameters
@@ -147,10 +154,13 @@ def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, t0: np.ndarray | No
     V : ndarray of shape (S,)
     rho : ndarray of shape (N,)
         KL radii.
-    t0 : ndarray of shape (N,), optional
-        Starting tilts (e.g. from the last sweep); any guess is safe (a
-        nonpositive or infinite one is replaced by the small-radius guess),
-        the bracket does the rest.
+    u0 : ndarray of shape (N,), optional
+        Starting tilts in units of the small-radius tilt ``sqrt(2 r /
+        Var_p(w))`` (e.g. ``u`` of the last sweep: the unit absorbs changes
+        in the scale of ``V``).  Any guess is safe (a nonpositive or
+        non-finite one becomes 1), the bracket does the rest.
+    full : ndarray of shape (N,) bool, optional
+        Rows known to have no zeros (saves a pass to find their support minimum).
 
     Returns
     -------
@@ -159,10 +169,13 @@ def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, t0: np.ndarray | No
     t : ndarray of shape (N,)
         ``0`` where ``q = p`` (radius 0 or ``V`` constant on the support),
         ``inf`` where the worst case is the point mass on the minimisers.
+    u : ndarray of shape (N,)
+        ``t`` in units of the small-radius tilt (NaN where ``t`` is 0 or inf).
     """
-    m = _support_min(P2, V)
+    m = _support_min(P2, V, full)
     limit = kl_limit(P2, V, m)
     t = np.zeros(P2.shape[0])
+    u = np.full(P2.shape[0], np.nan)
     sigma = P2 @ V
     at_min = (rho >= limit) & (rho > 0)
     t[at_min] = np.inf
@@ -173,15 +186,18 @@ def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, t0: np.ndarray | No
         full = active.size == P2.shape[0]
         tilt = _Tilt(P2 if full else P2[active], V - v0, m[active] - v0)
         span = V.max() - m[active]
-        guess = None if t0 is None else t0[active]
-        t_act, mean = _kl_newton(tilt, rho[active], span, guess)
+        guess = None if u0 is None else u0[active]
+        t_act, mean, u[active] = _kl_newton(tilt, rho[active], span, guess)
         t[active] = t_act
         sigma[active] = m[active] + mean
-    return sigma, t
+    return sigma, t, u
 
 
-def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, t0: np.ndarray | None):
-    """Safeguarded Newton for ``KL(q_t || p) = r`` on rows with ``0 < r < -log p(A)``; returns ``(t, E_{q_t}[w])``.
+def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, u0: np.ndarray | None):
+    """Safeguarded Newton for ``KL(q_t || p) = r`` on rows with ``0 < r < -log p(A)``.
+
+    Returns ``(t, E_{q_t}[w], t / t_small)``; ``u0`` are starting tilts in
+    units of the small-radius tilt ``t_small`` (see :func:`kl_tilts`).
 
     Certificate.  Every tilt gives the dual lower bound
     ``E_{q_t}[w] + (KL(q_t || p) - r) / t`` on the worst case (in ``w``
@@ -193,22 +209,23 @@ def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, t0: np.ndarray | No
 
     Steps.  Newton in ``(log t, log KL)``, exact for small radii where
     ``KL ≈ t^2 Var_p(w) / 2``; from the infeasible side the step is
-    lengthened by half (and by half the tolerated width in ``t``, since
-    ``dKL/dt = t Var_{q_t}(w)``) so that the iterates change sides and both
-    bounds tighten.  A step that leaves the bracket ``[lo, hi]`` or does not halve
+    lengthened by half the tolerated width in ``t`` (``dKL/dt = t
+    Var_{q_t}(w)``), so that the next tilt is feasible.  A step that leaves the bracket ``[lo, hi]`` or does not halve
     the last one is replaced by bisection (geometric while ``hi > 2 lo``).
     """
     n = r.shape[0]
-    t = np.full(n, np.nan) if t0 is None else np.array(t0, dtype=np.float64)
-    cold = ~(np.isfinite(t) & (t > 0))
-    if cold.any():  # exact as r -> 0: KL(q_t || p) = t^2 Var_p(w) / 2 + O(t^3)
-        var_p = tilt.pw2 / tilt.total - (tilt.pw / tilt.total) ** 2
-        t[cold] = np.sqrt(2.0 * r[cold] / np.maximum(var_p[cold], 1e-300))
+    # exact as r -> 0: KL(q_t || p) = t^2 Var_p(w) / 2 + O(t^3)
+    var_p = tilt.pw2 / tilt.total - (tilt.pw / tilt.total) ** 2
+    t_small = np.sqrt(2.0 * r / np.maximum(var_p, 1e-300))
+    u = np.ones(n) if u0 is None else np.array(u0, dtype=np.float64)
+    u[~(np.isfinite(u) & (u > 0))] = 1.0
+    t = u * t_small
     # per row: bracket, value of the feasible end, best dual bound, last step (log t)
     st = {"lo": np.zeros(n), "hi": np.full(n, np.inf), "upper": tilt.pw / tilt.total,
           "lower": np.full(n, -np.inf), "last": np.full(n, np.inf)}
     t_out, mean_out = np.empty(n), np.empty(n)
     todo = np.arange(n)
+    live = np.ones(n, dtype=bool)  # rows of todo still iterating (finished ones are dropped in batches)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for _ in range(_KL_MAX_STEPS):
             kl, mean, var = tilt.moments(t)
@@ -218,26 +235,28 @@ def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, t0: np.ndarray | No
             hi = np.where(feasible, st["hi"][todo], t)
             upper = np.where(feasible, mean, st["upper"][todo])
             lower = np.maximum(st["lower"][todo], mean + (kl - rr) / t)
-            done = (upper - lower <= KL_TOL * span[todo]) | (np.isfinite(hi) & (hi - lo <= 4e-16 * hi))
+            done = live & ((upper - lower <= KL_TOL * span[todo]) | (np.isfinite(hi) & (hi - lo <= 4e-16 * hi)))
             t_out[todo[done]], mean_out[todo[done]] = lo[done], upper[done]
-            if done.all():
-                return t_out, mean_out
-            keep = ~done
+            live &= ~done
+            if not live.any():
+                return t_out, mean_out, t_out / t_small
             last = st["last"][todo]
-            if not keep.all():
+            if live.sum() < 0.5 * live.size:  # drop finished rows once they are the majority
+                keep = live
                 tilt, todo = tilt.take(keep), todo[keep]
                 t, kl, var, rr, lo, hi, upper, lower, feasible, last = (
                     x[keep] for x in (t, kl, var, rr, lo, hi, upper, lower, feasible, last))
+                live = np.ones(todo.size, dtype=bool)
             # Newton in (log t, log KL); KL <= 0 (rounding at tiny t) means "far below".
             step = np.where(kl > 0, (np.log(kl) - np.log(rr)) * kl / (t * t * var), -np.log(4.0))
-            # From the infeasible side: half as far again, and at least half the tolerated width,
-            # so that the next tilt is feasible even when rounding blurs the last digits of KL.
-            step = np.where(feasible, step, 1.5 * step + 0.5 * KL_TOL * span[todo] / (t * var))
+            # From the infeasible side, half the tolerated width further (dKL/dt = t Var): Newton's
+            # own error there is second order, so the next tilt is feasible and within tolerance.
+            step = np.where(feasible, step, step + 0.5 * KL_TOL * span[todo] / (t * var))
             t_new = t * np.exp(-np.clip(step, -50.0, 50.0))
             newton = (t_new > lo) & (t_new < hi) & (np.abs(step) <= 0.5 * last)
             geometric = np.where(lo == 0, 0.25 * hi, np.sqrt(lo * hi))
             bisect = np.where(np.isinf(hi), 4.0 * lo, np.where(hi > 2.0 * lo, geometric, 0.5 * (lo + hi)))
-            t_next = np.where(newton, t_new, bisect)
+            t_next = np.where(live, np.where(newton, t_new, bisect), t)
             for name, value in (("lo", lo), ("hi", hi), ("upper", upper), ("lower", lower)):
                 st[name][todo] = value
             st["last"][todo] = np.abs(np.log(t_next / t))
@@ -245,16 +264,22 @@ def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, t0: np.ndarray | No
     raise RuntimeError("the KL worst case did not converge")  # pragma: no cover - a bracket halves in log space
 
 
-def kl_kernel(P2: np.ndarray, V: np.ndarray, t: np.ndarray) -> np.ndarray:
+def kl_kernel(P2: np.ndarray, V: np.ndarray, t: np.ndarray, full: np.ndarray | None = None) -> np.ndarray:
     """The worst-case rows ``q ∝ p exp(-t w)`` for tilts from :func:`kl_tilts`, shape (N, S).
 
-    ``t = 0`` gives ``p``; ``t = inf`` the nominal mass on the minimisers, renormalised.
+    ``t = 0`` gives ``p``; ``t = inf`` the nominal mass on the minimisers,
+    renormalised.  ``full`` as in :func:`kl_tilts`.
     """
-    m, W = _shifted(P2, V)
+    m = _support_min(P2, V, full)
     finite = np.isfinite(t)
-    Q = np.where(finite[:, None], P2 * np.exp(-np.where(finite, t, 0.0)[:, None] * W),
-                 np.where(V[None, :] == m[:, None], P2, 0.0))
-    return Q / Q.sum(axis=1, keepdims=True)
+    X = np.multiply.outer(-np.where(finite, t, 0.0), V)
+    X += (np.where(finite, t, 0.0) * m)[:, None]
+    np.minimum(X, 0.0, out=X)  # off the support (p = 0) only
+    np.exp(X, out=X)
+    X *= P2
+    if not finite.all():
+        X[~finite] = np.where(V[None, :] == m[~finite, None], P2[~finite], 0.0)
+    return X / X.sum(axis=1, keepdims=True)
 
 
 # --------------------------------------------------------------------------
@@ -345,20 +370,21 @@ def chi2_divergence(Q: np.ndarray, P2: np.ndarray) -> np.ndarray:
 
 
 class KLWorstCase:
-    """KL worst case of every pair of one kernel; each sweep starts Newton from the last sweep's tilts.
+    """KL worst case of every pair of one kernel; each call starts Newton from the last tilts.
 
     ``P2`` (N, S) rows, ``rho`` (N,) radii.  Iterates of a solver move ``V``
-    a little at a time, so the last tilts are good guesses (two or three
-    Newton steps instead of five or more).
+    a little at a time, so the last tilts (relative to the small-radius
+    tilt, which follows the scale of ``V``) are good guesses.
     """
 
     def __init__(self, P2: np.ndarray, rho: np.ndarray):
         self.P2, self.rho = P2, rho
-        self._t: np.ndarray | None = None
+        self.full = (P2 > 0).all(axis=1)
+        self._u: np.ndarray | None = None  # last tilts, in units of the small-radius tilt
 
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every pair, shape (N,)."""
-        sigma, self._t = kl_tilts(self.P2, V, self.rho, self._t)
+        sigma, _, self._u = kl_tilts(self.P2, V, self.rho, self._u, self.full)
         return sigma
 
     sigma = sweep
@@ -366,20 +392,23 @@ class KLWorstCase:
     def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The worst-case rows ``q`` (len(rows), S) for ``V``."""
         P2 = self.P2[rows]
-        _, t = kl_tilts(P2, V, self.rho[rows], None if self._t is None else self._t[rows])
-        return kl_kernel(P2, V, t)
+        if self._u is None:
+            self._u = np.full(self.P2.shape[0], np.nan)  # nan: no guess yet
+        _, t, self._u[rows] = kl_tilts(P2, V, self.rho[rows], self._u[rows], self.full[rows])
+        return kl_kernel(P2, V, t, self.full[rows])
 
 
 class Chi2WorstCase:
-    """Chi-square worst case of every pair of one kernel, with a windowed fast sweep.
+    """Chi-square worst case of every pair of one kernel, with a windowed fast path.
 
-    The sweep works on the top ``K`` next states in ``V`` order only (the
-    emptied ones are the highest valued; ``K`` doubles from the last depth
-    until every row has found its first active rank), with the moments of
-    the active set as totals minus the window's cumulative sums.  Rows whose
-    window is not conclusive, whose active set is most of nothing, or whose
-    variance would lose more than three digits to that subtraction are
-    solved by the two-pass closed form (:func:`chi2_sigma`).
+    The emptied next states are the highest valued, so the sweep works on
+    the top ``K`` next states in ``V`` order only (``K`` starts from the last
+    depth and doubles until every row has found its first active rank), with
+    the moments of the active set as totals (matrix-vector products) minus
+    the window's cumulative sums.  Rows whose window is not conclusive,
+    whose active set has almost no mass, or whose variance would lose more
+    than three digits to that subtraction are solved by the two-pass closed
+    form (:func:`chi2_sigma`, :func:`chi2_kernel`).
     """
 
     def __init__(self, P2: np.ndarray, rho: np.ndarray):
@@ -390,75 +419,135 @@ class Chi2WorstCase:
 
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every pair, shape (N,)."""
-        S = V.shape[0]
-        v0 = V.min()
-        y = V - v0
-        order = np.argsort(-y, kind="stable")
-        ys = y[order]
-        # last rank of each rank's group of equal values
-        ends = np.empty(S, dtype=np.int64)
-        ends[-1] = S - 1
-        same_next = ys[:-1] == ys[1:]
-        idx = np.arange(S - 1)
-        ends[:-1] = np.where(same_next, S, idx)
-        ends[:-1] = np.minimum.accumulate(ends[:-1][::-1])[::-1]
-        ends = np.minimum(ends, S - 1)
-        T0, T1, T2 = self.total, y @ self.PT, (y * y) @ self.PT
-        r1 = 1.0 + self.rho
-        K = self._k_hint
-        while True:
-            e, ok = self._first_active(order, ys, ends, K, T0, T1, T2, r1)
-            if ok.all() or K == S:
-                break
-            K = min(S, 2 * K)
-        self._k_hint = int(min(S, max(int(e[ok].max(initial=0)) + 2, 2)))
-        sigma = np.empty(self.P2.shape[0])
-        G = self.PT[order[:K]]
-        below = np.zeros((K + 1, G.shape[1]))
-        below[1:] = np.cumsum(G, axis=0)
-        C1 = np.zeros_like(below)
-        C1[1:] = np.cumsum(G * ys[:K, None], axis=0)
-        C2 = np.zeros_like(below)
-        C2[1:] = np.cumsum(G * (ys[:K] ** 2)[:, None], axis=0)
-        cols = np.arange(G.shape[1])
-        e_c = np.where(ok, e, 0)
-        tail = below[e_c, cols]  # emptied mass
-        Pa = T0 - tail
-        M1 = T1 - C1[e_c, cols]
-        M2 = T2 - C2[e_c, cols]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            mu = M1 / Pa
-            var = M2 / Pa - mu * mu
-            slack = np.maximum(self.rho * Pa - (1.0 - Pa) ** 2 - tail * Pa, 0.0)
-            sigma = v0 + mu - np.sqrt(np.maximum(var, 0.0) * slack)
-            good = ok & (Pa > 1e-9 * T0) & (var >= 1e-3 * (T2 / Pa + mu * mu))
-        good &= self.rho > 0
-        bad = np.flatnonzero(~good)
+        w = self._window(V, np.arange(self.P2.shape[0]))
+        if w is None:  # V constant: every ball gives V's value
+            return self.P2 @ V
+        sigma = w["v0"] + w["mu"] - np.sqrt(w["var"] * w["slack"])
+        sigma[w["zero"]] = self.P2[w["zero"]] @ V
+        bad = w["bad"]
         if bad.size:
             sigma[bad] = chi2_sigma(self.P2[bad], V, self.rho[bad])
         return sigma
 
     sigma = sweep
 
-    def _first_active(self, order, ys, ends, K, T0, T1, T2, r1):
-        """First active rank ``e`` (N,) within the top ``K`` and whether the window decided it."""
-        G = self.PT[order[:K]]
-        C0 = np.cumsum(G, axis=0)
-        C1 = np.cumsum(G * ys[:K, None], axis=0)
-        C2 = np.cumsum(G * (ys[:K] ** 2)[:, None], axis=0)
-        last = ends[:K]
-        inside = last < K
-        li = np.where(inside, last, 0)
-        b = ys[:K, None]
-        Pb = T0 - C0[li]
-        M1 = T1 - C1[li]
-        M2 = T2 - C2[li]
-        A = Pb * b - M1
-        B = M2 - 2.0 * b * M1 + b * b * Pb
-        rising = (r1 * A * A < B) & (Pb > 1e-9 * T0) & inside[:, None]
-        e = rising.argmax(axis=0)
-        return e, rising.any(axis=0)
-
     def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """The worst-case rows ``q`` (len(rows), S) for ``V``."""
-        return chi2_kernel(self.P2[rows], V, self.rho[rows])
+        """The worst-case rows ``q`` (len(rows), S) for ``V``: ``q ∝ p (1 + kappa (mu - y))_+`` on the active set."""
+        P2 = self.P2[rows]
+        w = self._window(V, rows)
+        if w is None:
+            return P2.copy()
+        y = V - w["v0"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = np.where(w["var"] > 0, np.sqrt(w["slack"] / w["var"]), 0.0)
+        weight = np.maximum(1.0 + kappa[:, None] * (w["mu"][:, None] - y), 0.0)
+        Q = np.where(y <= w["threshold"][:, None], P2 * weight, 0.0)
+        Q /= Q.sum(axis=1, keepdims=True)
+        Q[w["zero"]] = P2[w["zero"]]
+        bad = w["bad"]
+        if bad.size:
+            Q[bad] = chi2_kernel(P2[bad], V, self.rho[rows[bad]])
+        return Q
+
+    def _window(self, V: np.ndarray, rows: np.ndarray):
+        """Active-set moments of ``rows`` from the top-``K`` window (None if ``V`` is constant)."""
+        S = V.shape[0]
+        v0 = V.min()
+        y = V - v0
+        if not y.any():
+            return None
+        order = np.argsort(-y, kind="stable")
+        ys = y[order]
+        ends = _group_ends(ys)
+        full = rows.size == self.P2.shape[0]
+        PT = self.PT if full else self.PT[:, rows]
+        T0 = self.total[rows]
+        T1, T2 = y @ PT, (y * y) @ PT
+        rho = self.rho[rows]
+        K = self._k_hint
+        while True:
+            G = PT[order[:K]]
+            C = np.zeros((3, K + 1, G.shape[1]))
+            np.cumsum(G, axis=0, out=C[0, 1:])
+            np.cumsum(G * ys[:K, None], axis=0, out=C[1, 1:])
+            np.cumsum(G * (ys[:K] ** 2)[:, None], axis=0, out=C[2, 1:])
+            e, found = _first_active(C, ys, ends, K, T0, T1, T2, 1.0 + rho)
+            if found.all() or K == S:
+                break
+            K = min(S, 2 * K)
+        if full:
+            self._k_hint = int(min(S, max(int(e[found].max(initial=0)) + 2, 2)))
+        cols = np.arange(G.shape[1])
+        e_c = np.where(found, e, 0)
+        tail = C[0, e_c, cols]  # emptied mass
+        Pa = T0 - tail
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mu = (T1 - C[1, e_c, cols]) / Pa
+            var = np.maximum((T2 - C[2, e_c, cols]) / Pa - mu * mu, 0.0)
+            good = found & (Pa > 1e-9 * T0) & (var >= 1e-3 * ((T2 - C[2, e_c, cols]) / Pa))
+        slack = np.maximum(rho * Pa - (1.0 - Pa) ** 2 - tail * Pa, 0.0)
+        zero = rho == 0
+        return {"v0": v0, "mu": mu, "var": var, "slack": slack, "threshold": ys[np.minimum(e_c, S - 1)],
+                "zero": zero, "bad": np.flatnonzero(~good & ~zero)}
+
+
+def _group_ends(ys: np.ndarray) -> np.ndarray:
+    """For each rank of the sorted values ``ys`` (S,), the last rank holding the same value."""
+    S = ys.shape[0]
+    ends = np.arange(S)
+    same_next = np.zeros(S, dtype=bool)
+    same_next[:-1] = ys[:-1] == ys[1:]
+    ends = np.where(same_next, S, ends)
+    return np.minimum.accumulate(ends[::-1])[::-1]
+
+
+def _first_active(C, ys, ends, K, T0, T1, T2, r1):
+    """First active rank ``e`` (n,) within the top ``K`` and whether the window decided it.
+
+    ``C[m, k]`` (3, K + 1, n) are the cumulative ``p y^m`` over the top
+    ``k`` ranks.  Rank ``k`` is active when the dual's slope at its value
+    ``b`` is positive: ``(1 + r) A^2 < B`` with ``A = sum (b - y)_+ p``,
+    ``B = sum (b - y)_+^2 p`` over the states below ``b`` (everything past
+    ``b``'s group of equal values).
+    """
+    last = ends[:K]
+    inside = last < K
+    below = np.where(inside, last + 1, 0)
+    b = ys[:K, None]
+    Pb = T0 - C[0, below]
+    M1 = T1 - C[1, below]
+    M2 = T2 - C[2, below]
+    A = Pb * b - M1
+    B = M2 - 2.0 * b * M1 + b * b * Pb
+    rising = (r1 * A * A < B) & (Pb > 1e-9 * T0) & inside[:, None]
+    return rising.argmax(axis=0), rising.any(axis=0)
+
+
+# --------------------------------------------------------------------------
+# The planning model
+# --------------------------------------------------------------------------
+
+#: Uncertainty sets of :func:`ibe_core.planning.solve`.
+UNCERTAINTIES = ("tv", *DIVERGENCES)
+
+
+class DivergenceModel(TVModel):
+    """:class:`~ibe_core._planning.TVModel`'s layout and interface over KL or chi-square balls.
+
+    The radius is not capped (a divergence ball grows without bound; past
+    the point-mass radius of a row its worst case is that row's minimum).
+    """
+
+    def __init__(self, P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray, uncertainty: str):
+        super().__init__(P, R, gamma, np.zeros_like(rho))  # the layout, without a TV worst case
+        self.rho = rho.reshape(self.S * self.A)
+        self.robust = bool((self.rho > 0).any())
+        engine = KLWorstCase if uncertainty == "kl" else Chi2WorstCase
+        self.worst = engine(self.P2, self.rho) if self.robust else None
+
+
+def make_model(P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray, uncertainty: str) -> TVModel:
+    """The planning model of a checked MDP for one of :data:`UNCERTAINTIES`."""
+    if uncertainty == "tv":
+        return TVModel(P, R, gamma, rho)
+    return DivergenceModel(P, R, gamma, rho, uncertainty)

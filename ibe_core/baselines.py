@@ -451,7 +451,7 @@ def iwfqi(
 # --------------------------------------------------------------------------- planners
 
 
-def dro_policy(Ps, R, gamma, radius) -> np.ndarray:
+def dro_policy(Ps, R, gamma, radius, ties: str = "first", rng=None) -> np.ndarray:
     """TV-robust optimal policy around the source kernel -> (S,) int64.
 
     Parameters
@@ -461,8 +461,10 @@ def dro_policy(Ps, R, gamma, radius) -> np.ndarray:
     gamma : float in [0, 1)
     radius : float or ndarray of shape (S, A)
         TV radius of the ball around every ``Ps[s, a]``.
+    ties, rng :
+        Tie rule of :func:`ibe_core.planning.solve` (``rng`` for ``"random"``).
     """
-    return np.asarray(planning.solve(Ps, R, gamma, radius=radius).policy, dtype=np.int64)
+    return np.asarray(planning.solve(Ps, R, gamma, radius=radius, ties=ties, rng=rng).policy, dtype=np.int64)
 
 
 def over_conservative_radius(Ps, Pt, radius) -> np.ndarray:
@@ -476,19 +478,24 @@ def over_conservative_radius(Ps, Pt, radius) -> np.ndarray:
     return r + tv_per_pair(Ps, Pt)
 
 
-def over_conservative_dro_policy(Ps, Pt, R, gamma, radius) -> np.ndarray:
-    """Robust policy around the source with :func:`over_conservative_radius` -> (S,) int64."""
-    return dro_policy(Ps, R, gamma, over_conservative_radius(Ps, Pt, radius))
+def over_conservative_dro_policy(Ps, Pt, R, gamma, radius, ties: str = "first", rng=None) -> np.ndarray:
+    """Robust policy around the source with :func:`over_conservative_radius` -> (S,) int64.
+
+    Its radii make every continuation nearly equal, so the policy is greedy
+    on reward and the tie rule decides many states (``ties``, ``rng`` as in
+    :func:`dro_policy`).
+    """
+    return dro_policy(Ps, R, gamma, over_conservative_radius(Ps, Pt, radius), ties, rng)
 
 
-def source_optimal_policy(Ps, R, gamma, radius=0.0) -> np.ndarray:
+def source_optimal_policy(Ps, R, gamma, radius=0.0, ties: str = "first", rng=None) -> np.ndarray:
     """(Robust) optimal policy of the source kernel, deployed on the target -> (S,) int64."""
-    return dro_policy(Ps, R, gamma, radius)
+    return dro_policy(Ps, R, gamma, radius, ties, rng)
 
 
-def target_optimal_policy(Pt, R, gamma, radius=0.0) -> np.ndarray:
+def target_optimal_policy(Pt, R, gamma, radius=0.0, ties: str = "first", rng=None) -> np.ndarray:
     """(Robust) optimal policy of the true target kernel (the ceiling) -> (S,) int64."""
-    return dro_policy(Pt, R, gamma, radius)
+    return dro_policy(Pt, R, gamma, radius, ties, rng)
 
 
 __all__ = [

@@ -31,6 +31,7 @@ from pathlib import Path
 import pandas as pd
 
 from ibe_core import envs
+from ibe_core._ties import TIES
 from ibe_core.experiments import (
     DEFAULT_RADIUS,
     DEFAULT_RUNS,
@@ -143,6 +144,8 @@ def _add_run_options(p: argparse.ArgumentParser, runs_default: int = DEFAULT_RUN
     g.add_argument("--seed", type=int, default=0, help="base seed; each cell derives its own (default 0)")
     g.add_argument("--sampling", choices=SAMPLING, default="total",
                    help="n transitions in all with uniform pairs (default), or n for every pair (per-pair)")
+    g.add_argument("--ties", choices=TIES, default="first",
+                   help="tie rule of greedy policies: first (default) or random (each cell its own stream)")
     g.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
                    help="environment parameter passed to envs.make, repeatable (e.g. --param r_t=0.9); "
                         "values are read as JSON when possible")
@@ -274,7 +277,7 @@ def _run_grid(args, env_names, methods, settings, label: str) -> pd.DataFrame:
         frames.append(sweep(env, methods, sample_sizes=sizes, runs=args.runs, setting=list(settings),
                             radius=args.radius, seed=args.seed, n_jobs=args.jobs,
                             env_params=dict(args.param) or None, cache_dir=cache, progress=bar,
-                            scheduler=args.scheduler, config=SweepConfig(sampling=args.sampling)))
+                            scheduler=args.scheduler, config=SweepConfig(ties=args.ties, sampling=args.sampling)))
     return pd.concat(frames, ignore_index=True)
 
 

@@ -70,13 +70,16 @@ from __future__ import annotations
 import sys
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ibe_core._planning import TVModel, single_threaded_blas
+from ibe_core._ties import break_ties, check_ties, tied
+from ibe_core._uncertainty import UNCERTAINTIES, make_model
 from ibe_core.checks import (
     as_float_array,
+    check_choice,
     check_gamma,
     check_kernel,
     check_policy,
@@ -146,6 +149,12 @@ def _check_mdp(P, R, gamma, radius):
     return P, R, gamma, rho
 
 
+def _model(P, R, gamma, rho, uncertainty) -> TVModel:
+    """The model of a checked MDP over the ``uncertainty`` set: ``"tv"``, ``"kl"`` or ``"chi2"``."""
+    check_choice(uncertainty, UNCERTAINTIES, "uncertainty")
+    return make_model(P, R, gamma, rho, uncertainty)
+
+
 _check_values = check_values
 _check_stopping = check_stopping
 
@@ -179,11 +188,41 @@ def worst_case_tv(P, V, radius) -> np.ndarray:
     return model.sigma(V, cached=False).reshape(S, A)
 
 
-def q_values(P, R, gamma, V, radius=0.0) -> np.ndarray:
+def worst_case(P, V, radius, uncertainty: str = "tv") -> np.ndarray:
+    r"""The adversary's kernel: for every pair, a minimiser of ``q . V`` over the ball around ``P[s, a]``.
+
+    Balls: TV ``1/2 ||q - p||_1 <= r``; KL ``sum_j q_j log(q_j / p_j) <=
+    r``; chi-square ``sum_j (q_j - p_j)^2 / p_j <= r``.  The KL and
+    chi-square balls keep ``q`` on the support of ``p``.  Engines:
+    :mod:`ibe_core._planning.tv` and :mod:`ibe_core._uncertainty`.
+
+    Parameters
+    ----------
+    P : array_like of shape (S, A, S)
+    V : array_like of shape (S,)
+    radius : float or array_like of shape (S, A), nonnegative
+    uncertainty : {"tv", "kl", "chi2"}
+
+    Returns
+    -------
+    ndarray of shape (S, A, S)
+        ``Q`` with ``Q[s, a] . V = sigma[s, a]``, the worst-case expected next value.
+    """
+    P = check_kernel(P, "P")
+    S, A, _ = P.shape
+    V = _check_values(V, S)
+    rho = check_radius(radius, S, A)
+    model = _model(P, np.zeros((S, A)), 0.0, rho, uncertainty)
+    if model.worst is None:
+        return P.copy()
+    return model.worst.worst_rows(V, np.arange(S * A)).reshape(S, A, S)
+
+
+def q_values(P, R, gamma, V, radius=0.0, uncertainty: str = "tv") -> np.ndarray:
     """Robust action values ``R[s, a] + gamma * sigma[s, a](V)``, shape (S, A)."""
     P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
     V = _check_values(V, P.shape[0])
-    return TVModel(P, R, gamma, rho).q(V, cached=False)
+    return _model(P, R, gamma, rho, uncertainty).q(V, cached=False)
 
 
 def bellman_operator(P, R, gamma, V, radius=0.0) -> np.ndarray:
@@ -194,6 +233,16 @@ def bellman_operator(P, R, gamma, V, radius=0.0) -> np.ndarray:
 def greedy_policy(P, R, gamma, V, radius=0.0) -> np.ndarray:
     """A policy greedy for ``V`` (first maximising action), shape (S,) int."""
     return q_values(P, R, gamma, V, radius).argmax(axis=1)
+
+
+def tied_actions(P, R, gamma, V, radius=0.0, uncertainty: str = "tv", tol: float = 1e-8) -> np.ndarray:
+    """Actions whose robust action value at ``V`` is within ``2 tol`` of the best, shape (S, A) bool.
+
+    With ``V`` the values of :func:`solve` at tolerance ``tol``, these are the
+    actions ``ties="random"`` chooses among; a state with more than one is tied.
+    """
+    tol, _ = _check_stopping(tol, 1)
+    return tied(q_values(P, R, gamma, V, radius, uncertainty), 2.0 * tol)
 
 
 def performance(V) -> float:
@@ -309,8 +358,9 @@ def _caller_level() -> int:
     return level
 
 
-def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) -> PlanResult:
-    """Optimal (TV-robust) values and a greedy policy, certified to ``tol``.
+def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000, uncertainty: str = "tv",
+          ties: str = "first", rng=None) -> PlanResult:
+    """Optimal (robust) values and a greedy policy, certified to ``tol``.
 
     Parameters
     ----------
@@ -318,13 +368,24 @@ def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) ->
     R : array_like of shape (S, A)
     gamma : float in [0, 1)
     radius : float or array_like of shape (S, A)
-        TV radius of the uncertainty set around each ``P[s, a]``; 0 is the
+        Radius of the uncertainty set around each ``P[s, a]``; 0 is the
         ordinary MDP.
     tol : float > 0
         When ``converged``, ``||values - V*||_inf <= tol`` is guaranteed
-        (``residual <= tol (1 - gamma)``).
+        (``residual <= tol (1 - gamma)``; over KL balls up to the accuracy
+        of the worst case itself, ``1e-14`` of the span of ``V``).
     max_iter : int >= 1
         Budget of policy-improvement steps plus fallback sweeps.
+    uncertainty : {"tv", "kl", "chi2"}
+        The set (see :func:`worst_case`); the solver and its certificate are the same.
+    ties : {"first", "random"}
+        ``"first"``: the solver's deterministic choice (see ``PlanResult.policy``).
+        ``"random"``: uniform, from ``rng``, among the actions whose robust
+        action value at ``values`` is within ``2 tol`` of the best (values
+        are certified to ``tol``, so equally good actions may differ by that
+        much); such a policy is within ``2 tol / (1 - gamma)`` of optimal.
+    rng : numpy.random.Generator, optional
+        Required for ``ties="random"`` (one ``rng.random((S, A))`` call).
 
     Returns
     -------
@@ -334,14 +395,20 @@ def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000) ->
     """
     P, R, gamma, rho = _check_mdp(P, R, gamma, radius)
     tol, max_iter = _check_stopping(tol, max_iter)
-    model = TVModel(P, R, gamma, rho)
+    ties, rng = check_ties(ties, rng)
+    model = _model(P, R, gamma, rho, uncertainty)
     eps = tol * (1.0 - gamma)
     V = np.zeros(model.S)
     with single_threaded_blas(model.S <= _MAX_STATES_FOR_SOLVES):
         if model.S > _MAX_STATES_FOR_SOLVES:
             V, q, residual, sweeps = _value_iteration(model, V, eps, max_iter)
-            return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
-        return _policy_iteration(model, V, eps, tol, max_iter)
+            result = _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
+        else:
+            result = _policy_iteration(model, V, eps, tol, max_iter)
+        if ties == "first":
+            return result
+        q = model.q(result.values, cached=False)
+        return replace(result, policy=break_ties(q, result.policy, ties, rng, 2.0 * tol))
 
 
 def _policy_iteration(model: TVModel, V: np.ndarray, eps: float, tol: float, max_iter: int) -> PlanResult:
@@ -409,8 +476,9 @@ def value_iteration(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 
     return _finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
 
 
-def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int = 100_000) -> np.ndarray:
-    """Value of a policy: exact linear solve, or its robust value over the TV ball.
+def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int = 100_000,
+             uncertainty: str = "tv") -> np.ndarray:
+    """Value of a policy: exact linear solve, or its robust value over the ball (``uncertainty``: tv, kl, chi2).
 
     Parameters
     ----------
@@ -428,6 +496,8 @@ def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int 
         Bound on the error of the robust value (the linear solve is exact).
     max_iter : int >= 1
         Sweep budget of the fallback iteration.
+    uncertainty : {"tv", "kl", "chi2"}
+        The set around each ``P[s, a]`` (see :func:`worst_case`).
 
     Returns
     -------
@@ -437,7 +507,7 @@ def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int 
     tol, max_iter = _check_stopping(tol, max_iter)
     S, A = P.shape[:2]
     pi = check_policy(policy, S, A)
-    model = TVModel(P, R, gamma, rho)
+    model = _model(P, R, gamma, rho, uncertainty)
     with single_threaded_blas(S <= _MAX_STATES_FOR_SOLVES):
         return _evaluate(model, pi, tol, max_iter)
 

@@ -290,6 +290,9 @@ SPECS = [
            {"P": "kernel", "R": "rewards", "gamma": "gamma", "V": "values", "radius": "radius"})
       for fn in (planning.q_values, planning.bellman_operator, planning.greedy_policy)],
     Spec(planning.worst_case_tv, {"P": PT, "V": V, "radius": 0.1}, {"P": "kernel", "V": "values", "radius": "radius"}),
+    Spec(planning.worst_case, {"P": PT, "V": V, "radius": 0.1}, {"P": "kernel", "V": "values", "radius": "radius"}),
+    Spec(planning.tied_actions, {"P": PT, "R": R, "gamma": 0.9, "V": V},
+         {"P": "kernel", "R": "rewards", "gamma": "gamma", "V": "values", "radius": "radius"}),
     Spec(planning.performance, {"V": V}, {"V": "vector"}),
     Spec(planning.trace, {"P": PT, "R": R, "gamma": 0.9, "method": "pi"},
          {"P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius", "method": "choice",

@@ -65,7 +65,7 @@ def reference(p, V, r, kind):
 
 def solve_rows(kind, P2, V, rho):
     if kind == "kl":
-        sigma, t = U.kl_tilts(P2, V, rho)
+        sigma, t, _ = U.kl_tilts(P2, V, rho)
         return sigma, U.kl_kernel(P2, V, t), U.kl_divergence
     return U.chi2_sigma(P2, V, rho), U.chi2_kernel(P2, V, rho), U.chi2_divergence
 
@@ -103,12 +103,13 @@ def test_worst_case_matches_cvxpy(instance, kind):
 @given(rows)
 def test_kl_tilt_is_certified_by_its_dual(instance):
     P2, V, rho = build(instance)
-    sigma, t = U.kl_tilts(P2, V, rho)
+    sigma, t, _ = U.kl_tilts(P2, V, rho)
     m = np.where(P2 > 0, V, np.inf).min(axis=1)
     for i in np.flatnonzero(np.isfinite(t) & (t > 0)):
         w = np.where(P2[i] > 0, V - m[i], 0.0)
         # a lower bound for every t > 0; extended precision, since tiny radii need log(1 - tiny)
         p, wl, tl = (np.asarray(x, dtype=np.longdouble) for x in (P2[i], w, t[i]))
+        p = p / p.sum()  # the divergence is taken from the normalised row
         dual = float(m[i] - (np.log(p @ np.exp(-tl * wl)) + rho[i]) / tl)
         span = w.max()
         assert dual <= sigma[i] + 1e-12 * (1 + np.abs(V).max())
@@ -139,6 +140,9 @@ def test_chi2_window_sweep_equals_the_closed_form(seed, S, zeros, ties):
         V = rng.integers(-3, 4, S).astype(float) if ties else rng.normal(size=S) * 50
         np.testing.assert_allclose(worst.sweep(V), U.chi2_sigma(P2, V, rho), rtol=0,
                                    atol=1e-12 * (1 + np.abs(V).max()))
+        rows = rng.choice(N, size=min(N, 5), replace=False)
+        np.testing.assert_allclose(worst.worst_rows(V, rows), U.chi2_kernel(P2[rows], V, rho[rows]),
+                                   rtol=0, atol=1e-9)
 
 
 @settings(max_examples=30, deadline=None)
@@ -185,3 +189,76 @@ def test_tv_radius_refuses_bad_input():
     with pytest.raises(ValueError, match="must be finite"):
         theory.tv_radius(float("nan"), "chi2")
     assert theory.tv_radius(0.3) == 0.3 and theory.tv_radius(100.0, "kl") == 1.0
+
+
+# ---------------------------------------------------------------------------
+# Planning over KL and chi-square balls
+# ---------------------------------------------------------------------------
+
+
+def sigma_twin(kind, P2, V, rho):
+    """The per-row worst cases, straight from the closed forms (no caching, no windows)."""
+    return U.kl_tilts(P2, V, rho)[0] if kind == "kl" else U.chi2_sigma(P2, V, rho)
+
+
+def robust_vi(kind, P, R, gamma, radius, sweeps):
+    S, A, _ = P.shape
+    P2, rho = P.reshape(S * A, S), np.full(S * A, radius)
+    V = np.zeros(S)
+    for _ in range(sweeps):
+        V = (R + gamma * sigma_twin(kind, P2, V, rho).reshape(S, A)).max(axis=1)
+    return V
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 8), st.integers(1, 3), st.sampled_from(["kl", "chi2"]),
+       st.sampled_from([0.0, 0.01, 0.2, 1.0, 50.0]), st.sampled_from([0.5, 0.9]))
+def test_solve_matches_robust_value_iteration(seed, S, A, kind, radius, gamma):
+    rng = np.random.default_rng(seed)
+    P2, _ = random_rows(rng, S * A, S, True, "normal")
+    P, R = P2.reshape(S, A, S), rng.normal(size=(S, A))
+    res = planning.solve(P, R, gamma, radius=radius, uncertainty=kind, tol=1e-9)
+    sweeps = int(np.ceil(np.log(1e-12 / (1 + np.abs(R).max() / (1 - gamma))) / np.log(gamma))) + 1
+    np.testing.assert_allclose(res.values, robust_vi(kind, P, R, gamma, radius, sweeps), atol=1e-8)
+    V_pi = planning.evaluate(res.policy, P, R, gamma, radius=radius, uncertainty=kind)
+    np.testing.assert_allclose(V_pi, res.values, atol=2e-8)
+    if radius > 0:  # a larger set: no better than the nominal value, no worse than the TV ball it sits in
+        assert (res.values <= planning.solve(P, R, gamma).values + 1e-8).all()
+        tv = planning.solve(P, R, gamma, radius=theory.tv_radius(radius, kind))
+        assert (res.values >= tv.values - 1e-8).all()
+
+
+@pytest.mark.parametrize("kind", ["tv", "kl", "chi2"])
+def test_worst_case_kernel(kind):
+    rng = np.random.default_rng(4)
+    S, A = 9, 3
+    P2, V = random_rows(rng, S * A, S, True, "ties")
+    P = P2.reshape(S, A, S)
+    Q = planning.worst_case(P, V, 0.2, uncertainty=kind)
+    assert Q.shape == P.shape and (Q >= 0).all() and np.allclose(Q.sum(axis=2), 1.0)
+    sigma = Q @ V
+    if kind == "tv":
+        np.testing.assert_allclose(sigma, planning.worst_case_tv(P, V, 0.2), atol=1e-12)
+        return
+    divergence = U.kl_divergence if kind == "kl" else U.chi2_divergence
+    assert (divergence(Q.reshape(S * A, S), P2) <= 0.2 * (1 + 1e-9)).all()
+    np.testing.assert_allclose(sigma.reshape(-1), sigma_twin(kind, P2, V, np.full(S * A, 0.2)), atol=1e-11)
+    np.testing.assert_array_equal(planning.worst_case(P, V, 0.0, uncertainty=kind), P)
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda P, R, V: planning.solve(P, R, 0.9, 0.1, uncertainty="wasserstein"),
+         r"Unknown uncertainty 'wasserstein'; allowed: tv, kl, chi2"),
+        (lambda P, R, V: planning.evaluate(np.zeros(3, int), P, R, 0.9, 0.1, uncertainty="KL"),
+         r"Unknown uncertainty 'KL'"),
+        (lambda P, R, V: planning.worst_case(P, V, 0.1, uncertainty=None), r"Unknown uncertainty None"),
+        (lambda P, R, V: planning.solve(P, R, 0.9, -0.1, uncertainty="kl"), r"radius\[0, 0\] = -0.1; .* nonnegative"),
+        (lambda P, R, V: planning.worst_case(P, V, float("nan"), uncertainty="chi2"), r"radius.* must be finite"),
+    ],
+)
+def test_bad_uncertainty_input_is_refused(call, match):
+    P = np.full((3, 2, 3), 1 / 3)
+    with pytest.raises(ValueError, match=match):
+        call(P, np.zeros((3, 2)), np.zeros(3))

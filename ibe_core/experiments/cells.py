@@ -51,7 +51,9 @@ Randomness.  Every cell of ``(env, n, run)`` draws from generators built
 from ``SeedSequence(seed, spawn_key=(env_id, n, run, ...))``: one stream
 samples the target transitions (shared by every method of that ``(n, run)``,
 common random numbers), one stream per method (keyed by a CRC of its name)
-drives the learner.  Nothing depends on the worker that runs the cell.
+drives the learner, and with ``SweepConfig.ties == "random"`` one stream
+per (method, setting) breaks the ties of its greedy policy (planner rows:
+``n = run = 0``).  Nothing depends on the worker that runs the cell.
 
 IWFQI gets ``iwfqi_source_per_pair * S * A`` source transitions per cell (10
 per pair by default), drawn from ``Ps`` with pairs uniform like the target
@@ -69,6 +71,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ibe_core import baselines, checks, envs, estimation, planning, sampling, theory
+from ibe_core._ties import TIES
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.checks import check_choice, check_int
 from ibe_core.limits import MAX_SAMPLES
@@ -103,6 +106,11 @@ class SweepConfig:
         IWFQI's source sample size per state-action pair.
     estimation_backend : str
         Passed to ``estimation.estimate_method``.
+    ties : {"first", "random"}
+        How greedy policies break ties (``ibe_core._ties``); default
+        ``"first"``, the rule of every earlier result.  ``"random"`` draws
+        each cell's ties from its own stream (see Randomness), so rows do
+        not depend on the number of workers.
     sampling : {"total", "per-pair"}
         ``n`` transitions in all, pairs uniform (the paper's Sec. 5;
         default), or ``n`` next states for every pair (its Sec. 4.3).
@@ -112,6 +120,7 @@ class SweepConfig:
     fqi: FQIConfig = field(default_factory=FQIConfig)
     iwfqi_source_per_pair: int = 10
     estimation_backend: str = "fast"
+    ties: str = "first"
     sampling: str = "total"
 
     def __post_init__(self) -> None:
@@ -121,11 +130,13 @@ class SweepConfig:
             raise ValueError("fqi must be a baselines.FQIConfig")  # noqa: TRY004 -- bad input is a ValueError
         check_int(self.iwfqi_source_per_pair, "iwfqi_source_per_pair", 0, MAX_SAMPLES)
         check_choice(self.estimation_backend, estimation.BACKENDS, "estimation backend")
+        check_choice(self.ties, TIES, "ties")
         check_choice(self.sampling, SAMPLING, "sampling")
 
     def method_params(self, method: str) -> dict:
-        """The hyper-parameters of ``method`` (part of its cache key); a non-default sampling joins them."""
-        shared = {} if self.sampling == "total" else {"sampling": self.sampling}
+        """The hyper-parameters of ``method`` (part of its cache key); non-default ties and sampling join them."""
+        shared = {k: getattr(self, k) for k, default in (("ties", "first"), ("sampling", "total"))
+                  if getattr(self, k) != default}
         return {**self._own_params(method), **shared}
 
     def _own_params(self, method: str) -> dict:
@@ -253,10 +264,17 @@ class _Evaluator:
         return {**dict.fromkeys(METRICS, math.nan), **self.kernel_metrics(P_hat, plug_in)}
 
 
-def _plan(P, prob, radius) -> tuple[np.ndarray, float]:
+def _plan(P, prob, radius, ties: str = "first", rng=None) -> tuple[np.ndarray, float]:
     t0 = time.perf_counter()
-    pi = np.asarray(planning.solve(P, prob.R, prob.gamma, radius=radius).policy, dtype=np.int64)
+    pi = np.asarray(planning.solve(P, prob.R, prob.gamma, radius=radius, ties=ties, rng=rng).policy, dtype=np.int64)
     return pi, time.perf_counter() - t0
+
+
+def _tie_rng(ctx, method: str, setting: str, n: int = 0, run: int = 0):
+    """The tie stream of one cell (None for ``ties="first"``): its own seed, whatever the worker."""
+    if ctx.config.ties == "first":
+        return None
+    return cell_generator(ctx.seed, ctx.env_id, n, run, 2, stable_id(method), SETTINGS.index(setting))
 
 
 def build_context(env: str, env_params: Mapping, radius: float, seed: int, config: SweepConfig,
@@ -298,11 +316,12 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
         if method == "target_optimal":
             pi, t_plan = target_pi[setting]  # the very policy behind v_star: error exactly 0
         elif method == "source_optimal":
-            pi, t_plan = _plan(Ps, prob, setting_radius(setting, radius))
+            pi, t_plan = _plan(Ps, prob, setting_radius(setting, radius), config.ties, _tie_rng(ctx, method, setting))
         elif method == "dro":
-            pi, t_plan = _plan(Ps, prob, radius)
+            pi, t_plan = _plan(Ps, prob, radius, config.ties, _tie_rng(ctx, method, setting))
         else:  # dro_conservative
-            pi, t_plan = _plan(Ps, prob, baselines.over_conservative_radius(Ps, Pt, radius))
+            pi, t_plan = _plan(Ps, prob, baselines.over_conservative_radius(Ps, Pt, radius), config.ties,
+                               _tie_rng(ctx, method, setting))
         row, t_eval = evaluator.metrics(setting, pi, kernel, plug_in)
         planned[(method, setting)] = {**row, "seconds": t_plan + t_eval}
     return EnvContext(env, env_id, prob, float(radius), int(seed), config,
@@ -315,16 +334,17 @@ def target_sample(ctx: EnvContext, n: int, run: int) -> np.ndarray:
     return sampling.sample_transitions(ctx.problem.target.P, n, rng, per_pair=ctx.config.sampling == "per-pair")
 
 
-def _learn_model_free(ctx: EnvContext, method: str, tr, rng) -> np.ndarray:
+def _learn_model_free(ctx: EnvContext, method: str, tr, rng, tie_rng=None) -> np.ndarray:
     prob, cfg = ctx.problem, ctx.config
+    ties = {"ties": cfg.ties, "tie_rng": tie_rng}
     if method == "q_learning":
-        return baselines.q_learning(tr, prob.R, prob.gamma, rng, cfg.q_learning)
+        return baselines.q_learning(tr, prob.R, prob.gamma, rng, cfg.q_learning, **ties)
     if method == "fqi":
-        return baselines.fqi(tr, prob.R, prob.gamma, prob.features, rng, cfg.fqi)
+        return baselines.fqi(tr, prob.R, prob.gamma, prob.features, rng, cfg.fqi, **ties)
     n_source = cfg.iwfqi_source_per_pair * prob.n_states * prob.n_actions
     source_tr = sampling.sample_transitions(prob.source.P, n_source, rng)
     return baselines.iwfqi(tr, source_tr, prob.source.P, prob.target.P, prob.R, prob.gamma,
-                           prob.features, rng, cfg.fqi)
+                           prob.features, rng, cfg.fqi, **ties)
 
 
 def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
@@ -377,7 +397,7 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
         elif method in _MODEL_FREE:
             rng = cell_generator(ctx.seed, ctx.env_id, n, run, 1, stable_id(method))
             t0 = time.perf_counter()
-            pi = _learn_model_free(ctx, method, tr, rng)
+            pi = _learn_model_free(ctx, method, tr, rng, _tie_rng(ctx, method, SETTINGS[0], n, run))
             fitted = (None, pi, time.perf_counter() - t0)
         for setting in settings:
             if method in _PLANNERS:
@@ -388,7 +408,8 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
             else:
                 P_hat, pi, seconds = fitted
                 if P_hat is not None:
-                    pi, t_plan = _plan(P_hat, prob, setting_radius(setting, ctx.radius))
+                    pi, t_plan = _plan(P_hat, prob, setting_radius(setting, ctx.radius), ctx.config.ties,
+                                       _tie_rng(ctx, method, setting, n, run))
                     seconds += t_plan
                 metrics, t_eval = evaluator.metrics(setting, pi, P_hat, plug_in=P_hat is not None)
                 metrics["seconds"] = seconds + t_eval
