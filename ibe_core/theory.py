@@ -84,6 +84,7 @@ parameter Cramér–Rao bound. *IEEE Trans. Signal Processing* 41(6).
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -552,3 +553,113 @@ def _fim_answer_ok(X: np.ndarray, c: np.ndarray, p, value) -> bool:
     trace = float(np.sum(1.0 / p))
     feasible = (X @ p <= c + 1e-7 * np.maximum(1.0, np.abs(c))).all() and abs(p.sum() - 1.0) <= 1e-7
     return bool(feasible and abs(trace - value) <= _FIM_RTOL * trace and value >= k * k * (1 - _FIM_RTOL))
+
+
+# --------------------------------------------------------------------------
+# A certified lower bound (Sec. 6)
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class LowerBound:
+    """Result of :func:`lower_bound`.
+
+    Attributes
+    ----------
+    values : ndarray of shape (S,)
+        Robust values of the policy on the TV ball around ``P_hat``, minus the
+        evaluation tolerance: a lower bound on its target values wherever
+        ``TV(Pt, P_hat) <= radius`` on every pair.
+    performance : float
+        ``values.mean()``, a lower bound on the target performance.
+    assumption : bool or None
+        Whether ``TV(Pt[s, a], P_hat[s, a]) <= radius[s, a]`` on every pair
+        (``None`` when ``Pt`` is not given).
+    target : ndarray of shape (S,) or None
+        The policy's exact values on ``Pt`` (``None`` without ``Pt``).
+    """
+
+    values: np.ndarray
+    performance: float
+    assumption: bool | None
+    target: np.ndarray | None
+
+
+def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) -> LowerBound:
+    """The Sec. 6 guarantee: robust value on the ball around ``P_hat`` lower-bounds the target value.
+
+    If ``TV(Pt[s, a], P_hat[s, a]) <= radius[s, a]`` on every pair, ``Pt``
+    lies in the (s, a)-rectangular TV set around ``P_hat``, and the robust
+    value -- a minimum over that set -- is at most the value under ``Pt``,
+    state by state.  The robust evaluation is certified to ``tol``, which is
+    subtracted.  A radius from :mod:`ibe_core.radius` makes the assumption
+    hold with probability at least ``1 - delta``.
+
+    Parameters
+    ----------
+    policy : array_like of shape (S,) int, or (S, A) probabilities
+        Typically the plug-in policy planned on ``P_hat``.
+    P_hat : array_like of shape (S, A, S)
+    R : array_like of shape (S, A)
+    gamma : float in [0, 1)
+    radius : float or array_like of shape (S, A)
+        TV radius.
+    Pt : array_like of shape (S, A, S), optional
+        The true target, when known: the assumption is then checked and the
+        target values reported.
+    tol : float > 0
+
+    Returns
+    -------
+    LowerBound
+    """
+    from ibe_core import planning
+
+    values = planning.evaluate(policy, P_hat, R, gamma, radius=radius, tol=tol) - tol
+    assumption = target = None
+    if Pt is not None:
+        S, A = np.shape(P_hat)[:2]
+        rho = np.broadcast_to(np.asarray(radius, dtype=float), (S, A))
+        assumption = bool((tv_per_pair(Pt, P_hat) <= rho + 1e-12).all())
+        target = planning.evaluate(policy, Pt, R, gamma)
+    return LowerBound(values, float(values.mean()), assumption, target)
+
+
+#: Uncertainty sets and the TV radius of a ball that contains each (see :func:`tv_radius`).
+TV_CONTAINMENT = {
+    "tv": "the set itself",
+    "kl": "Pinsker: TV(q, p) <= sqrt(KL(q || p) / 2)",
+    "chi2": "Cauchy-Schwarz: TV(q, p) <= sqrt(chi2(q || p)) / 2",
+}
+
+
+def tv_radius(radius, uncertainty: str = "tv"):
+    r"""TV radius of a ball containing the ``uncertainty`` ball of ``radius`` around the same row.
+
+    The value bounds above and :func:`lower_bound` are stated for TV balls.
+    A KL ball of radius ``r`` lies in the TV ball of radius ``sqrt(r / 2)``
+    (Pinsker) and a chi-square ball in the TV ball of radius ``sqrt(r) / 2``
+    (Cauchy--Schwarz, ``sum |q - p| = sum (|q - p| / sqrt p) sqrt p <=
+    sqrt(chi2)``), so the TV form applies to them with that radius: for
+    instance, a robust value over the KL ball is at least the robust value
+    over the TV ball of radius ``sqrt(r / 2)``, and if ``KL(Pt || P_hat) <=
+    r`` on every pair then ``TV(Pt, P_hat) <= sqrt(r / 2)`` there.
+
+    Parameters
+    ----------
+    radius : float or ndarray, nonnegative
+    uncertainty : {"tv", "kl", "chi2"}
+
+    Returns
+    -------
+    float or ndarray
+        The TV radius, capped at 1 (the whole simplex).
+    """
+    if uncertainty not in TV_CONTAINMENT:
+        raise ValueError(f"Unknown uncertainty {uncertainty!r}; allowed: {', '.join(TV_CONTAINMENT)}")
+    r = as_float_array(radius, "radius")
+    if (r < 0).any():
+        raise ValueError("radius has a negative entry; a radius must be nonnegative")
+    tv = {"tv": r, "kl": np.sqrt(r / 2.0), "chi2": np.sqrt(r) / 2.0}[uncertainty]
+    out = np.minimum(tv, 1.0)
+    return float(out) if out.ndim == 0 else out
