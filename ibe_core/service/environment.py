@@ -18,8 +18,12 @@ SLICE_NOTES: dict[str, str] = {
 
 
 def env_names() -> list[str]:
-    """The registered environments, as ``envs.names()``."""
-    return list(envs.names())
+    """The environments the dashboard offers: every registered one except the physics-based worlds.
+
+    The physics worlds (``envs.is_physics``) have sparse kernels, on which moment IBE is still
+    far too slow for a page that must answer at once; they stay library-only until it is not.
+    """
+    return [name for name in envs.names() if not envs.is_physics(name)]
 
 
 def env_title(env: str) -> str:
