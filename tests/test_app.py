@@ -721,3 +721,58 @@ def test_auto_comparison_keeps_pendulum_cells_readable_and_small_maps_side_by_si
     assert len([t for t in figure(at, "policy_grid")["data"] if t["type"] == "heatmap"]) == 1
     at = start("policy")
     assert len([t for t in figure(at, "policy_grid")["data"] if t["type"] == "heatmap"]) == 3
+
+
+# --------------------------------------------------------------------------- bounds and budgets
+@pytest.mark.parametrize(
+    "key, value",
+    [("param_goal_reward", 1e308), ("param_goal_reward", -1e308), ("param_gamma", 1.0), ("param_r_t", 5.0),
+     ("param_alpha", -0.5), ("seed", -1), ("seed", 2**40), ("n", 0), ("n", 10**9)],
+)
+def test_out_of_range_numbers_are_refused_and_the_page_stays_usable(key, value):
+    at = start("policy")
+    before = {label: metric(at, label) for label in ("Target-optimal", "Density IBE")}
+    widget = at.sidebar.number_input(key=key)
+    widget.set_value(value).run()
+    assert not at.exception
+    name = {"seed": "sampling seed", "n": "sample budget n"}.get(key, key.removeprefix("param_"))
+    assert any(f"{name} = {value!r} is out of range" in e for e in errors(at)), errors(at)
+    # refused, not used: the page shows the numbers of the default value again
+    assert {label: metric(at, label) for label in before} == before
+    assert at.sidebar.number_input(key=key).value != value
+
+
+def test_huge_goal_reward_never_reaches_the_robust_page():
+    at = start("robust")
+    at.sidebar.number_input(key="param_goal_reward").set_value(1e308).run()
+    assert not at.exception
+    assert not any("inf" in e for e in errors(at)), errors(at)
+    assert all(np.isfinite(array(figure(at, "robust_values")["data"][0]["x"])))
+
+
+@pytest.mark.parametrize("env", ["frozen_lake", "cliff_walking", "taxi", "cart_pole"])
+def test_every_numeric_control_is_bounded(env):
+    at = start("environment", env=env)
+    keys = [w.key for w in at.sidebar.number_input]
+    assert "n" in keys and "seed" in keys
+    for key in keys:
+        huge = 2**50 if isinstance(at.sidebar.number_input(key=key).value, int) else 1e300
+        at.sidebar.number_input(key=key).set_value(huge).run()
+        assert not at.exception, key
+        assert any("is out of range" in e for e in errors(at)), (key, errors(at))
+        assert at.sidebar.number_input(key=key).value != huge
+
+
+def test_a_30_by_30_map_is_shown_but_not_computed_on():
+    import time
+
+    desc = "\n".join(["S" + "F" * 29] + ["F" * 30] * 28 + ["F" * 29 + "G"])
+    at = start("environment", param_desc=desc)
+    assert not at.exception and not errors(at)
+    assert metric(at, "states") == "900"
+    for page in ("side_information", "estimation", "policy", "robust", "experiments"):
+        t0 = time.perf_counter()
+        at.switch_page(f"pages/{page}.py").run()
+        assert not at.exception
+        assert any("at most 1200" in e and "3600 state-action pairs" in e for e in errors(at)), (page, errors(at))
+        assert time.perf_counter() - t0 < 20, page

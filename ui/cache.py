@@ -9,9 +9,10 @@ finishes at once.
 """
 from __future__ import annotations
 
+import functools
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import pandas as pd
@@ -20,6 +21,11 @@ import streamlit as st
 from ibe_core import experiments, service
 
 _data = st.cache_data(show_spinner=False, max_entries=256)
+
+#: The most state-action pairs a page estimates, plans or sweeps on: the largest built-in
+#: problem (Pendulum, 240 states x 5 actions).  One visitor's 30 x 30 map (3,600 pairs) would
+#: otherwise hold the shared server's cores for minutes; the Environment page still shows it.
+MAX_PAIRS = 1200
 
 
 @st.cache_resource(show_spinner=False)
@@ -42,6 +48,29 @@ def environment_view(env: str, params: service.Params) -> dict:
     return service.environment_view(env, params)
 
 
+def check_size(env: str, params: service.Params) -> None:
+    """``ValueError`` if the problem is larger than a page may compute on (:data:`MAX_PAIRS`)."""
+    view = environment_view(env, params)
+    pairs = view["n_states"] * view["n_actions"]
+    if pairs > MAX_PAIRS:
+        raise ValueError(
+            f"this map gives {view['n_states']} states x {view['n_actions']} actions = {pairs} state-action pairs; "
+            f"this page computes on at most {MAX_PAIRS} (the server is shared). Use a smaller map, or the "
+            "command line (python -m ibe_core) for larger problems."
+        )
+
+
+def _budgeted(fn: Callable) -> Callable:
+    """Check the problem size (:func:`check_size`) before ``fn(env, params, ...)`` computes anything."""
+
+    @functools.wraps(fn)
+    def checked(env, params, *args, **kwargs):
+        check_size(env, params)
+        return fn(env, params, *args, **kwargs)
+
+    return checked
+
+
 @_data
 def kernel_rows(env: str, params: service.Params, s: int, a: int) -> dict:
     return service.kernel_rows(env, params, s, a)
@@ -52,6 +81,7 @@ def feature_maps(env: str, params: service.Params) -> list[str]:
     return service.feature_maps(env, params)
 
 
+@_budgeted
 @_data
 def side_info_view(env, params, kind, feature_map, mode, amount, n, seed, s, a) -> dict:
     return service.side_info_view(env, params, kind, feature_map, mode, amount, n, seed, s, a)
@@ -70,6 +100,7 @@ def _tv_error_methods(env, params, methods, n, runs, seed):
     return rows.drop_duplicates(["method", "n", "run"], ignore_index=True)
 
 
+@_budgeted
 def tv_error_runs(env, params, methods, sizes, runs, seed, progress=None):
     # Cached size by size and estimator by estimator (not as a whole): a cached function must not
     # touch page elements such as the progress bar, and a new size or estimator reuses the others.
@@ -87,6 +118,7 @@ def fim_view(sizes, mean_bound) -> dict:
     return service.fim_view(sizes, mean_bound)
 
 
+@_budgeted
 @st.cache_resource(show_spinner=False, max_entries=24)
 def estimate(env, params, n, seed, method):
     # Shared, not copied (the arrays are read-only): one estimator's kernel for one
@@ -94,17 +126,20 @@ def estimate(env, params, n, seed, method):
     return service.estimate(env, params, n, seed, method)
 
 
+@_budgeted
 @_data
 def policy_view(env, params, method, n, seed) -> dict:
     return service.policy_view(env, params, method, n, seed, given=estimate(env, params, n, seed, method))
 
 
+@_budgeted
 @_data
 def robust_training(env, params, n, seed, train_radius) -> dict:
     given = service.estimates(env, params, n, seed, one=estimate)
     return service.robust_training(env, params, n, seed, train_radius, given=given)
 
 
+@_budgeted
 @_data
 def robust_evaluation(env, params, n, seed, train_radius, eval_radius):
     # The training stage is its own cache entry: an evaluation-radius move never re-plans.
@@ -117,6 +152,7 @@ def _sweep_size(env, params, figure, methods, n, runs, seed, radius):
     return service.sweep_size(env, params, figure, methods, n, runs, seed, radius)
 
 
+@_budgeted
 def sweep_rows(env, params, figure, methods, sizes, runs, seed, radius, progress=None):
     # Cached size by size, for the same reasons as tv_error_runs.
     return service.sweep_rows(env, params, figure, methods, sizes, runs, seed, radius, progress=progress,

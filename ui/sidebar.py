@@ -109,6 +109,48 @@ PARAM_LABELS = {
 }
 
 
+# Bounds of every numeric control (environment parameters by name, then the
+# shared seed and budget).  They keep every page's numbers finite: a goal
+# reward of 1e308 overflows the values, a discount of 1 never converges.  A
+# value outside them is refused with a message and put back to its default
+# before its widget is drawn.  (The widgets get no ``min_value``/``max_value``:
+# Streamlit would silently replace an out-of-range value by the minimum.)
+PARAM_BOUNDS: dict[str, tuple[float, float]] = {
+    "r_s": (0.0, 1.0),
+    "r_t": (0.0, 1.0),
+    "alpha": (0.0, 1.0),
+    "gamma": (0.0, 0.99),
+    "goal_reward": (-1000.0, 1000.0),
+    "seed": (0, links.MAX_PARAM_INT),
+}
+#: Any other numeric parameter: at most this in absolute value.
+OTHER_PARAM_LIMIT = 1000.0
+SEED_BOUNDS = (0, links.MAX_SEED)
+BUDGET_BOUNDS = (1, service.MAX_BUDGET)
+
+
+def _bounds(name: str, default: object) -> tuple[float, float]:
+    low, high = PARAM_BOUNDS.get(name, (-OTHER_PARAM_LIMIT, OTHER_PARAM_LIMIT))
+    return (int(low), int(high)) if isinstance(default, int) else (float(low), float(high))
+
+
+def _within(value: object, low, high, integer: bool) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if integer and not float(value).is_integer():
+        return False
+    return low <= value <= high  # False for NaN
+
+
+def refuse_out_of_range(key: str, name: str, low, high, default) -> None:
+    """Before its widget is drawn: a stored value outside ``[low, high]`` is refused and reset."""
+    value = st.session_state.get(key, default)
+    if not _within(value, low, high, isinstance(default, int)):
+        st.error(f"{name} = {value!r} is out of range: allowed {low:g} to {high:g}; "
+                 f"it is back at {default:g}.")
+        st.session_state[key] = default
+
+
 @dataclass(frozen=True)
 class Settings:
     """What every page needs from the sidebar, in hashable form."""
@@ -185,10 +227,14 @@ def _param_widget(name: str, default: object) -> None:
                           "the page shows the core's message if a map is not valid.")
     elif isinstance(default, bool):
         st.checkbox(label, key=key)
-    elif isinstance(default, int):
-        st.number_input(label, key=key, step=1)
     else:
-        st.number_input(label, key=key, step=0.05, format="%.3f")
+        low, high = _bounds(name, default)
+        refuse_out_of_range(key, name, low, high, default)
+        allowed = f"Allowed: {low:g} to {high:g}."
+        if isinstance(default, int):
+            st.number_input(label, key=key, step=1, help=allowed)
+        else:
+            st.number_input(label, key=key, step=0.05, format="%.3f", help=allowed)
 
 
 def show(title: str) -> None:
@@ -232,10 +278,14 @@ def render() -> None:
                     _param_widget(name, defaults[name])
         st.button("Reset to the paper's values", key="reset_params", on_click=reset_env_params)
         st.divider()
+        refuse_out_of_range("seed", "sampling seed", *SEED_BOUNDS, DEFAULTS["seed"])
         st.number_input("Sampling seed", key="seed", step=1,
-                        help="Seeds the target samples; the same seed gives the same samples on every page.")
+                        help="Seeds the target samples; the same seed gives the same samples on every page. "
+                             f"Allowed: {SEED_BOUNDS[0]} to {SEED_BOUNDS[1]}.")
+        refuse_out_of_range("n", "sample budget n", *BUDGET_BOUNDS, DEFAULTS["n"])
         st.number_input("Sample budget n (target transitions)", key="n", step=100,
-                        help="n pairs (s, a) drawn uniformly, one next state each from the target.")
+                        help="n pairs (s, a) drawn uniformly, one next state each from the target. "
+                             f"Allowed: {BUDGET_BOUNDS[0]} to {BUDGET_BOUNDS[1]}.")
         st.divider()
         st.toggle("Presentation mode", key="present",
                   help="For a projector: larger text in figures and metrics, thicker lines, fewer curves.")
