@@ -135,6 +135,9 @@ async def tour(browser, url: str, env: str, pid: int | None = None) -> TourResul
             result.step_cpu[name] = now - last[0]
             last[0] = now
     context = await browser.new_context(viewport={"width": 1280, "height": 900})
+    # Many renderers on two shared cores: the browser, not the server, is the slow side; a
+    # click that waits long is slowness (counted in the times), only a step past this is an error.
+    context.set_default_timeout(STEP_TIMEOUT_MS)
     try:
         page = await context.new_page()
         await page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
