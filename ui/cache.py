@@ -180,6 +180,7 @@ def cell_count(rows) -> int:
     return len(rows)
 
 
+@_budgeted
 def sweep_cells(env, params, figure, methods, sizes, runs, seed, radius, progress=None, only_cached=False):
     """The sweep behind ``figure`` through the engine's cell cache: only missing cells are computed.
 
