@@ -215,6 +215,24 @@ def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, r
     assert computed == []  # the claimed cell was awaited, every other one came from the cache
 
 
+def test_a_claim_whose_owner_dies_while_awaited_is_taken_over(tmp_path, monkeypatch, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    victim.unlink()
+    CellCache(tmp_path).lock_path(victim.stem).write_text(json.dumps({"host": "elsewhere", "pid": 1}))
+    dies_at = time.monotonic() + 0.3
+    monkeypatch.setattr(CellCache, "_stale", lambda self, path, key: time.monotonic() > dies_at)
+    monkeypatch.setattr(engine, "CLAIM_POLL_SECONDS", 0.01)
+    computed = []
+    real = engine.run_task
+    monkeypatch.setattr(engine, "run_task", lambda ctx, n, run, wanted: computed.extend(wanted) or
+                        real(ctx, n, run, wanted))
+    rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert len(computed) == 1 and victim.exists()  # taken over and stored, not computed without the cache
+    assert not list(tmp_path.glob("*/*.lock"))
+
+
 SWEEP_SCRIPT = textwrap.dedent("""
     import sys, time
     from ibe_core import experiments

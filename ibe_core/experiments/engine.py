@@ -234,8 +234,9 @@ class _CellStore:
         pending = [c for c in cells if c not in rows]
         if pending and self.cache is not None:
             self.cache.check_writable()  # before computing anything: a clear error, no lost work
+        claiming, idle = self.cache is not None, 0
         while pending:
-            mine = pending if self.cache is None else self._claim(pending)
+            mine = self._claim(pending) if claiming else pending
             if mine:
                 computed = compute(mine)
                 try:
@@ -249,8 +250,10 @@ class _CellStore:
                 if c not in done and (row := self._wait_for(c)) is not None:
                     done.add(c)
                     yield row
-            if not done:  # claims that can be neither taken nor awaited: compute without them
-                self.cache = None
+            # A round without progress is normal once (an owner died: its claims are taken over
+            # next round); twice means claims that can be neither taken nor awaited: ignore them.
+            idle = 0 if done else idle + 1
+            claiming = claiming and idle < 2
             pending = [c for c in pending if c not in done]
 
     def _claim(self, pending) -> list:
