@@ -735,8 +735,9 @@ def test_out_of_range_numbers_are_refused_and_the_page_stays_usable(key, value):
     widget = at.sidebar.number_input(key=key)
     widget.set_value(value).run()
     assert not at.exception
-    name = {"seed": "sampling seed", "n": "sample budget n"}.get(key, key.removeprefix("param_"))
-    assert any(f"{name} = {value!r} is out of range" in e for e in errors(at)), errors(at)
+    name = key.removeprefix("param_")
+    wanted = f"sample budget n = {value!r}; it must lie in" if key == "n" else f"{name} must be"
+    assert any(wanted in e and f"{value!r}" in e for e in errors(at)), errors(at)
     # refused, not used: the page shows the numbers of the default value again
     assert {label: metric(at, label) for label in before} == before
     assert at.sidebar.number_input(key=key).value != value
@@ -759,7 +760,7 @@ def test_every_numeric_control_is_bounded(env):
         huge = 2**50 if isinstance(at.sidebar.number_input(key=key).value, int) else 1e300
         at.sidebar.number_input(key=key).set_value(huge).run()
         assert not at.exception, key
-        assert any("is out of range" in e for e in errors(at)), (key, errors(at))
+        assert any("it is back at" in e for e in errors(at)), (key, errors(at))
         assert at.sidebar.number_input(key=key).value != huge
 
 

@@ -142,12 +142,20 @@ def _within(value: object, low, high, integer: bool) -> bool:
     return low <= value <= high  # False for NaN
 
 
-def refuse_out_of_range(key: str, name: str, low, high, default) -> None:
-    """Before its widget is drawn: a stored value outside ``[low, high]`` is refused and reset."""
+def refuse_out_of_range(key: str, name: str, low, high, default, message: str | None = None) -> None:
+    """Before its widget is drawn: a stored value outside ``[low, high]`` is refused and reset.
+
+    ``message`` (formatted with ``value``) replaces the default wording.
+    """
     value = st.session_state.get(key, default)
-    if not _within(value, low, high, isinstance(default, int)):
-        st.error(f"{name} = {value!r} is out of range: allowed {low:g} to {high:g}; "
-                 f"it is back at {default:g}.")
+    integer = isinstance(default, int)
+    if not _within(value, low, high, integer):
+        if message:
+            text = message.format(value=value)
+        else:
+            kind, lo, hi = ("an integer", str(low), str(high)) if integer else ("a number", f"{low:g}", f"{high:g}")
+            text = f"{name} must be {kind} in [{lo}, {hi}], got {value!r}"
+        st.error(f"{text}; it is back at {default}.")
         st.session_state[key] = default
 
 
@@ -282,7 +290,9 @@ def render() -> None:
         st.number_input("Sampling seed", key="seed", step=1,
                         help="Seeds the target samples; the same seed gives the same samples on every page. "
                              f"Allowed: {SEED_BOUNDS[0]} to {SEED_BOUNDS[1]}.")
-        refuse_out_of_range("n", "sample budget n", *BUDGET_BOUNDS, DEFAULTS["n"])
+        refuse_out_of_range("n", "sample budget n", *BUDGET_BOUNDS, DEFAULTS["n"],
+                            message="sample budget n = {value!r}; it must lie in "
+                                    f"[{BUDGET_BOUNDS[0]}, {BUDGET_BOUNDS[1]:,}] transitions")
         st.number_input("Sample budget n (target transitions)", key="n", step=100,
                         help="n pairs (s, a) drawn uniformly, one next state each from the target. "
                              f"Allowed: {BUDGET_BOUNDS[0]} to {BUDGET_BOUNDS[1]}.")
