@@ -736,7 +736,7 @@ def test_out_of_range_numbers_are_refused_and_the_page_stays_usable(key, value):
     widget.set_value(value).run()
     assert not at.exception
     name = key.removeprefix("param_")
-    wanted = f"sample budget n = {value!r}; it must lie in" if key == "n" else f"{name} must be"
+    wanted = "sample budget n must be a whole number in" if key == "n" else f"{name} must be"
     assert any(wanted in e and f"{value!r}" in e for e in errors(at)), errors(at)
     # refused, not used: the page shows the numbers of the default value again
     assert {label: metric(at, label) for label in before} == before

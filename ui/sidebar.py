@@ -291,8 +291,8 @@ def render() -> None:
                         help="Seeds the target samples; the same seed gives the same samples on every page. "
                              f"Allowed: {SEED_BOUNDS[0]} to {SEED_BOUNDS[1]}.")
         refuse_out_of_range("n", "sample budget n", *BUDGET_BOUNDS, DEFAULTS["n"],
-                            message="sample budget n = {value!r}; it must lie in "
-                                    f"[{BUDGET_BOUNDS[0]}, {BUDGET_BOUNDS[1]:,}] transitions")
+                            message=f"sample budget n must be a whole number in [{BUDGET_BOUNDS[0]}, "
+                                    f"{BUDGET_BOUNDS[1]:,}], got {{value!r}}")
         st.number_input("Sample budget n (target transitions)", key="n", step=100,
                         help="n pairs (s, a) drawn uniformly, one next state each from the target. "
                              f"Allowed: {BUDGET_BOUNDS[0]} to {BUDGET_BOUNDS[1]}.")
