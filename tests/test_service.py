@@ -284,3 +284,9 @@ def test_robust_view_is_training_then_evaluation():
     table = service.robust_view(*LAKE, 200, 2, 0.1, 0.2)
     training = service.robust_training(*LAKE, 200, 2, 0.1)
     pd.testing.assert_frame_equal(table, service.robust_evaluation(*LAKE, training, 0.2))
+
+
+def test_a_negative_sampling_seed_is_named_in_the_page_message():
+    prob = service.problem("frozen_lake", service.default_params("frozen_lake"))
+    with pytest.raises(ValueError, match=r"sampling seed must be a whole number ≥ 0, got -1"):
+        service.target_counts(prob, 10, -1)

@@ -100,7 +100,8 @@ def check_tv_radius(value, name: str) -> float:
 
 def target_counts(prob: ShiftProblem, n: int, seed: int) -> np.ndarray:
     """The page's target samples: ``sample_counts(Pt, n, default_rng(seed))``, shape (S, A, S)."""
-    return sampling.sample_counts(prob.target.P, check_budget(n), np.random.default_rng(seed))
+    rng = np.random.default_rng(checks.check_seed(seed, "sampling seed"))
+    return sampling.sample_counts(prob.target.P, check_budget(n), rng)
 
 
 def size_by_size(sizes: Sequence[int], one_size: Callable[[int], pd.DataFrame],
