@@ -137,13 +137,13 @@ def _vi_steps(model, eps: float, max_iter: int):
     margin = eps / 4.0
     for _ in range(max_iter):
         q = model.q(V)
-        TV = planning._best_value(q)
+        Tv = planning._best_value(q)
         pi = q.argmax(axis=1) if pi is None else planning._improve(q, pi, margin)
-        residual = float(np.abs(TV - V).max())
+        residual = float(np.abs(Tv - V).max())
         yield V, pi, residual
         if residual <= eps:
             return
-        V = TV
+        V = Tv
 
 
 def _pi_steps(model, eps: float, tol: float, max_iter: int):

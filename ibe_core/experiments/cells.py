@@ -351,8 +351,8 @@ def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     """Compute the rows of the cells ``(method, setting) in wanted`` for one ``(n, run)``.
 
     BLAS runs single-threaded inside a task: the linear algebra is small, and
-    on a shared machine threaded BLAS in several workers at once was measured
-    10-100x slower than one thread each.
+    threaded BLAS in several workers at once oversubscribes the cores (the
+    measurement is in docs/speed.md).
 
     Parameters
     ----------
