@@ -198,8 +198,9 @@ def test_long_state_names_shorten_on_the_axis_but_stay_in_the_hover():
 
 
 def test_environment_titles_come_from_each_module():
-    assert [envs.title(e) for e in envs.names()] == [
+    assert [envs.title(e) for e in envs.names()[:6]] == [
         "Frozen Lake", "Cliff Walking", "Taxi", "Cart Pole", "Acrobot", "Pendulum"]
+    assert envs.title("cart_pole_physics") == "Cart Pole (gymnasium physics)"
     with pytest.raises(ValueError, match="Unknown environment"):
         envs.title("lake")
 

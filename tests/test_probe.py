@@ -246,6 +246,10 @@ SPECS = [
     Spec(envs.parameters, {"name": "taxi"}, {"name": "choice"}, {"name": "environment"}),
     Spec(envs.is_grid, {"name": "taxi"}, {"name": "choice"}, {"name": "environment"}),
     Spec(envs.title, {"name": "taxi"}, {"name": "choice"}, {"name": "environment"}),
+    Spec(envs.is_physics, {"name": "taxi"}, {"name": "choice"}, {"name": "environment"}),
+    Spec(envs.describe_shift, {"prob": envs.make("frozen_lake")}, {"prob": "layout"}),
+    Spec(envs.from_gymnasium, {"env_id": "FrozenLake-v1"}, {"env_id": "path", "source_kwargs": "mapping",
+                                                             "target_kwargs": "mapping"}),
     # sampling
     Spec(Transitions, {"s": [0], "a": [0], "s_next": [0]}, {"s": "indices", "s_next": "indices"},
          {"s": "Transitions.s", "s_next": "Transitions.s_next"}),

@@ -1,7 +1,7 @@
 """The paper's six environments (Appendix D) as source/target shift problems.
 
 >>> from ibe_core import envs
->>> envs.names()
+>>> envs.names()[:6]
 ['frozen_lake', 'cliff_walking', 'taxi', 'cart_pole', 'acrobot', 'pendulum']
 >>> prob = envs.make("taxi", r_t=0.9)
 >>> prob.n_states, prob.n_actions
@@ -88,6 +88,8 @@ def describe_shift(prob: ShiftProblem) -> list[str]:
     ``["pole half-length 0.5 → 1 m (2×)"]`` for the default ``cart_pole_physics``;
     an empty list when nothing physical changed or ``prob`` is not a physics problem.
     """
+    if not isinstance(prob, ShiftProblem):
+        raise ValueError(f"prob must be a ShiftProblem (from envs.make), got {type(prob).__name__}")
     if prob.name not in _PHYSICS:
         return []
     from ibe_core.envs.physics import changes
