@@ -41,7 +41,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Experiments"]
+PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Planning", "Experiments"]
 IDLE = ('[data-testid="stApp"][data-test-connection-state="CONNECTED"]'
         '[data-test-script-state="notRunning"]')
 LOOPBACK = ("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")
