@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
 import socket
@@ -261,10 +262,11 @@ def _caption_with(page, text: str, timeout_s: float = 180.0) -> str:
 
 
 def test_stop_mid_sweep_keeps_cells_and_only_new_cells_are_computed(browser, server):
-    # Robust performance (Fig. 4) on Frozen Lake, n = 5000 and 10000: 7 curves, about 1 s per (n, run).
+    # Robust performance (Fig. 4) on Taxi, n = 5000 and 10000: 7 curves, about 0.1 s per cell on a
+    # quiet machine -- long enough to press Stop mid-sweep (Frozen Lake finishes before the click).
     page = _new_page(browser)
     try:
-        page.goto(f"{server}/experiments?fig=4&xsizes=5000,10000&xruns=1")
+        page.goto(f"{server}/experiments?env=taxi&fig=4&xsizes=5000,10000&xruns=1")
         _caption_with(page, "computed now")
         runs = page.get_by_role("slider").nth(0)
         runs.focus()
@@ -292,8 +294,17 @@ def test_stop_mid_sweep_keeps_cells_and_only_new_cells_are_computed(browser, ser
         assert "168 cells: 168 computed now, 0 from earlier runs" in _caption_with(page, "168 computed now")
         radius.focus()
         page.keyboard.press("ArrowLeft")  # back to R = 0.10: only the cells the Stop cut off are computed
-        summary = _caption_with(page, f"{kept} from earlier runs")
-        assert f"168 cells: {168 - kept} computed now, {kept} from earlier runs" in summary, summary
+        deadline, done, summary = time.monotonic() + 180, None, ""
+        while time.monotonic() < deadline:  # until the caption of the R = 0.10 run replaces R = 0.11's
+            summary = _caption_with(page, "from earlier runs")
+            done = re.search(r"168 cells: (\d+) computed now, ([1-9]\d*) from earlier runs", summary)
+            if done:
+                break
+            page.wait_for_timeout(300)
+        assert done, summary
+        # Cells already running when Stop was pressed may finish after the message was drawn.
+        computed, reused = int(done.group(1)), int(done.group(2))
+        assert computed + reused == 168 and kept <= reused < 168, summary
     finally:
         page.close()
 
