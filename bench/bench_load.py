@@ -28,62 +28,18 @@ import asyncio
 import contextlib
 import os
 import shutil
-import signal
-import socket
 import statistics
-import subprocess
 import sys
 import time
-import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+from local_server import CHROMIUM_ARGS, IDLE, keep_local, streamlit_server
+
 PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Planning", "Experiments"]
-IDLE = ('[data-testid="stApp"][data-test-connection-state="CONNECTED"]'
-        '[data-test-script-state="notRunning"]')
-LOOPBACK = ("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")
 STEP_TIMEOUT_MS = 240_000
 #: Sessions opened at once at most: the browser itself must not starve the server of the 2 cores.
 MAX_SESSIONS = 40
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextlib.contextmanager
-def streamlit_server():
-    """``streamlit run app.py`` on a free loopback port; yields ``(url, pid)`` and stops exactly that process."""
-    port = _free_port()
-    cmd = [sys.executable, "-m", "streamlit", "run", "app.py", "--server.headless", "true",
-           "--server.port", str(port), "--server.address", "127.0.0.1",
-           "--browser.gatherUsageStats", "false", "--server.fileWatcherType", "none"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            with contextlib.suppress(OSError), urllib.request.urlopen(f"{url}/_stcore/health", timeout=1) as r:
-                if r.status == 200:
-                    break
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"streamlit did not start on {url}")
-            time.sleep(0.2)
-        yield url, proc.pid
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=15)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -140,7 +96,7 @@ async def tour(browser, url: str, env: str, pid: int | None = None) -> TourResul
     context.set_default_timeout(STEP_TIMEOUT_MS)
     try:
         page = await context.new_page()
-        await page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+        await page.route("**/*", keep_local)
         page.on("pageerror", lambda exc: result.errors.append(f"browser: {exc}"))
         t0 = time.perf_counter()
         await page.goto(f"{url}/?env={env}")

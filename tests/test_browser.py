@@ -7,16 +7,10 @@ saves one screenshot per page to a temporary folder (printed with ``-s``).
 """
 from __future__ import annotations
 
-import contextlib
-import os
 import re
 import shutil
-import signal
-import socket
-import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import pytest
@@ -24,60 +18,14 @@ import pytest
 pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[1]
+# The server launcher is shared with the load benchmark.
+sys.path.insert(0, str(ROOT / "bench"))
+from local_server import CHROMIUM_ARGS, IDLE, keep_local, streamlit_server  # noqa: E402
+
 CHROMIUM = shutil.which("chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 PAGES = ["Environment", "Side information", "Estimation", "Policy", "Planning", "Robust", "Experiments"]
 # URL path of each page (folder mode: the file name) and its title; "" is the lesson.
 DEEP_LINKS = [("", "IBE Lab")] + [(title.lower().replace(" ", "_"), title) for title in PAGES]
-IDLE = ('[data-testid="stApp"][data-test-connection-state="CONNECTED"]'
-        '[data-test-script-state="notRunning"]')
-LOOPBACK = ("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextlib.contextmanager
-def _streamlit_server():
-    """A fresh ``streamlit run app.py`` on a free loopback port; yields its URL, stops exactly that process."""
-    port = _free_port()
-    cmd = [sys.executable, "-m", "streamlit", "run", "app.py", "--server.headless", "true",
-           "--server.port", str(port), "--server.address", "127.0.0.1",
-           "--browser.gatherUsageStats", "false", "--server.fileWatcherType", "none"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with urllib.request.urlopen(f"{url}/_stcore/health", timeout=1) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                err = proc.stderr.read().decode(errors="replace") if proc.poll() is not None else ""
-                pytest.fail(f"streamlit did not become healthy on {url}: {err[-2000:]}")
-            time.sleep(0.2)
-        yield url
-    finally:
-        # Stop exactly the server we started (its own session, so its children too).
-        try:
-            os.killpg(proc.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=10)
-
-
 @pytest.fixture(scope="module")
 def browser():
     if CHROMIUM is None:
@@ -85,7 +33,7 @@ def browser():
     sync_api = pytest.importorskip("playwright.sync_api",
                                    reason="playwright is not installed (pip install playwright)")
     with sync_api.sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         try:
             yield chromium
         finally:
@@ -94,13 +42,13 @@ def browser():
 
 @pytest.fixture(scope="module")
 def server():
-    with _streamlit_server() as url:
+    with streamlit_server() as (url, _pid):
         yield url
 
 
 def _new_page(browser, width: int = 1400, height: int = 1000):
     page = browser.new_page(viewport={"width": width, "height": height})
-    page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+    page.route("**/*", keep_local)
     return page
 
 
@@ -138,7 +86,7 @@ def _metric_value(page, label: str) -> str:
 @pytest.mark.parametrize("path, title", DEEP_LINKS)
 def test_deep_link_as_a_fresh_servers_first_request(browser, path, title):
     # Folder mode runs the page file alone on a fresh server's first request: it must draw the sidebar itself.
-    with _streamlit_server() as url:
+    with streamlit_server() as (url, _pid):
         page = _new_page(browser)
         try:
             page.goto(f"{url}/{path}")
@@ -220,7 +168,7 @@ def test_a_link_round_trip_in_a_new_context_and_a_reload(browser, server):
     other = browser.new_context(viewport={"width": 1400, "height": 1000})
     try:
         fresh = other.new_page()
-        fresh.route("**/*", lambda r: r.continue_() if r.request.url.startswith(LOOPBACK) else r.abort())
+        fresh.route("**/*", keep_local)
         fresh.goto(link)
         _wait_idle(fresh)
         fresh.wait_for_selector('[data-testid="stMetric"]', timeout=120_000)
