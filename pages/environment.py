@@ -26,9 +26,7 @@ st.latex(
     r"=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|"
 )
 
-with cache.user_errors():
-    cfg = sidebar.settings()
-    view = cache.environment_view(cfg.env, cfg.params)
+cfg, view = sidebar.page_context()
 
 cols = st.columns(5)
 cols[0].metric("states |S|", view["n_states"])

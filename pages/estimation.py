@@ -22,9 +22,7 @@ st.latex(
     r"\mathrm{TV}\big(\hat P_n(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)"
 )
 
-with cache.user_errors():
-    cfg = sidebar.settings()
-    view = cache.environment_view(cfg.env, cfg.params)
+cfg, view = sidebar.page_context()
 
 c1, c2, c3 = st.columns([2, 2, 1])
 methods = c1.multiselect("estimators", list(service.ESTIMATORS), key="est_methods",

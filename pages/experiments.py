@@ -20,8 +20,7 @@ st.markdown(
 st.latex(r"\mathrm{perf}(\pi_n)=\frac1{|S|}\sum_s V^{\pi_n}_{P_t}(s),\qquad"
          r"\mathrm{perf}_R(\pi_n)=\frac1{|S|}\sum_s\min_{P\in\mathcal P_R(P_t)}V^{\pi_n}_{P}(s)")
 
-with cache.user_errors():
-    cfg = sidebar.settings()
+cfg, _ = sidebar.page_context()
 
 titles = service.sweep_figures()
 # The figures the paper draws for this environment come first; the others run the same study beyond the paper.

@@ -22,9 +22,7 @@ st.markdown(
 st.latex(r"V_{k+1}(s)=\max_a\Big[R(s,a)+\gamma\min_{q:\,\mathrm{TV}(q,P(\cdot|s,a))\le R'} q\cdot V_k\Big],"
          r"\qquad \|V_{k+1}-V^*\|_\infty\le\gamma\,\|V_k-V^*\|_\infty")
 
-with cache.user_errors():
-    cfg = sidebar.settings()
-    view = cache.environment_view(cfg.env, cfg.params)
+cfg, view = sidebar.page_context()
 
 c = st.columns([1.4, 1, 1])
 kernel = c[0].selectbox("plan on", list(maths.KERNEL_LABELS), key="plan_kernel", format_func=maths.KERNEL_LABELS.get)

@@ -18,9 +18,7 @@ st.markdown(
 st.latex(r"\pi_{\hat P}(s)=\arg\max_a\Big[R(s,a)+\gamma\sum_{s'}\hat P(s'\mid s,a)\,V_{\hat P}(s')\Big],"
          r"\qquad \mathrm{perf}(\pi)=\frac1{|S|}\sum_s V^{\pi}_{P_t}(s)")
 
-with cache.user_errors():
-    cfg = sidebar.settings()
-    view = cache.environment_view(cfg.env, cfg.params)
+cfg, view = sidebar.page_context()
 
 methods = list(service.ESTIMATORS)
 c1, c2 = st.columns([1, 1])

@@ -21,9 +21,7 @@ st.latex(
 )
 st.caption("The paper states it for rewards in [0, 1]; here it is scaled by the reward span, and it covers R′ = R.")
 
-with cache.user_errors():
-    cfg = sidebar.settings()
-    view = cache.environment_view(cfg.env, cfg.params)
+cfg, view = sidebar.page_context()
 
 c1, c2 = st.columns(2)
 r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius", step=0.01)

@@ -21,9 +21,8 @@ st.latex(
     r"\|p-P_s\|_1\le d\ \ \text{or}\ \ |\Phi^\top p-\Phi^\top P_s|\le\delta\ \ \text{or}\ \ p_j\le B\,P_{s,j}"
 )
 
+cfg, view = sidebar.page_context()
 with cache.user_errors():
-    cfg = sidebar.settings()
-    view = cache.environment_view(cfg.env, cfg.params)
     maps = cache.feature_maps(cfg.env, cfg.params)
 
 c1, c2, c3 = st.columns([1.2, 1, 1])

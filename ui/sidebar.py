@@ -312,6 +312,17 @@ def settings() -> Settings:
     return Settings(env=env, params=service.params_key(values), seed=int(state["seed"]), n=state["n"])
 
 
+def page_context() -> tuple[Settings, dict]:
+    """What a page starts from: the shared settings and the environment's view (``cache.environment_view``).
+
+    A malformed map or another invalid setting is shown as ``st.error`` and stops the page run
+    (``cache.user_errors``), so the page below never sees it.
+    """
+    with cache.user_errors():
+        cfg = settings()
+        return cfg, cache.environment_view(cfg.env, cfg.params)
+
+
 def readable_methods(figure: int) -> list[str]:
     """A figure's default curves, at most ``READABLE_CURVES`` of them (the paper's order, preferred ones first)."""
     defaults = service.figure_methods(figure)[1]
