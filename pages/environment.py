@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ibe_core.figures import grid, kernels
 from ui import cache, charts, clicks, sidebar
+from ui.figures import grid, kernels
 
 # Gaps within this share of the largest count as "the same" (one colour on a heat map).
 FLAT_TV = 0.01

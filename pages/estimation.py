@@ -4,8 +4,8 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import figure_for, kernels
 from ui import cache, charts, links, sidebar
+from ui.figures import figure_for, kernels
 
 SIZE_CHOICES = list(links.EST_SIZES)
 

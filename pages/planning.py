@@ -6,8 +6,8 @@ import time
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import planning as planning_figures
 from ui import cache, charts, maths, sidebar
+from ui.figures import planning as planning_figures
 
 sidebar.show("Planning")
 maths.keep(maths.PLANNING_DEFAULTS)

@@ -4,8 +4,8 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import grid
 from ui import cache, charts, clicks, maths, sidebar
+from ui.figures import grid
 
 sidebar.show("Policy")
 st.title("🎯 Policy")

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ibe_core.figures import kernels
 from ui import cache, charts, maths, sidebar
+from ui.figures import kernels
 
 sidebar.show("Robust")
 st.title("🛡️ Robust")

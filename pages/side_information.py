@@ -4,8 +4,8 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import kernels
 from ui import cache, charts, maths, sidebar
+from ui.figures import kernels
 
 sidebar.show("Side information")
 st.title("🧭 Side information")

@@ -24,7 +24,7 @@ def presenting() -> bool:
 
 
 def present_style(fig: go.Figure) -> go.Figure:
-    """Larger fonts and thicker lines, in place (returns ``fig``)."""
+    """Larger fonts and thicker lines, in place (returns ``fig``); never on a shared figure."""
     fig.update_layout(font={"size": PRESENT_FONT}, title_font={"size": PRESENT_FONT + 4},
                       legend_font={"size": PRESENT_FONT - 2})
     fig.update_annotations(font_size=PRESENT_FONT)
@@ -45,7 +45,7 @@ def show(fig: go.Figure, key: str, columns: int = 0, **kwargs):
     (the colours and the hover stay), since the server cannot know the screen is narrow.
     """
     if presenting():
-        present_style(fig)
+        fig = present_style(go.Figure(fig))  # a copy: the figure may be shared (see ui.figures)
     if columns > PHONE_COLUMNS:
         with st.container(key=f"wide_grid_{key}"):
             return st.plotly_chart(fig, key=key, config=config(key), **kwargs)

@@ -14,9 +14,9 @@ from contextlib import contextmanager
 import streamlit as st
 
 from ibe_core import service
-from ibe_core.figures import grid, robustness, simplex
 from ibe_core.service import maths as views
 from ui import cache, charts
+from ui.figures import grid, robustness, simplex
 
 _data = st.cache_data(show_spinner=False, max_entries=128)
 
