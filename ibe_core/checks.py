@@ -356,7 +356,15 @@ def check_kernel(P, name: str = "P") -> np.ndarray:
     Returns
     -------
     ndarray of shape (S, A, S), float64
+
+    A function that also takes sparse kernels validates with
+    :func:`ibe_core.kernels.check_kernel`; here a sparse one is refused.
     """
+    if type(P).__module__.startswith("scipy.sparse"):
+        raise ValueError(
+            f"{name} is a scipy.sparse matrix; this function needs a dense (S, A, S) kernel "
+            f"(ibe_core.kernels.to_dense({name}) converts one of a few thousand states)"
+        )
     if isinstance(P, np.ndarray) and P.ndim == 3:
         _check_kernel_shape(P.shape, name)
     P = as_float_array(P, name, ndim=3)

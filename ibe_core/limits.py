@@ -26,6 +26,11 @@ MAX_ARRAY_ENTRIES = MAX_ARRAY_BYTES // 8
 #: States and actions of a kernel (each axis; the product is capped by :data:`MAX_ARRAY_ENTRIES`).
 MAX_STATES = 5000
 MAX_ACTIONS = 100
+#: Stored entries of a sparse kernel or count matrix (CSR ``(S*A, S)``): a value and a 64-bit column
+#: index each, 16 bytes, so at most 1 GiB -- the same budget as one dense array.
+MAX_NONZEROS = MAX_ARRAY_BYTES // 16
+#: States of a sparse kernel; its size is capped by :data:`MAX_NONZEROS`, not by ``S * A * S``.
+MAX_SPARSE_STATES = 10**7
 
 #: Transitions in one sample.
 MAX_SAMPLES = 10**7

@@ -10,10 +10,10 @@ from ibe_core.checks import (
     as_float_array,
     as_index_array,
     check_gamma,
-    check_kernel,
     check_positive_int,
     check_rewards,
 )
+from ibe_core.kernels import check_kernel, describe_kind, freeze, is_sparse, shape_of
 from ibe_core.limits import MAX_STATES
 
 
@@ -29,8 +29,9 @@ class TabularMDP:
 
     Parameters
     ----------
-    P : ndarray of shape (S, A, S)
-        Transition kernel; every row ``P[s, a]`` nonnegative and summing to 1.
+    P : ndarray of shape (S, A, S), or scipy.sparse CSR of shape (S*A, S)
+        Transition kernel (either kind, see :mod:`ibe_core.kernels`); every
+        row ``P[s, a]`` nonnegative and summing to 1.
     R : ndarray of shape (S, A)
         Rewards ``R[s, a]``.
     gamma : float
@@ -39,7 +40,8 @@ class TabularMDP:
         Label for display.
 
     Arrays are copied and made read-only, so an MDP never changes after it
-    has been validated.
+    has been validated (a kernel that already owns read-only memory, such as
+    another MDP's, is shared rather than copied).
     """
 
     P: np.ndarray
@@ -49,18 +51,23 @@ class TabularMDP:
 
     def __post_init__(self) -> None:
         P = check_kernel(self.P, "P")
-        R = check_rewards(self.R, P.shape[0], P.shape[1], "R")
-        object.__setattr__(self, "P", _freeze(P))
+        R = check_rewards(self.R, *shape_of(P), "R")
+        object.__setattr__(self, "P", freeze(P))
         object.__setattr__(self, "R", _freeze(R))
         object.__setattr__(self, "gamma", check_gamma(self.gamma))
 
     @property
     def n_states(self) -> int:
-        return self.P.shape[0]
+        return shape_of(self.P)[0]
 
     @property
     def n_actions(self) -> int:
-        return self.P.shape[1]
+        return shape_of(self.P)[1]
+
+    @property
+    def sparse(self) -> bool:
+        """Whether the kernel is a sparse CSR ``(S*A, S)`` matrix."""
+        return is_sparse(self.P)
 
     def with_kernel(self, P: np.ndarray, name: str | None = None) -> TabularMDP:
         """The same rewards and discount with another kernel."""
@@ -232,6 +239,11 @@ class ShiftProblem:
         src, tgt = self.source, self.target
         if not isinstance(src, TabularMDP) or not isinstance(tgt, TabularMDP):
             raise ValueError("source and target must be TabularMDP instances")
+        if src.sparse != tgt.sparse:
+            raise ValueError(
+                f"source kernel is {describe_kind(src.P)} but target is {describe_kind(tgt.P)}; "
+                "they must be of the same kind (ibe_core.kernels.to_sparse or to_dense converts)"
+            )
         if src.P.shape != tgt.P.shape:
             raise ValueError(
                 f"source kernel has shape {src.P.shape} but target has {tgt.P.shape}; they must match"

@@ -11,15 +11,25 @@ once finds it in ``ceil(log2 S)`` sweeps (``n = 10**4`` samples on a
 Generator use is fixed: first ``rng.integers(0, S * A, size=n)`` for the
 pairs (pair ``k`` is ``(k // A, k % A)``), then ``rng.random(n)`` for the
 inversion, so a seed gives the same sample whatever the caller.
+
+Sparse kernels (CSR ``(S*A, S)``, see :mod:`ibe_core.kernels`) are sampled
+the same way over each row's stored entries: their cumulative sums are the
+dense row's cumulative sums at those columns (adding the zeros between them
+changes nothing in floating point), so a seed gives *the same transitions*
+for a kernel and its sparse twin.  Counts of a sparse kernel are a sparse
+CSR ``(S*A, S)`` integer matrix holding only the observed transitions: a
+dense ``(S, A, S)`` count tensor of ``10**5`` states would not fit in memory.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
-from ibe_core.checks import as_index_array, check_budget, check_entries, check_kernel, check_positive_int, check_rng
-from ibe_core.limits import MAX_ACTIONS, MAX_SAMPLES, MAX_STATES
+from ibe_core.checks import as_index_array, check_budget, check_entries, check_positive_int, check_rng
+from ibe_core.kernels import check_kernel, is_sparse, shape_of
+from ibe_core.limits import MAX_ACTIONS, MAX_SAMPLES, MAX_SPARSE_STATES, MAX_STATES
 
 _CHUNK = 2**20
 
@@ -108,13 +118,68 @@ def inverse_cdf(F: np.ndarray, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
     return lo
 
 
+def cumulative_entries(P) -> np.ndarray:
+    """Cumulative sums of each row's stored entries of a checked CSR kernel, each row ending at exactly 1.
+
+    Parameters
+    ----------
+    P : CSR of shape (S * A, S), canonical
+
+    Returns
+    -------
+    ndarray of shape (nnz,)
+        Entry ``i`` of row ``k`` is ``sum`` of the row's stored values up to
+        ``i``, summed left to right as :func:`cumulative_rows` sums the dense
+        row (so the two agree bit for bit), divided by the row's total.
+    """
+    data, indptr = P.data, P.indptr
+    F = data.copy()
+    lengths = np.diff(indptr)
+    # Position j of every row with more than j entries, longest rows first: one
+    # vectorised step per position, O(nnz) in all whatever the row lengths.
+    by_length = np.argsort(-lengths, kind="stable")
+    sorted_lengths = lengths[by_length]
+    starts = indptr[:-1][by_length]
+    for j in range(1, int(sorted_lengths[0]) if lengths.size else 0):
+        live = starts[: int(np.searchsorted(-sorted_lengths, -j, side="left"))] + j
+        F[live] += F[live - 1]
+    totals = np.repeat(F[indptr[1:] - 1], lengths)
+    return F / totals
+
+
+def _next_sparse(P, pairs: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Inversion over stored entries: the column of the first entry of row ``pairs[i]`` whose CDF exceeds ``u[i]``."""
+    F = cumulative_entries(P)
+    s_next = np.empty(pairs.size, dtype=np.int64)
+    for start in range(0, pairs.size, _CHUNK):
+        rows, uu = pairs[start : start + _CHUNK], u[start : start + _CHUNK]
+        lo, hi = P.indptr[rows].astype(np.int64), P.indptr[rows + 1].astype(np.int64) - 1
+        while (lo < hi).any():  # the answer lies in [lo, hi]; the row's last entry is 1 > u
+            mid = (lo + hi) // 2
+            above = F[mid] > uu
+            hi = np.where(above, mid, hi)
+            lo = np.where(above, lo, mid + 1)
+        s_next[start : start + _CHUNK] = P.indices[lo]
+    return s_next
+
+
+def _next_dense(P: np.ndarray, pairs: np.ndarray, u: np.ndarray) -> np.ndarray:
+    F = cumulative_rows(P)
+    s_next = np.empty(pairs.size, dtype=np.int64)
+    # chunks bound the search's temporaries; the generator was used before, so results do not depend on them
+    for start in range(0, pairs.size, _CHUNK):
+        stop = start + _CHUNK
+        s_next[start:stop] = inverse_cdf(F, pairs[start:stop], u[start:stop])
+    return s_next
+
+
 def sample_transitions(P, n, rng, per_pair: bool = False) -> Transitions:
     """Draw ``n`` transitions: pairs uniform over ``S * A``, ``s' ~ P[s, a]``.
 
     Parameters
     ----------
-    P : array_like of shape (S, A, S)
-        The (target) kernel.
+    P : array_like of shape (S, A, S), or CSR of shape (S * A, S)
+        The (target) kernel; a sparse one gives the same transitions as its dense twin.
     n : int in [0, 10**7]
     rng : numpy.random.Generator
     per_pair : bool
@@ -130,7 +195,7 @@ def sample_transitions(P, n, rng, per_pair: bool = False) -> Transitions:
     P = check_kernel(P, "P")
     n = check_sample_size(n)
     rng = check_rng(rng)
-    S, A = P.shape[:2]
+    S, A = shape_of(P)
     if not isinstance(per_pair, (bool, np.bool_)):
         raise ValueError(f"per_pair must be True or False, got {per_pair!r}")
     if per_pair:
@@ -144,34 +209,36 @@ def sample_transitions(P, n, rng, per_pair: bool = False) -> Transitions:
     else:
         pairs = rng.integers(0, S * A, size=n)
     u = rng.random(n)
-    F = cumulative_rows(P)
-    s_next = np.empty(n, dtype=np.int64)
-    # chunks bound the search's temporaries; the generator was used above, so results do not depend on them
-    for start in range(0, n, _CHUNK):
-        stop = start + _CHUNK
-        s_next[start:stop] = inverse_cdf(F, pairs[start:stop], u[start:stop])
+    s_next = _next_sparse(P, pairs, u) if is_sparse(P) else _next_dense(P, pairs, u)
     s, a = np.divmod(pairs, A)
     return Transitions(s, a, s_next)
 
 
-def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int) -> np.ndarray:
+def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int, sparse: bool = False):
     """Count tensor of a set of transitions.
 
     Parameters
     ----------
     tr : Transitions
     n_states, n_actions : int >= 1
+        At most ``MAX_STATES`` states dense, ``MAX_SPARSE_STATES`` sparse.
+    sparse : bool
+        ``False``: a dense ``(S, A, S)`` tensor.  ``True``: a CSR ``(S * A, S)``
+        matrix storing the observed transitions only (the counts of a sparse kernel).
 
     Returns
     -------
-    ndarray of shape (S, A, S), int64
-        ``counts[s, a, s']`` = number of transitions ``(s, a, s')``.
+    ndarray of shape (S, A, S), int64, or scipy.sparse.csr_array of shape (S * A, S), int64
+        ``counts[s, a, s']`` (sparse: ``counts[s * A + a, s']``) = number of transitions ``(s, a, s')``.
     """
     if not isinstance(tr, Transitions):
         raise ValueError(f"tr must be a sampling.Transitions, got {type(tr).__name__}")
-    S = check_positive_int(n_states, "n_states", MAX_STATES)
+    if not isinstance(sparse, (bool, np.bool_)):
+        raise ValueError(f"sparse must be True or False, got {sparse!r}")
+    S = check_positive_int(n_states, "n_states", MAX_SPARSE_STATES if sparse else MAX_STATES)
     A = check_positive_int(n_actions, "n_actions", MAX_ACTIONS)
-    check_entries((S, A, S), "the count tensor")
+    if not sparse:
+        check_entries((S, A, S), "the count tensor")
     for field, upper in (("s", S), ("a", A), ("s_next", S)):
         arr = getattr(tr, field)
         bad = (arr < 0) | (arr >= upper)
@@ -179,19 +246,31 @@ def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int) -> n
             i = int(np.argmax(bad))
             raise ValueError(f"tr.{field}[{i}] = {arr[i]} is out of range; it must lie in [0, {upper})")
     flat = (tr.s * A + tr.a) * S + tr.s_next
+    if sparse:
+        return _sparse_counts(flat, S, A)
     return np.bincount(flat, minlength=S * A * S).astype(np.int64).reshape(S, A, S)
 
 
-def sample_counts(P, n, rng, per_pair: bool = False) -> np.ndarray:
+def _sparse_counts(flat: np.ndarray, S: int, A: int):
+    """CSR ``(S * A, S)`` counts of the flat indices ``(s * A + a) * S + s'`` (canonical: sorted, unique)."""
+    keys, counts = np.unique(flat, return_counts=True)
+    rows, cols = np.divmod(keys, S)
+    indptr = np.zeros(S * A + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=S * A), out=indptr[1:])
+    out = sp.csr_array((counts.astype(np.int64), cols, indptr), shape=(S * A, S))
+    out.has_canonical_format = True  # np.unique sorted the keys: columns ascend within rows, no repeats
+    return out
+
+
+def sample_counts(P, n, rng, per_pair: bool = False):
     """Counts of ``n`` sampled transitions (``n`` for every pair if ``per_pair``); equals
-    ``counts_from_transitions(sample_transitions(P, n, rng, per_pair), S, A)``.
+    ``counts_from_transitions(sample_transitions(P, n, rng, per_pair), S, A, sparse=kernels.is_sparse(P))``.
 
     Returns
     -------
-    ndarray of shape (S, A, S), int64
+    ndarray of shape (S, A, S), int64, or csr_array of shape (S * A, S), int64 for a sparse ``P``
         Sums to ``n`` (each row to ``n`` if ``per_pair``).
     """
     tr = sample_transitions(P, n, rng, per_pair)
-    P_shape = np.shape(P)
-    return counts_from_transitions(tr, P_shape[0], P_shape[1])
-
+    S, A = shape_of(P)
+    return counts_from_transitions(tr, S, A, sparse=is_sparse(P))

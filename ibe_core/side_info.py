@@ -34,6 +34,16 @@ empty.  A density set is empty when the caps sum to less than one,
 ``Σ_j B[s, a, j] Ps[s, a, j] < 1`` (for global ``B``: ``B < 1``);
 :func:`check_feasible` raises :class:`InfeasibleSideInformation` for such
 pairs (a capacity within ``FEASIBILITY_TOL`` of 1 is accepted).
+
+Sparse kernels
+--------------
+:func:`oracle`, :func:`violation`, :func:`contains`, :func:`capacity`,
+:func:`check_feasible` and :func:`density_ratio` take sparse CSR
+``(S·A, S)`` kernels too (:mod:`ibe_core.kernels`; source and target of the
+same kind).  Per-pair bounds stay dense (``(S, A)``, ``(S, A, M)``); a local
+density bound of a sparse source is a CSR ``(S·A, S)`` matrix on the
+source's support -- off it the cap ``B · Ps`` is 0 whatever ``B`` is, so
+nothing is lost -- and :func:`density_ratio` is sparse on the target's support.
 """
 from __future__ import annotations
 
@@ -41,15 +51,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ibe_core import kernels
 from ibe_core.checks import (
     ROW_SUM_TOL,
     as_float_array,
     check_choice,
-    check_kernel,
-    check_kernel_pair,
     check_magnitude,
     check_real,
 )
+from ibe_core.kernels import check_kernel, check_kernel_pair, is_sparse, shape_of
 from ibe_core.limits import MAX_MAGNITUDE
 
 KINDS = ("distance", "moment", "density_global", "density_local")
@@ -196,14 +206,20 @@ class Density(_Bounds):
 
     Parameters
     ----------
-    B : array_like of shape (S, A) or (S, A, S)
+    B : array_like of shape (S, A) or (S, A, S), or CSR of shape (S·A, S)
         Finite, nonnegative ratio bounds: one per pair (``kind ==
-        "density_global"``) or one per entry (``kind == "density_local"``).
+        "density_global"``) or one per entry (``kind == "density_local"``;
+        for a sparse source, a CSR matrix on the source's support).
     """
 
     B: np.ndarray
 
     def __post_init__(self) -> None:
+        if is_sparse(self.B):
+            S, A = shape_of(self.B) if self.B.format == "csr" else (0, 0)
+            B = kernels.check_sparse_bounds(self.B, "B", S, A)
+            object.__setattr__(self, "B", kernels.freeze(B))
+            return
         arr = as_float_array(self.B, "B")
         if arr.ndim not in (2, 3):
             raise ValueError(f"B has shape {arr.shape}; it must have shape (S, A) (global) or (S, A, S) (local)")
@@ -213,23 +229,34 @@ class Density(_Bounds):
 
     @property
     def kind(self) -> str:
-        return "density_global" if self.B.ndim == 2 else "density_local"
+        return "density_local" if self.local else "density_global"
+
+    @property
+    def local(self) -> bool:
+        """One bound per next state (dense ``(S, A, S)`` or sparse), rather than one per pair."""
+        return is_sparse(self.B) or self.B.ndim == 3
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.B.shape[:2]
+        return shape_of(self.B) if is_sparse(self.B) else self.B.shape[:2]
 
     def scaled(self, factor: float) -> Density:
         return Density(self.B * factor)
 
-    def caps(self, Ps: np.ndarray) -> np.ndarray:
-        """Upper bounds ``c = B · Ps`` on every entry, shape ``(S, A, S)``."""
+    def caps(self, Ps):
+        """Upper bounds ``c = B · Ps`` on every entry: shape ``(S, A, S)``, or CSR ``(S·A, S)`` for a sparse ``Ps``."""
+        if is_sparse(Ps):
+            if is_sparse(self.B):
+                return type(Ps)(self.B.multiply(Ps))
+            S, A = shape_of(Ps)
+            return type(Ps)(Ps.multiply(self.B.reshape(S * A, -1)))
         B = self.B[:, :, None] if self.B.ndim == 2 else self.B
         return B * Ps
 
     def describe(self) -> str:
-        scope = "one bound per pair" if self.B.ndim == 2 else "one bound per next state"
-        return f"{self.kind}: P ≤ B · Ps ({scope}); B {_summary(self.B)}"
+        scope = "one bound per next state" if self.local else "one bound per pair"
+        values = self.B.data if is_sparse(self.B) else self.B
+        return f"{self.kind}: P ≤ B · Ps ({scope}); B {_summary(values)}"
 
 
 SideInfo = Distance | Moment | Density
@@ -242,9 +269,11 @@ def _check_type(info) -> None:
         )
 
 
-def check_side_info(info, shape: tuple[int, int, int]) -> SideInfo:
-    """Check that ``info`` is side information for kernels of shape ``(S, A, S)``."""
+def check_side_info(info, shape: tuple[int, ...]) -> SideInfo:
+    """Check that ``info`` is side information for kernels of shape ``(S, A, S)`` (or sparse ``(S·A, S)``)."""
     _check_type(info)
+    if len(shape) == 2:  # a sparse kernel's (S*A, S)
+        shape = (shape[1], shape[0] // max(shape[1], 1), shape[1])
     if tuple(info.shape) != tuple(shape[:2]):
         raise ValueError(
             f"{info.kind} side information is for (S, A) = {tuple(info.shape)} but the kernel has "
@@ -258,8 +287,8 @@ def _check_factor(value, name: str, allow_zero: bool) -> float:
     return check_real(value, name, 0.0, MAX_MAGNITUDE, low_open=not allow_zero)
 
 
-def density_ratio(Ps, Pt) -> np.ndarray:
-    """Entrywise ``Pt / Ps`` with ``0 / 0 = 0``, shape ``(S, A, S)``.
+def density_ratio(Ps, Pt):
+    """Entrywise ``Pt / Ps`` with ``0 / 0 = 0``, shape ``(S, A, S)`` (CSR ``(S·A, S)`` for sparse kernels).
 
     Raises
     ------
@@ -267,6 +296,8 @@ def density_ratio(Ps, Pt) -> np.ndarray:
         If ``Pt > 0`` where ``Ps = 0`` (the ratio is infinite, no finite bound exists).
     """
     Ps, Pt = check_kernel_pair(Ps, Pt)
+    if is_sparse(Ps):
+        return _sparse_ratio(Ps, Pt)
     infinite = (Ps == 0) & (Pt > 0)
     if infinite.any():
         pairs = np.argwhere(infinite.any(axis=2))
@@ -278,6 +309,29 @@ def density_ratio(Ps, Pt) -> np.ndarray:
         )
     ratio = np.zeros_like(Ps)
     np.divide(Pt, Ps, out=ratio, where=Ps > 0)
+    return ratio
+
+
+def _sparse_ratio(Ps, Pt):
+    """:func:`density_ratio` of checked CSR kernels: a CSR matrix on the target's support."""
+    S, A = shape_of(Ps)
+    inverse = Ps.copy()
+    inverse.data = np.divide(1.0, Ps.data, out=np.zeros_like(Ps.data), where=Ps.data > 0)
+    ratio = type(Ps)(Pt.multiply(inverse))
+    covered = type(Ps)(Pt.multiply(Ps > 0))
+    off = Pt - covered
+    off.eliminate_zeros()
+    if off.nnz:
+        rows = np.flatnonzero(np.diff(off.indptr) > 0)
+        pairs = np.column_stack(np.divmod(rows, A))
+        k = int(rows[0])
+        j = int(off.indices[off.indptr[k]])
+        s, a = divmod(k, A)
+        raise ValueError(
+            f"Pt[{s}, {a}, {j}] = {off.data[off.indptr[k]]:.3g} where Ps[{s}, {a}, {j}] = 0, so the density ratio "
+            f"is infinite and no finite density bound exists for {len(pairs)} pair(s): {_list_pairs(pairs)}; "
+            "density side information needs Pt > 0 only where Ps > 0"
+        )
     return ratio
 
 
@@ -304,19 +358,42 @@ def oracle(kind: str, Ps, Pt, features=None, slack: float = 0.0) -> SideInfo:
     check_choice(kind, KINDS, "side-information kind")
     scale = 1.0 + _check_factor(slack, "slack", allow_zero=True)
     Ps, Pt = check_kernel_pair(Ps, Pt)
+    if is_sparse(Ps):
+        return _sparse_oracle(kind, Ps, Pt, features, scale)
     if kind == "distance":
         return Distance(scale * np.abs(Pt - Ps).sum(axis=2))
     if kind == "moment":
-        if features is None:
-            raise ValueError(f"moment side information needs features of shape (S, M) with S = {Ps.shape[0]}")
-        phi = as_float_array(features, "features", ndim=2)
-        if phi.shape[0] != Ps.shape[0]:
-            raise ValueError(f"features has shape {phi.shape}; expected (S, M) with S = {Ps.shape[0]}")
-        return Moment(phi, scale * np.abs((Pt - Ps) @ phi))
+        return Moment(_check_features(features, Ps.shape[0]), scale * np.abs((Pt - Ps) @ features))
     ratio = density_ratio(Ps, Pt)
     if kind == "density_global":
         return Density(scale * ratio.max(axis=2))
     return Density(scale * (ratio + 1.0))
+
+
+def _check_features(features, S: int) -> np.ndarray:
+    if features is None:
+        raise ValueError(f"moment side information needs features of shape (S, M) with S = {S}")
+    phi = as_float_array(features, "features", ndim=2)
+    if phi.shape[0] != S:
+        raise ValueError(f"features has shape {phi.shape}; expected (S, M) with S = {S}")
+    return phi
+
+
+def _sparse_oracle(kind: str, Ps, Pt, features, scale: float) -> SideInfo:
+    """:func:`oracle` for checked CSR kernels (bounds of the same values as for their dense twins)."""
+    S, A = shape_of(Ps)
+    if kind == "distance":
+        return Distance(scale * kernels.row_sums(abs(Pt - Ps)).reshape(S, A))
+    if kind == "moment":
+        phi = _check_features(features, S)
+        return Moment(phi, scale * np.abs((Pt - Ps) @ phi).reshape(S, A, -1))
+    ratio = density_ratio(Ps, Pt)
+    if kind == "density_global":
+        return Density(scale * kernels.row_max(ratio).reshape(S, A))
+    # local: B = ratio + 1 on the source's support (the caps B * Ps vanish off it)
+    B = Ps.copy()
+    B.data = np.ones_like(B.data)
+    return Density(type(Ps)(B + ratio) * scale)
 
 
 def perturb(info: SideInfo, factor: float) -> SideInfo:
@@ -336,22 +413,34 @@ def violation(info: SideInfo, Ps, P) -> np.ndarray:
     Distance: ``max(0, ‖p − q‖₁ − d)``; moment: ``max_m max(0, |Φᵀ(p − q)|_m − δ_m)``;
     density: ``max_j max(0, p_j − c_j)`` with caps ``c = B · q``.  Zero inside the set.
     """
-    Ps = check_kernel(Ps, "Ps")
-    P = check_kernel(P, "P")
-    if P.shape != Ps.shape:
-        raise ValueError(f"P has shape {P.shape} but Ps has shape {Ps.shape}; they must match")
+    P, Ps = check_kernel_pair(P, Ps, ("P", "Ps"))
     check_side_info(info, Ps.shape)
+    if isinstance(info, Density):
+        _check_same_kind(info, Ps)
     return excess(info, Ps, P)
 
 
-def excess(info: SideInfo, Ps: np.ndarray, P: np.ndarray) -> np.ndarray:
+def excess(info: SideInfo, Ps, P) -> np.ndarray:
     """:func:`violation` for arrays already validated (no checks), shape ``(S, A)``."""
+    if is_sparse(Ps):
+        return _sparse_excess(info, Ps, P)
     if isinstance(info, Distance):
         amount = np.abs(P - Ps).sum(axis=2) - info.d
     elif isinstance(info, Moment):
         amount = (np.abs((P - Ps) @ info.features) - info.delta).max(axis=2)
     else:
         amount = (P - info.caps(Ps)).max(axis=2)
+    return np.maximum(amount, 0.0)
+
+
+def _sparse_excess(info: SideInfo, Ps, P) -> np.ndarray:
+    S, A = shape_of(Ps)
+    if isinstance(info, Distance):
+        amount = kernels.row_sums(abs(P - Ps)).reshape(S, A) - info.d
+    elif isinstance(info, Moment):
+        amount = (np.abs((P - Ps) @ info.features).reshape(S, A, -1) - info.delta).max(axis=2)
+    else:  # the largest stored excess p_j - c_j; entries stored in neither are 0 - 0
+        amount = kernels.row_max(type(Ps)(P - info.caps(Ps))).reshape(S, A)
     return np.maximum(amount, 0.0)
 
 
@@ -371,7 +460,19 @@ def capacity(info: Density, Ps) -> np.ndarray:
     Ps = check_kernel(Ps, "Ps")
     if not isinstance(check_side_info(info, Ps.shape), Density):
         raise ValueError(f"capacity needs density side information, got {info.kind}")
+    _check_same_kind(info, Ps)
+    if is_sparse(Ps):
+        return kernels.row_sums(info.caps(Ps)).reshape(shape_of(Ps))
     return info.caps(Ps).sum(axis=2)
+
+
+def _check_same_kind(info: Density, Ps) -> None:
+    """A sparse local bound goes with a sparse source only (and a dense one with a dense source)."""
+    if info.local and is_sparse(info.B) != is_sparse(Ps):
+        raise ValueError(
+            f"{info.kind} side information holds {kernels.describe_kind(info.B)} but Ps is "
+            f"{kernels.describe_kind(Ps)}; a local bound must be of the kernel's kind"
+        )
 
 
 def check_feasible(info: SideInfo, Ps) -> None:
@@ -391,13 +492,13 @@ def check_feasible(info: SideInfo, Ps) -> None:
     check_side_info(info, Ps.shape)
     if not isinstance(info, Density):
         return
-    cap = capacity(info, Ps)
+    cap = capacity(info, Ps)  # checks the kinds agree
     bad = cap < 1.0 - FEASIBILITY_TOL
     if not bad.any():
         return
     pairs = np.argwhere(bad)
     caps = ", ".join(f"{cap[s, a]:.4g}" for s, a in pairs[:_MAX_LISTED])
-    rule = "B[s, a] >= 1" if info.B.ndim == 2 else "Σ_j B[s, a, j]·Ps[s, a, j] >= 1"
+    rule = "B[s, a] >= 1" if not info.local else "Σ_j B[s, a, j]·Ps[s, a, j] >= 1"
     raise InfeasibleSideInformation(
         f"{info.kind} side information is infeasible at {len(pairs)} pair(s) (s, a) = {_list_pairs(pairs)}: "
         f"the caps B·Ps sum to {caps} < 1, so no distribution satisfies P <= B·Ps; allowed: {rule}",

@@ -95,13 +95,12 @@ from ibe_core.checks import (
     check_choice,
     check_entries,
     check_gamma,
-    check_kernel,
-    check_kernel_pair,
     check_magnitude,
     check_positive_int,
     check_real,
     check_rewards,
 )
+from ibe_core.kernels import check_kernel, check_kernel_pair, is_sparse, row_sums, shape_of
 from ibe_core.limits import MAX_ARRAY_ENTRIES, MAX_DRAWS, MAX_FIM_MOMENTS, MAX_FIM_SUPPORT, MAX_MAGNITUDE, MIN_DRAWS
 
 #: Default support of the App. E.3 program (the paper does not give one).
@@ -118,13 +117,15 @@ def tv_per_pair(P_hat, P) -> np.ndarray:
 
     Parameters
     ----------
-    P_hat, P : array_like of shape (S, A, S)
+    P_hat, P : array_like of shape (S, A, S), or both CSR of shape (S * A, S)
 
     Returns
     -------
     ndarray of shape (S, A)
     """
     P_hat, P = check_kernel_pair(P_hat, P, ("P_hat", "P"))
+    if is_sparse(P):
+        return 0.5 * row_sums(abs(P_hat - P)).reshape(shape_of(P))
     return 0.5 * np.abs(P_hat - P).sum(axis=2)
 
 
@@ -133,7 +134,7 @@ def max_tv(P_hat, P) -> float:
 
     Parameters
     ----------
-    P_hat, P : array_like of shape (S, A, S)
+    P_hat, P : array_like of shape (S, A, S), or both CSR of shape (S * A, S)
     """
     return float(tv_per_pair(P_hat, P).max())
 
@@ -151,13 +152,13 @@ def training_bound(P_hat, P, gamma, R) -> float:
 
     Parameters
     ----------
-    P_hat, P : array_like of shape (S, A, S)
+    P_hat, P : array_like of shape (S, A, S), or both CSR of shape (S * A, S)
     gamma : float in [0, 1)
     R : array_like of shape (S, A)
     """
     gamma = check_gamma(gamma)
     P = check_kernel(P, "P")
-    R = check_rewards(R, *P.shape[:2])
+    R = check_rewards(R, *shape_of(P))
     return gamma * max_tv(P_hat, P) * reward_span(R) / (1.0 - gamma) ** 2
 
 
@@ -599,12 +600,12 @@ def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) ->
     ----------
     policy : array_like of shape (S,) int, or (S, A) probabilities
         Typically the plug-in policy planned on ``P_hat``.
-    P_hat : array_like of shape (S, A, S)
+    P_hat : array_like of shape (S, A, S), or CSR of shape (S * A, S)
     R : array_like of shape (S, A)
     gamma : float in [0, 1)
     radius : float or array_like of shape (S, A)
         TV radius.
-    Pt : array_like of shape (S, A, S), optional
+    Pt : array_like of shape (S, A, S), or CSR of shape (S * A, S) (the kind of ``P_hat``), optional
         The true target, when known: the assumption is then checked and the
         target values reported.
     tol : float > 0
@@ -618,7 +619,7 @@ def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) ->
     values = planning.evaluate(policy, P_hat, R, gamma, radius=radius, tol=tol) - tol
     assumption = target = None
     if Pt is not None:
-        S, A = np.shape(P_hat)[:2]
+        S, A = shape_of(P_hat)
         rho = np.broadcast_to(np.asarray(radius, dtype=float), (S, A))
         assumption = bool((tv_per_pair(Pt, P_hat) <= rho + 1e-12).all())
         target = planning.evaluate(policy, Pt, R, gamma)

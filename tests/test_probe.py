@@ -27,8 +27,20 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 import pytest
+import scipy.sparse as sp
 
-from ibe_core import baselines, envs, estimation, experiments, planning, sampling, side_info, simplex, theory
+from ibe_core import (
+    baselines,
+    envs,
+    estimation,
+    experiments,
+    kernels,
+    planning,
+    sampling,
+    side_info,
+    simplex,
+    theory,
+)
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
 from ibe_core.sampling import Transitions
@@ -83,6 +95,11 @@ def _with(g, value) -> np.ndarray:
     return arr
 
 
+def _rows(g) -> np.ndarray:
+    """A dense kernel's ``(S*A, S)`` rows, the layout of a sparse one."""
+    return np.asarray(g, dtype=np.float64).reshape(S * A, S)
+
+
 def _object_with(g, value) -> np.ndarray:
     arr = np.array(g, dtype=object)
     arr.flat[0] = value
@@ -95,6 +112,17 @@ KINDS: dict[str, list] = {
         ("negative", lambda g: _with(g, -0.5)),
         ("not square", lambda g: np.full((S, A, S + 1), 1 / (S + 1))),
         ("absurd", lambda g: _big((5000, 100, 5000))),
+        ("sparse COO", lambda g: sp.coo_array(_rows(g))),
+        ("sparse not stochastic", lambda g: sp.csr_array(_rows(g) * 2)),
+        ("sparse nan", lambda g: sp.csr_array(_rows(_with(g, np.nan)))),
+        ("sparse negative", lambda g: sp.csr_array(_rows(_with(g, -0.5)))),
+        ("sparse wrong shape", lambda g: sp.csr_array(_rows(g)[1:])),
+    ],
+    "kernel shape": [
+        ("not square", lambda g: np.full((S, A, S + 1), 1 / (S + 1))),
+        ("extra axis", lambda g: np.asarray(g)[..., None]),
+        ("sparse COO", lambda g: sp.coo_array(_rows(g))),
+        ("sparse wrong shape", lambda g: sp.csr_array(_rows(g)[1:])),
     ],
     "rewards": _ARRAY + [
         ("wrong shape", lambda g: np.zeros((S + 1, A))),
@@ -250,6 +278,13 @@ SPECS = [
     Spec(envs.describe_shift, {"prob": envs.make("frozen_lake")}, {"prob": "layout"}),
     Spec(envs.from_gymnasium, {"env_id": "FrozenLake-v1"}, {"env_id": "path", "source_kwargs": "mapping",
                                                              "target_kwargs": "mapping"}),
+    # kernels
+    Spec(kernels.check_kernel, {"P": PT}, {"P": "kernel"}),
+    Spec(kernels.check_kernel_pair, {"P": PS, "Q": PT}, {"P": "kernel", "Q": "kernel"}, {"P": "Ps", "Q": "Pt"}),
+    Spec(kernels.check_counts, {"counts": COUNTS, "like": PT}, {"counts": "counts"}),
+    Spec(kernels.to_dense, {"P": PT}, {"P": "kernel"}),
+    Spec(kernels.to_sparse, {"P": PT}, {"P": "kernel"}),
+    Spec(kernels.shape_of, {"P": PT}, {"P": "kernel shape"}),
     # sampling
     Spec(Transitions, {"s": [0], "a": [0], "s_next": [0]}, {"s": "indices", "s_next": "indices"},
          {"s": "Transitions.s", "s_next": "Transitions.s_next"}),
@@ -387,6 +422,17 @@ KINDS["int-like"] = [("int", lambda g: 5), ("dict", lambda g: {"fqi": 1})]
 EXEMPT = {
     "envs.names": "takes no arguments",
     "sampling.cumulative_rows": "inner kernel on a checked kernel (documented)",
+    "sampling.cumulative_entries": "inner kernel on a checked sparse kernel (documented)",
+    "kernels.is_sparse": "a predicate on any object",
+    "kernels.describe_kind": "a label for messages, of any object",
+    "kernels.row_label": "formats a row index for messages",
+    "kernels.rows_of": "a view of a checked kernel (documented)",
+    "kernels.from_rows": "reshapes rows built from a checked kernel (documented)",
+    "kernels.freeze": "a read-only version of a checked kernel (documented)",
+    "kernels.kernel_bytes": "the size of a checked kernel (documented)",
+    "kernels.row_sums": "inner helper on checked matrices (documented)",
+    "kernels.row_max": "inner helper on checked matrices (documented)",
+    "kernels.check_sparse_bounds": "the sparse branch of side_info.Density (its messages: tests/test_sparse_kernels.py)",
     "sampling.inverse_cdf": "inner kernel on checked arrays (documented)",
     "side_info.excess": "documented as the unchecked twin of violation()",
     "side_info.InfeasibleSideInformation": "an exception type",
@@ -411,7 +457,7 @@ EXEMPT = {
     "simplex.Slice": "a result record built by make_slice",
     "simplex.LevelSets": "a result record",
 }
-PROBED_MODULES = ("mdp", "envs", "sampling", "side_info", "estimation", "planning", "theory", "baselines",
+PROBED_MODULES = ("mdp", "envs", "kernels", "sampling", "side_info", "estimation", "planning", "theory", "baselines",
                   "experiments", "simplex")
 
 
@@ -503,6 +549,17 @@ ROWS = [
     (lambda: experiments.sweep("frozen_lake", runs=10**8), ValueError, r"= 13000000000 cells; at most 200,000"),
     (lambda: TabularMDP(_big((5000, 100, 5000)), np.zeros((5000, 100)), 0.9), ValueError,
      r"P would have 5,000 x 100 x 5,000 = 2,500,000,000 entries"),
+    (lambda: kernels.check_kernel(sp.csr_array((np.ones(3), [0, 1, 2], [0, 1, 2, 3]), shape=(3, 10**8))), ValueError,
+     r"rows are not a multiple of its 100,000,000 columns"),
+    (lambda: sampling.counts_from_transitions(TR, 10**8, 1, sparse=True), ValueError,
+     r"n_states must be a whole number in \[1, 10,000,000\]"),
+    # sparse kernels: located messages, no mixing of kinds
+    (lambda: side_info.oracle("distance", PS, kernels.to_sparse(PT)), ValueError,
+     r"Ps is a dense \(S, A, S\) array but Pt is a scipy.sparse CSR \(S·A, S\) matrix"),
+    (lambda: ShiftProblem(MDP_S, TabularMDP(kernels.to_sparse(PT), R, 0.9), PHI), ValueError,
+     r"source kernel is a dense .* but target is a scipy.sparse CSR"),
+    (lambda: sampling.sample_counts(sp.csr_array(_rows(PT) * np.array([[1.0]] * 5 + [[0.98]])), 5, RNG), ValueError,
+     r"^P row 5 \(s=2, a=1\) sums to 0.98; each row must sum to 1$"),
     # hangs: capped (and the FIM program solved through its dual, fast up to the cap)
     (lambda: theory.fim_trace(10, [0.2], support=np.linspace(0, 1, 30_000)), ValueError,
      r"support has 30,000 points; at most 20,000"),
