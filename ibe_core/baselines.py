@@ -31,16 +31,36 @@ splits into a between-pair part and a within-pair part, and the within-pair
 part is the same for every candidate split; the leaf values are weighted
 means.  Replacing the rows of a pair by one row carrying their weighted mean
 target and their total weight therefore leaves the split ranking and the
-leaf values unchanged (``backend="pairs"``, the default), while the cost no
-longer grows with ``n``.  When, in addition, every pair is observed and
-``min_samples_leaf=1``, each fully grown tree interpolates its targets, so
-the fitted backups are exactly the empirical Bellman backups and are
-computed as such (:func:`_interpolating_backups`), skipping the forests.
-``backend="rows"`` fits on every transition -- the
-obviously-correct twin; with ``min_samples_leaf=1`` both give the same
-``Q`` on observed pairs (a test compares them).  ``min_samples_leaf``
-counts distinct pairs under ``backend="pairs"`` and transitions under
-``backend="rows"``; the default 1 makes the two identical.
+leaf values unchanged, while the cost no longer grows with ``n``.
+
+Where the forests are needed, and how they are grown
+----------------------------------------------------
+With ``min_samples_leaf=1`` a fully grown tree splits every node whose
+(distinct) inputs carry different targets, so it returns each training
+target at its own input, and so does the mean of such trees: at an observed
+pair every fitted backup is the empirical Bellman backup
+``R[s, a] + gamma P_hat[s, a] max_a' Q(., a')``, whatever the trees'
+randomness.  The forests matter only at the pairs no transition reached, where
+they interpolate from the inputs' neighbours.  Hence
+
+- every pair observed: the backups are computed as such
+  (:func:`_interpolating_backups`), no forest at all;
+- otherwise (``backend="fast"``, the default): the trees of
+  :mod:`ibe_core._extra_trees`, scikit-learn's extra-trees algorithm compiled
+  and grown only along the paths of the unobserved pairs' inputs, one
+  compiled call per backup (every pair is asked when ``min_samples_leaf``
+  > 1).  They draw their own random numbers, so they agree with
+  scikit-learn's forests in distribution, not tree by tree;
+  ``bench/bench_fqi.py`` checks that the sweeps' FQI and IWFQI curves do not
+  move beyond Monte-Carlo noise and measures the speed-up;
+- ``backend="pairs"``: scikit-learn's ``ExtraTreesRegressor`` on one row per
+  observed pair (the earlier default, the reference for the fast path);
+- ``backend="rows"``: scikit-learn on every transition -- the
+  obviously-correct twin of the pair rows; with ``min_samples_leaf=1`` all
+  three give the same ``Q`` on observed pairs (tests compare them).
+
+``min_samples_leaf`` counts distinct pairs under ``"fast"`` and ``"pairs"``
+and transitions under ``"rows"``; the default 1 makes them agree.
 
 Planners around the source (no target samples):
 
@@ -79,7 +99,7 @@ from ibe_core.checks import (
 from ibe_core.limits import MAX_ACTIONS, MAX_BASELINE_STEPS, MAX_SAMPLES
 from ibe_core.theory import tv_per_pair
 
-FQI_BACKENDS = ("pairs", "rows")
+FQI_BACKENDS = ("fast", "pairs", "rows")
 
 
 @dataclass(frozen=True)
@@ -113,19 +133,22 @@ class FQIConfig:
         truncated horizon weighs ``gamma**20 ~ 0.12``; on the toy-text
         environments the policies' target performance no longer changed
         between K = 20, 30 and 40).  Each backup fits one forest, so the
-        cost is ``iterations * n_estimators`` tree fits (about 0.5 ms each
-        on small data) whenever some pair is unobserved.
+        cost is ``iterations * n_estimators`` trees whenever some pair is
+        unobserved (about 1 ms each with scikit-learn on the toy worlds,
+        0.1-0.3 ms with the fast backend).
     min_samples_leaf : int
         Minimum rows per leaf (rows are observed pairs under
-        ``backend="pairs"``; see the module docstring).
-    backend : {"pairs", "rows"}
-        One regression row per observed pair (fast) or per transition (twin).
+        ``backend="fast"`` and ``"pairs"``; see the module docstring).
+    backend : {"fast", "pairs", "rows"}
+        Compiled trees grown where the unobserved pairs need them (default),
+        scikit-learn on one row per observed pair, or scikit-learn on one
+        row per transition (the twins; see the module docstring).
     """
 
     n_estimators: int = 30
     iterations: int = 20
     min_samples_leaf: int = 1
-    backend: str = "pairs"
+    backend: str = "fast"
 
     def __post_init__(self) -> None:
         check_positive_int(self.n_estimators, "n_estimators", MAX_BASELINE_STEPS)
@@ -317,7 +340,7 @@ def fitted_q_values(s, a, s_next, weights, R, gamma, features, rng, config: FQIC
     Q = np.zeros((S, A))
     if s.size == 0:
         return Q
-    if config.backend == "pairs":
+    if config.backend != "rows":
         pair = s * A + a
         groups, inverse = np.unique(pair, return_inverse=True)
         # W[g, s'] = total weight of transitions of group g landing in s'
@@ -328,16 +351,60 @@ def fitted_q_values(s, a, s_next, weights, R, gamma, features, rng, config: FQIC
     else:
         X, r = X_all[s * A + a], R[s, a]
     seeds = rng.integers(0, 2**31 - 1, size=config.iterations)
-    if config.backend == "pairs" and groups.size == S * A and config.min_samples_leaf == 1:
+    if config.backend != "rows" and groups.size == S * A and config.min_samples_leaf == 1:
         return _interpolating_backups(W / w_group[:, None], R, gamma, config.iterations)
+    if config.backend == "fast":
+        return _grown_where_asked(X_all, groups, W, w_group, r, gamma, seeds, config)
     for k in range(config.iterations):
         v_next = Q.max(axis=1)
-        if config.backend == "pairs":
+        if config.backend != "rows":
             y, w = r + gamma * (W @ v_next) / w_group, w_group
         else:
             y, w = r + gamma * v_next[s_next], weights
         Q = _fit_forest(X, y, w, config, int(seeds[k])).predict(X_all).reshape(S, A)
     return Q
+
+
+def _grown_where_asked(X_all, groups, W, w_group, r, gamma, seeds, config: FQIConfig) -> np.ndarray:
+    """FQI's backups with :func:`ibe_core._extra_trees.forest_predict` (``backend="fast"``).
+
+    With ``min_samples_leaf=1`` a fully grown tree returns every training
+    target at its own input (see :func:`_interpolating_backups`), so the
+    forest is asked only about the unobserved pairs; otherwise about all.
+
+    Parameters
+    ----------
+    X_all : ndarray of shape (S * A, F)
+        Inputs of every pair.
+    groups : int ndarray of shape (g,)
+        The observed pairs (rows ``s * A + a``), sorted.
+    W : ndarray of shape (g, S)
+        Weight of the observed transitions of each pair landing in each state.
+    w_group, r : ndarrays of shape (g,)
+        Total weight and reward of each observed pair.
+    gamma : float
+    seeds : int ndarray of shape (iterations,)
+        One forest seed per backup.
+    config : FQIConfig
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+    """
+    from ibe_core._extra_trees import forest_predict  # compiled on first use
+
+    SA = X_all.shape[0]
+    interpolated = config.min_samples_leaf == 1
+    asked = np.setdiff1d(np.arange(SA), groups) if interpolated else np.arange(SA)
+    X, X_asked = X_all[groups], X_all[asked]
+    q = np.zeros(SA)
+    n_states = W.shape[1]
+    for seed in seeds:
+        y = r + gamma * (W @ q.reshape(n_states, -1).max(axis=1)) / w_group
+        if interpolated:
+            q[groups] = y
+        q[asked] = forest_predict(X, y, w_group, X_asked, config.n_estimators, int(seed), config.min_samples_leaf)
+    return q.reshape(n_states, -1)
 
 
 def _interpolating_backups(P_hat: np.ndarray, R: np.ndarray, gamma: float, iterations: int) -> np.ndarray:

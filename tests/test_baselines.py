@@ -126,10 +126,34 @@ def test_fqi_pairs_forest_path_equals_rows_on_observed_pairs_after_one_backup():
     S, A = 6, 2
     R = rng.normal(size=(S, A))
     tr = Transitions(np.array([0, 0, 3, 5]), np.array([1, 1, 0, 1]), np.array([2, 4, 1, 0]))
-    for backend in ("pairs", "rows"):
+    for backend in ("fast", "pairs", "rows"):
         Q = baselines.fqi_values(tr, R, GAMMA, rng.normal(size=(S, 2)), rng,
                                  FQIConfig(n_estimators=4, iterations=1, backend=backend))
         np.testing.assert_allclose(Q[[0, 3, 5], [1, 0, 1]], R[[0, 3, 5], [1, 0, 1]])
+
+
+@pytest.mark.parametrize("min_samples_leaf", [1, 2])
+def test_fqi_fast_backend_matches_scikit_learn_forests_within_monte_carlo_noise(min_samples_leaf):
+    """Gappy data, several backups: the fast trees and scikit-learn's agree on average over seeds.
+
+    Each FQI run has its own forests; over 40 runs per backend the mean ``Q``
+    at every pair, observed or not, differs by at most 5 standard errors.
+    """
+    rng = np.random.default_rng(5)
+    S, A = 7, 2
+    P = rng.dirichlet(np.ones(S), size=(S, A))
+    R = rng.normal(size=(S, A))
+    features = rng.normal(size=(S, 2))
+    tr = sampling.sample_transitions(P, 8, rng)  # about half of the 14 pairs seen
+    config = {"n_estimators": 10, "iterations": 3, "min_samples_leaf": min_samples_leaf}
+    runs = {backend: np.array([baselines.fqi_values(tr, R, GAMMA, features, np.random.default_rng(k),
+                                                    FQIConfig(backend=backend, **config))
+                               for k in range(40)])
+            for backend in ("fast", "pairs")}
+    fast, sk = runs["fast"], runs["pairs"]
+    se = np.sqrt(fast.var(axis=0) / len(fast) + sk.var(axis=0) / len(sk))
+    assert np.all(np.abs(fast.mean(axis=0) - sk.mean(axis=0)) <= 5 * se + 1e-9)
+    assert se.max() > 0  # some pair is interpolated: the comparison is not vacuous
 
 
 def test_pair_inputs_disambiguates_equal_feature_rows():
@@ -252,7 +276,7 @@ def test_rejects_bad_learning_inputs():
         (lambda: FQIConfig(n_estimators=0), r"n_estimators must be a whole number in \[1, 10,000\], got 0"),
         (lambda: FQIConfig(iterations=2.5), r"iterations must be a whole number in \[1, 10,000\], got 2.5"),
         (lambda: FQIConfig(min_samples_leaf=0), r"min_samples_leaf must be a whole number in \[1, 10,000,000\], got 0"),
-        (lambda: FQIConfig(backend="gpu"), r"Unknown FQI backend 'gpu'; allowed: pairs, rows"),
+        (lambda: FQIConfig(backend="gpu"), r"Unknown FQI backend 'gpu'; allowed: fast, pairs, rows"),
     ],
 )
 def test_rejects_bad_configs(make, match):

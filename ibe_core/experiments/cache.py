@@ -46,7 +46,7 @@ CODE_VERSION = "experiments-1"
 #: fingerprinted into every key, so editing any of them invalidates the cache.
 NUMERIC_SOURCES = (
     "checks.py", "mdp.py", "envs", "sampling.py", "side_info.py", "estimation.py", "_ibe",
-    "planning.py", "theory.py", "baselines.py", "experiments/cells.py",
+    "planning.py", "theory.py", "baselines.py", "_extra_trees.py", "experiments/cells.py",
 )
 
 
