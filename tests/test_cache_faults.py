@@ -186,6 +186,53 @@ def test_stale_claim_of_a_dead_process_is_taken_over(tmp_path, reference):
     assert all(f.exists() for f in victims) and not list(tmp_path.glob("*/*.lock"))
 
 
+TAKEOVER_SCRIPT = textwrap.dedent("""
+    import json, os, sys, time
+    from ibe_core.experiments import cache as cache_mod
+    from ibe_core.experiments.cache import CellCache
+    from pathlib import Path
+    directory, keys = Path(sys.argv[1]), sys.argv[2:]
+    real = cache_mod._pid_alive
+    judged = {}
+
+    def in_step(pid):
+        # A barrier: the two takers judge the n-th dead claim both before either acts on it.
+        alive = real(pid)
+        if not alive:
+            n = judged[pid] = judged.get(pid, 0) + 1
+            (directory / f"judged-{n}-{os.getpid()}").touch()
+            deadline = time.monotonic() + 20
+            while len(list(directory.glob(f"judged-{n}-*"))) < 2 and time.monotonic() < deadline:
+                time.sleep(0.001)
+        return alive
+
+    cache_mod._pid_alive = in_step
+    cache = CellCache(directory)
+    print(json.dumps([k for k in keys if cache.claim(k)]))
+""")
+
+
+def test_two_processes_taking_over_one_stale_claim_leave_exactly_one_owner(tmp_path):
+    dead = _dead_pid()
+    keys = [f"{i:02x}" * 32 for i in range(12)]
+    cache = CellCache(tmp_path)
+    for key in keys:
+        cache.lock_path(key).parent.mkdir(parents=True, exist_ok=True)
+        cache.lock_path(key).write_text(json.dumps({"host": os.uname().nodename, "pid": dead}))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    procs = [subprocess.Popen([sys.executable, "-c", TAKEOVER_SCRIPT, str(tmp_path), *keys],
+                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
+    won = [set(json.loads(o[0])) for o in outs]
+    assert not won[0] & won[1]  # never two owners
+    assert won[0] | won[1] == set(keys)  # and every stale claim has one
+    owners = {json.loads(cache.lock_path(k).read_text())["pid"] for k in keys}
+    assert owners == {p.pid for p, w in zip(procs, won) if w}
+    assert not list(tmp_path.glob("*/*.takeover-*"))  # the tokens are gone
+
+
 def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, reference):
     """A live claim is awaited, not recomputed; when its owner stores the row, the waiter reads it."""
     experiments.sweep(ENV, cache_dir=tmp_path, **KW)

@@ -21,7 +21,7 @@ computes anything; a write that fails later (a full disk) is reported by
 rows in memory.  Claims (:meth:`CellCache.claim`) let two sweeps share one
 directory without both computing a cell: a claim is a ``<key>.lock`` file
 holding the owner's host and pid; a claim whose owner has died is stale and
-is taken over.
+is taken over, atomically, by exactly one of the processes that find it so.
 """
 from __future__ import annotations
 
@@ -98,6 +98,8 @@ def cell_key(descriptor: dict, fingerprint: str = "") -> str:
 FOREIGN_CLAIM_SECONDS = 24 * 3600.0
 #: An unreadable claim file younger than this may still be being written by its owner.
 UNREADABLE_CLAIM_SECONDS = 10.0
+#: Nesting of takeover tokens (a token whose creator died is taken over by a token of its own).
+MAX_TAKEOVER_DEPTH = 3
 
 
 def _row_checksum(row: dict) -> str:
@@ -190,25 +192,59 @@ class CellCache:
         return self.directory / key[:2] / f"{key}.lock"
 
     def claim(self, key: str) -> bool:
-        """Take the claim on ``key`` for this process; ``False`` if a live owner holds it."""
+        """Take the claim on ``key`` for this process; ``False`` if a live owner holds it.
+
+        A stale claim (its owner died) is taken over by at most one of the
+        processes that find it stale at once (:meth:`_acquire`).
+        """
         path = self.lock_path(key)
         path.parent.mkdir(parents=True, exist_ok=True)
-        owner = json.dumps({"host": socket.gethostname(), "pid": os.getpid()})
-        for _ in range(2):
-            try:
-                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                if not self._stale(path, key):
-                    return False
-                # The owner died: take its claim over.  Two takers racing here may both
-                # compute the cell; the rows are identical and the writes atomic.
-                self._discard(path)
-                continue
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(owner)
+        if self._acquire(path, key):
             self._held.add(key)
             return True
         return False
+
+    def _acquire(self, path: Path, key: str | None, depth: int = 0) -> bool:
+        """Create ``path`` holding this process's owner record, or replace a stale one; ``True`` if we own it.
+
+        Deleting a stale file and creating a new one would let two takers both
+        win (the second deletes the first's fresh claim).  So the stale file is
+        never deleted: it is *replaced* in one ``os.replace``, and only by the
+        process that created, with ``O_EXCL``, the takeover token named after
+        that very file (its inode and mtime).  A token whose creator died is
+        itself taken over the same way, one level down.
+        """
+        owner = json.dumps({"host": socket.gethostname(), "pid": os.getpid()}).encode()
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            pass
+        else:
+            try:
+                os.write(fd, owner)
+            finally:
+                os.close(fd)
+            return True
+        seen = _identity(path)
+        if seen is None:  # released just now: try again from the start, once
+            return depth < MAX_TAKEOVER_DEPTH and self._acquire(path, key, depth + 1)
+        if depth >= MAX_TAKEOVER_DEPTH or not self._stale(path, key):
+            return False
+        token = path.with_name(f"{path.name}.takeover-{seen[0]}-{seen[1]}")
+        if not self._acquire(token, None, depth + 1):
+            return False  # another process is taking this stale file over
+        try:
+            if _identity(path) != seen:  # replaced or released meanwhile: not ours to replace
+                return False
+            fd, tmp = tempfile.mkstemp(prefix=".claim-", dir=path.parent)
+            try:
+                os.write(fd, owner)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
+            return True
+        finally:
+            self._discard(token)
 
     def claimed_elsewhere(self, key: str) -> bool:
         """Whether a live process other than this one holds the claim on ``key``."""
@@ -224,7 +260,8 @@ class CellCache:
         for key in list(self._held):
             self.release(key)
 
-    def _stale(self, path: Path, key: str) -> bool:
+    def _stale(self, path: Path, key: str | None) -> bool:
+        """Whether the owner of the claim (or takeover token, ``key=None``) at ``path`` is gone."""
         try:
             owner = json.loads(path.read_text(encoding="utf-8"))
             host, pid = owner["host"], int(owner["pid"])
@@ -275,6 +312,15 @@ def _payload_problem(text: str, key: str, columns, numeric) -> str:
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
             return f"column {c!r} holds {v!r}, not a number"
     return ""
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """``(inode, mtime in ns)`` of the file at ``path`` (``None`` if absent): which file instance is there."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns
 
 
 def _age(path: Path) -> float:
