@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ui import cache, charts, clicks, sidebar
+from ibe_core import service
+from ui import cache, charts, clicks, downloads, sidebar, uploads
 from ui.figures import grid, kernels
 
 # Gaps within this share of the largest count as "the same" (one colour on a heat map).
@@ -11,22 +12,36 @@ FLAT_TV = 0.01
 
 sidebar.show("Environment")
 st.title("🗺️ Environment")
+env = st.session_state["env"]
+if env == service.UPLOADED:
+    how = "Here both kernels, the rewards and the discount are those of the uploaded file. "
+elif service.is_physics(env):
+    how = ("Here gymnasium's own physics moves the agent, discretised into cells; the target world has "
+           "different physical constants (below). ")
+elif cache.is_grid(env):
+    how = ("In these grid worlds an action reaches the intended cell, the opposite cell or any other cell; "
+           "source and target swap the weights α and 1 − α of the two heavy next states, and r_s, r_t set how "
+           "concentrated each kernel is. ")
+else:
+    how = ("In these discretised control problems each action leads to two random states or anywhere else; "
+           "source and target swap the weights α and 1 − α of the two heavy next states, and r_s, r_t set how "
+           "concentrated each kernel is. ")
 st.markdown(
     "A **source** world is known exactly; the **target** world has the same states, actions and rewards "
-    "but moves the agent differently, and we only see a few of its transitions. "
-    + ("In these grid worlds an action reaches the intended cell, the opposite cell or any other cell; "
-       if cache.is_grid(st.session_state["env"]) else
-       "In these discretised control problems each action leads to two random states or anywhere else; ")
-    + "source and target swap the weights α and 1 − α of the two heavy next states, and r_s, r_t set how "
-    "concentrated each kernel is. The gap between the two worlds at a state–action pair is the "
-    "total-variation distance:"
+    "but moves the agent differently, and we only see a few of its transitions. " + how
+    + "The gap between the two worlds at a state–action pair is the total-variation distance:"
 )
 st.latex(
     r"\mathrm{TV}\big(P_s(\cdot\mid s,a),\,P_t(\cdot\mid s,a)\big)"
     r"=\tfrac12\sum_{s'}\big|P_s(s'\mid s,a)-P_t(s'\mid s,a)\big|"
 )
 
+with st.expander("📂 Your own problem: upload one, or download this one"):
+    uploads.problem_uploader()
+    spot = st.container()
 cfg, view = sidebar.page_context()
+with spot:
+    downloads.problem_and_sample(cfg)
 
 cols = st.columns(5)
 cols[0].metric("states |S|", view["n_states"])
@@ -34,6 +49,8 @@ cols[1].metric("actions |A|", view["n_actions"])
 cols[2].metric("discount γ", f"{view['gamma']:.3g}")
 cols[3].metric("mean TV(Ps, Pt)", f"{view['mean_tv']:.3f}")
 cols[4].metric("rewards", f"{view['reward_min']:g} … {view['reward_max']:g}")
+if view["changes"]:
+    st.markdown("**What changed physically** (source → target): " + "; ".join(view["changes"]) + ".")
 
 states = list(range(view["n_states"]))
 actions = list(range(view["n_actions"]))
@@ -75,6 +92,10 @@ if view["max_tv"] - view["min_tv"] <= FLAT_TV * max(view["max_tv"], 1e-12):
             "pair, so a per-pair map would be one flat colour. Taxi's map is the one where the gap varies.")
 else:
     charts.show(kernels.tv_heatmap(view["tv"], view["action_names"], view["state_labels"]), key="env_tv")
+    if view["changes"] and view["layout"] is not None:
+        charts.show(grid.value_map(view["layout"], view["tv"].mean(axis=1), "Gap by cell: TV(Ps, Pt) averaged over "
+                                   "actions (and the dimensions not drawn)", "TV"),
+                    key="env_tv_cells", columns=view["layout"].shape[1])
 st.caption(
     f"Gaps range from {view['min_tv']:.3f} to {view['max_tv']:.3f}. A policy planned on the source alone is "
     "judged on the target; the other pages show how a few target samples plus side information close this gap."

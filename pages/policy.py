@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, clicks, maths, sidebar
+from ui import cache, charts, clicks, downloads, maths, sidebar
 from ui.figures import grid
 
 sidebar.show("Policy")
@@ -44,6 +44,8 @@ for col, label in zip(cols, labels):
                delta=None if label == "Target-optimal" else f"{perf - best:+.3f} vs optimum")
 cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
                 help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")
+
+downloads.estimate_and_policy(cfg, method)
 
 stalled = [label for label in labels if not panels[label]["converged"]]
 if stalled:

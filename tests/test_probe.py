@@ -37,6 +37,7 @@ from ibe_core import (
     kernels,
     planning,
     sampling,
+    service,
     side_info,
     simplex,
     theory,
@@ -599,6 +600,16 @@ ROWS = [
     (lambda: envs.make("frozen_lake", desc=["SF", "FFG"]), ValueError, r"map row 2 has 3 characters, row 1 has 2"),
     (lambda: envs.make("frozen_lake", desc=["SS", "FG"]), ValueError, r"at \(row 1, column 1\), \(row 1, column 2\)"),
     (lambda: envs.make("frozen_lake", goal_reward=1e308), ValueError, r"goal_reward must be a number in \[-1e\+150, 1e\+150\]"),
+    # uploads and downloads of the dashboard's service layer
+    (lambda: service.register_problem("P_source"), ValueError, r"the problem file must be bytes, got str"),
+    (lambda: service.register_problem(b"PK"), ValueError, r"the problem file is not an .npz archive"),
+    (lambda: service.register_transitions(b"s,a,s_next\n0,0,9\n", 3, 2), ValueError,
+     r"line 2, column 's_next': state 9 is outside the state space 0..2"),
+    (lambda: service.problem(service.UPLOADED, ()), ValueError, r"named by its parameter 'problem' alone"),
+    (lambda: service.problem(service.UPLOADED, service.problem_params("f" * 64)), ValueError,
+     r"uploaded problem is no longer on the server"),
+    (lambda: service.transitions_from_counts(-COUNTS), ValueError, r"counts must be nonnegative whole numbers"),
+    (lambda: service.transitions_from_counts(COUNTS[0]), ValueError, r"counts"),
 ]
 
 

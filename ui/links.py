@@ -14,7 +14,7 @@ from urllib.parse import urlencode
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, query, scenarios
+from ui import cache, query, scenarios, uploads
 
 READ_FLAG = "_link_read"
 WARNINGS = "_link_warnings"
@@ -27,6 +27,9 @@ CRB_SIZES = (1, 10, 100, 1000, 10000)
 EST_SIZES = (1, 5, 10, 50, 100, 500, 1000, 5000, 10000)
 EXP_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
 MAX_PARAM_INT = 2**31 - 1
+# The link's flag for uploaded data (kept on the server, in the session that uploaded them).
+DATA_URL = "data"
+DATA_KINDS = ("problem", "transitions")
 
 
 def env_field() -> query.Field:
@@ -140,13 +143,32 @@ def read(state) -> None:
                                     known=given.keys())
     figure = figure_values.get("exp_figure", state.get("exp_figure"))
     own = {"env", *(f.url for f in param_fields(env))}
-    values, w = query.decode({k: v for k, v in given.items() if k not in own}, page_fields(view, maps, figure))
+    values, w = query.decode({k: v for k, v in given.items() if k not in own | {DATA_URL}},
+                             page_fields(view, maps, figure))
     warnings += w
+    warnings += _data_warnings(given)
     if env_values:
         state["env"] = env
     state.update(params)
     state.update(values)
     state[WARNINGS] = warnings
+
+
+def data_field() -> query.Field:
+    return query.choices(DATA_URL, DATA_URL, list(DATA_KINDS))
+
+
+def _data_warnings(given: Mapping[str, str]) -> list[str]:
+    """A link made with uploaded data opens without them: say what is shown instead."""
+    values, warnings = query.decode({k: v for k, v in given.items() if k == DATA_URL}, [data_field()])
+    kinds = values.get(DATA_URL, [])
+    if kinds:
+        what = " and ".join({"problem": "an uploaded problem", "transitions": "uploaded target transitions"}[k]
+                            for k in kinds)
+        warnings.append(f"this view was made with {what}, which stay in the browser session that uploaded them; "
+                        "it shows the built-in environment and simulated samples instead — upload the same "
+                        "file(s) (Environment page, sidebar) to see that view")
+    return warnings
 
 
 def unknown_page() -> str | None:
@@ -171,8 +193,13 @@ def show_warnings(state) -> None:
         st.warning(f"Link: {text}.", icon="🔗")
 
 
-def _state_params(state, env: str) -> service.Params:
-    """The environment parameters the sidebar holds now (``ValueError`` if the typed map is malformed)."""
+def state_params(state, env: str) -> service.Params:
+    """The environment parameters the sidebar holds now (``ValueError`` if the typed map is malformed).
+
+    For the uploaded problem, the parameters that name it (``service.uploads.problem_params``).
+    """
+    if env == uploads.UPLOADED:
+        return uploads.problem_params(state)
     values = {}
     for name, _ in cache.default_params(env):
         value = state[f"param_{name}"]
@@ -184,16 +211,20 @@ def current(state, defaults: Mapping[str, object]) -> dict[str, str]:
     """The query for the settings now in ``state`` (only what differs from ``defaults``)."""
     env = state["env"]
     try:
-        params = _state_params(state, env)
+        params = state_params(state, env)
         view = cache.environment_view(env, params)
         maps = cache.feature_maps(env, params)
     except ValueError:
         # A map being typed may be invalid for a moment: mirror the rest with the default map's limits.
+        env = env if env != uploads.UPLOADED else "frozen_lake"
         view = cache.environment_view(env, cache.default_params(env))
         maps = cache.feature_maps(env, cache.default_params(env))
-    fields = [env_field(), *param_fields(env), *page_fields(view, maps, state.get("exp_figure"))]
+    # An uploaded problem has no name a link could carry: the data flag says it is in use.
+    fields = [*([env_field()] if env != uploads.UPLOADED else []), *param_fields(env),
+              *page_fields(view, maps, state.get("exp_figure")), data_field()]
     values = {f.key: state[f.key] for f in fields if f.key in state}
-    return query.encode(values, defaults, fields)
+    values[DATA_URL] = uploads.in_use(state, env, view["n_states"], view["n_actions"])
+    return query.encode(values, {**defaults, DATA_URL: []}, fields)
 
 
 def write(state, defaults: Mapping[str, object]) -> dict[str, str]:

@@ -13,12 +13,13 @@ state of widgets that were not drawn in a run).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, links, scenarios
+from ui import cache, links, scenarios, uploads
 
 # The pages in lesson order: (script relative to app.py, label, icon).  The
 # default navigation is hidden (``client.showSidebarNavigation``) because
@@ -169,8 +170,10 @@ class Settings:
     n: int
 
 
-def pretty(env: str) -> str:
-    """``frozen_lake`` -> ``Frozen Lake``."""
+def pretty(env: str, upload: str | None = None) -> str:
+    """``frozen_lake`` -> ``Frozen Lake``; the uploaded problem by its file name ``upload``."""
+    if env == uploads.UPLOADED:
+        return f"📂 {upload or service.env_title(env)}"
     return service.env_title(env)
 
 
@@ -242,15 +245,32 @@ def _param_widget(name: str, default: object) -> None:
         if isinstance(default, int):
             st.number_input(label, key=key, step=1, help=allowed)
         else:
-            st.number_input(label, key=key, step=0.05, format="%.3f", help=allowed)
+            fmt, step = float_format(default)
+            st.number_input(label, key=key, step=step, format=fmt, help=allowed)
+
+
+def float_format(default: float) -> tuple[str, float]:
+    """The number input's format and step for a parameter whose default is ``default``.
+
+    Three significant digits of the default's magnitude (at least three decimals), and a
+    step of one unit in its leading digit (0.05 from 0.1 up): MountainCar's force 0.0007
+    reads ``0.000700`` and steps by 0.0001, where ``%.3f`` would show ``0.001``.
+    """
+    size = abs(float(default))
+    if size >= 0.1 or size == 0 or not math.isfinite(size):
+        return "%.3f", 0.05
+    lead = math.floor(math.log10(size))
+    return f"%.{min(2 - lead, 12)}f", 10.0**lead
 
 
 def show(title: str) -> None:
     """Set up a page: config, settings kept across pages, navigation, shared sidebar."""
     st.set_page_config(page_title=f"{title} · IBE Lab", page_icon="🧪", layout="wide")
     state = st.session_state
+    state[uploads.PAGE] = title
     links.read(state)
     init_state()
+    uploads.sync(state)
     _navigation()
     render()
     st.markdown(BASE_CSS + (PRESENT_CSS if state["present"] else ""), unsafe_allow_html=True)
@@ -271,9 +291,12 @@ def render() -> None:
     """The shared sidebar: environment, its parameters, seed and sample budget."""
     with st.sidebar:
         _scenario_picker()
-        st.selectbox("Environment", cache.env_names(), key="env", format_func=pretty,
+        state = st.session_state
+        upload = uploads.problem_name(state)
+        names = cache.env_names() + ([uploads.UPLOADED] if upload else [])
+        st.selectbox("Environment", names, key="env", format_func=lambda env: pretty(env, upload),
                      on_change=change_env)
-        defaults = dict(cache.default_params(st.session_state["env"]))
+        defaults = dict(cache.default_params(state["env"]))
         main = [name for name in MAIN_PARAMS if name in defaults]
         for name in main:
             _param_widget(name, defaults[name])
@@ -284,7 +307,10 @@ def render() -> None:
             with st.expander("More environment parameters"):
                 for name in rest:
                     _param_widget(name, defaults[name])
-        st.button("Reset to the paper's values", key="reset_params", on_click=reset_env_params)
+        if defaults:
+            st.button("Reset to the paper's values", key="reset_params", on_click=reset_env_params)
+        else:
+            st.caption("An uploaded problem: its kernels, rewards and discount are the file's.")
         st.divider()
         refuse_out_of_range("seed", "sampling seed", *SEED_BOUNDS, DEFAULTS["seed"])
         st.number_input("Sampling seed", key="seed", step=1,
@@ -293,23 +319,44 @@ def render() -> None:
         refuse_out_of_range("n", "sample budget n", *BUDGET_BOUNDS, DEFAULTS["n"],
                             message=f"sample budget n must be a whole number in [{BUDGET_BOUNDS[0]}, "
                                     f"{BUDGET_BOUNDS[1]:,}], got {{value!r}}")
-        st.number_input("Sample budget n (target transitions)", key="n", step=100,
+        env, sizes, why = _sizes(state)
+        sample = None if sizes is None else uploads.transitions_for(state, env, *sizes)
+        replaced = sample is not None and not uploads.sweep_page(state)
+        st.number_input("Sample budget n (target transitions)", key="n", step=100, disabled=replaced,
                         help="n pairs (s, a) drawn uniformly, one next state each from the target. "
                              f"Allowed: {BUDGET_BOUNDS[0]} to {BUDGET_BOUNDS[1]}.")
+        uploads.transitions_uploader(env, sizes, why, use_here=not uploads.sweep_page(state))
         st.divider()
         st.toggle("Presentation mode", key="present",
                   help="For a projector: larger text in figures and metrics, thicker lines, fewer curves.")
 
 
+def _sizes(state) -> tuple[str, tuple[int, int] | None, str]:
+    """The chosen environment, its (states, actions) if its settings are valid, and why not if they are not."""
+    env = state["env"]
+    try:
+        view = cache.environment_view(env, links.state_params(state, env))
+    except ValueError as exc:
+        return env, None, f"the environment's settings are not valid ({exc}); fix them first"
+    return env, (view["n_states"], view["n_actions"]), ""
+
+
 def settings() -> Settings:
-    """Read the shared settings; a malformed map raises ``ValueError`` (shown by the page)."""
+    """Read the shared settings; a malformed map raises ``ValueError`` (shown by the page).
+
+    Uploaded transitions of the chosen environment are the target sample (``n`` is their
+    number), except on the sweep pages (``uploads.SWEEP_PAGES``).
+    """
     state = st.session_state
     env = state["env"]
-    values = {}
-    for name, _ in cache.default_params(env):
-        value = state[f"param_{name}"]
-        values[name] = service.parse_map(value) if name == "desc" else value
-    return Settings(env=env, params=service.params_key(values), seed=int(state["seed"]), n=state["n"])
+    params = links.state_params(state, env)
+    n = state["n"]
+    if not uploads.sweep_page(state):
+        view = cache.environment_view(env, params)
+        sample = uploads.transitions_for(state, env, view["n_states"], view["n_actions"])
+        if sample is not None:
+            params, n = service.with_transitions(params, sample["key"]), sample["count"]
+    return Settings(env=env, params=params, seed=int(state["seed"]), n=n)
 
 
 def page_context() -> tuple[Settings, dict]:
@@ -318,6 +365,11 @@ def page_context() -> tuple[Settings, dict]:
     A malformed map or another invalid setting is shown as ``st.error`` and stops the page run
     (``cache.user_errors``), so the page below never sees it.
     """
+    if uploads.sweep_page(st.session_state) and st.session_state["env"] == uploads.UPLOADED:
+        st.warning("This page's sweeps run on the experiment engine, which builds the built-in environments by "
+                   "name and cannot run on an uploaded problem. The Environment, Side information, Policy, "
+                   "Planning and Robust pages use it; choose a built-in environment in the sidebar for this page.")
+        st.stop()
     with cache.user_errors():
         cfg = settings()
         return cfg, cache.environment_view(cfg.env, cfg.params)

@@ -15,7 +15,9 @@ One module per page family:
 - :mod:`.side_information` -- side information of one kind on one pair;
 - :mod:`.estimation`       -- TV error vs n (Fig. 2), Cramér–Rao (Thm 3), FIM trace (Fig. 11);
 - :mod:`.policy`           -- plug-in policies, robust training and evaluation (Policy, Robust pages);
-- :mod:`.experiments`      -- the paper's sweep figures for one environment.
+- :mod:`.experiments`      -- the paper's sweep figures for one environment;
+- :mod:`.uploads`          -- a visitor's uploaded problem and target transitions, by digest;
+- :mod:`.downloads`        -- the files the pages offer (problem, transitions, estimate, policy).
 
 Conventions
 -----------
@@ -34,6 +36,14 @@ Conventions
 from __future__ import annotations
 
 from ibe_core.experiments.figures import FIM_MEAN_BOUND, FIM_SECOND_MOMENT_BOUND
+from ibe_core.service.downloads import (
+    estimate_file,
+    policy_file,
+    problem_file,
+    target_transitions,
+    transitions_file,
+    transitions_from_counts,
+)
 from ibe_core.service.environment import (
     SLICE_NOTES,
     action_names,
@@ -43,6 +53,7 @@ from ibe_core.service.environment import (
     environment_view,
     format_map,
     is_grid,
+    is_physics,
     kernel_rows,
     parse_map,
     slice_names,
@@ -95,6 +106,13 @@ from ibe_core.service.side_information import (
     feature_matrix,
     side_info_view,
 )
+from ibe_core.service.uploads import (
+    UPLOADED,
+    problem_params,
+    register_problem,
+    register_transitions,
+    with_transitions,
+)
 
 __all__ = [
     "ALL_FEATURES",
@@ -109,13 +127,14 @@ __all__ = [
     "MAX_SIZES",
     "ONE_HOT",
     "OVER_CONSERVATIVE",
+    "Params",
+    "Progress",
     "SIDE_INFO_MODES",
     "SLICE_NOTES",
     "TARGET_OPTIMAL",
     "TV_COLUMNS",
     "TV_REFERENCE",
-    "Params",
-    "Progress",
+    "UPLOADED",
     "action_names",
     "build_side_info",
     "cell_meanings",
@@ -127,6 +146,7 @@ __all__ = [
     "env_title",
     "environment_view",
     "estimate",
+    "estimate_file",
     "estimates",
     "feature_maps",
     "feature_matrix",
@@ -135,13 +155,19 @@ __all__ = [
     "fim_view",
     "format_map",
     "is_grid",
+    "is_physics",
     "kernel_rows",
     "method_color",
     "method_label",
     "params_key",
     "parse_map",
+    "policy_file",
     "policy_view",
     "problem",
+    "problem_file",
+    "problem_params",
+    "register_problem",
+    "register_transitions",
     "robust_evaluation",
     "robust_training",
     "robust_view",
@@ -152,6 +178,10 @@ __all__ = [
     "sweep_rows",
     "sweep_size",
     "target_counts",
+    "target_transitions",
+    "transitions_file",
+    "transitions_from_counts",
     "tv_error_runs",
     "tv_error_size",
+    "with_transitions",
 ]

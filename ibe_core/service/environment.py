@@ -8,6 +8,7 @@ import numpy as np
 from ibe_core import envs
 from ibe_core.checks import check_choice
 from ibe_core.mdp import ShiftProblem
+from ibe_core.service import uploads
 from ibe_core.service.params import Params, check_pair, problem
 from ibe_core.theory import tv_per_pair
 
@@ -28,12 +29,19 @@ def env_names() -> list[str]:
 
 def env_title(env: str) -> str:
     """Display name of an environment, ``envs.title`` (``"frozen_lake"`` -> ``"Frozen Lake"``)."""
+    if env == uploads.UPLOADED:
+        return "Uploaded problem"
     return envs.title(env)
 
 
 def is_grid(env: str) -> bool:
     """Whether the environment takes a custom map (``desc``)."""
-    return bool(envs.is_grid(env))
+    return env != uploads.UPLOADED and bool(envs.is_grid(env))
+
+
+def is_physics(env: str) -> bool:
+    """Whether the environment is simulated from gymnasium's physics (``envs.is_physics``)."""
+    return env != uploads.UPLOADED and bool(envs.is_physics(env))
 
 
 def parse_map(text: str) -> tuple[str, ...]:
@@ -58,7 +66,9 @@ def format_map(desc: Sequence[str]) -> str:
 
 def cell_meanings(env: str) -> dict[str, str]:
     """What each map character means in this environment (its ``ALPHABET``; empty if none)."""
-    check_choice(env, env_names(), "environment")
+    if env == uploads.UPLOADED:
+        return {}
+    check_choice(env, envs.names(), "environment")
     return dict(getattr(getattr(envs, env, None), "ALPHABET", {}) or {})
 
 
@@ -114,7 +124,9 @@ def environment_view(env: str, params: Params) -> dict:
         ``n_states``, ``n_actions``, ``gamma``, ``reward_min``, ``reward_max``,
         ``mean_tv``, ``max_tv``, ``min_tv`` (floats), ``meanings`` (dict char -> meaning),
         ``slices`` (list of str: names of the layout's slices, see :func:`slice_names`),
-        ``slice_note`` (str: what the slices mean, where that needs saying).
+        ``slice_note`` (str: what the slices mean, where that needs saying),
+        ``changes`` (list of str: what changed physically, ``envs.describe_shift``; empty but for
+        the physics worlds), ``name`` (str: the problem's name).
     """
     prob = problem(env, params)
     tv = tv_per_pair(prob.source.P, prob.target.P)
@@ -135,6 +147,8 @@ def environment_view(env: str, params: Params) -> dict:
         "meanings": cell_meanings(env),
         "slices": slice_names(prob),
         "slice_note": SLICE_NOTES.get(env, ""),
+        "changes": envs.describe_shift(prob) if is_physics(env) else [],
+        "name": str(prob.name),
     }
 
 

@@ -13,6 +13,7 @@ import pandas as pd
 
 from ibe_core import checks, envs, estimation, experiments, sampling
 from ibe_core.mdp import ShiftProblem
+from ibe_core.service import uploads
 
 Params = tuple[tuple[str, object], ...]
 Progress = Callable[[float, str], None]
@@ -57,7 +58,9 @@ def params_key(params: Mapping[str, object]) -> Params:
 
 
 def default_params(env: str) -> Params:
-    """The environment's default parameters as a :func:`params_key`."""
+    """The environment's default parameters as a :func:`params_key` (none for an uploaded problem)."""
+    if env == uploads.UPLOADED:
+        return ()
     return params_key(envs.parameters(env))
 
 
@@ -67,8 +70,21 @@ def make_kwargs(params: Params) -> dict[str, object]:
 
 
 def problem(env: str, params: Params) -> ShiftProblem:
-    """Build the shift problem ``envs.make(env, **params)`` (which validates both)."""
-    return envs.make(env, **make_kwargs(params))
+    """Build the shift problem ``envs.make(env, **params)`` (which validates both).
+
+    ``env`` may also be ``uploads.UPLOADED`` with ``uploads.problem_params``, and
+    ``params`` may carry uploaded transitions (``uploads.with_transitions``):
+    :func:`target_counts` then returns them.
+    """
+    params, sample = uploads.split_transitions(params)
+    if env == uploads.UPLOADED:
+        key = dict(params).get(uploads.PROBLEM_KEY)
+        if not isinstance(key, str) or len(params) != 1:
+            raise ValueError("an uploaded problem is named by its parameter 'problem' alone (uploads.problem_params)")
+        prob = uploads.uploaded_problem(key)
+    else:
+        prob = envs.make(env, **make_kwargs(params))
+    return prob if sample is None else uploads.attach(prob, sample)
 
 
 def check_budget(n) -> int:
@@ -99,7 +115,14 @@ def check_tv_radius(value, name: str) -> float:
 
 
 def target_counts(prob: ShiftProblem, n: int, seed: int) -> np.ndarray:
-    """The page's target samples: ``sample_counts(Pt, n, default_rng(seed))``, shape (S, A, S)."""
+    """The page's target samples: ``sample_counts(Pt, n, default_rng(seed))``, shape (S, A, S).
+
+    For a problem built with uploaded transitions (:func:`problem`), their counts instead
+    (a copy; ``n`` and ``seed`` do not apply).
+    """
+    given = uploads.attached_counts(prob)
+    if given is not None:
+        return given.copy()
     rng = np.random.default_rng(checks.check_seed(seed, "sampling seed"))
     return sampling.sample_counts(prob.target.P, check_budget(n), rng)
 
