@@ -158,7 +158,7 @@ def split_transitions(params: tuple) -> tuple[tuple, str | None]:
 def attach(prob: ShiftProblem, key: str) -> ShiftProblem:
     """Mark ``prob`` as sampled by the uploaded transitions ``key`` (checked against its shape)."""
     counts = uploaded_counts(key)
-    if counts.shape != prob.source.P.shape:
+    if counts.shape[:2] != (prob.n_states, prob.n_actions):
         raise ValueError(f"the uploaded transitions count {counts.shape[0]} states x {counts.shape[1]} actions; "
                          f"this problem has {prob.n_states} x {prob.n_actions}")
     _attached[prob] = key
