@@ -202,14 +202,36 @@ def ibe(counts, P_hat, Ps, info, delta, method: str = "weissman") -> np.ndarray:
         ``side_bound`` elsewhere; with probability at least ``1 - delta`` it
         covers ``TV(P_hat, Pt)`` on every pair.
     """
-    c = check_counts(counts)
     side = side_bound(info, Ps, P_hat)
-    if c.shape != side.shape + (side.shape[0],):
-        raise ValueError(f"counts has shape {c.shape}; expected {side.shape + (side.shape[0],)} to match the kernels")
+    return np.minimum(data_bound(counts, P_hat, delta, method), side)
+
+
+def data_bound(counts, P_hat, delta, method: str = "weissman") -> np.ndarray:
+    """Bound 1 of the module docstring alone: ``TV(P_hat, p_emp) + concentration``, for any kernel ``P_hat``.
+
+    Needs no side information, so it serves any centre -- the vanilla
+    estimates, or the source kernel of a DRO ball -- on the same event (probability
+    ``>= 1 - delta``, jointly over pairs) as :func:`concentration`.
+
+    Parameters
+    ----------
+    counts : array_like of shape (S, A, S)
+    P_hat : array_like of shape (S, A, S)
+    delta : float in (0, 1)
+    method : {"weissman", "bernstein"}
+
+    Returns
+    -------
+    ndarray of shape (S, A), values in [0, 1]
+        1 on unsampled pairs.
+    """
+    c = check_counts(counts)
+    P_hat = check_kernel(P_hat, "P_hat")
+    if c.shape != P_hat.shape:
+        raise ValueError(f"counts has shape {c.shape}; expected {P_hat.shape} to match the kernels")
     conc = concentration(c, delta, method)
     n = c.sum(axis=2)
     with np.errstate(invalid="ignore", divide="ignore"):
         p_emp = np.where(n[..., None] > 0, c / n[..., None], 0.0)
-    to_emp = 0.5 * np.abs(np.asarray(P_hat, dtype=float) - p_emp).sum(axis=2)
-    data = np.where(n > 0, to_emp + conc, np.inf)
-    return np.minimum(np.minimum(data, side), 1.0)
+    to_emp = 0.5 * np.abs(P_hat - p_emp).sum(axis=2)
+    return np.minimum(np.where(n > 0, to_emp + conc, 1.0), 1.0)

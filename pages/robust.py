@@ -3,8 +3,13 @@ from __future__ import annotations
 
 import streamlit as st
 
+from ibe_core.service import policy as plans
 from ui import cache, charts, maths, sidebar
 from ui.figures import kernels
+
+# Where the training radius R′ comes from, and the failure probabilities offered for the data-driven one.
+RADIUS_MODES = {"slider": "the slider", "data": "data-driven"}
+DELTAS = (0.01, 0.05, 0.1, 0.2)
 
 sidebar.show("Robust")
 st.title("🛡️ Robust")
@@ -23,12 +28,29 @@ st.caption("The paper states it for rewards in [0, 1]; here it is scaled by the 
 
 cfg, view = sidebar.page_context()
 
-c1, c2 = st.columns(2)
-r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius", step=0.01)
+sets = list(plans.UNCERTAINTY_LABELS)
+uncertainty = st.radio("uncertainty set", sets, key="robust_uncertainty", horizontal=True,
+                       format_func={"tv": "TV (the paper's)", "kl": "KL", "chi2": "χ²"}.get,
+                       help="The ball the robust policy plans against (training) and is judged on (evaluation): "
+                            "total variation, Kullback–Leibler or χ² divergence from each row.")
+c1, c2, c3 = st.columns([2, 2, 1.4])
+mode = c3.radio("R′ from", list(RADIUS_MODES), key="robust_radius_mode", format_func=RADIUS_MODES.get,
+                help="Data-driven: each estimate gets per-pair TV radii from its samples (ibe_core.radius) that "
+                     "cover the target with probability at least 1 − δ.")
+data_driven = mode == "data" and uncertainty == "tv"
+r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius", step=0.01, disabled=data_driven,
+                    help="With data-driven R′ only the over-conservative DRO uses it.")
 r_eval = c2.slider("evaluation radius R", 0.0, 0.5, key="robust_eval_radius", step=0.01)
+delta = None
+if data_driven:
+    delta = c3.select_slider("δ (failure probability)", list(DELTAS), key="robust_delta")
+elif mode == "data":
+    st.info("Data-driven radii are TV radii (the concentration bounds are about TV): choose the TV set to use "
+            "them. R′ comes from the slider meanwhile.")
+maths.uncertainty_note(uncertainty, r_train, r_eval)
 
-with cache.user_errors():
-    table = cache.robust_evaluation(cfg.env, cfg.params, cfg.n, cfg.seed, r_train, r_eval)
+with cache.user_errors(), st.spinner(f"planning over {plans.UNCERTAINTY_LABELS[uncertainty]} balls…"):
+    table = cache.robust_evaluation(cfg.env, cfg.params, cfg.n, cfg.seed, r_train, r_eval, uncertainty, delta)
 
 best = table.iloc[0]
 ours = table.iloc[1:]
@@ -38,28 +60,39 @@ m[0].metric("robust optimum on the target", f"{best['value']:.3f}")
 m[1].metric(f"best trained policy: {top['policy']}", f"{top['value']:.3f}",
             delta=f"{top['value'] - best['value']:+.3f} vs optimum")
 checked = ours.dropna(subset=["within_bound"])
-m[2].metric("evaluation error within bound", f"{int(checked['within_bound'].sum())} of {len(checked)}")
+m[2].metric("evaluation error within bound",
+            f"{int(checked['within_bound'].sum())} of {len(checked)}" if len(checked) else "—",
+            help=None if len(checked) else "No bound applies to this set or to data-driven radii (see below).")
 
+trained_at = "data-driven R′" if data_driven else f"R′ = {r_train:.2f}"
+set_name = "" if uncertainty == "tv" else f" ({plans.UNCERTAINTY_LABELS[uncertainty]} balls)"
 left, right = st.columns([1, 1])
 with left:
     charts.show(
         kernels.value_bars(list(ours["policy"]), list(ours["value"]),
-                           title=f"Robust target value at R = {r_eval:.2f}, trained at R′ = {r_train:.2f}",
+                           title=f"Robust target value at R = {r_eval:.2f}, trained at {trained_at}{set_name}",
                            reference=float(best["value"]), reference_label="robust optimum",
                            colors=list(ours["color"])),
         key="robust_values",
     )
 with right:
-    charts.show(
-        kernels.error_bound_bars(list(checked["policy"]), list(checked["error"]), list(checked["bound"])),
-        key="robust_bound",
-    )
+    if len(checked):
+        charts.show(
+            kernels.error_bound_bars(list(checked["policy"]), list(checked["error"]), list(checked["bound"])),
+            key="robust_bound",
+        )
+    elif data_driven:
+        st.info("The theorem's bound is proved for one radius R′ = R for every pair; data-driven radii differ "
+                "pair by pair, so it is not checked here. Their own guarantee is below: a certified lower bound.")
+    else:
+        st.info("The theorem's evaluation-error bound is proved for TV balls; it is not checked for this set "
+                "(see how the TV guarantees carry over above).")
 st.caption(
     "Left: higher is better; the dashed line is the best any policy can do on the target ball. Right: the "
     "gap to that optimum in the worst state (blue) never exceeds the theorem's guarantee (orange), which is "
     "a worst case and therefore loose. The over-conservative DRO has no such bound: its radius is not R′."
 )
-if abs(r_train - r_eval) > 1e-12:
+if abs(r_train - r_eval) > 1e-12 and uncertainty == "tv" and not data_driven:
     st.warning("R′ ≠ R: the bound is proved for R′ = R, so an error above it here is not a contradiction.")
 scale = (view["reward_max"] - view["reward_min"]) / (1 - view["gamma"])
 if len(checked) and float(checked["bound"].min()) >= scale:
@@ -81,7 +114,12 @@ st.caption(f"n = {cfg.n} target samples (seed {cfg.seed}). Values are state aver
 with cache.user_errors():
     view = cache.environment_view(cfg.env, cfg.params)
 maths.keep()
+if data_driven:
+    maths.certificate_section(cfg, r_train, delta)
 maths.adversary_section(cfg, view, r_train)
-maths.robust_plain_section(cfg, view, r_train, r_eval)
+if uncertainty != "tv":
+    st.caption("The adversary above is drawn for the TV ball of radius R′ (its closed form); the KL and χ² "
+               "worst cases tilt the row smoothly instead of moving mass onto one state.")
+maths.robust_plain_section(cfg, view, r_train, r_eval, uncertainty)
 maths.price_section(cfg, r_train, r_eval)
-maths.ab_robust_section(cfg, r_train, r_eval, table, view)
+maths.ab_robust_section(cfg, r_train, r_eval, table, view, uncertainty, delta)

@@ -134,17 +134,18 @@ def policy_view(env, params, method, n, seed) -> dict:
 
 @_budgeted
 @_data
-def robust_training(env, params, n, seed, train_radius) -> dict:
+def robust_training(env, params, n, seed, train_radius, uncertainty="tv", delta=None) -> dict:
     given = service.estimates(env, params, n, seed, one=estimate)
-    return service.robust_training(env, params, n, seed, train_radius, given=given)
+    return service.robust_training(env, params, n, seed, train_radius, given=given, uncertainty=uncertainty,
+                                   delta=delta)
 
 
 @_budgeted
 @_data
-def robust_evaluation(env, params, n, seed, train_radius, eval_radius):
+def robust_evaluation(env, params, n, seed, train_radius, eval_radius, uncertainty="tv", delta=None):
     # The training stage is its own cache entry: an evaluation-radius move never re-plans.
-    training = robust_training(env, params, n, seed, train_radius)
-    return service.robust_evaluation(env, params, training, eval_radius)
+    training = robust_training(env, params, n, seed, train_radius, uncertainty, delta)
+    return service.robust_evaluation(env, params, training, eval_radius, uncertainty)
 
 
 @_data

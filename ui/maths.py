@@ -11,10 +11,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import pandas as pd
 import streamlit as st
 
-from ibe_core import service
+from ibe_core import service, theory
 from ibe_core.service import maths as views
+from ibe_core.service import policy as plans
 from ui import cache, charts
 from ui.figures import grid, robustness, simplex
 
@@ -27,6 +29,7 @@ DEFAULTS: dict[str, object] = {
     "adv_state": 0,
     "adv_action": 0,
     "price_methods": list(service.ESTIMATORS),
+    "price_sets": ["tv"],
     "price_column": "robust",
     "price_show": False,
     "robust_method": "density_local",
@@ -78,21 +81,42 @@ def adversary_view(env, params, n, seed, kernel, radius, s, a):
 
 
 @_data
-def price_training(env, params, n, seed, methods):
-    given = {m: cache.estimate(env, params, n, seed, m) for m in methods}
-    return views.robust_policies_over_radii(env, params, n, seed, methods, given=given)
+def _price_one(env, params, n, seed, who, radii, uncertainty, _given=None):
+    # One method and one set per entry: adding either computes only what is new.
+    given = None if who in views.BASELINES else cache.estimate(env, params, n, seed, who)
+    return views.policies_over_radii(env, params, n, seed, who, radii, uncertainty, given=given)
+
+
+def price_training(env, params, n, seed, methods, uncertainty="tv", progress=None):
+    """The curve's policies, one cached entry per method and set; ``progress(fraction, text)`` between them."""
+    todo = (*methods, *views.BASELINES)
+
+    def one(*args):
+        who = args[4]
+        if progress is not None:
+            progress(todo.index(who) / len(todo), f"{plans.UNCERTAINTY_LABELS[uncertainty]}: planning "
+                                                   f"{service.method_label(who)} at 21 radii…")
+        return _price_one(*args)
+
+    return views.robust_policies_over_radii(env, params, n, seed, methods, uncertainty=uncertainty, one=one)
 
 
 @_data
-def price_of_robustness(env, params, n, seed, methods, eval_radius):
+def price_of_robustness(env, params, n, seed, methods, eval_radius, uncertainty="tv"):
     # Training is its own entry: a new R re-evaluates only, a new R′ touches nothing.
-    return views.price_of_robustness(env, params, price_training(env, params, n, seed, methods), eval_radius)
+    return views.price_of_robustness(env, params, price_training(env, params, n, seed, methods, uncertainty),
+                                     eval_radius)
 
 
 @_data
-def robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius):
+def certificate_table(env, params, n, seed, train_radius, delta):
+    return plans.certificate_table(cache.robust_training(env, params, n, seed, train_radius, "tv", delta))
+
+
+@_data
+def robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, uncertainty="tv"):
     return views.robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius,
-                                 given=cache.estimate(env, params, n, seed, method))
+                                 given=cache.estimate(env, params, n, seed, method), uncertainty=uncertainty)
 
 
 @_data
@@ -187,7 +211,7 @@ def adversary_section(cfg, view_env: dict, r_train: float) -> None:
 
 
 def price_section(cfg, r_train: float, r_eval: float) -> None:
-    """Target value of the policy trained at each R′ of a grid, nominal or robust at R."""
+    """Target value of the policy trained at each R′ of a grid, nominal or robust at R, one line per set."""
     st.subheader("The price of robustness")
     if not st.toggle("draw the curve (plans every estimator at 21 radii: a few seconds the first time)",
                      key="price_show"):
@@ -197,18 +221,91 @@ def price_section(cfg, r_train: float, r_eval: float) -> None:
         "can pay for itself when the estimate is off; too much plans for a world far worse than the target. "
         "The dotted lines mark how far the source is from the target."
     )
-    c = st.columns([2, 1])
+    c = st.columns([2, 1, 1])
     options = list(service.ESTIMATORS)
     methods = c[0].multiselect("estimators", options, key="price_methods", format_func=service.method_label)
-    column = c[1].radio("value", ["robust", "nominal"], key="price_column", horizontal=True,
+    sets = c[1].multiselect("uncertainty sets", list(plans.UNCERTAINTY_LABELS), key="price_sets",
+                            format_func=plans.UNCERTAINTY_LABELS.get,
+                            help="One line per estimator and set; each set is trained and judged with its own "
+                                 "ball (KL and χ² take longer to plan than TV). Computed once per set.")
+    column = c[2].radio("value", ["robust", "nominal"], key="price_column", horizontal=True,
                         format_func={"robust": f"robust at R = {r_eval:.2f}", "nominal": "nominal"}.get)
+    if not sets:
+        st.info("Choose at least one uncertainty set to draw.")
+        return
     with section_errors():
-        training = price_training(cfg.env, cfg.params, cfg.n, cfg.seed, tuple(methods))
-        rows = price_of_robustness(cfg.env, cfg.params, cfg.n, cfg.seed, tuple(methods), r_eval)
+        frames, failed = [], []
+        bar = st.empty()
+        for u in sets:
+            training = price_training(cfg.env, cfg.params, cfg.n, cfg.seed, tuple(methods), u,
+                                      progress=lambda f, text: bar.progress(f, text=text))
+            bar.progress(1.0, text=f"{plans.UNCERTAINTY_LABELS[u]}: judging the policies on the target…")
+            frames.append(price_of_robustness(cfg.env, cfg.params, cfg.n, cfg.seed, tuple(methods), r_eval, u))
+            failed += [f"{label} ({plans.UNCERTAINTY_LABELS[u]}) at R′ = {', '.join(f'{r:g}' for r, _ in where)}"
+                       for label, where in training["failed"].items()]
+        bar.empty()
+        rows = pd.concat(frames, ignore_index=True)
         charts.show(robustness.price_figure(rows, training["tv_mean"], training["tv_max"], r_train, column),
                     key="robust_price")
-        st.caption("The DRO baselines plan around the source; the over-conservative one adds TV(Ps, Pt) to R′ "
-                   "pair by pair. The solid vertical line is the R′ of the sliders above.")
+        if failed:
+            st.warning("Planning did not converge for " + "; ".join(failed) + ": those points are left out.")
+        st.caption("The DRO baselines plan around the source; the over-conservative one adds the target's own "
+                   "divergence D(Pt ‖ Ps) to R′ pair by pair. The solid vertical line is the R′ of the sliders "
+                   "above. With several sets, each line's dash tells its set (solid TV, dashed KL, dotted χ²); "
+                   "its radius is in that set's own divergence, and its robust value is over that set's ball.")
+
+
+def uncertainty_note(uncertainty: str, r_train: float, r_eval: float) -> None:
+    """What the chosen set is, and how the TV guarantees carry over to it (``theory.tv_radius``)."""
+    if uncertainty == "tv":
+        return
+    ball = {"kl": r"\mathrm{KL}(q\,\|\,p)=\sum_j q_j\lograc{q_j}{p_j}\le r",
+            "chi2": r"\chi^2(q\,\|\,p)=\sum_jrac{(q_j-p_j)^2}{p_j}\le r"}[uncertainty]
+    st.latex(r"\mathcal P_r(p)=\{\,q\in\Delta:\ " + ball + r",\ q\ll p\,\}")
+    rule = {"kl": "Pinsker's inequality, TV(q, p) ≤ √(KL(q ‖ p) / 2)",
+            "chi2": "TV(q, p) ≤ ½ √χ²(q ‖ p) (Cauchy–Schwarz)"}[uncertainty]
+    st.caption(
+        f"Both balls keep q on the support of p. The theorem above and the certified lower bound are stated for "
+        f"TV balls; by {rule}, a {plans.UNCERTAINTY_LABELS[uncertainty]} ball of radius r lies inside the TV ball "
+        f"of radius {'√(r/2)' if uncertainty == 'kl' else '√r/2'}, so the TV form applies with that radius: here "
+        f"R′ = {r_train:.2f} → TV {theory.tv_radius(r_train, uncertainty):.3f}, R = {r_eval:.2f} → TV "
+        f"{theory.tv_radius(r_eval, uncertainty):.3f}, and a robust value over this ball is at least the robust "
+        "value over that TV ball. The evaluation-error bound compares balls of one radius around P̂ and Pt and is "
+        "proved for TV only, so no bound is checked for this set."
+    )
+
+
+def certificate_section(cfg, r_train: float, delta: float) -> None:
+    """Data-driven R′: the radii chosen, their coverage of Pt here, and the certified lower bounds."""
+    st.subheader("A radius with a guarantee")
+    st.markdown(
+        f"With data-driven R′ each estimate P̂ is planned against its own per-pair TV radius: the Weissman "
+        f"concentration radius of the empirical row (failure probability δ = {delta:g}, shared over the sampled "
+        "pairs by a union bound), plus TV(P̂, empirical row), or — for the IBE estimates — the smaller bound the "
+        "side information implies. With probability at least 1 − δ every radius covers the target: "
+        "TV(P̂, Pt) ≤ radius on every pair. Then the robust value on the ball around P̂ is a **certified lower "
+        "bound** on the policy's value on the target. Here Pt is known, so the table checks it."
+    )
+    with section_errors():
+        table = certificate_table(cfg.env, cfg.params, cfg.n, cfg.seed, r_train, delta)
+        best = table.loc[table["certified lower bound"].idxmax()]
+        m = st.columns(3)
+        m[0].metric("mean radius chosen (all policies)", f"{table['mean radius'].mean():.3f}")
+        m[1].metric("coverage on this instance", f"{100 * table['coverage'].min():.0f} %",
+                    help="The smallest, over the policies, share of pairs where TV(P̂, Pt) ≤ radius.")
+        m[2].metric(f"best certified lower bound: {best['policy']}", f"{best['certified lower bound']:.3f}",
+                    delta=f"true target value {best['target value']:.3f}", delta_color="off")
+        charts.show(robustness.certificate_figure(table), key="robust_certificate")
+        shown = table.drop(columns="color").copy()
+        shown["coverage"] = [f"{100 * v:.1f} %" for v in shown["coverage"]]
+        shown["assumption holds"] = ["yes" if v else "no" for v in shown["assumption holds"]]
+        st.dataframe(shown, hide_index=True, key="robust_certificate_table")
+        if float(table["mean radius"].mean()) > 0.9:
+            st.info(f"With n = {cfg.n} samples spread over all pairs most pairs have a few draws, so the radii are "
+                    "near 1 (the whole simplex) and the bound is near the worst value: true but weak. It tightens "
+                    "as the samples per pair grow (raise n in the sidebar).")
+        st.caption("Coverage: share of pairs where TV(P̂, Pt) ≤ radius (the bound's assumption is that it is "
+                   "all of them). The over-conservative DRO knows Pt and keeps the slider's R′; it has no row here.")
 
 
 def _plain_robust_figure(view_env: dict, res: dict, slice_index: int):
@@ -216,13 +313,13 @@ def _plain_robust_figure(view_env: dict, res: dict, slice_index: int):
                                          meanings=view_env["meanings"], value_label="robust value on target")
 
 
-def robust_plain_section(cfg, view_env: dict, r_train: float, r_eval: float) -> None:
+def robust_plain_section(cfg, view_env: dict, r_train: float, r_eval: float, uncertainty: str = "tv") -> None:
     """One estimator's plain and robust policies side by side, differing cells ringed."""
     st.subheader("Robust against plain, cell by cell")
     method = st.selectbox("estimator", list(service.ESTIMATORS), key="robust_method",
                           format_func=service.method_label)
     with section_errors():
-        res = robust_vs_plain(cfg.env, cfg.params, cfg.n, cfg.seed, method, r_train, r_eval)
+        res = robust_vs_plain(cfg.env, cfg.params, cfg.n, cfg.seed, method, r_train, r_eval, uncertainty)
         m = st.columns(3)
         m[0].metric("plain policy, robust target value", f"{res['plain']['performance']:.3f}")
         m[1].metric("robust policy, robust target value", f"{res['robust']['performance']:.3f}",
@@ -245,7 +342,8 @@ def _setting(cfg, **extra) -> dict:
 
 
 def _describe(setting: dict) -> str:
-    extra = ", ".join(f"{k} = {v}" for k, v in setting.items() if k not in ("env", "params", "n", "seed"))
+    extra = ", ".join(f"{k} = {v}" for k, v in setting.items()
+                      if k not in ("env", "params", "n", "seed") and v is not None)
     head = f"{setting['env'].replace('_', ' ')}, n = {setting['n']}, seed {setting['seed']}"
     return f"{head}, {extra}" if extra else head
 
@@ -301,17 +399,20 @@ def ab_policy_section(cfg, method: str, res: dict, view_env: dict) -> None:
                            view_env, {**res["panels"][b_label], "title": f"B: {b_label}"}, key="ab_policy_maps")
 
 
-def ab_robust_section(cfg, r_train: float, r_eval: float, table, view_env: dict) -> None:
-    """Robust page: pin (setting, R′, R) as A, then show every policy's value under A and B, and two maps."""
+def ab_robust_section(cfg, r_train: float, r_eval: float, table, view_env: dict, uncertainty: str = "tv",
+                      delta: float | None = None) -> None:
+    """Robust page: pin (setting, set, R′, R) as A, then show every policy's value under A and B, and two maps."""
     st.subheader("Compare two settings")
     method = st.session_state.get("robust_method", DEFAULTS["robust_method"])
-    pinned = pin_controls("robust", _setting(cfg, R_train=r_train, R_eval=r_eval, method=method))
+    pinned = pin_controls("robust", _setting(cfg, R_train=r_train, R_eval=r_eval, method=method, set=uncertainty,
+                                             delta=delta))
     if pinned is None:
         st.caption("Pin the current setting, change a radius or the sidebar, and compare.")
         return
     with section_errors():
+        a_set, a_delta = pinned.get("set", "tv"), pinned.get("delta")
         a_table = cache.robust_evaluation(pinned["env"], pinned["params"], pinned["n"], pinned["seed"],
-                                          pinned["R_train"], pinned["R_eval"])
+                                          pinned["R_train"], pinned["R_eval"], a_set, a_delta)
         merged = a_table[["policy", "value"]].merge(table[["policy", "value"]], on="policy", suffixes=(" A", " B"))
         merged["B − A"] = merged["value B"] - merged["value A"]
         best_a, best_b = a_table["value"].iloc[1:].max(), table["value"].iloc[1:].max()
@@ -320,8 +421,8 @@ def ab_robust_section(cfg, r_train: float, r_eval: float, table, view_env: dict)
         m[1].metric("B: best trained policy", f"{best_b:.3f}", delta=f"{best_b - best_a:+.3f} vs A")
         st.dataframe(merged, hide_index=True, key="ab_robust_table")
         a_res = robust_vs_plain(pinned["env"], pinned["params"], pinned["n"], pinned["seed"], pinned["method"],
-                                pinned["R_train"], pinned["R_eval"])
-        b_res = robust_vs_plain(cfg.env, cfg.params, cfg.n, cfg.seed, method, r_train, r_eval)
+                                pinned["R_train"], pinned["R_eval"], a_set)
+        b_res = robust_vs_plain(cfg.env, cfg.params, cfg.n, cfg.seed, method, r_train, r_eval, uncertainty)
         a_view = cache.environment_view(pinned["env"], pinned["params"])
         _maps_side_by_side(a_view, {**a_res["robust"], "title": f"A: {a_res['robust']['title']}"},
                            view_env, {**b_res["robust"], "title": f"B: {b_res['robust']['title']}"},

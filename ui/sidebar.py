@@ -69,6 +69,9 @@ DEFAULTS: dict[str, object] = {
     # Robust page: the paper's experiments use R = R' = 0.1.
     "robust_train_radius": 0.1,
     "robust_eval_radius": 0.1,
+    "robust_uncertainty": "tv",
+    "robust_radius_mode": "slider",
+    "robust_delta": 0.05,
     # Experiments page.
     "exp_figure": 2,
     "exp_methods": None,  # filled in below: the figure's readable defaults

@@ -43,22 +43,32 @@ def adversary_figure(view: Mapping) -> go.Figure:
     return fig
 
 
+SET_DASH = {"tv": None, "kl": "dash", "chi2": "dot"}
+SET_NAMES = {"tv": "TV", "kl": "KL", "chi2": "χ²"}
+
+
 def price_figure(rows: pd.DataFrame, tv_mean: float, tv_max: float, train_radius: float | None = None,
                  column: str = "robust") -> go.Figure:
-    """Target value of the policy trained at R′, against R′, one line per method; TV(Ps, Pt) marked.
+    """Target value of the policy trained at R′, against R′, one line per method and uncertainty set.
 
     Parameters
     ----------
-    rows : DataFrame of :func:`service.price_of_robustness`
+    rows : DataFrame of :func:`service.price_of_robustness` (several sets concatenated, told
+        apart by the ``set`` column: one dash per set, the method's colour)
     column : "robust" or "nominal"
     train_radius : float, optional
         The R′ the rest of the page uses (a vertical line).
     """
     fig = go.Figure()
-    for label, part in rows.groupby("policy", sort=False):
-        dash = "dash" if label == "Target-optimal" else None
-        fig.add_trace(go.Scatter(x=part["radius"], y=part[column], mode="lines+markers", name=label,
-                                 line={"color": part["color"].iloc[0], "dash": dash}, marker={"size": 5}))
+    sets = list(dict.fromkeys(rows["set"])) if "set" in rows else ["tv"]
+    for (label, kind), part in rows.assign(set=rows.get("set", "tv")).groupby(["policy", "set"], sort=False):
+        target = label == "Target-optimal"
+        dash = SET_DASH.get(kind) if len(sets) > 1 else ("dash" if target else None)
+        name = label if len(sets) == 1 else f"{label} · {SET_NAMES.get(kind, kind)}"
+        fig.add_trace(go.Scatter(x=part["radius"], y=part[column], mode="lines+markers", name=name,
+                                 line={"color": part["color"].iloc[0], "dash": dash,
+                                       "width": 3 if target else 2},
+                                 marker={"size": 5, "symbol": "star" if target else "circle"}))
     fig.add_vline(x=tv_mean, line={"color": "#888", "dash": "dot"}, annotation_text="mean TV(Ps, Pt)",
                   annotation_position="top right")
     fig.add_vline(x=tv_max, line={"color": "#bbb", "dash": "dot"}, annotation_text="max TV(Ps, Pt)",
@@ -66,8 +76,30 @@ def price_figure(rows: pd.DataFrame, tv_mean: float, tv_max: float, train_radius
     if train_radius is not None:
         fig.add_vline(x=train_radius, line={"color": "#444", "width": 1})
     what = "robust target value at R" if column == "robust" else "target value (nominal)"
-    fig.update_layout(xaxis_title="training radius R′", yaxis_title=what, height=420,
+    axis = "training radius R′" if sets == ["tv"] else "training radius R′ (in each set's own divergence)"
+    fig.update_layout(xaxis_title=axis, yaxis_title=what, height=420 + 20 * (len(sets) - 1),
                       margin={"l": 60, "r": 10, "t": 30, "b": 40}, legend={"orientation": "h", "y": -0.2})
+    return fig
+
+
+def certificate_figure(table: pd.DataFrame) -> go.Figure:
+    """The certified lower bound beside the true target value, one pair of bars per policy.
+
+    ``table`` is :func:`ibe_core.service.policy.certificate_table`; a policy whose radius
+    does not cover the target on every pair (the bound's assumption fails) is marked.
+    """
+    x = axis_names(list(table["policy"]))
+    fig = go.Figure()
+    fig.add_trace(go.Bar(x=x, y=table["certified lower bound"], name="certified lower bound",
+                         marker={"color": list(table["color"]), "pattern": {"shape": "/"}}))
+    fig.add_trace(go.Bar(x=x, y=table["target value"], name="true target value", marker_color="#555"))
+    broken = ~table["assumption holds"].astype(bool)
+    if broken.any():
+        fig.add_trace(go.Scatter(x=[v for v, b in zip(x, broken) if b], y=table["target value"][broken],
+                                 mode="markers", name="radius misses Pt somewhere (no guarantee)",
+                                 marker={"symbol": "x", "size": 14, "color": "#d62728"}))
+    fig.update_layout(barmode="group", height=380, yaxis_title="state-average value",
+                      margin={"l": 60, "r": 10, "t": 30, "b": 100}, legend={"orientation": "h", "y": -0.35})
     return fig
 
 

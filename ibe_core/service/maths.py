@@ -20,9 +20,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ibe_core import baselines, estimation, planning, service, side_info, simplex
+from ibe_core import estimation, planning, service, side_info, simplex
 from ibe_core.checks import check_choice
 from ibe_core.mdp import ShiftProblem, TabularMDP
+from ibe_core.service import policy as plans
 from ibe_core.service.params import check_tv_radius
 from ibe_core.theory import tv_per_pair
 
@@ -252,39 +253,81 @@ def _check_radii(radii: Sequence[float]) -> tuple[float, ...]:
     return radii
 
 
+#: The DRO baselines of the curve, after the estimators.
+BASELINES = ("dro", "dro_conservative")
+
+
+def policies_over_radii(env: str, params: Params, n: int, seed: int, who: str,
+                        radii: Sequence[float] = DEFAULT_RADII, uncertainty: str = "tv",
+                        given: np.ndarray | None = None) -> dict:
+    """One estimator's (or one DRO baseline's) robust policies at every radius R′ of a grid.
+
+    Parameters
+    ----------
+    who : an estimator (``service.ESTIMATORS``), ``"dro"`` or ``"dro_conservative"``
+    radii : radii in [0, 1], of the ``uncertainty`` set
+    uncertainty : {"tv", "kl", "chi2"}
+    given : the estimator's kernel, optional (already computed)
+
+    Returns
+    -------
+    dict with ``label`` (str), ``color`` (str), ``policies`` (ndarray (len(radii), S) int; a row of
+    ``-1`` where planning failed) and ``failed`` (tuple of the radii where it did, with the reason).
+    """
+    prob = service.problem(env, params)
+    check_choice(who, (*service.ESTIMATORS, *BASELINES), "method")
+    radii = _check_radii(radii)
+    uncertainty = plans.check_uncertainty(uncertainty)
+    Ps, Pt, R, gamma = prob.source.P, prob.target.P, prob.R, prob.gamma
+    if who in BASELINES:
+        centre, label = Ps, (service.DRO if who == "dro" else service.OVER_CONSERVATIVE)
+    else:
+        centre = given if given is not None else service.estimate(env, params, n, seed, who)
+        label = service.method_label(who)
+    policies = np.full((len(radii), prob.n_states), -1, dtype=np.int64)
+    failed = []
+    for k, r in enumerate(radii):
+        rho = plans.conservative_radius(Ps, Pt, r, uncertainty) if who == "dro_conservative" else r
+        try:
+            policies[k] = planning.solve(centre, R, gamma, radius=rho, uncertainty=uncertainty).policy
+        except RuntimeError as exc:  # a worst case that did not converge: leave a gap, say where
+            failed.append((r, str(exc)))
+    return {"label": label, "color": _color(who), "policies": policies, "failed": tuple(failed)}
+
+
 def robust_policies_over_radii(env: str, params: Params, n: int, seed: int, methods: Sequence[str],
                                radii: Sequence[float] = DEFAULT_RADII,
-                               given: Mapping[str, np.ndarray] | None = None) -> dict:
+                               given: Mapping[str, np.ndarray] | None = None, uncertainty: str = "tv",
+                               one=policies_over_radii) -> dict:
     """Robust policies trained at every radius R′ of a grid, for estimators and both DRO baselines.
 
     Parameters
     ----------
     methods : estimators (``service.ESTIMATORS``) to train on their estimate
-    radii : TV radii in [0, 1]
+    radii : radii in [0, 1]
     given : dict method -> kernel, optional (estimates already computed)
+    uncertainty : {"tv", "kl", "chi2"}, the set trained against
+    one : computes one method's row (:func:`policies_over_radii`, or a cached twin of it)
 
     Returns
     -------
-    dict with ``radii`` (tuple), ``policies`` (dict label -> ndarray (len(radii), S) int),
-    ``colors`` (dict label -> colour), ``tv_mean``, ``tv_max`` (float: TV(Ps, Pt) over pairs).
+    dict with ``radii`` (tuple), ``policies`` (dict label -> ndarray (len(radii), S) int, ``-1``
+    where planning failed), ``colors`` (dict label -> colour), ``failed`` (dict label -> tuple of
+    (radius, reason)), ``uncertainty`` (str), ``tv_mean``, ``tv_max`` (float: TV(Ps, Pt) over pairs).
     """
     prob = service.problem(env, params)
     methods = tuple(dict.fromkeys(check_choice(m, service.ESTIMATORS, "method") for m in methods))
     radii = _check_radii(radii)
-    Ps, Pt, R, gamma = prob.source.P, prob.target.P, prob.R, prob.gamma
-    kernels = {m: (given[m] if given and m in given else service.estimate(env, params, n, seed, m)) for m in methods}
-    policies, colors = {}, {}
-    for m in methods:
-        label = service.method_label(m)
-        policies[label] = np.array([planning.solve(kernels[m], R, gamma, radius=r).policy for r in radii])
-        colors[label] = _color(m)
-    policies[service.DRO] = np.array([baselines.dro_policy(Ps, R, gamma, r) for r in radii])
-    colors[service.DRO] = _color("dro")
-    policies[service.OVER_CONSERVATIVE] = np.array(
-        [baselines.over_conservative_dro_policy(Ps, Pt, R, gamma, r) for r in radii])
-    colors[service.OVER_CONSERVATIVE] = _color("dro_conservative")
-    tv = tv_per_pair(Ps, Pt)
-    return {"radii": radii, "policies": policies, "colors": colors,
+    uncertainty = plans.check_uncertainty(uncertainty)
+    policies, colors, failed = {}, {}, {}
+    for who in (*methods, *BASELINES):
+        kernel = given.get(who) if given else None
+        row = one(env, params, n, seed, who, radii, uncertainty, kernel)
+        policies[row["label"]], colors[row["label"]] = row["policies"], row["color"]
+        if row["failed"]:
+            failed[row["label"]] = row["failed"]
+    tv = tv_per_pair(prob.source.P, prob.target.P)
+    return {"radii": radii, "policies": policies, "colors": colors, "failed": failed, "uncertainty": uncertainty,
             "tv_mean": float(tv.mean()), "tv_max": float(tv.max())}
 
 
@@ -293,25 +336,31 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
 
     Parameters
     ----------
-    training : output of :func:`robust_policies_over_radii`
+    training : output of :func:`robust_policies_over_radii`; the robust value is taken over the
+        ball of its ``uncertainty`` set (TV when absent) around the true target
     eval_radius : float in [0, 1]
 
     Returns
     -------
     DataFrame with columns ``policy``, ``radius`` (R′), ``nominal`` (state-average target value),
-    ``robust`` (state-average robust target value at R), ``color``; plus the target optimum of each
-    as rows of policy ``"Target-optimal"`` (one per radius, the same value).
+    ``robust`` (state-average robust target value at R), ``color``, ``set`` (the uncertainty set);
+    plus the target optimum of each as rows of policy ``"Target-optimal"`` (one per radius, the same
+    value).  Radii where planning failed have nan values.
     """
     prob = service.problem(env, params)
     r_eval = _check_radius(eval_radius, "evaluation radius R")
+    uncertainty = plans.check_uncertainty(training.get("uncertainty", "tv"))
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
     seen: dict[bytes, tuple[float, float]] = {}
 
     def judge(pol: np.ndarray) -> tuple[float, float]:
+        if (pol < 0).any():
+            return float("nan"), float("nan")
         key = pol.tobytes()
         if key not in seen:
             seen[key] = (planning.performance(planning.evaluate(pol, Pt, R, gamma)),
-                         planning.performance(planning.evaluate(pol, Pt, R, gamma, radius=r_eval)))
+                         planning.performance(planning.evaluate(pol, Pt, R, gamma, radius=r_eval,
+                                                                uncertainty=uncertainty)))
         return seen[key]
 
     rows = []
@@ -320,10 +369,12 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
             nominal, robust = judge(pol)
             rows.append((label, r, nominal, robust, training["colors"][label]))
     best_nominal = planning.performance(planning.solve(Pt, R, gamma).values)
-    best_robust = planning.performance(planning.solve(Pt, R, gamma, radius=r_eval).values)
+    best_robust = planning.performance(planning.solve(Pt, R, gamma, radius=r_eval, uncertainty=uncertainty).values)
     color = _color("target_optimal")
     rows += [("Target-optimal", r, best_nominal, best_robust, color) for r in training["radii"]]
-    return pd.DataFrame(rows, columns=["policy", "radius", "nominal", "robust", "color"])
+    out = pd.DataFrame(rows, columns=["policy", "radius", "nominal", "robust", "color"])
+    out["set"] = uncertainty
+    return out
 
 
 # --------------------------------------------------------------------------- planning step by step
@@ -348,8 +399,10 @@ def trace_view(env: str, params: Params, n: int, seed: int, kernel: str, radius:
 
 
 def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, train_radius: float,
-                    eval_radius: float, given: np.ndarray | None = None) -> dict:
+                    eval_radius: float, given: np.ndarray | None = None, uncertainty: str = "tv") -> dict:
     """One estimator's plain (R′ = 0) and robust (R′) plug-in policies, with their robust target values at R.
+
+    Both radii are of the ``uncertainty`` set (``"tv"``, ``"kl"``, ``"chi2"``).
 
     Returns
     -------
@@ -360,12 +413,14 @@ def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, tr
     check_choice(method, service.ESTIMATORS, "method")
     r_train = _check_radius(train_radius, "training radius R′")
     r_eval = _check_radius(eval_radius, "evaluation radius R")
+    uncertainty = plans.check_uncertainty(uncertainty)
     P = given if given is not None else service.estimate(env, params, n, seed, method)
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
+    tag = "" if uncertainty == "tv" else f" {plans.UNCERTAINTY_LABELS[uncertainty]}"
     panels = {}
-    for key, r, title in (("plain", 0.0, "plain (R′ = 0)"), ("robust", r_train, f"robust (R′ = {r_train:.2f})")):
-        pol = planning.solve(P, R, gamma, radius=r).policy
-        values = planning.evaluate(pol, Pt, R, gamma, radius=r_eval)
+    for key, r, title in (("plain", 0.0, "plain (R′ = 0)"), ("robust", r_train, f"robust (R′ = {r_train:.2f}{tag})")):
+        pol = planning.solve(P, R, gamma, radius=r, uncertainty=uncertainty).policy
+        values = planning.evaluate(pol, Pt, R, gamma, radius=r_eval, uncertainty=uncertainty)
         panels[key] = {"title": f"{service.method_label(method)}, {title}", "policy": np.asarray(pol),
                        "values": np.asarray(values), "performance": planning.performance(values)}
     panels["differ"] = int((panels["plain"]["policy"] != panels["robust"]["policy"]).sum())
