@@ -7,6 +7,12 @@ Commands
     FIM-trace program (11) and writes ``figN.csv`` (one row per cell),
     ``figN_summary.csv`` (mean and 95 % t-interval per method and n) and
     ``figN.html`` (interactive plotly figure) into ``--out``.
+``reproduce --figure STUDY``
+    A study the paper does not run (``misspec``, ``iwfqi-source``, ``ties``,
+    ``uncertainty``; :mod:`ibe_core.experiments.studies`), the same three
+    kinds of file named after it (``misspec.csv`` ...); ``--grid`` sets its
+    own axis.  ``selection`` writes how often the held-out choice of side
+    information is the best one by true TV.
 ``sweep``
     Any grid: environments x methods x settings x sizes x runs, same outputs
     (``sweep.csv``, ``sweep_summary.csv``, and ``sweep.html`` if ``--metric``).
@@ -42,10 +48,12 @@ from ibe_core.experiments import (
     SETTINGS,
     SweepConfig,
     fim_rows,
+    studies,
     summarize,
     sweep,
 )
 from ibe_core.experiments.cells import SAMPLING
+from ibe_core.experiments.figures import STUDIES
 
 DEFAULT_CACHE = ".ibe_cache"
 
@@ -128,6 +136,30 @@ def _param(text: str) -> tuple[str, object]:
     return key.strip(), value
 
 
+#: Ids of ``reproduce --figure`` beyond the figures and studies: the side-information selection study.
+SELECTION = "selection"
+FIGURE_IDS = (*FIGURES, *STUDIES, SELECTION)
+
+
+def _figure_arg(text: str) -> int | str:
+    """``--figure``: a number (``"3"`` -> 3) or a study name, left to argparse's choice check."""
+    text = text.strip()
+    return int(text) if text.isdigit() else text
+
+
+def _grid_list(text: str) -> list:
+    """``--grid``: numbers (factors, radii, source sizes) or names (tie rules), comma- or space-separated."""
+    values = []
+    for v in text.replace(",", " ").split():
+        try:
+            values.append(json.loads(v))
+        except ValueError:
+            values.append(v)
+    if not values:
+        raise argparse.ArgumentTypeError(f"{text!r} names nothing; give at least one value (comma-separated)")
+    return values
+
+
 def _flatten(lists) -> list:
     return [v for chunk in (lists or []) for v in chunk]
 
@@ -183,11 +215,21 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the sweep behind one figure of the paper and write figN.csv (one row per "
                     "cell), figN_summary.csv (means and 95 % t-intervals) and figN.html into --out. "
                     "Finished cells are cached, so a rerun reloads and an interrupted run resumes.\n\n"
-                    + "\n".join(f"  {k:>2}: {s.caption}" for k, s in FIGURES.items()),
+                    + "\n".join(f"  {k:>2}: {s.caption}" for k, s in FIGURES.items())
+                    + "\n\nStudies beyond the paper (sizes default to "
+                    + ",".join(map(str, studies.DEFAULT_SIZES)) + "):\n"
+                    + "\n".join(f"  {k}: {s.caption}" for k, s in STUDIES.items())
+                    + f"\n  {SELECTION}: how often the held-out log-likelihood picks the best side information by "
+                      "true TV (frozen lake, taxi)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    rep.add_argument("--figure", type=int, required=True, choices=sorted(FIGURES), metavar="N",
-                     help=f"figure number, one of {figures}")
+    rep.add_argument("--figure", type=_figure_arg, required=True, choices=FIGURE_IDS, metavar="N|STUDY",
+                     help=f"figure number, one of {figures}; or a study beyond the paper: "
+                          f"{', '.join(STUDIES)}, {SELECTION}")
+    rep.add_argument("--grid", type=_grid_list, nargs="+", metavar="VALUES",
+                     help="a study's own axis: misspec factors (e.g. 0.5,1,2), iwfqi-source source transitions "
+                          "per pair (1,3,10), ties rules (first,random), uncertainty radii (0,0.05,0.1); "
+                          "default: " + "; ".join(f"{k} {','.join(map(str, v))}" for k, v in studies.GRIDS.items()))
     rep.add_argument("--env", type=_name_list, nargs="+", metavar="ENV",
                      help="environments (default: the figure's own); one of " + ", ".join(envs.names()))
     rep.add_argument("--methods", type=_name_list, nargs="+", metavar="M",
@@ -300,17 +342,19 @@ def _run_grid(args, env_names, methods, settings, label: str) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def _write(out: Path, stem: str, rows: pd.DataFrame, figs: dict) -> list[Path]:
-    """Write ``stem.csv``, ``stem_summary.csv`` (sweeps) and one HTML file per figure.
+def _write(out: Path, stem: str, rows: pd.DataFrame, figs: dict, summary: pd.DataFrame | None = None) -> list[Path]:
+    """Write ``stem.csv``, ``stem_summary.csv`` (sweeps, or ``summary`` if given) and one HTML file per figure.
 
     ``figs`` maps a file stem to a plotly figure.
     """
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{stem}.csv"]
     rows.to_csv(paths[0], index=False)
-    if "method" in rows.columns:
+    if summary is None and "method" in rows.columns:
+        summary = summarize(rows)
+    if summary is not None:
         paths.append(out / f"{stem}_summary.csv")
-        summarize(rows).to_csv(paths[-1], index=False)
+        summary.to_csv(paths[-1], index=False)
     for name, fig in figs.items():
         paths.append(out / f"{name}.html")
         # self-contained: the page must open without network access
@@ -318,9 +362,69 @@ def _write(out: Path, stem: str, rows: pd.DataFrame, figs: dict) -> list[Path]:
     return paths
 
 
+def _per_env_figures(spec, rows, env_names, methods, stem: str, title: str) -> dict:
+    """One figure per environment: ``stem`` for the first, ``stem_<env>`` for the others."""
+    from ibe_core.figures import figure_for
+
+    return {(stem if i == 0 else f"{stem}_{e}"): figure_for(spec, rows[rows["env"] == e], methods=methods,
+                                                             title=f"{title} — {envs.title(e)}")
+            for i, e in enumerate(env_names)}
+
+
+def _study(args, spec) -> list[Path]:
+    """``reproduce --figure STUDY``: the study's rows, their summary and its figures."""
+    from ibe_core.figures import figure_for
+
+    env_names = _check_envs(_flatten(args.env)) if args.env else list(spec.default_envs)
+    methods = list(dict.fromkeys(_flatten(args.methods))) or None
+    sizes = _flatten(args.sizes) or list(studies.DEFAULT_SIZES)
+    grid = _flatten(args.grid) or None
+    cache = None if args.no_cache else args.cache
+    config = SweepConfig(ties=args.ties, sampling=args.sampling)
+    frames = []
+    for env in env_names:
+        bar = None if args.quiet else ProgressBar(f"{spec.number} {env}")
+        frames.append(studies.study_rows(spec.number, env, methods, sizes, args.runs, seed=args.seed,
+                                         radius=args.radius, env_params=dict(args.param) or None, grid=grid,
+                                         cache_dir=cache, progress=bar, n_jobs=args.jobs, config=config))
+    rows = pd.concat(frames, ignore_index=True)
+    stem, title = str(spec.number), f"{spec.label}: {spec.title}"
+    shown = None if methods is None else [m for m in methods if m not in spec.references]
+    if spec.number == "iwfqi-source":  # one panel per environment
+        figs = {stem: figure_for(spec, rows, methods=shown, title=title)}
+    else:
+        figs = _per_env_figures(spec, rows, env_names, shown, stem, title)
+    return _write(Path(args.out), stem, rows, figs, summary=studies.summarize_study(rows, spec.number))
+
+
+def _selection(args) -> list[Path]:
+    """``reproduce --figure selection``: how often the held-out choice is the best candidate by true TV."""
+    from ibe_core.experiments import selection
+    from ibe_core.figures.curves import selection_figure
+
+    env_names = _check_envs(_flatten(args.env)) if args.env else list(selection.DEFAULT_ENVS)
+    sizes = _flatten(args.sizes) or list(selection.DEFAULT_SIZES)
+    frames = []
+    for env in env_names:
+        bar = None if args.quiet else ProgressBar(f"selection {env}")
+        frames.append(selection.study_frame(env, sizes, args.runs, seed=args.seed,
+                                            env_params=dict(args.param) or None, progress=bar))
+    rows = pd.concat(frames, ignore_index=True)
+    summary = selection.hit_rates(rows)
+    fig = selection_figure(summary, title="Side information chosen by held-out log-likelihood")
+    return _write(Path(args.out), SELECTION, rows, {SELECTION: fig}, summary=summary)
+
+
 def _reproduce(args) -> list[Path]:
     from ibe_core.figures import figure_for
 
+    if args.grid and args.figure not in STUDIES:
+        raise CLIError(f"--grid sets a study's own axis; figure {args.figure} has none "
+                       f"(studies: {', '.join(STUDIES)})")
+    if args.figure == SELECTION:
+        return _selection(args)
+    if args.figure in STUDIES:
+        return _study(args, STUDIES[args.figure])
     spec = FIGURES[args.figure]
     out = Path(args.out)
     stem = f"fig{spec.number}"
@@ -338,9 +442,7 @@ def _reproduce(args) -> list[Path]:
     rows = _run_grid(args, env_names, methods, (spec.setting,), stem)
     if spec.metric == "bound":
         # one file per environment (each figure has a panel per method)
-        figs = {(stem if i == 0 else f"{stem}_{e}"): figure_for(
-                    spec, rows[rows["env"] == e], methods=methods, title=f"{title} — {envs.title(e)}")
-                for i, e in enumerate(env_names)}
+        figs = _per_env_figures(spec, rows, env_names, methods, stem, title)
     else:
         figs = {stem: figure_for(spec, rows, methods=methods, envs=env_names, title=title)}
     return _write(out, stem, rows, figs)

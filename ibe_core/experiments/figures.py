@@ -3,7 +3,10 @@
 A :class:`FigureSpec` names the figure's metric, setting, methods and the
 environments it is meant for; :data:`FIGURES` holds the paper's figures 2, 3,
 4, 7, 8, 9, 10 (sweeps, :func:`ibe_core.experiments.sweep`) and 11 (the
-FIM-trace program of App. E.3, :func:`fim_rows`).  The plot of a figure is
+FIM-trace program of App. E.3, :func:`fim_rows`).  :data:`STUDIES` holds the
+sensitivity studies the paper does not run, named by strings (``"misspec"``,
+``"iwfqi-source"``, ``"ties"``, ``"uncertainty"``; their runs are in
+:mod:`ibe_core.experiments.studies`).  The plot of a figure or study is
 chosen in one place, :func:`ibe_core.figures.figure_for`.
 """
 from __future__ import annotations
@@ -34,7 +37,8 @@ class FigureSpec:
 
     Attributes
     ----------
-    number : int
+    number : int or str
+        The paper's figure number, or a study's name (:data:`STUDIES`).
     title : str
         What the figure shows, without its environments or radius
         (``"Target performance, non-robust setting"``).
@@ -52,9 +56,17 @@ class FigureSpec:
         Default TV radius of a robust figure (``None`` for a non-robust one).
     source : str
         Where in the paper the figure's data come from, if not a sweep.
+    x : str
+        The column on the horizontal axis (``"n"`` for the paper's curves; a
+        study's own axis such as ``"factor"`` or ``"radius"``).
+    panels : tuple of str
+        A study's default environments on the command line (a study is meant
+        for no environment in particular, so ``envs`` is empty).
+    beyond : str
+        For a study: the one-line question the paper leaves open.
     """
 
-    number: int
+    number: int | str
     title: str
     envs: tuple[str, ...]
     setting: str
@@ -63,6 +75,24 @@ class FigureSpec:
     references: tuple[str, ...] = REFERENCE_METHODS
     radius: float | None = None
     source: str = ""
+    x: str = "n"
+    panels: tuple[str, ...] = ()
+    beyond: str = ""
+
+    @property
+    def is_study(self) -> bool:
+        """Whether this is one of :data:`STUDIES` (beyond the paper) rather than a paper figure."""
+        return isinstance(self.number, str)
+
+    @property
+    def label(self) -> str:
+        """``"Fig. 3"`` or ``"Study 'misspec'"``."""
+        return f"Study '{self.number}'" if self.is_study else f"Fig. {self.number}"
+
+    @property
+    def default_envs(self) -> tuple[str, ...]:
+        """The environments the command line runs by default: the figure's own, or a study's panels."""
+        return self.envs or self.panels
 
     @property
     def is_sweep(self) -> bool:
@@ -77,9 +107,10 @@ class FigureSpec:
     @property
     def envs_label(self) -> str:
         """``"toy text"``, ``"classic control"``, an environment's title, or ``""``."""
-        if self.envs in _FAMILIES:
-            return _FAMILIES[self.envs]
-        return ", ".join(_envs.title(e) for e in self.envs)
+        envs = self.default_envs
+        if envs in _FAMILIES:
+            return _FAMILIES[envs]
+        return ", ".join(_envs.title(e) for e in envs)
 
     @property
     def caption(self) -> str:
@@ -109,6 +140,31 @@ FIGURES: Mapping[int, FigureSpec] = MappingProxyType({
                    "fim", (), references=(), source="App. E.3"),
 })
 
+_IBE_KINDS = tuple(m for m in ESTIMATOR_METHODS if m not in ("vanilla", "vanilla_source"))
+_TIES_METHODS = ("vanilla", "distance", "density_local", "q_learning", "dro", "dro_conservative",
+                 *REFERENCE_METHODS)
+
+STUDIES: Mapping[str, FigureSpec] = MappingProxyType({
+    "misspec": FigureSpec(
+        "misspec", "Target performance vs the side-information factor", (), "nonrobust", "performance",
+        (*_IBE_KINDS, "vanilla", *REFERENCE_METHODS), references=("vanilla", *REFERENCE_METHODS), x="factor",
+        panels=("frozen_lake",),
+        beyond="When does side information start to hurt? Factor > 1 loosens the oracle bounds (slack = "
+               "factor − 1), factor < 1 mis-specifies them (the target may fall outside)."),
+    "iwfqi-source": FigureSpec(
+        "iwfqi-source", "IWFQI vs IBE for 1, 3 and 10 source transitions per pair", (), "nonrobust",
+        "performance", ("vanilla", "distance", "density_local", "iwfqi", *REFERENCE_METHODS), panels=TOY_TEXT,
+        beyond="The paper gives IWFQI no source sample size; how much does its comparison with IBE depend on it?"),
+    "ties": FigureSpec(
+        "ties", "Fig. 3 and 4 under first and random tie-breaking", (), "both", "performance", _TIES_METHODS,
+        radius=DEFAULT_RADIUS, panels=TOY_TEXT,
+        beyond="Greedy policies send ties to the first action; which of Fig. 3/4's conclusions hinge on it?"),
+    "uncertainty": FigureSpec(
+        "uncertainty", "Robust target value vs radius for TV, KL and χ² balls", (), "robust", "robust_performance",
+        ("vanilla", "density_local", "target_optimal"), references=(), x="radius", panels=("frozen_lake",),
+        beyond="The paper's robust setting uses TV balls only; how do KL and χ² balls of the same radius compare?"),
+})
+
 #: The sample sizes of Fig. 11.
 FIM_SIZES = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
 #: Fig. 11's prior: bounds on the first two moments of the next state on
@@ -117,9 +173,17 @@ FIM_MEAN_BOUND = 0.4
 FIM_SECOND_MOMENT_BOUND = 0.25
 
 
-def figure_spec(number: int) -> FigureSpec:
-    """The :class:`FigureSpec` of figure ``number``; unknown numbers raise ``ValueError``."""
+def figure_spec(number: int | str) -> FigureSpec:
+    """The :class:`FigureSpec` of figure ``number`` or of study ``number`` (a name); unknown ids: ``ValueError``."""
+    if isinstance(number, str):
+        return STUDIES[check_choice(number, list(STUDIES), "study")]
     return FIGURES[check_choice(number, list(FIGURES), "figure")]
+
+
+def figure_id(text) -> int | str:
+    """A figure number or a study name as typed (``"3"`` -> 3, ``"misspec"`` -> ``"misspec"``), checked."""
+    value = int(text) if isinstance(text, str) and text.strip().isdigit() else text
+    return check_choice(value, [*FIGURES, *STUDIES], "figure")
 
 
 def sweep_figure_numbers() -> list[int]:

@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from ibe_core import envs, estimation, sampling, side_info
 from ibe_core.checks import check_kernel, check_rng
@@ -126,20 +127,50 @@ def select_side_info(transitions, Ps, candidates, folds: int = 5, rng=None,
     return Selection(best, scores, fold_scores)
 
 
-def selection_study(env: str, sizes, runs: int, seed: int = 0, kinds=("distance", "moment", "density_global",
-                    "density_local"), folds: int = 5) -> list[dict]:
+#: The selection study's default environments and sample sizes (``reproduce --figure selection``).
+DEFAULT_ENVS = ("frozen_lake", "cliff_walking", "taxi")
+DEFAULT_SIZES = (50, 200, 1000, 5000)
+DEFAULT_KINDS = ("distance", "moment", "density_global", "density_local")
+
+
+def selection_study(env: str, sizes, runs: int, seed: int = 0, kinds=DEFAULT_KINDS, folds: int = 5,
+                    env_params: Mapping | None = None, progress=None) -> list[dict]:
     """How often the held-out choice is the best candidate by true mean TV error.
 
-    Candidates: vanilla and the oracle side information of each kind in ``kinds``.
+    Candidates: vanilla and the oracle side information of each kind in
+    ``kinds``.  Draw ``(n, run)`` samples ``n`` target transitions (pairs
+    uniform) from ``SeedSequence(seed, spawn_key=(n, run))``; the same stream
+    then splits them into folds.
+
+    Parameters
+    ----------
+    env : str
+    sizes : list of int
+    runs : int >= 1
+    seed : int
+    kinds : list of str
+    folds : int >= 2
+    env_params : mapping, optional
+        Keywords of ``envs.make``.
+    progress : callable(done, total), optional
+        Called after each ``(n, run)``.
 
     Returns
     -------
     list of dict
-        One row per ``(n, run)``: ``env, n, run, chosen, best_by_tv, hit``.
+        One row per ``(n, run)``: ``env, n, run, chosen, best_by_tv, hit``,
+        ``tv_chosen`` and ``tv_best`` (mean TV error of the estimates of the
+        chosen and of the best candidate, from all ``n`` transitions).
     """
-    prob = envs.make(env)
+    from ibe_core import checks
+
+    prob = envs.make(env, **dict(env_params or {}))
     Ps, Pt = prob.source.P, prob.target.P
     S, A, _ = Ps.shape
+    sizes = checks.check_sizes(sizes, "sizes")
+    runs = checks.check_positive_int(runs, "runs", 10_000)
+    seed = checks.check_seed(seed)
+    progress = checks.check_callable(progress, "progress")
     candidates = {"vanilla": None}
     for kind in kinds:
         features = prob.features if kind == "moment" else None
@@ -149,11 +180,48 @@ def selection_study(env: str, sizes, runs: int, seed: int = 0, kinds=("distance"
         for run in range(runs):
             rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(n), run)))
             tr = sampling.sample_transitions(Pt, int(n), rng)
-            choice = select_side_info(tr, Ps, candidates, folds=folds, rng=rng)
+            choice = select_side_info(tr, Ps, candidates, folds=min(folds, int(n)), rng=rng)
             counts = sampling.counts_from_transitions(tr, S, A)
             tv = {name: float(0.5 * np.abs(estimation.estimate(counts, Ps, info) - Pt).sum(axis=2).mean())
                   for name, info in candidates.items()}
             best = min(tv, key=lambda name: tv[name])
             rows.append({"env": env, "n": int(n), "run": run, "chosen": choice.best, "best_by_tv": best,
-                         "hit": choice.best == best})
+                         "hit": choice.best == best, "tv_chosen": tv[choice.best], "tv_best": tv[best]})
+            if progress is not None:
+                progress(len(rows), len(sizes) * runs)
     return rows
+
+
+def study_frame(env: str, sizes, runs: int, seed: int = 0, env_params: Mapping | None = None,
+                progress=None, **kwargs) -> pd.DataFrame:
+    """:func:`selection_study` as a DataFrame (same columns)."""
+    return pd.DataFrame(selection_study(env, sizes, runs, seed, env_params=env_params, progress=progress, **kwargs))
+
+
+def hit_rates(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per environment and ``n``: how often the choice was the best candidate by true TV.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``env, n, runs, hits, hit_rate, ci_low, ci_high`` (Wilson 95 %
+        interval), ``tv_regret`` (mean ``tv_chosen - tv_best``),
+        ``chosen_most`` and ``best_most`` (the candidate chosen most often, and
+        the one most often best).
+    """
+    out = []
+    for (env, n), part in rows.groupby(["env", "n"], sort=False):
+        k, m = int(part["hit"].sum()), len(part)
+        low, high = _wilson(k, m)
+        out.append({"env": env, "n": int(n), "runs": m, "hits": k, "hit_rate": k / m, "ci_low": low,
+                    "ci_high": high, "tv_regret": float((part["tv_chosen"] - part["tv_best"]).mean()),
+                    "chosen_most": part["chosen"].mode().iloc[0], "best_most": part["best_by_tv"].mode().iloc[0]})
+    return pd.DataFrame(out)
+
+
+def _wilson(k: int, m: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``k / m`` (95 % by default)."""
+    p = k / m
+    centre = (p + z * z / (2 * m)) / (1 + z * z / m)
+    half = z * np.sqrt(p * (1 - p) / m + z * z / (4 * m * m)) / (1 + z * z / m)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))

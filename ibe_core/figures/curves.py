@@ -8,6 +8,8 @@ Pure plotly builders (no Streamlit) over the tidy rows of
   target policies as horizontal reference lines (Fig. 2, 3, 4, 7, 8).
 - :func:`bound_curves_figure` -- evaluation error and its bound (Thm 5,
   Cor. 7), one panel per method (Fig. 9, 10).
+- :func:`panel_curves_figure` -- a metric against any column, panels by
+  one or two columns, several curves per method (the studies).
 
 Names, colours and dash styles come from :mod:`ibe_core.experiments.registry`,
 so a method looks the same everywhere.
@@ -23,7 +25,7 @@ from plotly.subplots import make_subplots
 
 from ibe_core.envs import title as title_of
 from ibe_core.experiments.registry import REFERENCE_METHODS, method_info
-from ibe_core.experiments.summary import summarize
+from ibe_core.experiments.summary import summarize, t_half_width
 
 METRIC_TITLES = {
     "tv_error": "mean TV(P̂, Pt) over pairs",
@@ -243,4 +245,153 @@ def bound_curves_figure(
         title=title, height=330 * n_rows + 80, width=1200, template="plotly_white",
         margin={"l": 60, "r": 20, "t": 80, "b": 50}, legend={"font": {"size": 10}},
     )
+    return fig
+
+
+_VARIANT_DASHES = ("solid", "dash", "dot", "dashdot", "longdash", "longdashdot")
+
+
+def _facet_values(rows: pd.DataFrame, column: str | None) -> list:
+    return [None] if column is None else list(dict.fromkeys(rows[column]))
+
+
+def panel_curves_figure(
+    rows: pd.DataFrame,
+    metric: str,
+    x: str = "n",
+    cols: str | None = "env",
+    facet_rows: str | None = None,
+    variant: str | None = None,
+    methods=None,
+    references=(),
+    labels=None,
+    title: str = "",
+    log_x: bool = True,
+    x_title: str | None = None,
+    level: float = 0.95,
+) -> go.Figure:
+    """Mean ``metric`` vs any column ``x``, a ``level`` t-band per curve, panels by one or two columns.
+
+    The studies' figure: like :func:`curves_figure`, but the horizontal axis,
+    the panel columns and rows, and a second curve key (``variant``: a
+    method's curves for several tie rules or source sizes, drawn in the
+    method's colour with one dash style per variant) are columns of ``rows``.
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        Tidy rows with the columns ``method``, ``x``, ``metric`` and those named below.
+    metric, x : str
+    cols, facet_rows : str, optional
+        Columns whose values are the panel columns and rows (``None``: one).
+    variant : str, optional
+        Column telling apart several curves of one method (NaN: the method's only curve).
+    methods : list of str, optional
+        Curves, in order (default: every method in ``rows`` that is not a reference).
+    references : list of str
+        Methods drawn as horizontal lines at their mean in each panel.
+    labels : mapping column -> callable(value) -> str, optional
+        How panel and variant values are written (default ``str``; environments by their title).
+    title : str
+    log_x : bool
+    x_title : str, optional
+    level : float
+
+    Returns
+    -------
+    plotly.graph_objects.Figure
+    """
+    rows = _check_rows(rows)
+    for col in (x, metric, cols, facet_rows, variant):
+        if col is not None and col not in rows.columns:
+            raise ValueError(f"rows lack the column {col!r}")
+    labels = {"env": title_of, **(labels or {})}
+    show = {c: labels.get(c, str) for c in (cols, facet_rows, variant) if c is not None}
+    references = [m for m in references if m in set(rows["method"])]
+    if methods is None:
+        methods = [m for m in dict.fromkeys(rows["method"]) if m not in references]
+    col_values, row_values = _facet_values(rows, cols), _facet_values(rows, facet_rows)
+    titles = [" · ".join(show[c](v) for c, v in ((facet_rows, rv), (cols, cv)) if c is not None)
+              for rv in row_values for cv in col_values]
+    fig = make_subplots(rows=len(row_values), cols=len(col_values), subplot_titles=titles,
+                        horizontal_spacing=0.06 if len(col_values) > 1 else 0.0,
+                        vertical_spacing=0.14 if len(row_values) > 1 else 0.0)
+    data = rows.assign(_variant=rows[variant].fillna(-1) if variant else 0)
+    keys = [k for k in (facet_rows, cols) if k is not None]
+    table = (data.dropna(subset=[metric, x]).groupby([*keys, "method", "_variant", x], sort=False)[metric]
+             .agg(mean="mean", std="std", count="count").reset_index())
+    table["ci_half"] = t_half_width(table["std"].to_numpy(), table["count"].to_numpy(), level)
+    variants = list(dict.fromkeys(data["_variant"]))
+    shown: set[str] = set()
+    for i, rv in enumerate(row_values, start=1):
+        for j, cv in enumerate(col_values, start=1):
+            panel, raw = table, data
+            for c, v in ((facet_rows, rv), (cols, cv)):
+                if c is not None:
+                    panel, raw = panel[panel[c] == v], raw[raw[c] == v]
+            if panel.empty:
+                continue
+            xs = np.sort(panel[x].unique())
+            for method in methods:
+                for var in variants:
+                    t = panel[(panel["method"] == method) & (panel["_variant"] == var)].sort_values(x)
+                    if t.empty:
+                        continue
+                    info = method_info(method)
+                    name = info.label if variant is None or var == -1 else f"{info.label} ({show[variant](var)})"
+                    dash = info.dash if variant is None or var == -1 else \
+                        _VARIANT_DASHES[variants.index(var) % len(_VARIANT_DASHES)]
+                    band = _band(t[x], t["mean"] - t["ci_half"], t["mean"] + t["ci_half"], info.color, name)
+                    if band is not None:
+                        fig.add_trace(band, row=i, col=j)
+                    curve = _mean_curve(t[x], t["mean"], t["ci_half"], method, name not in shown, name=name,
+                                        dash=dash)
+                    curve.hovertemplate = curve.hovertemplate.replace("n = ", f"{x} = ")
+                    fig.add_trace(curve, row=i, col=j)
+                    shown.add(name)
+            for method in references:
+                # a reference does not vary along x (its rows may not even have an x): its mean in the panel
+                value = float(raw.loc[raw["method"] == method, metric].mean())
+                if not math.isfinite(value):
+                    continue
+                ends = (xs[0], xs[-1]) if xs.size > 1 else (xs[0] * 0.9, xs[0] * 1.1)
+                fig.add_trace(_reference_line(ends, value, method,
+                                              method_info(method).label not in shown), row=i, col=j)
+                shown.add(method_info(method).label)
+    if log_x:
+        fig.update_xaxes(type="log")
+    fig.update_xaxes(title_text=x_title or (SAMPLE_AXIS if x == "n" else x), row=len(row_values))
+    for i in range(1, len(row_values) + 1):
+        fig.update_yaxes(title_text=METRIC_TITLES.get(metric, metric), row=i, col=1)
+    fig.update_layout(
+        title=title, height=380 * len(row_values) + 180, width=max(560, 430 * len(col_values)),
+        template="plotly_white", margin={"l": 70, "r": 20, "t": 80, "b": 150},
+        legend={"orientation": "h", "y": -0.12 - 0.3 / len(row_values), "x": 0.5, "xanchor": "center",
+                "yanchor": "top"},
+    )
+    return fig
+
+
+def selection_figure(summary: pd.DataFrame, title: str = "") -> go.Figure:
+    """How often the held-out choice of side information is the best by true TV, vs ``n``, one line per environment.
+
+    Parameters
+    ----------
+    summary : pandas.DataFrame
+        ``experiments.selection.hit_rates`` rows (``env, n, hit_rate, ci_low, ci_high``).
+    """
+    fig = go.Figure()
+    palette = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
+    for i, (env, t) in enumerate(summary.groupby("env", sort=False)):
+        t = t.sort_values("n")
+        color = palette[i % len(palette)]
+        band = _band(t["n"], t["ci_low"], t["ci_high"], color, env)
+        if band is not None:
+            fig.add_trace(band)
+        fig.add_trace(go.Scatter(x=t["n"], y=t["hit_rate"], mode="lines+markers", name=title_of(env),
+                                 line={"color": color, "width": 2},
+                                 hovertemplate=f"{title_of(env)}<br>n = %{{x}}<br>%{{y:.0%}}<extra></extra>"))
+    fig.update_xaxes(type="log", dtick=1, title_text=SAMPLE_AXIS)
+    fig.update_yaxes(range=[0, 1.02], tickformat=".0%", title_text="choice = best candidate by true TV")
+    fig.update_layout(title=title, height=460, width=720, template="plotly_white")
     return fig

@@ -1,0 +1,448 @@
+"""Sensitivity studies the paper does not run: tidy rows, through the sweep engine where it fits.
+
+Each study of :data:`ibe_core.experiments.figures.STUDIES` is run by
+:func:`study_rows`; every finished cell goes to the same per-cell cache as a
+sweep's (``cache_dir``), ``progress(done, total)`` is called as cells finish
+(the cached ones count at once), and ``only_cached=True`` returns what a
+stopped run finished.
+
+``"ties"``
+    The sweep behind Fig. 3 and 4 (both settings) once with
+    ``SweepConfig(ties="first")`` and once with ``ties="random"``; column
+    ``ties``.  Sweep cells, so a first-ties cell is the very cell of Fig. 3/4.
+``"iwfqi-source"``
+    IWFQI swept with ``SweepConfig(iwfqi_source_per_pair=k)`` for every ``k``
+    of the grid (default 1, 3, 10), and the IBE methods once; column
+    ``source_per_pair`` (NaN for the methods that take no source data).
+``"misspec"``
+    For every IBE method and side-information factor ``f`` of the grid: the
+    oracle side information scaled by ``f`` (``side_info.perturb``;
+    ``f = 1 + slack`` loosens, ``f < 1`` mis-specifies), the estimate from the
+    sweep cell's own target sample (``experiments.cell_counts``), its
+    non-robust plan, judged on the true target.  Columns ``factor``,
+    ``contains_target`` (the target satisfies the scaled side information on
+    every pair) and ``feasible`` (a density set scaled below its capacity is
+    empty: no estimate, metrics NaN).  Vanilla and the source and target
+    policies come from the sweep engine as reference lines.
+``"uncertainty"``
+    For every method, uncertainty set (TV, KL, χ²) and radius of the grid: the
+    robust plan on the method's kernel (``planning.solve(...,
+    uncertainty=...)``), its target value and its robust target value over the
+    same ball around the true target.  ``target_optimal`` plans on the true
+    target (the best robust value there is; it has no sample, so its rows sit
+    at run 0).  Column ``tv_radius``: the TV radius of a ball containing the
+    set (``theory.tv_radius``), where the TV bounds apply.
+
+The studies' own cells (misspec, uncertainty) are seeded like sweep cells and
+grouped by ``(n, run)``, one sample per group; they are computed in this
+process (``n_jobs`` applies to the sweep parts).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+
+from ibe_core import checks, envs, estimation, planning, side_info, theory
+from ibe_core.checks import check_choice
+from ibe_core.experiments.cache import CellCache, cell_key, source_fingerprint
+from ibe_core.experiments.cells import METRICS, SweepConfig, mean_tv
+from ibe_core.experiments.engine import (
+    DEFAULT_RADIUS,
+    check_sizes,
+    check_sweep_radius,
+    resolved_env_params,
+    sweep,
+)
+from ibe_core.experiments.figures import STUDIES
+from ibe_core.experiments.registry import ESTIMATOR_METHODS, check_methods
+from ibe_core.experiments.summary import SUMMARY_COLUMNS, summarize
+from ibe_core.limits import MAX_SWEEP_CELLS
+
+#: The small default grid of every study: sizes and runs the dashboard can answer quickly.
+DEFAULT_SIZES = (10, 100, 1000)
+DEFAULT_RUNS = 3
+#: Each study's own axis.
+GRIDS = {
+    "misspec": (0.25, 0.5, 0.75, 0.9, 1.0, 1.5, 2.0, 4.0),
+    "iwfqi-source": (1, 3, 10),
+    "ties": ("first", "random"),
+    "uncertainty": (0.0, 0.02, 0.05, 0.1, 0.2, 0.4),
+}
+UNCERTAINTY_SETS = ("tv", "kl", "chi2")
+#: The study rows' extra columns, after the sweep's.
+STUDY_COLUMNS = {
+    "misspec": ("factor", "contains_target", "feasible"),
+    "iwfqi-source": ("source_per_pair",),
+    "ties": ("ties",),
+    "uncertainty": ("uncertainty", "tv_radius"),
+}
+#: The columns that tell a study's curves apart, besides the sweep's (env, method, setting, n).
+STUDY_KEYS = {"misspec": ("factor",), "iwfqi-source": ("source_per_pair",), "ties": ("ties",),
+              "uncertainty": ("uncertainty", "radius")}
+Progress = Callable[[int, int], object]
+
+
+def check_study(study) -> str:
+    """One of the study names of :data:`~ibe_core.experiments.figures.STUDIES`."""
+    return check_choice(study, list(STUDIES), "study")
+
+
+def check_grid(study: str, grid) -> tuple:
+    """A study's own axis: ``None`` (its default :data:`GRIDS`), or values it accepts, in order, repeats dropped."""
+    study = check_study(study)
+    if grid is None:
+        return GRIDS[study]
+    if isinstance(grid, (str, bytes)) or not isinstance(grid, Sequence) or len(grid) == 0:
+        raise ValueError(f"grid of study {study!r} must be a non-empty list, got {grid!r}")
+    if len(grid) > 50:
+        raise ValueError(f"grid of study {study!r} has {len(grid)} values; at most 50 are supported")
+    values = tuple(dict.fromkeys(grid))
+    if study == "ties":
+        return checks.check_choices(list(values), GRIDS["ties"], "grid", "tie rule")
+    if study == "iwfqi-source":
+        return tuple(checks.check_int(v, "source transitions per pair", 1, 1000) for v in values)
+    low, high, what = (1e-3, 1e3, "side-information factor") if study == "misspec" else (0.0, 10.0, "radius")
+    out = []
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not low <= v <= high:
+            raise ValueError(f"{what} {v!r} in the grid of study {study!r} must be a number in [{low:g}, {high:g}]")
+        out.append(float(v))
+    return tuple(out)
+
+
+def study_methods(study: str, methods=None) -> tuple[str, ...]:
+    """The methods a study runs: ``methods`` (default: its own) with its reference lines, checked.
+
+    ``misspec`` takes IBE methods with side information; ``uncertainty`` takes
+    estimators and ``target_optimal``; the others take any sweep method.
+    """
+    spec = STUDIES[check_study(study)]
+    chosen = check_methods(list(spec.methods) if methods is None else methods)
+    if not chosen:
+        raise ValueError("choose at least one method")
+    allowed = {"misspec": (*ESTIMATOR_METHODS, *spec.references),
+               "uncertainty": (*ESTIMATOR_METHODS, "target_optimal")}.get(study)
+    if allowed is not None:
+        for m in chosen:
+            check_choice(m, allowed, f"method of study {study!r}")
+    return tuple(dict.fromkeys([*chosen, *spec.references]))
+
+
+def _misspec_methods(methods) -> tuple[list[str], list[str]]:
+    """(methods scaled by the factor, methods run by the engine as they are)."""
+    scaled = [m for m in methods if m in side_info.KINDS]
+    return scaled, [m for m in methods if m not in scaled]
+
+
+def study_total(study: str, methods=None, sample_sizes=DEFAULT_SIZES, runs: int = DEFAULT_RUNS, grid=None) -> int:
+    """How many cells :func:`study_rows` has for these arguments."""
+    methods = study_methods(study, methods)
+    grid = check_grid(study, grid)
+    sizes = check_sizes(sample_sizes)
+    runs = checks.check_positive_int(runs, "runs")
+    cells = len(sizes) * runs
+    if study == "ties":
+        return len(methods) * 2 * len(grid) * cells
+    if study == "iwfqi-source":
+        others = [m for m in methods if m != "iwfqi"]
+        return (len(others) + len(grid) * ("iwfqi" in methods)) * cells
+    if study == "misspec":
+        scaled, plain = _misspec_methods(methods)
+        return (len(scaled) * len(grid) + len(plain)) * cells
+    sampled = len([m for m in methods if m != "target_optimal"]) * runs
+    return (sampled + ("target_optimal" in methods)) * len(UNCERTAINTY_SETS) * len(grid) * len(sizes)
+
+
+class _Parts:
+    """One ``progress(done, total)`` over several consecutive parts, each reporting its own count."""
+
+    def __init__(self, progress: Progress | None, total: int) -> None:
+        self.progress, self.total, self.offset = progress, total, 0
+
+    def part(self, size: int) -> Progress | None:
+        if self.progress is None:
+            return None
+        offset = self.offset
+        self.offset += size
+        return lambda done, _total: self.progress(offset + done, self.total)
+
+
+def study_rows(
+    study: str,
+    env: str,
+    methods=None,
+    sample_sizes=DEFAULT_SIZES,
+    runs: int = DEFAULT_RUNS,
+    seed: int = 0,
+    radius: float = DEFAULT_RADIUS,
+    env_params=None,
+    grid=None,
+    cache_dir=None,
+    progress: Progress | None = None,
+    only_cached: bool = False,
+    n_jobs: int = 1,
+    config: SweepConfig | None = None,
+) -> pd.DataFrame:
+    """Run one study on one environment (module docstring) and return its tidy rows.
+
+    Parameters
+    ----------
+    study : str
+        A name of :data:`~ibe_core.experiments.figures.STUDIES`.
+    env : str
+    methods : list of str, optional
+        Default: the study's own (:func:`study_methods`; its references are always run).
+    sample_sizes : list of int
+    runs : int
+    seed : int
+    radius : float
+        The robust setting's TV radius (``ties``).
+    env_params : mapping, optional
+    grid : list, optional
+        The study's own axis (default :data:`GRIDS`): factors, source
+        transitions per pair, tie rules or radii.
+    cache_dir, progress, only_cached, n_jobs, config
+        As in :func:`~ibe_core.experiments.sweep`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The sweep's columns (``experiments.ROW_COLUMNS``) and the study's own
+        (:data:`STUDY_COLUMNS`); one row per cell.
+    """
+    methods = study_methods(study, methods)
+    grid = check_grid(study, grid)
+    sizes = check_sizes(sample_sizes)
+    total = study_total(study, methods, sizes, runs, grid)
+    if total > MAX_SWEEP_CELLS:
+        raise ValueError(f"study {study!r} would have {total:,} cells; at most {MAX_SWEEP_CELLS:,} are supported "
+                         "(see ibe_core.limits): fewer sizes, runs, methods or grid values")
+    config = SweepConfig() if config is None else config
+    parts = _Parts(checks.check_callable(progress, "progress"), total)
+    common = {"sample_sizes": sizes, "runs": runs, "seed": seed, "radius": radius, "env_params": env_params,
+              "cache_dir": cache_dir, "only_cached": only_cached, "n_jobs": n_jobs}
+    if study == "ties":
+        frames = [_sweep_part(env, methods, {"setting": ["nonrobust", "robust"], **common},
+                              replace(config, ties=t), parts, 2 * len(methods) * len(sizes) * runs).assign(ties=t)
+                  for t in grid]
+    elif study == "iwfqi-source":
+        others = [m for m in methods if m != "iwfqi"]
+        frames = [_sweep_part(env, others, common, config, parts, len(others) * len(sizes) * runs)] if others else []
+        if "iwfqi" in methods:
+            frames += [_sweep_part(env, ["iwfqi"], common, replace(config, iwfqi_source_per_pair=int(k)), parts,
+                                   len(sizes) * runs).assign(source_per_pair=float(k)) for k in grid]
+    elif study == "misspec":
+        scaled, plain = _misspec_methods(methods)
+        frames = [_sweep_part(env, plain, common, config, parts, len(plain) * len(sizes) * runs)] if plain else []
+        if scaled:
+            frames.append(_own_cells(_MisspecCells(env, scaled, grid, common, config), parts))
+    else:
+        frames = [_own_cells(_UncertaintyCells(env, methods, grid, common, config), parts)]
+    rows = pd.concat(frames, ignore_index=True)
+    for col in STUDY_COLUMNS[study]:
+        if col not in rows.columns:
+            rows[col] = math.nan
+    return rows
+
+
+def summarize_study(rows: pd.DataFrame, study: str, level: float = 0.95) -> pd.DataFrame:
+    """``experiments.summarize`` of study rows, per value of the study's own columns (:data:`STUDY_KEYS`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``experiments.SUMMARY_COLUMNS`` with the study's key columns after
+        ``setting`` (NaN for the rows the key does not apply to, e.g. the
+        references of ``misspec``).
+    """
+    keys = list(STUDY_KEYS[check_study(study)])
+    metrics = [m for m in METRICS if m in rows.columns and rows[m].notna().any()]
+    frames = [summarize(part, metrics=metrics, level=level).assign(**dict(zip(keys, values)))
+              for values, part in rows.groupby(keys, dropna=False, sort=False)]
+    out = pd.concat(frames, ignore_index=True)
+    first = list(SUMMARY_COLUMNS[:3])
+    return out[[*first, *keys, *[c for c in SUMMARY_COLUMNS if c not in first]]]
+
+
+def _sweep_part(env, methods, kwargs, config, parts: _Parts, size: int) -> pd.DataFrame:
+    return sweep(env, list(methods), config=config, progress=parts.part(size), **kwargs)
+
+
+# --------------------------------------------------------------------------- the studies' own cells
+
+
+class _OwnCells:
+    """Cells a sweep cannot express: descriptors, and the rows of one ``(n, run)`` group."""
+
+    columns: tuple[str, ...] = ()
+    text_columns: tuple[str, ...] = ("env", "method", "setting")
+
+    def __init__(self, env: str, methods, grid, common: dict, config: SweepConfig) -> None:
+        self.env = env
+        self.params = resolved_env_params(env, common["env_params"])
+        self.methods, self.grid, self.config = tuple(methods), tuple(grid), config
+        self.sizes, self.seed = common["sample_sizes"], checks.check_seed(common["seed"])
+        self.runs = checks.check_positive_int(common["runs"], "runs")
+        self.radius = check_sweep_radius(common["radius"])
+        self.cache_dir = checks.check_path(common["cache_dir"], "cache_dir")
+        self.only_cached = bool(common["only_cached"])
+        self._problem = None
+
+    @property
+    def problem(self):
+        if self._problem is None:
+            self._problem = envs.make(self.env, **self.params)
+        return self._problem
+
+    def cells(self) -> list[tuple]:
+        raise NotImplementedError
+
+    def descriptor(self, cell: tuple) -> dict:
+        raise NotImplementedError
+
+    def compute(self, n: int, run: int, wanted: list[tuple]) -> Iterator[dict]:
+        raise NotImplementedError
+
+    def counts(self, n: int, run: int) -> np.ndarray:
+        """The target sample the sweep cell ``(env, n, run)`` draws (every method of that cell sees it)."""
+        from ibe_core.experiments.engine import cell_counts
+
+        return cell_counts(self.env, n, run, self.seed, self.params)
+
+
+def _own_cells(study: _OwnCells, parts: _Parts) -> pd.DataFrame:
+    """Rows of every cell of ``study``: cached ones read, the missing ones computed group by group."""
+    cells = study.cells()
+    progress = parts.part(len(cells))
+    cache = CellCache(study.cache_dir) if study.cache_dir is not None else None
+    if study.only_cached and cache is None:
+        raise ValueError("only_cached needs a cache_dir to read the finished cells from")
+    keys = {}
+    rows: dict[tuple, dict] = {}
+    numeric = tuple(c for c in study.columns if c not in study.text_columns)
+    if cache is not None:
+        fingerprint = source_fingerprint()
+        keys = {c: cell_key(study.descriptor(c), fingerprint) for c in cells}
+        for c in cells:
+            row = cache.load(keys[c], study.columns, numeric)
+            if row is not None:
+                rows[c] = row
+    if study.only_cached:
+        return _frame([rows[c] for c in cells if c in rows], study.columns)
+    if progress is not None:
+        progress(len(rows), len(cells))
+    missing = [c for c in cells if c not in rows]
+    if missing and cache is not None:
+        cache.check_writable()
+    groups: dict[tuple, list] = {}
+    for c in missing:
+        groups.setdefault((c[-2], c[-1]), []).append(c)
+    for (n, run), wanted in sorted(groups.items(), key=lambda kv: (-kv[0][0], kv[0][1])):
+        for c, row in zip(wanted, study.compute(n, run, wanted)):
+            rows[c] = row
+            if cache is not None:
+                cache.store(keys[c], row, study.descriptor(c))
+            if progress is not None:
+                progress(len(rows), len(cells))
+    return _frame([rows[c] for c in cells], study.columns)
+
+
+def _frame(rows: list[dict], columns) -> pd.DataFrame:
+    df = pd.DataFrame(rows, columns=list(columns))
+    for col in ("n", "run", "seed"):
+        df[col] = df[col].astype("int64")
+    return df
+
+
+def _value(prob, pi, radius: float = 0.0, uncertainty: str = "tv") -> float:
+    """State-average (robust) value of ``pi`` on the true target."""
+    V = planning.evaluate(pi, prob.target.P, prob.R, prob.gamma, radius=radius, uncertainty=uncertainty)
+    return planning.performance(V)
+
+
+class _MisspecCells(_OwnCells):
+    columns = ("env", "method", "setting", "radius", "n", "run", "seed", "factor", "contains_target", "feasible",
+               "tv_error", "max_tv", "performance", "robust_performance", "seconds")
+
+    def cells(self) -> list[tuple]:
+        return [(m, f, n, r) for m in self.methods for f in self.grid for n in self.sizes for r in range(self.runs)]
+
+    def descriptor(self, cell) -> dict:
+        method, factor, n, run = cell
+        return {"study": "misspec", "env": self.env, "env_params": self.params, "method": method, "factor": factor,
+                "radius": self.radius, "n": n, "run": run, "seed": self.seed,
+                "backend": self.config.estimation_backend}
+
+    def compute(self, n, run, wanted) -> Iterator[dict]:
+        prob = self.problem
+        Ps, Pt = prob.source.P, prob.target.P
+        counts = self.counts(n, run)
+        for method, factor, _, _ in wanted:
+            t0 = time.perf_counter()
+            oracle = side_info.oracle(method, Ps, Pt, features=prob.features if method == "moment" else None)
+            info = side_info.perturb(oracle, factor)
+            row = {"env": self.env, "method": method, "setting": "nonrobust", "radius": self.radius, "n": n,
+                   "run": run, "seed": self.seed, "factor": factor,
+                   "contains_target": float(side_info.contains(info, Ps, Pt).all()), "feasible": 1.0,
+                   **dict.fromkeys(("tv_error", "max_tv", "performance", "robust_performance"), math.nan)}
+            try:
+                P_hat = estimation.estimate(counts, Ps, info, backend=self.config.estimation_backend)
+            except side_info.InfeasibleSideInformation:
+                row["feasible"] = 0.0  # an empty density set: no estimate to judge
+            else:
+                pi = planning.solve(P_hat, prob.R, prob.gamma).policy
+                row.update(tv_error=mean_tv(P_hat, Pt), max_tv=float(theory.max_tv(P_hat, Pt)),
+                           performance=_value(prob, pi), robust_performance=_value(prob, pi, self.radius))
+            row["seconds"] = time.perf_counter() - t0
+            yield row
+
+
+class _UncertaintyCells(_OwnCells):
+    columns = ("env", "method", "setting", "uncertainty", "radius", "tv_radius", "n", "run", "seed",
+               "tv_error", "performance", "robust_performance", "seconds")
+    text_columns = ("env", "method", "setting", "uncertainty")
+
+    def cells(self) -> list[tuple]:
+        out = []
+        for m in self.methods:
+            # the target's own robust optimum has no sample: one run per size
+            runs = 1 if m == "target_optimal" else self.runs
+            out += [(m, u, r, n, k) for u in UNCERTAINTY_SETS for r in self.grid for n in self.sizes
+                    for k in range(runs)]
+        return out
+
+    def descriptor(self, cell) -> dict:
+        method, uncertainty, radius, n, run = cell
+        sample = {"n": n, "run": run} if method != "target_optimal" else {}
+        return {"study": "uncertainty", "env": self.env, "env_params": self.params, "method": method,
+                "uncertainty": uncertainty, "radius": radius, "seed": self.seed,
+                "backend": self.config.estimation_backend, **sample}
+
+    def compute(self, n, run, wanted) -> Iterator[dict]:
+        prob = self.problem
+        Ps, Pt = prob.source.P, prob.target.P
+        kernels: dict[str, tuple[np.ndarray, float]] = {}
+        counts = None
+        for method, uncertainty, radius, _, _ in wanted:
+            if method not in kernels:
+                t0 = time.perf_counter()
+                if method == "target_optimal":
+                    kernels[method] = (Pt, 0.0)
+                else:
+                    counts = self.counts(n, run) if counts is None else counts
+                    P_hat = estimation.estimate_method(method, counts, Ps, Pt, features=prob.features,
+                                                       backend=self.config.estimation_backend)
+                    kernels[method] = (P_hat, time.perf_counter() - t0)
+            P_hat, fit_seconds = kernels[method]
+            t0 = time.perf_counter()
+            pi = planning.solve(P_hat, prob.R, prob.gamma, radius=radius, uncertainty=uncertainty).policy
+            yield {"env": self.env, "method": method, "setting": "robust", "uncertainty": uncertainty,
+                   "radius": radius, "tv_radius": float(theory.tv_radius(radius, uncertainty)), "n": n, "run": run,
+                   "seed": self.seed, "tv_error": mean_tv(P_hat, Pt), "performance": _value(prob, pi),
+                   "robust_performance": _value(prob, pi, radius, uncertainty),
+                   "seconds": fit_seconds + time.perf_counter() - t0}
