@@ -1,4 +1,4 @@
-"""Experiments page: the paper's sweeps for the chosen environment, their curves and the tidy CSV."""
+"""Experiments page: the paper's sweeps and the studies beyond it for the chosen environment, their curves and CSV."""
 from __future__ import annotations
 
 import streamlit as st
@@ -23,14 +23,18 @@ st.latex(r"\mathrm{perf}(\pi_n)=\frac1{|S|}\sum_s V^{\pi_n}_{P_t}(s),\qquad"
 cfg, _ = sidebar.page_context()
 
 titles = service.sweep_figures()
-# The figures the paper draws for this environment come first; the others run the same study beyond the paper.
+# The figures the paper draws for this environment come first; the others run the same study beyond the
+# paper, and the studies (which the paper does not run) close the list.
 own = [k for k in titles if cfg.env in service.figure_spec(k).envs]
-order = own + [k for k in titles if k not in own]
+order = own + [k for k in titles if k not in own and not service.is_study(k)] + \
+    [k for k in titles if service.is_study(k)]
 c1, c2 = st.columns([1, 2])
 figure = c1.selectbox("figure", order, key="exp_figure", on_change=sidebar.reset_sweep_methods,
                       format_func=lambda k: titles[k] + ("" if k in own else " (beyond the paper)"))
 spec = service.figure_spec(figure)
-if figure not in own:
+if spec.is_study:
+    st.caption(f"Beyond the paper: {spec.beyond}")
+elif figure not in own:
     drawn = ", ".join(sidebar.pretty(e) for e in spec.envs)
     st.caption(f"Fig. {figure} shows {drawn}; this is the same study on {sidebar.pretty(cfg.env)}.")
 options, _ = service.figure_methods(figure)
@@ -41,7 +45,7 @@ d1, d2, d3 = st.columns([2, 1, 1])
 sizes = d1.multiselect("sample sizes n", SIZE_CHOICES, key="exp_sizes")
 runs = d2.slider("runs", 1, 20, key="exp_runs")
 radius = d3.slider("radius R (robust figures)", 0.0, 0.5, key="exp_radius", step=0.01,
-                   disabled=spec.setting != "robust")
+                   disabled=spec.setting not in ("robust", "both") or spec.x == "radius")
 
 # A sweep a teacher can steer: every finished cell goes to this server's cell cache at once, so Stop keeps
 # them, and a re-run, or more runs, sizes or methods, computes only the cells not computed before.
@@ -77,5 +81,6 @@ charts.show(fig, key="exp_curves")
 if len(shown) < len(methods):
     st.caption(f"Presentation mode draws the first {len(shown)} of the {len(methods)} chosen methods.")
 st.download_button("Download the tidy results (CSV)", rows.to_csv(index=False),
-                   file_name=f"fig{figure}_{cfg.env}.csv", mime="text/csv", key="exp_csv")
-st.caption(f"{len(rows)} rows, one per (method, n, run); seed {cfg.seed}. Columns: {', '.join(rows.columns)}.")
+                   file_name=f"{figure if spec.is_study else f'fig{figure}'}_{cfg.env}.csv", mime="text/csv",
+                   key="exp_csv")
+st.caption(f"{len(rows)} rows, one per cell; seed {cfg.seed}. Columns: {', '.join(rows.columns)}.")

@@ -236,7 +236,7 @@ def test_bad_radius(radius):
 
 def test_sweep_figures_are_the_clis_sweeps():
     figures = service.sweep_figures()
-    assert list(figures) == [2, 3, 4, 7, 8, 9, 10]
+    assert list(figures) == [2, 3, 4, 7, 8, 9, 10, *experiments.STUDIES]
     assert figures[4].startswith("Fig. 4 — ") and "R =" not in figures[4]
     options, defaults = service.figure_methods(3)
     assert defaults == options[: len(defaults)] and "source_optimal" not in options

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import functools
 import tempfile
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import pandas as pd
 import streamlit as st
 
-from ibe_core import experiments, service
+from ibe_core import service
 
 _data = st.cache_data(show_spinner=False, max_entries=256)
 
@@ -166,79 +165,17 @@ def cell_dir() -> str:
     return tempfile.mkdtemp(prefix="ibe-lab-cells-")
 
 
-def _sweep_methods(figure: int, methods) -> tuple[str, ...]:
-    if not list(methods):
-        raise ValueError("choose at least one method to draw")
-    return tuple(dict.fromkeys([*methods, *service.figure_spec(figure).references]))
-
-
-def sweep_total(figure: int, methods, sizes, runs: int) -> int:
-    """How many cells the sweep of ``figure`` has (chosen methods and the figure's references)."""
-    return len(_sweep_methods(figure, methods)) * len(service.check_sizes(sizes)) * int(runs)
-
-
-def cell_count(rows) -> int:
-    return len(rows)
+#: The steerable sweep lives in the service; these are its names for the pages.
+sweep_total = service.sweep_total
+cell_count = service.cell_count
+SweepProgress = service.SweepProgress
 
 
 @_budgeted
 def sweep_cells(env, params, figure, methods, sizes, runs, seed, radius, progress=None, only_cached=False):
-    """The sweep behind ``figure`` through the engine's cell cache: only missing cells are computed.
-
-    ``progress(done, total)`` is called as cells finish (the cached ones count at once); if it
-    raises (a Stop or a new widget value interrupts the run) the finished cells stay cached.
-    ``only_cached`` computes nothing and returns the finished cells.
-    """
-    spec = service.figure_spec(figure)
-    return experiments.sweep(
-        env, methods=list(_sweep_methods(figure, methods)), sample_sizes=list(service.check_sizes(sizes)),
-        runs=runs, setting=spec.setting, radius=radius, seed=seed,
-        env_params={name: (list(v) if isinstance(v, tuple) else v) for name, v in params},
-        cache_dir=cell_dir(), progress=progress, only_cached=only_cached,
-    )
-
-
-class SweepProgress:
-    """A sweep's ``progress(done, total)`` as a bar text with the cell count and an ETA.
-
-    The first call tells how many cells came from the cache; the ETA divides
-    the time so far by the cells computed so far.
-    """
-
-    def __init__(self, show, clock=time.perf_counter):
-        self._show, self._clock = show, clock
-        self.cached = self.done = self.total = 0
-        self._start = None
-
-    def __call__(self, done: int, total: int) -> None:
-        if self._start is None:
-            self._start, self.cached = self._clock(), done
-        self.done, self.total = done, total
-        self._show(done / max(total, 1), self.text())
-
-    @property
-    def computed(self) -> int:
-        return self.done - self.cached
-
-    def eta(self) -> float | None:
-        """Seconds left at the pace so far (``None`` before the first computed cell)."""
-        if self.computed <= 0 or self._start is None:
-            return None
-        return (self._clock() - self._start) / self.computed * (self.total - self.done)
-
-    def text(self) -> str:
-        left = self.eta()
-        pace = "estimating the time left…" if left is None else f"about {_duration(left)} left"
-        earlier = f" ({self.cached} from earlier runs)" if self.cached else ""
-        return f"{self.done} of {self.total} cells done{earlier} · {pace}"
-
-    def summary(self) -> str:
-        return (f"{self.total} cells: {self.computed} computed now, {self.cached} from earlier runs "
-                "(finished cells are kept on this server).")
-
-
-def _duration(seconds: float) -> str:
-    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.0f} min"
+    """:func:`ibe_core.service.sweep_cells` on this server's cell cache (:func:`cell_dir`)."""
+    return service.sweep_cells(env, params, figure, methods, sizes, runs, seed, radius, cache_dir=cell_dir(),
+                               progress=progress, only_cached=only_cached)
 
 
 @contextmanager

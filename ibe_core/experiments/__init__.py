@@ -8,7 +8,9 @@
 Modules: :mod:`.registry` (method names, labels, colours), :mod:`.figures`
 (the paper's figures: metric, setting, methods, environments), :mod:`.cells`
 (what a cell computes; the columns), :mod:`.engine` (the sweep, joblib and
-Dask back ends), :mod:`.cache` (per-cell on-disk cache), :mod:`.summary`.
+Dask back ends), :mod:`.cache` (per-cell on-disk cache), :mod:`.summary`,
+:mod:`.studies` (sensitivity studies beyond the paper), :mod:`.selection`
+(choosing the side information from the data).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from ibe_core.experiments.engine import (
 from ibe_core.experiments.figures import (
     FIGURES,
     FIM_SIZES,
+    STUDIES,
     FigureSpec,
     figure_spec,
     fim_priors,
@@ -40,6 +43,7 @@ from ibe_core.experiments.registry import (
     method_info,
 )
 from ibe_core.experiments.selection import Selection, select_side_info, selection_study
+from ibe_core.experiments.studies import study_rows, study_total, summarize_study
 from ibe_core.experiments.summary import SUMMARY_COLUMNS, markdown_table, summarize
 
 __all__ = [
@@ -57,6 +61,7 @@ __all__ = [
     "REGISTRY",
     "ROW_COLUMNS",
     "SETTINGS",
+    "STUDIES",
     "SUMMARY_COLUMNS",
     "CellCache",
     "FigureSpec",
@@ -72,6 +77,9 @@ __all__ = [
     "method_info",
     "select_side_info",
     "selection_study",
+    "study_rows",
+    "study_total",
+    "summarize_study",
     "summarize",
     "sweep",
     "sweep_figure_numbers",

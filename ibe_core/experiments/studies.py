@@ -158,18 +158,33 @@ def study_total(study: str, methods=None, sample_sizes=DEFAULT_SIZES, runs: int 
     return (sampled + ("target_optimal" in methods)) * len(UNCERTAINTY_SETS) * len(grid) * len(sizes)
 
 
-class _Parts:
-    """One ``progress(done, total)`` over several consecutive parts, each reporting its own count."""
+class _Progress:
+    """One ``progress(done, total)`` over consecutive parts, each reporting its own ``(done, total)``.
 
-    def __init__(self, progress: Progress | None, total: int) -> None:
-        self.progress, self.total, self.offset = progress, total, 0
+    ``cached[i]`` is how many of part ``i``'s cells were finished before the
+    run; the overall count is every cached cell plus the cells the parts have
+    computed since, so the first report says what came from the cache.
+    """
 
-    def part(self, size: int) -> Progress | None:
+    def __init__(self, progress: Progress | None, total: int, cached: Sequence[int]) -> None:
+        self.progress, self.total = progress, total
+        self.done = list(cached)
+        self.cached = sum(cached)
+
+    def start(self) -> None:
+        if self.progress is not None:
+            self.progress(self.cached, self.total)
+
+    def part(self, i: int) -> Progress | None:
         if self.progress is None:
             return None
-        offset = self.offset
-        self.offset += size
-        return lambda done, _total: self.progress(offset + done, self.total)
+
+        def report(done: int, _total: int) -> None:
+            if done > self.done[i]:
+                self.done[i] = done
+                self.progress(sum(self.done), self.total)
+
+        return report
 
 
 def study_rows(
@@ -223,31 +238,50 @@ def study_rows(
         raise ValueError(f"study {study!r} would have {total:,} cells; at most {MAX_SWEEP_CELLS:,} are supported "
                          "(see ibe_core.limits): fewer sizes, runs, methods or grid values")
     config = SweepConfig() if config is None else config
-    parts = _Parts(checks.check_callable(progress, "progress"), total)
-    common = {"sample_sizes": sizes, "runs": runs, "seed": seed, "radius": radius, "env_params": env_params,
-              "cache_dir": cache_dir, "only_cached": only_cached, "n_jobs": n_jobs}
-    if study == "ties":
-        frames = [_sweep_part(env, methods, {"setting": ["nonrobust", "robust"], **common},
-                              replace(config, ties=t), parts, 2 * len(methods) * len(sizes) * runs).assign(ties=t)
-                  for t in grid]
-    elif study == "iwfqi-source":
-        others = [m for m in methods if m != "iwfqi"]
-        frames = [_sweep_part(env, others, common, config, parts, len(others) * len(sizes) * runs)] if others else []
-        if "iwfqi" in methods:
-            frames += [_sweep_part(env, ["iwfqi"], common, replace(config, iwfqi_source_per_pair=int(k)), parts,
-                                   len(sizes) * runs).assign(source_per_pair=float(k)) for k in grid]
-    elif study == "misspec":
-        scaled, plain = _misspec_methods(methods)
-        frames = [_sweep_part(env, plain, common, config, parts, len(plain) * len(sizes) * runs)] if plain else []
-        if scaled:
-            frames.append(_own_cells(_MisspecCells(env, scaled, grid, common, config), parts))
-    else:
-        frames = [_own_cells(_UncertaintyCells(env, methods, grid, common, config), parts)]
-    rows = pd.concat(frames, ignore_index=True)
+    progress = checks.check_callable(progress, "progress")
+    parts = _parts(study, env, methods, grid, {"sample_sizes": sizes, "runs": runs, "seed": seed, "radius": radius,
+                                               "env_params": env_params, "cache_dir": cache_dir, "n_jobs": n_jobs},
+                   config)
+    cached = [0] * len(parts)
+    if progress is not None and cache_dir is not None and not only_cached:
+        cached = [len(run(only_cached=True, progress=None)) for run in parts]  # reads only
+    tracker = _Progress(progress, total, cached)
+    tracker.start()
+    rows = pd.concat([run(only_cached=only_cached, progress=tracker.part(i)) for i, run in enumerate(parts)],
+                     ignore_index=True)
     for col in STUDY_COLUMNS[study]:
         if col not in rows.columns:
             rows[col] = math.nan
     return rows
+
+
+def _parts(study: str, env: str, methods, grid, common: dict, config: SweepConfig) -> list[Callable]:
+    """The study as consecutive parts, each ``run(only_cached, progress) -> rows``."""
+    def sweep_part(names, cfg, **extra):
+        def run(only_cached, progress):
+            frame = sweep(env, list(names), config=cfg, progress=progress, only_cached=only_cached,
+                          **common, **{k: v for k, v in extra.items() if k == "setting"})
+            return frame.assign(**{k: v for k, v in extra.items() if k != "setting"})
+        return run
+
+    def own_part(cells_class, names):
+        def run(only_cached, progress):
+            return _own_cells(cells_class(env, names, grid, common, config), progress, only_cached)
+        return run
+
+    if study == "ties":
+        return [sweep_part(methods, replace(config, ties=t), setting=["nonrobust", "robust"], ties=t) for t in grid]
+    if study == "iwfqi-source":
+        others = [m for m in methods if m != "iwfqi"]
+        parts = [sweep_part(others, config)] if others else []
+        if "iwfqi" in methods:
+            parts += [sweep_part(["iwfqi"], replace(config, iwfqi_source_per_pair=int(k)), source_per_pair=float(k))
+                      for k in grid]
+        return parts
+    if study == "misspec":
+        scaled, plain = _misspec_methods(methods)
+        return ([sweep_part(plain, config)] if plain else []) + ([own_part(_MisspecCells, scaled)] if scaled else [])
+    return [own_part(_UncertaintyCells, methods)]
 
 
 def summarize_study(rows: pd.DataFrame, study: str, level: float = 0.95) -> pd.DataFrame:
@@ -269,10 +303,6 @@ def summarize_study(rows: pd.DataFrame, study: str, level: float = 0.95) -> pd.D
     return out[[*first, *keys, *[c for c in SUMMARY_COLUMNS if c not in first]]]
 
 
-def _sweep_part(env, methods, kwargs, config, parts: _Parts, size: int) -> pd.DataFrame:
-    return sweep(env, list(methods), config=config, progress=parts.part(size), **kwargs)
-
-
 # --------------------------------------------------------------------------- the studies' own cells
 
 
@@ -290,7 +320,6 @@ class _OwnCells:
         self.runs = checks.check_positive_int(common["runs"], "runs")
         self.radius = check_sweep_radius(common["radius"])
         self.cache_dir = checks.check_path(common["cache_dir"], "cache_dir")
-        self.only_cached = bool(common["only_cached"])
         self._problem = None
 
     @property
@@ -315,12 +344,11 @@ class _OwnCells:
         return cell_counts(self.env, n, run, self.seed, self.params)
 
 
-def _own_cells(study: _OwnCells, parts: _Parts) -> pd.DataFrame:
+def _own_cells(study: _OwnCells, progress: Progress | None, only_cached: bool) -> pd.DataFrame:
     """Rows of every cell of ``study``: cached ones read, the missing ones computed group by group."""
     cells = study.cells()
-    progress = parts.part(len(cells))
     cache = CellCache(study.cache_dir) if study.cache_dir is not None else None
-    if study.only_cached and cache is None:
+    if only_cached and cache is None:
         raise ValueError("only_cached needs a cache_dir to read the finished cells from")
     keys = {}
     rows: dict[tuple, dict] = {}
@@ -332,7 +360,7 @@ def _own_cells(study: _OwnCells, parts: _Parts) -> pd.DataFrame:
             row = cache.load(keys[c], study.columns, numeric)
             if row is not None:
                 rows[c] = row
-    if study.only_cached:
+    if only_cached:
         return _frame([rows[c] for c in cells if c in rows], study.columns)
     if progress is not None:
         progress(len(rows), len(cells))
@@ -418,10 +446,9 @@ class _UncertaintyCells(_OwnCells):
 
     def descriptor(self, cell) -> dict:
         method, uncertainty, radius, n, run = cell
-        sample = {"n": n, "run": run} if method != "target_optimal" else {}
         return {"study": "uncertainty", "env": self.env, "env_params": self.params, "method": method,
-                "uncertainty": uncertainty, "radius": radius, "seed": self.seed,
-                "backend": self.config.estimation_backend, **sample}
+                "uncertainty": uncertainty, "radius": radius, "n": n, "run": run, "seed": self.seed,
+                "backend": self.config.estimation_backend}
 
     def compute(self, n, run, wanted) -> Iterator[dict]:
         prob = self.problem

@@ -15,7 +15,8 @@ One module per page family:
 - :mod:`.side_information` -- side information of one kind on one pair;
 - :mod:`.estimation`       -- TV error vs n (Fig. 2), Cramér–Rao (Thm 3), FIM trace (Fig. 11);
 - :mod:`.policy`           -- plug-in policies, robust training and evaluation (Policy, Robust pages);
-- :mod:`.experiments`      -- the paper's sweep figures for one environment;
+- :mod:`.experiments`      -- the paper's sweep figures and the studies for one environment, a
+  steerable sweep (cell cache, progress with an ETA);
 - :mod:`.uploads`          -- a visitor's uploaded problem and target transitions, by digest;
 - :mod:`.downloads`        -- the files the pages offer (problem, transitions, estimate, policy).
 
@@ -68,7 +69,19 @@ from ibe_core.service.estimation import (
     tv_error_runs,
     tv_error_size,
 )
-from ibe_core.service.experiments import figure_methods, figure_spec, sweep_figures, sweep_rows, sweep_size
+from ibe_core.service.experiments import (
+    SweepProgress,
+    cell_count,
+    figure_methods,
+    figure_spec,
+    is_study,
+    sweep_cells,
+    sweep_figures,
+    sweep_methods,
+    sweep_rows,
+    sweep_size,
+    sweep_total,
+)
 from ibe_core.service.params import (
     ESTIMATORS,
     MAX_BUDGET,
@@ -135,8 +148,10 @@ __all__ = [
     "TV_COLUMNS",
     "TV_REFERENCE",
     "UPLOADED",
+    "SweepProgress",
     "action_names",
     "build_side_info",
+    "cell_count",
     "cell_meanings",
     "check_budget",
     "check_sizes",
@@ -156,6 +171,7 @@ __all__ = [
     "format_map",
     "is_grid",
     "is_physics",
+    "is_study",
     "kernel_rows",
     "method_color",
     "method_label",
@@ -174,9 +190,12 @@ __all__ = [
     "side_info_view",
     "slice_names",
     "state_labels",
+    "sweep_cells",
     "sweep_figures",
+    "sweep_methods",
     "sweep_rows",
     "sweep_size",
+    "sweep_total",
     "target_counts",
     "target_transitions",
     "transitions_file",

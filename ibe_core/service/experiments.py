@@ -1,38 +1,56 @@
-"""The Experiments page: the paper's sweep figures, run for the visitor's environment, size by size."""
+"""The Experiments page: the paper's sweep figures and the studies beyond it, for the visitor's environment.
+
+A sweep a teacher can steer (:func:`sweep_cells`): every finished cell goes
+to the engine's per-cell cache at once, so a stopped run keeps its cells and
+a re-run -- or more runs, sizes or methods -- computes only the cells not
+computed before.  :class:`SweepProgress` turns the engine's
+``progress(done, total)`` into a bar text with an ETA.  Nothing here imports
+Streamlit; the app passes its per-server cache directory.
+"""
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 
 import pandas as pd
 
 from ibe_core import experiments
 from ibe_core.checks import check_choice
-from ibe_core.experiments import FigureSpec
+from ibe_core.experiments import FigureSpec, studies
+from ibe_core.experiments.figures import STUDIES
 from ibe_core.service.params import (
     MAX_RUNS,
     Params,
     Progress,
     check_budget,
     check_count,
+    check_sizes,
     check_tv_radius,
     make_kwargs,
     size_by_size,
 )
 
 
-def sweep_figures() -> dict[int, str]:
-    """The paper's sweep figures (``experiments.FIGURES`` but Fig. 11), number -> title.
+def sweep_figures() -> dict[int | str, str]:
+    """The paper's sweep figures (``experiments.FIGURES`` but Fig. 11), then the studies; id -> title.
 
     Fig. 11 is not a sweep (see ``service.fim_view``).  Titles leave out the
     figure's own environments and radius: here the figure is run for the
-    visitor's environment and radius.
+    visitor's environment and radius.  Studies (``experiments.STUDIES``,
+    named by strings) go beyond the paper.
     """
-    return {k: f"Fig. {k} — {experiments.FIGURES[k].title}" for k in experiments.sweep_figure_numbers()}
+    figures = {k: f"Fig. {k} — {experiments.FIGURES[k].title}" for k in experiments.sweep_figure_numbers()}
+    return {**figures, **{k: f"Study — {spec.title}" for k, spec in STUDIES.items()}}
 
 
-def figure_spec(figure: int) -> FigureSpec:
-    """The :class:`~ibe_core.experiments.FigureSpec` of a sweep figure (Fig. 11 is not one)."""
-    return experiments.FIGURES[check_choice(figure, experiments.sweep_figure_numbers(), "figure")]
+def figure_spec(figure: int | str) -> FigureSpec:
+    """The :class:`~ibe_core.experiments.FigureSpec` of a sweep figure (Fig. 11 is not one) or a study."""
+    return experiments.figure_spec(check_choice(figure, list(sweep_figures()), "figure"))
+
+
+def is_study(figure: int | str) -> bool:
+    """Whether ``figure`` names one of the studies beyond the paper."""
+    return figure_spec(figure).is_study
 
 
 def figure_methods(figure: int) -> tuple[list[str], list[str]]:
@@ -45,7 +63,12 @@ def figure_methods(figure: int) -> tuple[list[str], list[str]]:
     """
     spec = figure_spec(figure)
     defaults = list(spec.curve_methods)
-    others = [m for m in experiments.METHOD_NAMES if m not in defaults and m not in spec.references]
+    allowed = experiments.METHOD_NAMES
+    if spec.number == "misspec":  # only side information can be scaled
+        allowed = tuple(m for m in experiments.ESTIMATOR_METHODS if m not in ("vanilla", "vanilla_source"))
+    elif spec.number == "uncertainty":
+        allowed = (*experiments.ESTIMATOR_METHODS, "target_optimal")
+    others = [m for m in allowed if m not in defaults and m not in spec.references]
     return [*defaults, *others], defaults
 
 
@@ -55,8 +78,9 @@ def sweep_size(env: str, params: Params, figure: int, methods: Sequence[str], n:
 
     A sweep's cells do not depend on which other sizes are swept, so the
     sizes of :func:`sweep_rows` can be run (and cached) one at a time.
+    Paper figures only: a study runs through :func:`sweep_cells`.
     """
-    spec = figure_spec(figure)
+    spec = experiments.FIGURES[check_choice(figure, experiments.sweep_figure_numbers(), "figure")]
     return experiments.sweep(
         env, methods=list(methods), sample_sizes=[check_budget(n)], runs=check_count(runs, "runs", 1, MAX_RUNS),
         setting=spec.setting, radius=check_tv_radius(radius, "radius R"), seed=seed, env_params=make_kwargs(params),
@@ -95,3 +119,113 @@ def sweep_rows(
         raise ValueError("choose at least one method to draw")
     methods = tuple(dict.fromkeys([*methods, *spec.references]))
     return size_by_size(sizes, lambda n: size_sweep(env, params, figure, methods, n, runs, seed, radius), progress)
+
+
+# --------------------------------------------------------------------------- a sweep a teacher can steer
+
+
+def sweep_methods(figure: int | str, methods) -> tuple[str, ...]:
+    """The chosen methods and the figure's reference lines, in that order (at least one method chosen)."""
+    if not list(methods):
+        raise ValueError("choose at least one method to draw")
+    return tuple(dict.fromkeys([*methods, *figure_spec(figure).references]))
+
+
+def sweep_total(figure: int | str, methods, sizes, runs: int) -> int:
+    """How many cells the sweep (or study) of ``figure`` has: the chosen methods and its references."""
+    spec = figure_spec(figure)
+    methods = sweep_methods(figure, methods)
+    if spec.is_study:
+        return studies.study_total(spec.number, methods, check_sizes(sizes), runs)
+    n_settings = 2 if spec.setting == "both" else 1
+    return len(methods) * n_settings * len(check_sizes(sizes)) * check_count(runs, "runs", 1, MAX_RUNS)
+
+
+def cell_count(rows: pd.DataFrame) -> int:
+    """How many cells ``rows`` hold (one row per cell)."""
+    return len(rows)
+
+
+def sweep_cells(env: str, params: Params, figure: int | str, methods: Sequence[str], sizes: Sequence[int],
+                runs: int, seed: int, radius: float = 0.1, cache_dir=None, progress=None,
+                only_cached: bool = False) -> pd.DataFrame:
+    """The sweep (or study) behind ``figure`` through the engine's cell cache: only missing cells are computed.
+
+    Parameters
+    ----------
+    env, params, figure, methods, sizes, runs, seed, radius
+        As on the page (``params`` a :func:`~ibe_core.service.params_key`).
+    cache_dir : str or Path, optional
+        The per-cell cache (the app passes one directory per server).
+    progress : callable(done, total), optional
+        Called as cells finish (the cached ones count at once); if it raises
+        (a Stop or a new widget value interrupts the run) the finished cells
+        stay cached.
+    only_cached : bool
+        Compute nothing: the finished cells (needs ``cache_dir``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Sweep rows (``experiments.ROW_COLUMNS``), or a study's rows.
+    """
+    spec = figure_spec(figure)
+    common = {"sample_sizes": list(check_sizes(sizes)), "runs": check_count(runs, "runs", 1, MAX_RUNS),
+              "seed": seed, "radius": check_tv_radius(radius, "radius R"), "env_params": make_kwargs(params),
+              "cache_dir": cache_dir, "progress": progress, "only_cached": only_cached}
+    methods = list(sweep_methods(figure, methods))
+    if spec.is_study:
+        return studies.study_rows(spec.number, env, methods, **common)
+    return experiments.sweep(env, methods=methods, setting=spec.setting, **common)
+
+
+class SweepProgress:
+    """A sweep's ``progress(done, total)`` as a bar text with the cell count and an ETA.
+
+    Parameters
+    ----------
+    show : callable(fraction, text)
+        Draws the bar (the page's ``st.progress``).
+    clock : callable() -> float
+        Seconds (``time.perf_counter``; tests pass a fake).
+
+    The first call tells how many cells came from the cache; the ETA divides
+    the time so far by the cells computed so far.
+    """
+
+    def __init__(self, show: Callable[[float, str], object], clock: Callable[[], float] = time.perf_counter):
+        self._show, self._clock = show, clock
+        self.cached = self.done = self.total = 0
+        self._start: float | None = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._start is None:
+            self._start, self.cached = self._clock(), done
+        self.done, self.total = done, total
+        self._show(done / max(total, 1), self.text())
+
+    @property
+    def computed(self) -> int:
+        """Cells computed in this run (not read from the cache)."""
+        return self.done - self.cached
+
+    def eta(self) -> float | None:
+        """Seconds left at the pace so far (``None`` before the first computed cell)."""
+        if self.computed <= 0 or self._start is None:
+            return None
+        return (self._clock() - self._start) / self.computed * (self.total - self.done)
+
+    def text(self) -> str:
+        left = self.eta()
+        pace = "estimating the time left…" if left is None else f"about {duration(left)} left"
+        earlier = f" ({self.cached} from earlier runs)" if self.cached else ""
+        return f"{self.done} of {self.total} cells done{earlier} · {pace}"
+
+    def summary(self) -> str:
+        return (f"{self.total} cells: {self.computed} computed now, {self.cached} from earlier runs "
+                "(finished cells are kept on this server).")
+
+
+def duration(seconds: float) -> str:
+    """``"42 s"`` below 90 seconds, else whole minutes (``"3 min"``)."""
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.0f} min"
