@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ibe_core import cli, experiments, planning, service
+from ibe_core import cli, experiments, service
 from ibe_core.experiments import studies
 from ibe_core.figures import figure_for
 
@@ -233,7 +233,7 @@ def test_the_experiments_page_offers_the_studies_beyond_the_paper():
 
     at = start("experiments", exp_sizes=[10], exp_runs=1)
     options = at.selectbox(key="exp_figure").options
-    for name, spec in experiments.STUDIES.items():
+    for spec in experiments.STUDIES.values():
         label = f"Study — {spec.title} (beyond the paper)"
         assert label in options
     assert options.index(f"Study — {experiments.STUDIES['ties'].title} (beyond the paper)") > \

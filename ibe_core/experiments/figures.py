@@ -175,9 +175,8 @@ FIM_SECOND_MOMENT_BOUND = 0.25
 
 def figure_spec(number: int | str) -> FigureSpec:
     """The :class:`FigureSpec` of figure ``number`` or of study ``number`` (a name); unknown ids: ``ValueError``."""
-    if isinstance(number, str):
-        return STUDIES[check_choice(number, list(STUDIES), "study")]
-    return FIGURES[check_choice(number, list(FIGURES), "figure")]
+    key = check_choice(number, [*FIGURES, *STUDIES], "figure")
+    return STUDIES[key] if isinstance(key, str) else FIGURES[key]
 
 
 def figure_id(text) -> int | str:

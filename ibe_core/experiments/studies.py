@@ -144,7 +144,7 @@ def study_total(study: str, methods=None, sample_sizes=DEFAULT_SIZES, runs: int 
     methods = study_methods(study, methods)
     grid = check_grid(study, grid)
     sizes = check_sizes(sample_sizes)
-    runs = checks.check_positive_int(runs, "runs")
+    runs = checks.check_positive_int(runs, "runs", MAX_SWEEP_CELLS)
     cells = len(sizes) * runs
     if study == "ties":
         return len(methods) * 2 * len(grid) * cells
@@ -234,6 +234,11 @@ def study_rows(
     grid = check_grid(study, grid)
     sizes = check_sizes(sample_sizes)
     total = study_total(study, methods, sizes, runs, grid)
+    # the arguments every part checks again, checked once before any part runs
+    resolved_env_params(env, env_params)
+    checks.check_seed(seed, "seed")
+    check_sweep_radius(radius)
+    checks.check_path(cache_dir, "cache_dir")
     if total > MAX_SWEEP_CELLS:
         raise ValueError(f"study {study!r} would have {total:,} cells; at most {MAX_SWEEP_CELLS:,} are supported "
                          "(see ibe_core.limits): fewer sizes, runs, methods or grid values")
@@ -295,6 +300,9 @@ def summarize_study(rows: pd.DataFrame, study: str, level: float = 0.95) -> pd.D
         references of ``misspec``).
     """
     keys = list(STUDY_KEYS[check_study(study)])
+    if not isinstance(rows, pd.DataFrame) or rows.empty or any(c not in rows.columns for c in ("method", *keys)):
+        raise ValueError(f"rows must be a non-empty DataFrame of study {study!r} rows (experiments.study_rows, "
+                         f"with the columns method, {', '.join(keys)})")
     metrics = [m for m in METRICS if m in rows.columns and rows[m].notna().any()]
     frames = [summarize(part, metrics=metrics, level=level).assign(**dict(zip(keys, values)))
               for values, part in rows.groupby(keys, dropna=False, sort=False)]
