@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -134,11 +135,11 @@ def test_a_stopped_study_keeps_its_cells_and_a_rerun_computes_only_the_rest(stud
      ({"study": "iwfqi-source", "grid": [0]}, "source transitions per pair must be a whole number"),
      ({"study": "uncertainty", "grid": "0.1"}, "must be a non-empty list"),
      ({"study": "uncertainty", "methods": ["fqi"]}, "Unknown method of study 'uncertainty' 'fqi'"),
-     ({"study": "misspec", "runs": 0}, "runs must be a whole number ≥ 1")],
+     ({"study": "misspec", "runs": 0}, "runs must be a whole number in [1, ")],
 )
 def test_bad_study_arguments_are_one_clear_error(kwargs, message):
     study = kwargs.pop("study")
-    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=re.escape(message)):
         studies.study_rows(study, ENV, **{**TINY, **kwargs})
 
 
