@@ -95,6 +95,12 @@ else:
     if len(slices) > 1:
         note = f" ({view['slice_note']})" if view["slice_note"] else ""
         notes.append(f"Showing the states with {slices[slice_index]}{note}.")
+    tied = {label: int(grid.tied_states(panels[label]["tied"]).sum()) for label in labels}
+    if any(tied.values()):
+        notes.append("◆ marks a state whose best actions tie on the kernel planned on (within twice the planning "
+                     "tolerance): its arrow is the solver's pick among them, and another pick is just as good "
+                     "there — though not necessarily on the target. Tied states: "
+                     + ", ".join(f"{label} {k}" for label, k in tied.items()) + ".")
     notes.append("Change the budget n in the sidebar to see the estimator's policy approach the optimal one.")
     st.caption(" ".join(notes))
 

@@ -359,6 +359,38 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
     return fig
 
 
+TIED_NAME = "◆ tied: several actions equally good (the tie rule picked the arrow)"
+TIED_COLOR = "#6a3d9a"
+
+
+def tied_states(tied: np.ndarray) -> np.ndarray:
+    """States with more than one tied action, bool (S,), from a (S, A) tie mask."""
+    return np.asarray(tied, dtype=bool).sum(axis=1) > 1
+
+
+def _tied_layer(fig: go.Figure, layout: Layout, tied: np.ndarray, states: np.ndarray, cell: int, where: dict,
+                first: bool) -> None:
+    """A diamond in the top-right corner of every tied state's cell, hovering the tied actions."""
+    shown = states[tied_states(tied)[states]]
+    if not shown.size:
+        return
+    names = layout.action_names
+    cells = layout.cells[shown]
+    fig.add_trace(
+        go.Scatter(
+            x=cells[:, 1] + 0.32, y=cells[:, 0] - 0.32, mode="markers", name=TIED_NAME, legendgroup="tied",
+            showlegend=first,
+            marker={"symbol": "diamond", "size": max(7, int(0.2 * cell)), "color": TIED_COLOR,
+                    "line": {"color": "white", "width": 1}},
+            customdata=[int(s) for s in shown],
+            hovertext=[f"state {s}: tied among " + ", ".join(names[a] for a in np.flatnonzero(tied[s]))
+                       for s in shown],
+            hovertemplate="%{hovertext}<extra></extra>",
+        ),
+        **where,
+    )
+
+
 def policy_figure(
     layout: Layout,
     panels: Sequence[Mapping[str, object]],
@@ -392,6 +424,11 @@ def policy_figure(
         Print each cell's value under its arrow (for projection).
     selected : int, optional
         A state whose cell is framed in every panel.
+
+    A panel may also carry ``tied`` (bool ndarray of shape (S, A), e.g.
+    :func:`ibe_core.planning.tied_actions`): states with more than one tied
+    action get a mark in their cell's corner (one legend entry, "tied"), and
+    the hover names the tied actions.
 
     Returns
     -------
@@ -461,6 +498,9 @@ def policy_figure(
                 ),
                 **where,
             )
+        if panel.get("tied") is not None:
+            _tied_layer(fig, layout, np.asarray(panel["tied"], dtype=bool), states, cell, where,
+                        first=not any(t.name == TIED_NAME for t in fig.data))
         anchor = f"x{i if i > 1 else ''}"
         _grid_axes(fig, layout, cell, anchor=anchor, **where)
         highlight(fig, layout, selected, slice_index, xref=anchor, yref=f"y{i if i > 1 else ''}")
@@ -470,5 +510,8 @@ def policy_figure(
     fig.update_layout(
         coloraxis={"colorscale": VALUE_COLORSCALE, "colorbar": _under(value_label)},
         plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell, count if stacked else 1),
+        # The only legend entry a policy map may have (the tied mark): top right, clear of the colour bar.
+        legend={"orientation": "h", "yref": "container", "y": 0.995, "yanchor": "top", "x": 1, "xanchor": "right",
+                "font": {"size": MIN_FONT + 1}},
     )
     return fig

@@ -22,11 +22,12 @@ from ibe_core.theory import tv_per_pair
 
 
 def _plan_and_judge(prob: ShiftProblem, P: np.ndarray) -> dict:
-    """Plan on ``P`` and evaluate the policy on the true target."""
+    """Plan on ``P`` and evaluate the policy on the true target; ``tied``: the actions equally good on ``P``."""
     result = planning.solve(P, prob.R, prob.gamma)
     values = planning.evaluate(result.policy, prob.target.P, prob.R, prob.gamma)
     return {"policy": np.asarray(result.policy), "values": np.asarray(values),
-            "performance": float(planning.performance(values)), "converged": bool(result.converged)}
+            "performance": float(planning.performance(values)), "converged": bool(result.converged),
+            "tied": planning.tied_actions(P, prob.R, prob.gamma, result.values)}
 
 
 def estimate(env: str, params: Params, n: int, seed: int, method: str) -> np.ndarray:
@@ -61,8 +62,9 @@ def policy_view(env: str, params: Params, method: str, n: int, seed: int,
     -------
     dict with
         ``panels`` : dict label -> {``policy`` (S,) int, ``values`` (S,) target values,
-        ``performance`` float, ``converged`` bool}, in the order estimator, target-optimal,
-        source-optimal;
+        ``performance`` float, ``converged`` bool, ``tied`` (S, A) bool: the actions within
+        rounding of the best on the kernel planned on (:func:`ibe_core.planning.tied_actions`)},
+        in the order estimator, target-optimal, source-optimal;
         ``tv_error`` : float, average TV(P̂, Pt) of the estimate;
         ``agreement`` : float, share of states where the estimator's action equals the
         target-optimal one.
