@@ -243,8 +243,8 @@ def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, r
     monkeypatch.setattr(CellCache, "_stale", lambda self, path, key: False)  # pretend: the owner is alive
     owner.lock_path(victim.stem).write_text(json.dumps({"host": "elsewhere", "pid": 1}))
     computed = []
-    real = engine.run_task
-    monkeypatch.setattr(engine, "run_task", lambda ctx, n, run, wanted: computed.append(wanted) or
+    real = engine.task_rows
+    monkeypatch.setattr(engine, "task_rows", lambda ctx, n, run, wanted: computed.append(wanted) or
                         real(ctx, n, run, wanted))
     monkeypatch.setattr(engine, "CLAIM_POLL_SECONDS", 0.01)
 
@@ -271,8 +271,8 @@ def test_a_claim_whose_owner_dies_while_awaited_is_taken_over(tmp_path, monkeypa
     monkeypatch.setattr(CellCache, "_stale", lambda self, path, key: time.monotonic() > dies_at)
     monkeypatch.setattr(engine, "CLAIM_POLL_SECONDS", 0.01)
     computed = []
-    real = engine.run_task
-    monkeypatch.setattr(engine, "run_task", lambda ctx, n, run, wanted: computed.extend(wanted) or
+    real = engine.task_rows
+    monkeypatch.setattr(engine, "task_rows", lambda ctx, n, run, wanted: computed.extend(wanted) or
                         real(ctx, n, run, wanted))
     rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
     pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
@@ -285,8 +285,8 @@ SWEEP_SCRIPT = textwrap.dedent("""
     from ibe_core import experiments
     from ibe_core.experiments import engine
     computed = []
-    real = engine.run_task
-    engine.run_task = lambda ctx, n, run, wanted: computed.extend(wanted) or real(ctx, n, run, wanted)
+    real = engine.task_rows
+    engine.task_rows = lambda ctx, n, run, wanted: computed.extend(wanted) or real(ctx, n, run, wanted)
     rows = experiments.sweep("frozen_lake", ["vanilla", "density_local", "q_learning"],
                              sample_sizes=[5, 50, 500], runs=6, seed=int(sys.argv[2]), n_jobs=int(sys.argv[3]),
                              cache_dir=sys.argv[1] if sys.argv[1] != "-" else None)

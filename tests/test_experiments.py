@@ -157,6 +157,8 @@ def test_identical_rows_for_any_n_jobs():
     local = experiments.sweep(ENV, n_jobs=1, **kw)
     parallel = experiments.sweep(ENV, n_jobs=2, **kw)
     pd.testing.assert_frame_equal(local[NOT_SECONDS], parallel[NOT_SECONDS])
+    log = parallel.attrs["tasks"]
+    assert log["backend"] == "joblib" and log["groups"] == 9 and 1 <= log["tasks"] <= 9
 
 
 def test_dask_local_cluster_gives_the_local_rows():
@@ -170,7 +172,8 @@ def test_dask_local_cluster_gives_the_local_rows():
         remote = experiments.sweep(ENV, scheduler=cluster.scheduler_address,
                                    progress=lambda d, t: seen.append((d, t)), **kw)
     pd.testing.assert_frame_equal(local[NOT_SECONDS], remote[NOT_SECONDS])
-    assert seen[-1] == (len(local), len(local))
+    assert seen == [(k, len(local)) for k in range(len(local) + 1)]  # once per cell
+    assert remote.attrs["tasks"]["backend"] == "dask" and remote.attrs["tasks"]["groups"] == 4
 
 
 class Interrupt(Exception):

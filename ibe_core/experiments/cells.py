@@ -61,10 +61,13 @@ sample.
 """
 from __future__ import annotations
 
+import functools
+import hashlib
+import json
 import math
 import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
@@ -185,9 +188,46 @@ def mean_tv(P, Q) -> float:
     return float(theory.tv_per_pair(P, Q).mean())
 
 
+#: Problems a process keeps built (one per environment and parameters), so a worker builds each once.
+BUILT_PROBLEMS = 4
+
+
+@functools.lru_cache(maxsize=BUILT_PROBLEMS)
+def _built(env: str, params_json: str) -> ShiftProblem:
+    return envs.make(env, **json.loads(params_json))
+
+
+def built_problem(env: str, env_params: Mapping) -> ShiftProblem:
+    """``envs.make(env, **env_params)``, built once per process (problems are read-only)."""
+    return _built(env, json.dumps(dict(env_params), sort_keys=True))
+
+
+def problem_digest(prob: ShiftProblem) -> str:
+    """SHA-256 of the arrays that determine a problem's cells (kernels, rewards, discount, features)."""
+    digest = hashlib.sha256()
+    for arr in (prob.source.P, prob.target.P, prob.R, prob.features):
+        digest.update(np.ascontiguousarray(arr).tobytes())
+    digest.update(repr(float(prob.gamma)).encode())
+    return digest.hexdigest()
+
+
+def _shipped_context(fields: dict) -> EnvContext:
+    """An :class:`EnvContext` unpickled in a worker: the problem rebuilt there once, and checked."""
+    prob = built_problem(fields["env"], fields["env_params"])
+    if problem_digest(prob) != fields["digest"]:
+        raise RuntimeError(f"environment {fields['env']!r} built in a worker differs from the sweep's; "
+                           "its construction must be deterministic")
+    return EnvContext(problem=prob, v_star=MappingProxyType(fields.pop("v_star")),
+                      planned=MappingProxyType(fields.pop("planned")), **fields)
+
+
 @dataclass(frozen=True, eq=False)
 class EnvContext:
     """Everything a worker needs for the cells of one environment (picklable).
+
+    With ``env_params`` set, pickling leaves the problem's arrays out: the
+    receiving process builds the problem from ``(env, env_params)`` once (and
+    keeps it for later tasks and sweeps), then checks it against ``digest``.
 
     Attributes
     ----------
@@ -204,6 +244,11 @@ class EnvContext:
         Finished metrics of the planner methods (independent of ``n``, run).
     metrics : tuple of str
         The metrics the rows report (the others are NaN).
+    env_params : mapping or None
+        The resolved ``envs.make`` keywords that built ``problem`` (``None``:
+        the problem travels with the context).
+    digest : str
+        :func:`problem_digest` of ``problem`` (with ``env_params``).
     """
 
     env: str
@@ -215,6 +260,21 @@ class EnvContext:
     v_star: Mapping[str, np.ndarray] = field(default_factory=dict)
     planned: Mapping[tuple, dict] = field(default_factory=dict)
     metrics: tuple[str, ...] = METRICS
+    env_params: Mapping | None = None
+    digest: str = ""
+
+    def __reduce__(self):
+        fields = {"env": self.env, "env_id": self.env_id, "radius": self.radius, "seed": self.seed,
+                  "config": self.config, "v_star": dict(self.v_star), "planned": dict(self.planned),
+                  "metrics": self.metrics, "env_params": self.env_params, "digest": self.digest}
+        if self.env_params is None:
+            return _travelling_context, (self.problem, fields)
+        return _shipped_context, (fields,)
+
+
+def _travelling_context(problem: ShiftProblem, fields: dict) -> EnvContext:
+    return EnvContext(problem=problem, v_star=MappingProxyType(fields.pop("v_star")),
+                      planned=MappingProxyType(fields.pop("planned")), **fields)
 
 
 class _Evaluator:
@@ -290,7 +350,7 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
         What the rows report (:func:`check_metrics`); without a policy metric
         nothing is planned.
     """
-    prob = envs.make(env, **dict(env_params))
+    prob = built_problem(env, env_params)
     reported = tuple(metrics)
     plans = needs_policy(reported)
     settings = sorted({s for _, s in needed}, key=SETTINGS.index) if plans else []
@@ -325,7 +385,8 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
         row, t_eval = evaluator.metrics(setting, pi, kernel, plug_in)
         planned[(method, setting)] = {**row, "seconds": t_plan + t_eval}
     return EnvContext(env, env_id, prob, float(radius), int(seed), config,
-                      MappingProxyType(v_star), MappingProxyType(planned), reported)
+                      MappingProxyType(v_star), MappingProxyType(planned), reported,
+                      dict(env_params), problem_digest(prob))
 
 
 def target_sample(ctx: EnvContext, n: int, run: int) -> np.ndarray:
@@ -347,11 +408,13 @@ def _learn_model_free(ctx: EnvContext, method: str, tr, rng, tie_rng=None) -> np
                            prob.features, rng, cfg.fqi, **ties)
 
 
-def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
-    """Compute the rows of the cells ``(method, setting) in wanted`` for one ``(n, run)``.
+def task_rows(ctx: EnvContext, n: int, run: int, wanted: tuple) -> Iterator[dict]:
+    """Compute the cells ``(method, setting) in wanted`` for one ``(n, run)``, yielding each row when done.
 
-    BLAS runs single-threaded inside a task: the linear algebra is small, and
-    threaded BLAS in several workers at once oversubscribes the cores (the
+    The sample is drawn once; a method's fit (estimate or learned policy)
+    serves both its settings.  Callers run it on one BLAS thread
+    (``ibe_core._planning.blas``): the linear algebra is small, and threaded
+    BLAS in several workers at once oversubscribes the cores (the
     measurement is in docs/speed.md).
 
     Parameters
@@ -362,18 +425,11 @@ def run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     run : int
     wanted : tuple of (method, setting)
 
-    Returns
-    -------
-    list of dict
+    Yields
+    ------
+    dict
         One row per wanted cell, with the columns :data:`ROW_COLUMNS`.
     """
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):
-        return _run_task(ctx, n, run, wanted)
-
-
-def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
     prob = ctx.problem
     S, A = prob.n_states, prob.n_actions
     evaluator = _Evaluator(ctx)
@@ -383,7 +439,6 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
         tr = target_sample(ctx, n, run)
         counts = sampling.counts_from_transitions(tr, S, A)
     plans = needs_policy(ctx.metrics)
-    rows = []
     for method in methods:
         settings = [s for m, s in wanted if m == method]
         fitted = None  # (kernel or None, policy or None, seconds)
@@ -416,6 +471,5 @@ def _run_task(ctx: EnvContext, n: int, run: int, wanted: tuple) -> list[dict]:
             for m in METRICS:  # a metric not asked for is not reported
                 if m not in ctx.metrics:
                     metrics[m] = math.nan
-            rows.append({"env": ctx.env, "method": method, "setting": setting, "radius": ctx.radius,
-                         "n": int(n), "run": int(run), "seed": ctx.seed, **metrics})
-    return rows
+            yield {"env": ctx.env, "method": method, "setting": setting, "radius": ctx.radius,
+                   "n": int(n), "run": int(run), "seed": ctx.seed, **metrics}

@@ -1,10 +1,11 @@
 """The sweep engine: env x method x setting x sample size x run -> tidy DataFrame.
 
 :func:`sweep` enumerates the cells, takes finished ones from the on-disk cache
-(:mod:`.cache`), groups the missing ones by ``(n, run)`` -- one task draws the
+(:mod:`.cache`), groups the missing ones by ``(n, run)`` -- one group draws the
 target sample once and serves every method and setting of that pair -- and
-runs the tasks in-process (``n_jobs=1``), on joblib worker processes
-(``n_jobs != 1``) or on a ``dask.distributed`` cluster (``scheduler=``).
+runs the groups in-process (``n_jobs=1``, one row at a time), on joblib
+worker processes (``n_jobs != 1``) or on a ``dask.distributed`` cluster
+(``scheduler=``), in batches sized by measured time (:mod:`.tasks`).
 Every finished cell is written to the cache as soon as it arrives, so an
 interrupted sweep resumes where it stopped.  Rows are identical for any
 ``n_jobs`` or backend (only ``seconds`` is a measurement): each cell's
@@ -14,8 +15,6 @@ from __future__ import annotations
 
 import json
 import numbers
-import os
-import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping
@@ -23,6 +22,7 @@ from collections.abc import Callable, Iterator, Mapping
 import pandas as pd
 
 from ibe_core import checks, envs
+from ibe_core._planning.blas import single_threaded_blas
 from ibe_core.checks import check_choice
 from ibe_core.experiments.cache import (
     CellCache,
@@ -37,10 +37,11 @@ from ibe_core.experiments.cells import (
     SweepConfig,
     build_context,
     check_metrics,
-    run_task,
     stable_id,
+    task_rows,
 )
 from ibe_core.experiments.registry import check_methods
+from ibe_core.experiments.tasks import TaskQueue, TaskStats, run_batch, run_batch_in_worker
 from ibe_core.limits import MAX_SAMPLES, MAX_SWEEP_CELLS, MAX_SWEEP_SIZES
 
 #: The paper's grid {1, 5, 10, 50, 100, 150, ..., 10^4}, filled in with 500, 1000 and 5000.
@@ -100,48 +101,27 @@ def _check_n_jobs(n_jobs) -> int:
     return int(n_jobs)
 
 
-def _execute_sequential(ctx, tasks) -> Iterator[list[dict]]:
-    for n, run, wanted in tasks:
-        yield run_task(ctx, n, run, wanted)
+def _execute_sequential(ctx, tasks: TaskQueue) -> Iterator[dict]:
+    """In this process, one row at a time as each cell finishes (per-cell progress)."""
+    with single_threaded_blas():
+        for group in tasks.groups:
+            t0 = time.perf_counter()
+            yield from task_rows(ctx, *group)
+            tasks.done(1, time.perf_counter() - t0)
 
 
-#: How often a worker process checks that the sweep that started it is still alive.
-PARENT_WATCH_SECONDS = 0.5
-_watching: list[int] = []
-
-
-def _exit_with_parent() -> None:
-    """In a worker: exit at once when the parent process dies (``kill -9`` leaves no one else to stop us).
-
-    Idempotent per process.  The thread polls the parent pid: an orphan is
-    re-parented, so a change means the sweep is gone.
-    """
-    if _watching:
-        return
-    parent = os.getppid()
-    _watching.append(parent)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(PARENT_WATCH_SECONDS)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="ibe-parent-watch", daemon=True).start()
-
-
-def _run_task_in_worker(ctx, n: int, run: int, wanted: tuple) -> list[dict]:
-    _exit_with_parent()
-    return run_task(ctx, n, run, wanted)
-
-
-def _execute_joblib(ctx, tasks, n_jobs: int) -> Iterator[list[dict]]:
+def _execute_joblib(ctx, tasks: TaskQueue, n_jobs: int) -> Iterator[dict]:
+    """On ``n_jobs`` loky worker processes, in batches of groups (:class:`TaskQueue`)."""
     from joblib import Parallel, delayed
 
-    results = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(
-        delayed(_run_task_in_worker)(ctx, n, run, wanted) for n, run, wanted in tasks
-    )
+    tasks.workers = n_jobs
+    # joblib draws the batches lazily (two per worker ahead), so their sizes follow the reports
+    results = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered", batch_size=1,
+                       pre_dispatch="2 * n_jobs")(delayed(run_batch_in_worker)(ctx, b) for b in tasks.batches())
     try:
-        yield from results
+        for rows, n_groups, seconds in results:
+            tasks.done(n_groups, seconds)
+            yield from rows
     finally:
         results.close()
 
@@ -169,16 +149,29 @@ def _dask_client(scheduler):
         raise ValueError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
 
 
-def _execute_dask(ctx, tasks, scheduler) -> Iterator[list[dict]]:
+def _execute_dask(ctx, tasks: TaskQueue, scheduler) -> Iterator[dict]:
+    """On a Dask cluster: the context scattered to every worker once, batches kept two per thread."""
     from dask.distributed import as_completed
 
     client, owned = _dask_client(scheduler)
     futures = []
     try:
+        tasks.workers = max(1, sum(client.nthreads().values()))
         ctx_future = client.scatter(ctx, broadcast=True)
-        futures = [client.submit(run_task, ctx_future, n, run, wanted, pure=False) for n, run, wanted in tasks]
-        for future in as_completed(futures, loop=client.loop):
-            yield future.result()
+
+        def submit() -> list:
+            batch = tasks.take()
+            if batch:
+                futures.append(client.submit(run_batch, ctx_future, batch, pure=False))
+            return futures[-1:] if batch else []
+
+        running = as_completed([f for _ in range(2 * tasks.workers) for f in submit()], loop=client.loop)
+        for future in running:
+            rows, n_groups, seconds = future.result()
+            tasks.done(n_groups, seconds)
+            for f in submit():
+                running.add(f)
+            yield from rows
     finally:
         if futures:
             client.cancel(futures)
@@ -196,8 +189,8 @@ def worker_count(n_jobs: int, n_tasks: int) -> int:
     return max(1, min(wanted, cores, n_tasks))
 
 
-def _tasks(missing) -> list[tuple]:
-    """Group cells by ``(n, run)``: one task draws the sample once for all its methods and settings."""
+def _groups(missing) -> list[tuple]:
+    """Group cells by ``(n, run)``: one group draws the sample once for all its methods and settings."""
     by_pair: dict[tuple, list] = {}
     for m, s, n, r in missing:
         by_pair.setdefault((n, r), []).append((m, s))
@@ -343,8 +336,10 @@ def sweep(
     cache_dir : str or Path, optional
         Directory of the per-cell cache (no caching if ``None``).
     progress : callable(done, total), optional
-        Called with the number of finished cells (cached ones count at once).
-        If it raises, the sweep stops; finished cells stay in the cache.
+        Called once with the cells found in the cache, then once per
+        finished cell (in this process as each cell finishes; from workers
+        as their batches return).  If it raises, the sweep stops; finished
+        cells stay in the cache.
     scheduler : str or dask.distributed.Client, optional
         Run the tasks on this Dask cluster (address like ``"tcp://host:8786"``).
     config : SweepConfig, optional
@@ -362,7 +357,10 @@ def sweep(
     -------
     pandas.DataFrame
         Columns :data:`ROW_COLUMNS`, one row per ``(method, setting, n, run)``,
-        sorted in that order (methods in the order given).
+        sorted in that order (methods in the order given).  ``attrs["tasks"]``
+        says how the missing cells ran: ``backend``, ``workers``, ``tasks``,
+        ``groups``, ``task_seconds`` (computing inside the tasks) and
+        ``wall_seconds`` (from building the context to the last row).
     """
     params = resolved_env_params(env, env_params)
     methods = check_methods(methods)
@@ -406,23 +404,26 @@ def sweep(
     if progress is not None:
         progress(len(rows), total)
 
-    def compute(missing) -> Iterator[dict]:
-        from threadpoolctl import threadpool_limits
+    log = {"backend": "cache", "workers": 0, **TaskStats().as_dict(), "wall_seconds": 0.0}
 
-        with threadpool_limits(limits=1):  # small solves: threaded BLAS only adds contention
+    def compute(missing) -> Iterator[dict]:
+        t0 = time.perf_counter()
+        with single_threaded_blas():  # small solves: threaded BLAS only adds contention
             ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing},
                                 metrics)
-        tasks = _tasks(missing)
+        tasks = TaskQueue(_groups(missing))
         if scheduler is not None:
-            results = _execute_dask(ctx, tasks, scheduler)
+            backend, results = "dask", _execute_dask(ctx, tasks, scheduler)
         else:
             workers = worker_count(n_jobs, len(tasks))
-            results = _execute_sequential(ctx, tasks) if workers == 1 else _execute_joblib(ctx, tasks, workers)
+            backend, results = (("sequential", _execute_sequential(ctx, tasks)) if workers == 1 else
+                                ("joblib", _execute_joblib(ctx, tasks, workers)))
         try:
-            for task_rows in results:
-                yield from task_rows
+            yield from results
         finally:
             results.close()
+            log.update(backend=backend, workers=tasks.workers, **tasks.stats.as_dict())
+            log["wall_seconds"] += time.perf_counter() - t0
 
     try:
         for row in store.fill(cells, rows, compute):
@@ -432,7 +433,9 @@ def sweep(
                 progress(len(rows), total)
     finally:
         store.release()
-    return _frame([rows[c] for c in cells])
+    frame = _frame([rows[c] for c in cells])
+    frame.attrs["tasks"] = log
+    return frame
 
 
 def _env_id(env: str, params: Mapping) -> int:
