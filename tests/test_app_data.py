@@ -212,6 +212,19 @@ def test_a_good_problem_upload_drives_every_page():
     assert {b.label for b in at.get("download_button")} >= {"Download its policy (CSV)"}
 
 
+def test_a_bare_problem_without_layout_or_features_drives_every_page():
+    rng = np.random.default_rng(4)
+    Ps, Pt = rng.random((6, 3, 6)) + 0.05, rng.random((6, 3, 6)) + 0.05
+    bare = npz(P_source=Ps / Ps.sum(axis=2, keepdims=True), P_target=Pt / Pt.sum(axis=2, keepdims=True),
+               R=rng.random((6, 3)), gamma=np.array(0.8))
+    at = upload_problem(start(), "bare.npz", bare)
+    assert at.session_state["env"] == service.UPLOADED and not errors(at)
+    assert any("no grid picture" in i.value for i in at.info)
+    for page in USES_SAMPLE:
+        at.switch_page(f"pages/{page}.py").run()
+        assert not at.exception and not errors(at), (page, at.exception, errors(at))
+
+
 @pytest.mark.parametrize("case", list(BAD_PROBLEMS))
 def test_a_bad_problem_upload_is_refused_with_the_library_message(case):
     data, fragment = BAD_PROBLEMS[case]
@@ -220,6 +233,14 @@ def test_a_bad_problem_upload_is_refused_with_the_library_message(case):
     assert len(shown) == 1 and fragment in shown[0] and "mine.npz" in shown[0], shown
     assert at.session_state["env"] == "frozen_lake" and uploads.PROBLEM not in at.session_state
     assert metric(at, "states |S|") == "16"  # the page goes on with the built-in problem
+
+
+def test_a_file_of_another_kind_gets_the_library_message_not_an_exception():
+    at = upload_problem(start(), "notes.txt", b"hello")
+    assert any("notes.txt: the problem file is not an .npz archive" in e for e in errors(at))
+    upload_transitions(at, "table.xlsx", GOOD)
+    assert any("table.xlsx: the transitions file is not a text (UTF-8) CSV" in e for e in errors(at))
+    assert uploads.PROBLEM not in at.session_state and uploads.TRANSITIONS not in at.session_state
 
 
 def test_an_oversize_problem_is_refused(monkeypatch):
