@@ -4,12 +4,11 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core.service import policy as plans
-from ui import cache, charts, maths, sidebar
+from ui import cache, charts, maths, pins, sidebar
 from ui.figures import kernels
 
-# Where the training radius R′ comes from, and the failure probabilities offered for the data-driven one.
+# Where the training radius R′ comes from.
 RADIUS_MODES = {"slider": "the slider", "data": "data-driven"}
-DELTAS = (0.01, 0.05, 0.1, 0.2)
 
 sidebar.show("Robust")
 st.title("🛡️ Robust")
@@ -43,7 +42,7 @@ r_train = c1.slider("training radius R′", 0.0, 0.5, key="robust_train_radius",
 r_eval = c2.slider("evaluation radius R", 0.0, 0.5, key="robust_eval_radius", step=0.01)
 delta = None
 if data_driven:
-    delta = c3.select_slider("δ (failure probability)", list(DELTAS), key="robust_delta")
+    delta = c3.select_slider("δ (failure probability)", list(pins.DELTAS), key="robust_delta")
 elif mode == "data":
     st.info("Data-driven radii are TV radii (the concentration bounds are about TV): choose the TV set to use "
             "them. R′ comes from the slider meanwhile.")

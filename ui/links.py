@@ -14,7 +14,7 @@ from urllib.parse import urlencode
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, query, scenarios, uploads
+from ui import cache, pins, query, scenarios, uploads
 
 READ_FLAG = "_link_read"
 WARNINGS = "_link_warnings"
@@ -81,7 +81,8 @@ def page_fields(view: Mapping, maps: list[str], figure: int | None) -> list[quer
         query.number("reval", "robust_eval_radius", *RADIUS),
         query.choice("set", "robust_uncertainty", ["tv", "kl", "chi2"]),
         query.choice("rmode", "robust_radius_mode", ["slider", "data"]),
-        query.choice("delta", "robust_delta", [0.01, 0.05, 0.1, 0.2]),
+        query.choice("delta", "robust_delta", list(pins.DELTAS)),
+        *pins.fields(),
         query.choice("fig", "exp_figure", list(service.sweep_figures())),
         query.choices("xsizes", "exp_sizes", EXP_SIZES),
         query.integer("xruns", "exp_runs", *RUNS),

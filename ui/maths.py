@@ -348,17 +348,22 @@ def _describe(setting: dict) -> str:
     return f"{head}, {extra}" if extra else head
 
 
+def _pin(state_key: str, setting: dict | None) -> None:
+    if setting is None:
+        st.session_state.pop(state_key, None)
+    else:
+        st.session_state[state_key] = setting
+
+
 def pin_controls(key: str, current: dict) -> dict | None:
     """The pin / unpin buttons of a page; returns the pinned setting A (None when nothing is pinned)."""
     state_key = f"ab_{key}"
     c = st.columns([1, 1, 3])
-    if c[0].button("📌 Pin this setting as A", key=f"{state_key}_pin"):
-        st.session_state[state_key] = dict(current)
+    # Callbacks run before the next run's sidebar writes the link, so the link carries the pin at once.
+    c[0].button("📌 Pin this setting as A", key=f"{state_key}_pin", on_click=_pin, args=(state_key, dict(current)))
     pinned = st.session_state.get(state_key)
-    if pinned is not None and c[1].button("Unpin A", key=f"{state_key}_unpin"):
-        st.session_state.pop(state_key, None)
-        pinned = None
     if pinned is not None:
+        c[1].button("Unpin A", key=f"{state_key}_unpin", on_click=_pin, args=(state_key, None))
         c[2].caption(f"A: {_describe(pinned)}  ·  B (now): {_describe(current)}")
     return pinned
 
