@@ -202,6 +202,7 @@ def test_a_good_problem_upload_drives_every_page():
     assert at.session_state["env"] == service.UPLOADED and not errors(at)
     assert at.query_params["data"] == "problem" and "env" not in at.query_params
     assert any("lake.npz" in c.value for c in at.caption)
+    assert any("Uploaded data are in use" in c.value for c in at.sidebar.caption)
     assert metric(at, "states |S|") == "16"
     for page in PAGES[1:]:
         at.switch_page(f"pages/{page}.py").run()

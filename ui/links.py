@@ -246,3 +246,6 @@ def link_box(wanted: Mapping[str, str]) -> None:
     with st.expander("🔗 Copy link to this view"):
         st.caption("This address opens this page with these settings; the button at its right copies it.")
         st.code(link, language=None, wrap_lines=True)
+        if DATA_URL in wanted:
+            st.caption("⚠️ Uploaded data are in use: they stay in this browser session, so whoever opens this "
+                       "link sees a built-in environment and simulated samples instead (with a warning).")
