@@ -9,11 +9,19 @@ kernels) with ``n = 10^4`` target samples.  For every method the fast
 backend is timed on all pairs (median of several runs, oracle side
 information built beforehand); the cvxpy backend is timed on a random subset
 of sampled pairs and scaled to all of them.  Targets: every fast estimator at
-least 500x the reference and under 50 ms.
+least 500x the reference and under 50 ms, and moment IBE within 3x of the
+distance estimator in the same run.
+
+Moment IBE runs compiled (numba); the script also reports the compiled code's
+one-off costs, each in a fresh process: compiling it with an empty cache, and
+loading it from the cache that compilation left.
 """
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -25,6 +33,16 @@ from ibe_core import envs, estimation, sampling, side_info
 
 TARGET_RATIO = 500.0
 TARGET_MS = 50.0
+TARGET_MOMENT_VS_DISTANCE = 3.0
+ROOT = Path(__file__).resolve().parents[1]
+# one moment estimate on a tiny problem: the time is the compiled code's compilation or cache load
+_FIRST_CALL = """
+import time, numpy as np
+from ibe_core import estimation, side_info
+q = np.full((3, 1, 3), 1 / 3); n = np.zeros((3, 1, 3)); n[0, 0, 2] = 5
+info = side_info.Moment(np.array([[0.0], [1.0], [2.0]]), np.full((3, 1, 1), 0.1))
+start = time.perf_counter(); estimation.estimate(n, q, info); print(time.perf_counter() - start)
+"""
 
 
 def _subset_counts(counts: np.ndarray, n_pairs: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
@@ -43,6 +61,15 @@ def _median_ms(fn, runs: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return 1e3 * float(np.median(times))
+
+
+def first_call_seconds() -> dict:
+    """Seconds of the first moment estimate in a fresh process: with an empty cache, then with that cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        times = [float(subprocess.run([sys.executable, "-c", _FIRST_CALL], cwd=ROOT, env=env, check=True,
+                                      capture_output=True, text=True).stdout) for _ in range(2)]
+    return {"compile_s": times[0], "cached_s": times[1]}
 
 
 def main(n: int = 10_000, runs: int = 7, reference_pairs: int = 60, seed: int = 0) -> dict:
@@ -86,10 +113,15 @@ def main(n: int = 10_000, runs: int = 7, reference_pairs: int = 60, seed: int = 
         diff = "-" if row["max_diff"] is None else f"{row['max_diff']:.1e}"
         print(f"{method:<16}{fast_ms:>10.1f}{cvx:>10}{ratio:>10}{diff:>11}")
     ibe = [results[m] for m in estimation.METHODS if results[m]["ratio"] is not None]
+    vs_distance = results["moment"]["fast_ms"] / results["distance"]["fast_ms"]
     met = all(r["ratio"] >= TARGET_RATIO and r["fast_ms"] < TARGET_MS for r in ibe)
-    results["meta"]["targets_met"] = met
-    print(f"targets (>= {TARGET_RATIO:.0f}x and < {TARGET_MS:.0f} ms for every IBE method): "
-          f"{'met' if met else 'not met'}")
+    met = met and vs_distance <= TARGET_MOMENT_VS_DISTANCE
+    results["meta"].update(targets_met=met, moment_vs_distance=vs_distance, **first_call_seconds())
+    print(f"moment / distance: {vs_distance:.2f}x (same run)")
+    print(f"moment's compiled code, first call in a fresh process: {results['meta']['compile_s']:.1f} s "
+          f"compiling (empty cache), {results['meta']['cached_s']:.2f} s loading it from the cache")
+    print(f"targets (>= {TARGET_RATIO:.0f}x and < {TARGET_MS:.0f} ms for every IBE method, moment within "
+          f"{TARGET_MOMENT_VS_DISTANCE:.0f}x of distance): {'met' if met else 'not met'}")
     return results
 
 

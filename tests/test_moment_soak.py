@@ -118,3 +118,4 @@ def _force_barrier(monkeypatch):
         return sol
 
     monkeypatch.setattr(moment, "_interior_point", unconverged)
+    monkeypatch.setattr(moment.moment_jit, "ENABLED", False)  # (the compiled path never calls it)

@@ -93,6 +93,7 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import linprog
 
+from ibe_core._ibe import moment_jit
 from ibe_core._ibe.barrier import central_point
 from ibe_core._ibe.support import Support
 
@@ -163,8 +164,13 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     todo = np.flatnonzero(~mle_ok)
     if todo.size == 0:
         return p
+    seeds = _extreme_candidates(frame, excess[todo], np.where(closed[todo], 0.0, scaled[todo]))
+    if moment_jit.ENABLED:  # most rows, compiled; the others (and any it leaves) below
+        done = _solve_compiled(frame, n, q, todo, seeds, scaled, closed, p)
+        todo, seeds = todo[~done], seeds[~done]
+        if todo.size == 0:
+            return p
     n, q, delta, scaled, closed = n[todo], q[todo], delta[todo], scaled[todo], closed[todo]
-    seeds = _extreme_candidates(frame, excess[todo], np.where(closed, 0.0, scaled))
     # a feasible point positive everywhere, for the full program's start: the uniform row mixed
     # with the source meets open bounds; with equalities, the source (or the support LP's point)
     anchor = np.where(closed.any(axis=1)[:, None], q, 1.0 / q.shape[1])
@@ -185,6 +191,22 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
                      _Plain(frame.phi, pattern, delta[rows][:, frame.keep]))
         p[todo[rows]] = _solve_group(grp, seeds[rows])
     return p
+
+
+def _solve_compiled(frame: _Frame, n, q, todo, seeds, scaled, closed, out) -> np.ndarray:
+    """Rows ``todo`` without a zero bound, by :func:`.moment_jit.solve_open`, written into ``out``.
+
+    Applies when the open bounds box the free coordinates themselves (as many
+    independent bounded features as directions).  Returns which of ``todo`` are done.
+    """
+    done = np.zeros(todo.size, dtype=bool)
+    coords = _Coords.of(frame, np.zeros(frame.G.shape[0], dtype=bool))
+    open_rows = np.flatnonzero(~closed[todo].any(axis=1))
+    if coords.G is None and open_rows.size:
+        rows = todo[open_rows]
+        done[open_rows] = moment_jit.solve_open(n, q, rows, seeds[open_rows], coords.basis,
+                                                coords.bounds(scaled[rows]), out)
+    return done
 
 
 def _unit_counts(n: np.ndarray) -> np.ndarray:

@@ -1,0 +1,480 @@
+"""A compiled per-row twin of the moment interior point, for the common case.
+
+The batched numpy interior point of :mod:`.moment` makes about a hundred
+passes over its ``(entries, rows)`` arrays per iteration; on a few thousand
+short rows the passes, not the arithmetic, are the cost.  This module runs the
+same primal–dual Mehrotra method one row at a time in a loop compiled by numba,
+every pass over the row's columns fused, for the programs whose box acts on
+the free coordinates themselves (``G = I``) and that have no equalities —
+independent features with positive bounds, the common case.
+
+It is a fast path, not a second rule: same central path, same stopping test
+(the tolerances and the centrality test of :mod:`.moment`), so a row it
+accepts is a row the numpy method would accept.  A row it cannot certify
+(a Cholesky pivot that vanishes, no progress for a while, the iteration cap,
+a non-finite value) is reported, and :mod:`.moment` solves it again with the
+numpy method and all its safeguards (stall handling, careful steps, the
+barrier fallback).  The numpy method stays the reference twin: the tests
+compare both on many random instances.
+
+numba compiles on first use (about ten seconds; with ``cache=True`` later
+processes load the machine code from the cache in a fraction of a second).
+Without numba, with ``IBE_LAB_NO_JIT=1`` in the environment, or if the
+compilation fails, :data:`ENABLED` is false and :mod:`.moment` uses numpy
+alone.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+TOL_PRIMAL = 1e-12   # (the values of .moment; repeated here so the compiled code sees constants)
+TOL_DUAL = 1e-10
+TOL_GAP = 1e-12
+CENTRALITY = 0.25
+STEP_FRACTION = 0.99
+HX_CAP = 1e13
+MAX_ITER = 120
+PATIENCE = 12
+REPAIR_TOL = 1e-10
+REDUCED_COST_MARGIN = 1e-7
+TINY_OBSERVED = 1e-7
+MAX_ROUNDS = 8
+ADD_PER_ROUND = 32
+
+try:  # numba is a requirement, but the library must still work where it cannot compile
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is installed with the requirements
+    njit = None
+
+ENABLED = njit is not None and os.environ.get("IBE_LAB_NO_JIT", "") in ("", "0")
+
+
+def _jit(fn=None, inline="never"):
+    if fn is None:
+        return lambda f: _jit(f, inline)
+    return njit(cache=True, nogil=True, error_model="numpy", inline=inline)(fn) if njit is not None else fn
+
+
+@_jit(inline="always")
+def _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm):
+    """Largest ``α <= 1`` keeping every positive variable and partner positive (``ix = 1/x``, ``iu = 1/u``)."""
+    worst = 1.0
+    for j in range(ix.size):
+        worst = max(worst, -dx[j] * ix[j], -du[j] * iu[j])
+    for i in range(sp.size):
+        worst = max(worst, dr[i] / sp[i], -dr[i] / sm[i], -dzp[i] / zp[i], -dzm[i] / zm[i])
+    return 1.0 / worst
+
+
+@_jit(inline="always")
+def _cholesky(a, n):
+    """In-place lower Cholesky factor of the leading ``n × n`` block; False if a pivot is not positive."""
+    for k in range(n):
+        d = a[k, k]
+        for p in range(k):
+            d -= a[k, p] * a[k, p]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        a[k, k] = d
+        for i in range(k + 1, n):
+            s = a[i, k]
+            for p in range(k):
+                s -= a[i, p] * a[k, p]
+            a[i, k] = s / d
+    return True
+
+
+@_jit(inline="always")
+def _cho_solve(L, b, out, n):
+    for i in range(n):
+        s = b[i]
+        for p in range(i):
+            s -= L[i, p] * out[p]
+        out[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for p in range(i + 1, n):
+            s -= L[p, i] * out[p]
+        out[i] = s / L[i, i]
+
+
+@_jit(inline="always")
+def _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+               dx, du, dr, dzp, dzm, dlam, rhs, gx):
+    """Newton step towards ``x u − w = tgt`` and ``s± z± = tg±`` with the linear equations.
+
+    The box acts on the free coordinates themselves, so ``Δr`` is eliminated
+    and the system is the ``(ρ+1) × (ρ+1)`` matrix ``Ãᵀ diag(x/u) Ã + diag(0, 1/D)``
+    (factored in ``L``), as in :class:`ibe_core._ibe.moment._Newton`.
+    """
+    K, rho = F.shape
+    R1 = rho + 1
+    for i in range(R1):
+        rhs[i] = req[i]
+    for j in range(K):
+        g = (tgt[j] - rc[j]) * iu[j]
+        gx[j] = g
+        rhs[0] += g
+        for i in range(rho):
+            rhs[1 + i] += F[j, i] * g
+    for i in range(rho):
+        c = (tgp[i] / sp[i] - zp[i]) - (tgm[i] / sm[i] - zm[i])
+        gr = -rr[i] - c
+        rhs[1 + i] -= gr / D[i]
+        dr[i] = gr  # completed below, once Δy is known
+    _cho_solve(L, rhs, dlam, R1)
+    for i in range(rho):
+        dr[i] = (dr[i] + dlam[1 + i]) / D[i]
+        dzp[i] = tgp[i] / sp[i] - zp[i] + zp[i] * dr[i] / sp[i]
+        dzm[i] = tgm[i] / sm[i] - zm[i] - zm[i] * dr[i] / sm[i]
+    for j in range(K):
+        d = dlam[0]
+        for i in range(rho):
+            d += F[j, i] * dlam[1 + i]
+        du[j] = d
+        dx[j] = gx[j] - hx[j] * d
+
+
+@_jit
+def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
+    """One row's program from the feasible start ``x0``; writes ``x``, ``lam``, ``r``; True if certified.
+
+    ``wk`` (13, K), ``wr`` (22, ρ + 1) and ``L`` (ρ + 1, ρ + 1) are scratch space.
+    """
+    K, rho = F.shape
+    R1 = rho + 1
+    n_pairs = K + 2 * rho
+    u, iu, ix, rc, hx, gx, dxa, dua, dx, du, dx2, du2, tgt = (wk[0], wk[1], wk[2], wk[3], wk[4], wk[5], wk[6],
+                                                             wk[7], wk[8], wk[9], wk[10], wk[11], wk[12])
+    sp, sm, zp, zm, D, rr, dra, dzpa, dzma = (wr[0, :rho], wr[1, :rho], wr[2, :rho], wr[3, :rho], wr[4, :rho],
+                                             wr[5, :rho], wr[6, :rho], wr[7, :rho], wr[8, :rho])
+    dr, dzp, dzm, tgp, tgm, dr2, dzp2, dzm2 = (wr[9, :rho], wr[10, :rho], wr[11, :rho], wr[12, :rho],
+                                              wr[13, :rho], wr[14, :rho], wr[15, :rho], wr[16, :rho])
+    req, rhs, dlama, dlam, dlam2 = wr[17, :R1], wr[18, :R1], wr[19, :R1], wr[20, :R1], wr[21, :R1]
+    zp[:] = 1.0
+    zm[:] = 1.0
+
+    for i in range(rho):
+        r[i] = -m[i]
+    for j in range(K):
+        x[j] = x0[j]
+        for i in range(rho):
+            r[i] += F[j, i] * x0[j]
+    for i in range(rho):
+        sp[i] = delta[i] - r[i]
+        sm[i] = delta[i] + r[i]
+    lam[:] = 0.0
+    lam[0] = 1.0
+    best = np.inf
+    stale = 0
+    for _ in range(MAX_ITER):
+        # residuals
+        req[0] = -1.0
+        for i in range(rho):
+            req[1 + i] = -m[i] - r[i]
+        total = 0.0
+        comp = 0.0
+        hi = -np.inf
+        lo = np.inf
+        for j in range(K):
+            p = lam[0]
+            for i in range(rho):
+                p += F[j, i] * lam[1 + i]
+            p = max(p, 1e-300)
+            u[j] = p
+            iu[j] = 1.0 / p
+            ix[j] = 1.0 / x[j]
+            c = x[j] * p - w[j]
+            rc[j] = c
+            total += abs(c)
+            comp = max(comp, abs(c))
+            hi = max(hi, c)
+            lo = min(lo, c)
+            req[0] += x[j]
+            for i in range(rho):
+                req[1 + i] += F[j, i] * x[j]
+        dual = 0.0
+        for i in range(rho):
+            for c in (sp[i] * zp[i], sm[i] * zm[i]):
+                total += abs(c)
+                comp = max(comp, abs(c))
+                hi = max(hi, c)
+                lo = min(lo, c)
+            rr[i] = zp[i] - zm[i] - lam[1 + i]
+            dual = max(dual, abs(rr[i]))
+        primal = 0.0
+        for i in range(R1):
+            primal = max(primal, abs(req[i]))
+        mu = total / n_pairs
+        if not (np.isfinite(mu) and np.isfinite(primal) and np.isfinite(dual)):
+            return False
+        if primal <= TOL_PRIMAL and dual <= TOL_DUAL and comp <= TOL_GAP and hi - lo <= CENTRALITY * max(mu, 1e-300):
+            return True
+        size = max(primal / TOL_PRIMAL, dual / TOL_DUAL, comp / TOL_GAP)
+        if size < best:
+            best, stale = size, 0
+        else:
+            stale += 1
+            if stale > PATIENCE:
+                return False
+
+        # Newton matrix Ãᵀ diag(x/u) Ã + diag(0, 1/D), factored once for both directions
+        L[:, :] = 0.0
+        for j in range(K):
+            h = min(x[j] * iu[j], HX_CAP)
+            hx[j] = h
+            L[0, 0] += h
+            for a in range(rho):
+                fa = F[j, a] * h
+                L[1 + a, 0] += fa
+                for b in range(a + 1):
+                    L[1 + a, 1 + b] += fa * F[j, b]
+        for i in range(rho):
+            D[i] = zp[i] / sp[i] + zm[i] / sm[i]
+            L[1 + i, 1 + i] += 1.0 / D[i]
+        if not _cholesky(L, R1):
+            return False
+
+        # predictor
+        for j in range(K):
+            tgt[j] = 0.0
+        for i in range(rho):
+            tgp[i] = 0.0
+            tgm[i] = 0.0
+        _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+                   dxa, dua, dra, dzpa, dzma, dlama, rhs, gx)
+        alpha_aff = _step_length(ix, iu, dxa, dua, sp, sm, zp, zm, dra, dzpa, dzma)
+        a2 = alpha_aff * alpha_aff
+        gap = 0.0
+        for j in range(K):
+            gap += abs((1.0 - alpha_aff) * rc[j] + a2 * dxa[j] * dua[j])
+        for i in range(rho):
+            gap += abs((1.0 - alpha_aff) * sp[i] * zp[i] - a2 * dra[i] * dzpa[i])
+            gap += abs((1.0 - alpha_aff) * sm[i] * zm[i] + a2 * dra[i] * dzma[i])
+        if not np.isfinite(gap):
+            return False
+        sigma = min(max((gap / n_pairs) / max(mu, 1e-300), 0.0), 1.0) ** 3
+        tau = max(sigma * max(mu, 0.0), 0.1 * TOL_GAP)
+
+        # corrector (Mehrotra's second-order term)
+        for j in range(K):
+            tgt[j] = tau - dxa[j] * dua[j]
+        for i in range(rho):
+            tgp[i] = tau + dra[i] * dzpa[i]
+            tgm[i] = tau - dra[i] * dzma[i]
+        _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+                   dx, du, dr, dzp, dzm, dlam, rhs, gx)
+        alpha = _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm)
+        if alpha < 0.5 * alpha_aff:  # the second-order term can point the wrong way: try the centred step
+            for j in range(K):
+                tgt[j] = tau
+            for i in range(rho):
+                tgp[i] = tau
+                tgm[i] = tau
+            _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+                       dx2, du2, dr2, dzp2, dzm2, dlam2, rhs, gx)
+            alpha2 = _step_length(ix, iu, dx2, du2, sp, sm, zp, zm, dr2, dzp2, dzm2)
+            if alpha2 > alpha:
+                alpha = alpha2
+                dx[:] = dx2
+                du[:] = du2
+                dr[:] = dr2
+                dzp[:] = dzp2
+                dzm[:] = dzm2
+                dlam[:] = dlam2
+        alpha = min(1.0, max(STEP_FRACTION, 1.0 - 10.0 * comp) * alpha)
+
+        for j in range(K):
+            x[j] += alpha * dx[j]
+        for i in range(rho):
+            sp[i] -= alpha * dr[i]
+            sm[i] += alpha * dr[i]
+            zp[i] += alpha * dzp[i]
+            zm[i] += alpha * dzm[i]
+            r[i] += alpha * dr[i]
+        for i in range(R1):
+            lam[i] += alpha * dlam[i]
+    return False
+
+
+@_jit
+def _repair_row(F, x, m, r, L, rhs, corr):
+    """Restore ``Σx = 1``, ``Fᵀx = m + r`` by the least change in the metric ``diag(x²)``; True if it holds after.
+
+    The compiled twin of the first metric of :func:`ibe_core._ibe.moment._repair`
+    (the one that keeps small entries small); a row it leaves goes to the numpy method.
+    """
+    K, rho = F.shape
+    R1 = rho + 1
+    L[:, :] = 0.0
+    for i in range(R1):
+        rhs[i] = 0.0
+    rhs[0] = -1.0
+    for i in range(rho):
+        rhs[1 + i] = -m[i] - r[i]
+    for j in range(K):
+        h = x[j] * x[j]
+        rhs[0] += x[j]
+        L[0, 0] += h
+        for a in range(rho):
+            rhs[1 + a] += F[j, a] * x[j]
+            fa = F[j, a] * h
+            L[1 + a, 0] += fa
+            for b in range(a + 1):
+                L[1 + a, 1 + b] += fa * F[j, b]
+    if not _cholesky(L, R1):  # mass on fewer columns than equations: met already, or left to numpy
+        worst = 0.0
+        for i in range(R1):
+            worst = max(worst, abs(rhs[i]))
+        return worst <= REPAIR_TOL
+    _cho_solve(L, rhs, corr, R1)
+    for j in range(K):
+        d = corr[0]
+        for a in range(rho):
+            d += F[j, a] * corr[1 + a]
+        x[j] -= x[j] * x[j] * d
+        if not x[j] >= 0.0:
+            return False
+    # the equations after the correction
+    worst = abs(-1.0 + np.sum(x))
+    for a in range(rho):
+        s = -m[a] - r[a]
+        for j in range(K):
+            s += F[j, a] * x[j]
+        worst = max(worst, abs(s))
+    return worst <= REPAIR_TOL
+
+
+@_jit
+def _restricted_row(n, q, in_set, basis, m, delta, F, w, x0, x, cols, lam, r, moves, virtual, wk, wr, L):
+    """The program on the states ``in_set`` plus the virtual column; returns (certified, k, share)."""
+    S, rho = basis.shape
+    k = 0
+    total = 0.0
+    q_rest = 0.0
+    virtual[:] = 0.0
+    for j in range(S):
+        if in_set[j]:
+            cols[k] = j
+            F[k] = basis[j]
+            w[k] = n[j]
+            x0[k] = q[j]  # the source point first; mixed with the uniform row below
+            total += n[j]
+            k += 1
+        elif q[j] > 0.0:
+            q_rest += q[j]
+            for i in range(rho):
+                virtual[i] += q[j] * basis[j, i]
+    has_virtual = q_rest > 0.0
+    if has_virtual:
+        for i in range(rho):
+            F[k, i] = virtual[i] / q_rest
+        w[k] = 0.0
+        x0[k] = q_rest
+        k += 1
+    for j in range(k):
+        w[j] = w[j] / total
+    # start: (1 − ε) source + ε uniform, ε keeping the mix within half of every bound
+    moves[:] = 0.0
+    for j in range(k):
+        for i in range(rho):
+            moves[i] += (1.0 / k - x0[j]) * F[j, i]
+    eps = 0.5
+    for i in range(rho):
+        if abs(moves[i]) > 0.0:
+            eps = min(eps, 0.5 * delta[i] / abs(moves[i]))
+    for j in range(k):
+        x0[j] = (1.0 - eps) * x0[j] + eps / k
+    Fk, xk = F[:k], x[:k]
+    good = _solve_row(Fk, w[:k], x0[:k], m, delta, xk, lam, r, wk[:, :k], wr, L)
+    good = good and _repair_row(Fk, xk, m, r, L, wr[0], wr[1])
+    share = x[k - 1] / q_rest if has_virtual else 0.0
+    return good, k - 1 if has_virtual else k, share
+
+
+@_jit
+def _solve_open(n, q, rows, seeds, basis, delta, out, ok):
+    """Column generation for every listed row, compiled (see :func:`solve_open`)."""
+    S, rho = basis.shape
+    R1 = rho + 1
+    F = np.empty((S + 1, rho))
+    w, x0, x, reduced = np.empty(S + 1), np.empty(S + 1), np.empty(S + 1), np.empty(S)
+    cols, wanted = np.empty(S + 1, dtype=np.int64), np.empty(S, dtype=np.int64)
+    in_set = np.empty(S, dtype=np.bool_)
+    lam, r, m, moves, virtual = np.empty(R1), np.empty(rho), np.empty(rho), np.empty(rho), np.empty(rho)
+    wk, wr, L = np.empty((13, S + 1)), np.empty((22, R1)), np.empty((R1, R1))
+    for b in range(rows.size):
+        row = rows[b]
+        nb, qb = n[row], q[row]
+        m[:] = 0.0
+        for j in range(S):
+            in_set[j] = nb[j] > 0.0 or seeds[b, j]
+            for i in range(rho):
+                m[i] += qb[j] * basis[j, i]
+        ok[b] = False
+        for _ in range(MAX_ROUNDS):
+            good, k, share = _restricted_row(nb, qb, in_set, basis, m, delta[b], F, w, x0, x, cols, lam, r, moves,
+                                             virtual, wk, wr, L)
+            if not good:
+                break
+            n_wanted = 0
+            for j in range(S):
+                if not in_set[j]:
+                    d = lam[0]
+                    for i in range(rho):
+                        d += basis[j, i] * lam[1 + i]
+                    if d <= REDUCED_COST_MARGIN:
+                        reduced[n_wanted] = d
+                        wanted[n_wanted] = j
+                        n_wanted += 1
+            if n_wanted == 0:
+                tiny = False
+                for j in range(S):
+                    out[row, j] = 0.0 if in_set[j] else qb[j] * share
+                for c in range(k):
+                    out[row, cols[c]] = x[c]
+                    tiny = tiny or (nb[cols[c]] > 0.0 and x[c] < TINY_OBSERVED)
+                ok[b] = not tiny  # (a tiny observed state needs the barrier's relative accuracy)
+                break
+            order = np.argsort(reduced[:n_wanted], kind="mergesort")
+            for c in range(min(n_wanted, ADD_PER_ROUND)):
+                in_set[wanted[order[c]]] = True
+
+
+def solve_open(n: np.ndarray, q: np.ndarray, rows: np.ndarray, seeds: np.ndarray, basis: np.ndarray,
+               delta: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Moment-IBE rows of a group without equalities, box on the coordinates, compiled row by row.
+
+    The working-set method of :func:`ibe_core._ibe.moment._column_generation`
+    for each row in turn: solve on the set plus a virtual column, add the
+    states with a non-positive reduced cost (at most ``ADD_PER_ROUND``, most
+    negative first), until none is wanted.
+
+    Parameters
+    ----------
+    n, q : ndarrays of shape (P, S)
+        Counts and source rows of all rows (read only).
+    rows : ndarray of shape (B,), int
+        The rows to solve.
+    seeds : ndarray of shape (B, S), bool
+        States starting in each row's set besides the observed ones.
+    basis : ndarray of shape (S, ρ)
+        The group's coordinates, boxed directly.
+    delta : ndarray of shape (B, ρ)
+        Half-widths of the box (positive).
+    out : ndarray of shape (P, S)
+        Receives the answer in the rows solved.
+
+    Returns
+    -------
+    ndarray of shape (B,), bool
+        Rows solved; the others (not certified, a tiny observed state, too
+        many rounds) are left to the numpy method and its barrier fallback.
+    """
+    ok = np.zeros(rows.size, dtype=np.bool_)
+    _solve_open(n, q, np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(seeds, dtype=np.bool_),
+                np.ascontiguousarray(basis, dtype=np.float64), np.ascontiguousarray(delta, dtype=np.float64), out, ok)
+    return ok

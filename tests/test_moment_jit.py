@@ -1,0 +1,111 @@
+"""The compiled moment-IBE path against its numpy twin, and its behaviour in a fresh process."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from test_estimation import _compare, instances
+
+from ibe_core import estimation as est
+from ibe_core import side_info as si
+from ibe_core._ibe import moment, moment_jit
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_moment_soak import instance  # noqa: E402
+
+OBSERVED_TOL = 1e-8   # observed coordinates are unique: both methods stop on the same central path at τ ≈ 1e-13
+UNOBSERVED_TOL = 1e-2  # unobserved ones, where tied, are split to the precision of prices of order τ
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.skipif(not moment_jit.ENABLED, reason="numba is not available")
+
+
+def _both(counts, Ps, info, monkeypatch):
+    fast = est.estimate(counts, Ps, info)
+    with monkeypatch.context() as patch:
+        patch.setattr(moment_jit, "ENABLED", False)
+        twin = est.estimate(counts, Ps, info)
+    return fast, twin
+
+
+def _assert_twins(counts, Ps, info, monkeypatch):
+    fast, twin = _both(counts, Ps, info, monkeypatch)
+    observed = counts > 0
+    assert np.abs(fast - twin).max(where=observed, initial=0.0) <= OBSERVED_TOL
+    assert np.abs(fast - twin).max(initial=0.0) <= UNOBSERVED_TOL
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(instances("moment"))
+def test_compiled_matches_numpy_twin(monkeypatch, instance):
+    _assert_twins(*instance, monkeypatch)
+
+
+@pytest.mark.parametrize("seed", range(50_000, 50_060))
+def test_compiled_matches_numpy_twin_on_soak_instances(seed, monkeypatch):
+    counts, Ps, info, _ = instance(seed)
+    _assert_twins(counts, Ps, info, monkeypatch)
+
+
+def test_compiled_path_is_taken_and_matches_reference_on_a_grid(monkeypatch):
+    # a 6x5 grid of two features (the Pendulum case): every sampled row goes through the compiled loop
+    rng = np.random.default_rng(3)
+    S, A = 30, 2
+    phi = np.stack([np.arange(S) % 6, np.arange(S) // 6], axis=1).astype(float)
+    Ps = rng.dirichlet(np.ones(S), size=(S, A))
+    Pt = 0.5 * Ps + 0.5 * rng.dirichlet(np.ones(S), size=(S, A))
+    counts = np.stack([[rng.multinomial(8, Pt[s, a]) for a in range(A)] for s in range(S)])
+    calls = []
+    solve_open = moment_jit.solve_open
+
+    def spy(*args):
+        ok = solve_open(*args)
+        calls.append(int(ok.sum()))
+        return ok
+
+    monkeypatch.setattr(moment_jit, "solve_open", spy)
+    _compare(counts, Ps, si.oracle("moment", Ps, Pt, features=phi))
+    assert calls and calls[0] > 0
+
+
+def test_fresh_process_without_a_writable_cache(tmp_path):
+    # a read-only cache directory must not break the estimator (numba then compiles in memory)
+    locked = tmp_path / "cache"
+    locked.mkdir()
+    locked.chmod(0o500)
+    code = ("import numpy as np; from ibe_core import estimation, side_info; "
+            "q = np.full((3, 1, 3), 1 / 3); n = np.zeros((3, 1, 3)); n[0, 0, 2] = 5; "
+            "info = side_info.Moment(np.array([[0.0], [1.0], [2.0]]), np.full((3, 1, 1), 0.1)); "
+            "print(estimation.estimate(n, q, info)[0, 0].round(6).tolist())")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(locked))
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[0.45, 0.0, 0.55]"
+
+
+def test_disabled_by_the_environment():
+    code = "from ibe_core._ibe import moment_jit; print(moment_jit.ENABLED)"
+    env = dict(os.environ, IBE_LAB_NO_JIT="1")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.strip() == "False"
+
+
+def test_numpy_twin_is_still_used_for_equalities(monkeypatch):
+    # zero bounds (equalities) are outside the compiled path: the numpy method solves them alone
+    called = []
+    monkeypatch.setattr(moment_jit, "solve_open", lambda *a: called.append(1) or np.zeros(a[2].size, dtype=bool))
+    counts, Ps = np.zeros((4, 1, 4)), np.tile([0.1, 0.4, 0.25, 0.25], (4, 1, 1))
+    counts[0, 0, 3] = 6
+    info = si.Moment(np.array([[0.0], [0.0], [1.0], [2.0]]), np.zeros((4, 1, 1)))
+    P = est.estimate(counts, Ps, info)
+    np.testing.assert_allclose(P[0, 0] @ info.features, Ps[0, 0] @ info.features, atol=1e-10)
+    assert not called
+    assert moment.solve_moment is not None
