@@ -54,12 +54,12 @@ def _subset_counts(counts: np.ndarray, n_pairs: int, rng: np.random.Generator) -
     return sub, len(sampled)
 
 
-def _median_ms(fn, runs: int) -> float:
+def _median_ms(fn, runs: int, clock=time.perf_counter) -> float:
     times = []
     for _ in range(runs):
-        start = time.perf_counter()
+        start = clock()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return 1e3 * float(np.median(times))
 
 
@@ -78,7 +78,8 @@ def main(n: int = 10_000, runs: int = 7, reference_pairs: int = 60, seed: int = 
     Returns
     -------
     dict
-        ``{method: {"fast_ms", "cvxpy_s", "ratio", "max_diff"}, "meta": {...}}``;
+        ``{method: {"fast_ms", "fast_cpu_ms", "cvxpy_s", "cvxpy_cpu_s", "ratio", "cpu_ratio", "max_diff"},
+        "meta": {...}}``;
         ``cvxpy_s`` is the scaled time for all sampled pairs (``None`` for the
         closed-form vanilla methods), ``max_diff`` the largest difference of
         observed coordinates on the timed subset.
@@ -94,30 +95,41 @@ def main(n: int = 10_000, runs: int = 7, reference_pairs: int = 60, seed: int = 
                               "sampled_pairs": n_sampled, "reference_pairs": n_sub, "runs": runs}}
     print(f"Pendulum: {prob.n_states} states x {prob.n_actions} actions, n = {n} samples, "
           f"{n_sampled} sampled pairs; cvxpy timed on {n_sub} pairs and scaled")
-    print(f"{'method':<16}{'fast ms':>10}{'cvxpy s':>10}{'ratio':>10}{'max diff':>11}")
+    print("wall: elapsed time; cpu: this process's CPU time (less sensitive to a busy machine)")
+    print(f"{'method':<16}{'fast ms':>9}{'cpu ms':>8}{'cvxpy s':>9}{'cpu s':>8}{'ratio':>8}{'cpu ratio':>10}"
+          f"{'max diff':>10}")
     for method in estimation.METHODS:
         info = None if method.startswith("vanilla") else side_info.oracle(method, Ps, Pt, features=prob.features)
         prior = "source" if method == "vanilla_source" else None
-        fast_ms = _median_ms(lambda info=info, prior=prior: estimation.estimate(counts, Ps, info, prior=prior), runs)
-        row = {"fast_ms": fast_ms, "cvxpy_s": None, "ratio": None, "max_diff": None}
+        call = lambda info=info, prior=prior: estimation.estimate(counts, Ps, info, prior=prior)  # noqa: E731
+        call()  # (moment: the compiled code is loaded or compiled here, not timed)
+        row = {"fast_ms": _median_ms(call, runs), "fast_cpu_ms": _median_ms(call, runs, time.process_time),
+               "cvxpy_s": None, "cvxpy_cpu_s": None, "ratio": None, "cpu_ratio": None, "max_diff": None}
         if info is not None:
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             ref = estimation.estimate(sub, Ps, info, backend="cvxpy")
             row["cvxpy_s"] = (time.perf_counter() - start) * n_sampled / n_sub
-            row["ratio"] = 1e3 * row["cvxpy_s"] / fast_ms
+            row["cvxpy_cpu_s"] = (time.process_time() - start_cpu) * n_sampled / n_sub
+            row["ratio"] = 1e3 * row["cvxpy_s"] / row["fast_ms"]
+            row["cpu_ratio"] = 1e3 * row["cvxpy_cpu_s"] / row["fast_cpu_ms"]
             fast = estimation.estimate(sub, Ps, info)
             row["max_diff"] = float(np.abs(fast - ref)[sub > 0].max())
         results[method] = row
-        cvx = "-" if row["cvxpy_s"] is None else f"{row['cvxpy_s']:.2f}"
-        ratio = "-" if row["ratio"] is None else f"{row['ratio']:.0f}x"
-        diff = "-" if row["max_diff"] is None else f"{row['max_diff']:.1e}"
-        print(f"{method:<16}{fast_ms:>10.1f}{cvx:>10}{ratio:>10}{diff:>11}")
+
+        def cell(key, fmt, width, row=row):
+            return f"{'-' if row[key] is None else format(row[key], fmt):>{width}}"
+
+        print(f"{method:<16}{cell('fast_ms', '.1f', 9)}{cell('fast_cpu_ms', '.1f', 8)}{cell('cvxpy_s', '.2f', 9)}"
+              f"{cell('cvxpy_cpu_s', '.2f', 8)}{cell('ratio', '.0f', 7)}x{cell('cpu_ratio', '.0f', 9)}x"
+              f"{cell('max_diff', '.1e', 10)}")
     ibe = [results[m] for m in estimation.METHODS if results[m]["ratio"] is not None]
     vs_distance = results["moment"]["fast_ms"] / results["distance"]["fast_ms"]
+    vs_distance_cpu = results["moment"]["fast_cpu_ms"] / results["distance"]["fast_cpu_ms"]
     met = all(r["ratio"] >= TARGET_RATIO and r["fast_ms"] < TARGET_MS for r in ibe)
     met = met and vs_distance <= TARGET_MOMENT_VS_DISTANCE
-    results["meta"].update(targets_met=met, moment_vs_distance=vs_distance, **first_call_seconds())
-    print(f"moment / distance: {vs_distance:.2f}x (same run)")
+    results["meta"].update(targets_met=met, moment_vs_distance=vs_distance, moment_vs_distance_cpu=vs_distance_cpu,
+                           **first_call_seconds())
+    print(f"moment / distance: {vs_distance:.2f}x wall, {vs_distance_cpu:.2f}x cpu (same run)")
     print(f"moment's compiled code, first call in a fresh process: {results['meta']['compile_s']:.1f} s "
           f"compiling (empty cache), {results['meta']['cached_s']:.2f} s loading it from the cache")
     print(f"targets (>= {TARGET_RATIO:.0f}x and < {TARGET_MS:.0f} ms for every IBE method, moment within "

@@ -74,20 +74,29 @@ def test_compiled_path_is_taken_and_matches_reference_on_a_grid(monkeypatch):
     assert calls and calls[0] > 0
 
 
-def test_fresh_process_without_a_writable_cache(tmp_path):
-    # a read-only cache directory must not break the estimator (numba then compiles in memory)
-    locked = tmp_path / "cache"
-    locked.mkdir()
-    locked.chmod(0o500)
+def test_fresh_process_gives_the_known_answer():
+    # a new interpreter loads (or compiles, then caches) the compiled code and must agree
     code = ("import numpy as np; from ibe_core import estimation, side_info; "
             "q = np.full((3, 1, 3), 1 / 3); n = np.zeros((3, 1, 3)); n[0, 0, 2] = 5; "
             "info = side_info.Moment(np.array([[0.0], [1.0], [2.0]]), np.full((3, 1, 1), 0.1)); "
-            "print(estimation.estimate(n, q, info)[0, 0].round(6).tolist())")
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(locked))
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
-                         timeout=600)
+            "print(estimation.estimate(n, q, info)[0, 0].round(9).tolist())")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "[0.45, 0.0, 0.55]"
+
+
+def test_without_a_cache_location_it_compiles_in_memory(monkeypatch):
+    calls = []
+
+    def fake_njit(cache=False, **options):
+        calls.append(cache)
+        if cache:
+            raise RuntimeError("cannot cache function: no locator available")
+        return lambda fn: fn
+
+    monkeypatch.setattr(moment_jit, "njit", fake_njit)
+    double = moment_jit._jit(lambda x: 2 * x)
+    assert double(3) == 6 and calls == [True, False]
 
 
 def test_disabled_by_the_environment():

@@ -8,6 +8,7 @@ public :func:`ibe_core.estimation.estimate` validates them).
 - :mod:`.density`  — water-filling by sorting the ratios ``n_j / c_j``;
 - :mod:`.distance` — two water-fillings (raise / lower) by sorting ``n_j / q_j``;
 - :mod:`.moment`   — batched primal–dual interior point, ``(M+1)``-sized Newton systems;
+- :mod:`.moment_jit` — the same method row by row, compiled by numba, for the common case;
 - :mod:`.barrier`  — a primal barrier in relative coordinates, for the moment rows whose prices
   span too many orders for the interior point;
 - :mod:`.reference` — one cvxpy program per pair, the slow twin of all three.

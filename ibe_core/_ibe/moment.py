@@ -84,6 +84,12 @@ then a feasible interior point); the answer is accepted when every state
 outside the set has a positive reduced cost ``ν + ψ_jᵀ y`` (then none carries
 mass at the optimum).  Otherwise the most wanted states join and the set is
 solved again; the few pairs left after that are solved on all states.
+Pairs without a zero bound whose box acts on the coordinates themselves (as
+many independent bounded features as directions, the common case) run this
+working-set method row by row in compiled code (:mod:`.moment_jit`, the
+same method and stopping test); the rows it does not certify, and every
+other pair, take the batched numpy path below, which is the compiled code's
+reference twin.
 """
 from __future__ import annotations
 

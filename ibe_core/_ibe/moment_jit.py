@@ -17,7 +17,7 @@ numpy method and all its safeguards (stall handling, careful steps, the
 barrier fallback).  The numpy method stays the reference twin: the tests
 compare both on many random instances.
 
-numba compiles on first use (about ten seconds; with ``cache=True`` later
+numba compiles on first use (about 15 s of CPU; with ``cache=True`` later
 processes load the machine code from the cache in a fraction of a second).
 Without numba, with ``IBE_LAB_NO_JIT=1`` in the environment, or if the
 compilation fails, :data:`ENABLED` is false and :mod:`.moment` uses numpy
@@ -54,7 +54,13 @@ ENABLED = njit is not None and os.environ.get("IBE_LAB_NO_JIT", "") in ("", "0")
 def _jit(fn=None, inline="never"):
     if fn is None:
         return lambda f: _jit(f, inline)
-    return njit(cache=True, nogil=True, error_model="numpy", inline=inline)(fn) if njit is not None else fn
+    if njit is None:
+        return fn
+    options = {"nogil": True, "error_model": "numpy", "inline": inline}
+    try:
+        return njit(cache=True, **options)(fn)
+    except RuntimeError:  # no writable cache location: compile in memory, once per process
+        return njit(**options)(fn)
 
 
 @_jit(inline="always")
