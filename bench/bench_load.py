@@ -14,7 +14,8 @@ exceptions (tracebacks shown by Streamlit), and server CPU seconds per
 tour.  The first tour of the run is *cold* (empty caches, reported on its
 own); every later tour asks for the same results and is *warm*.  Then
 ``--soak-rounds`` rounds of ``--soak-sessions`` tours measure the server's
-resident memory before and after.
+resident memory before and after, each time read once Streamlit has let go
+of the closed sessions (``--settle``).
 
 Every session visits the same settings, so the warm numbers show what the
 server spends on a visit that computes nothing new: the script runs, the
@@ -40,6 +41,8 @@ PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "P
 STEP_TIMEOUT_MS = 240_000
 #: Sessions opened at once at most: the browser itself must not starve the server of the 2 cores.
 MAX_SESSIONS = 40
+#: How long Streamlit keeps a closed session (its MemorySessionStorage default).
+SESSION_TTL_S = 120
 
 
 def cpu_seconds(pid: int) -> float:
@@ -157,6 +160,17 @@ def _report(label: str, results: list[TourResult], cpu: float) -> tuple[int, flo
     return len(errors) + len(exceptions), per_tour
 
 
+async def _settled_rss(pid: int, settle: float) -> float:
+    """The server's RSS once the closed sessions are gone.
+
+    Streamlit keeps a disconnected session for two minutes (a reconnecting
+    browser gets it back), so memory read at once still holds the last round's
+    sessions.
+    """
+    await asyncio.sleep(settle)
+    return rss_mb(pid)
+
+
 async def main_async(args) -> int:
     from playwright.async_api import async_playwright
 
@@ -183,17 +197,19 @@ async def main_async(args) -> int:
                     bad, per_tour = _report(f"N = {n:2d} warm", results, cpu_seconds(pid) - c0)
                     failures += bad
                     warm_cpu = per_tour if warm_cpu is None else warm_cpu
-                rss1 = rss_mb(pid)
+                rss1 = await _settled_rss(pid, args.settle)
                 for k in range(args.soak_rounds):
                     c0 = cpu_seconds(pid)
                     results = await round_of(browser, url, args.env, args.soak_sessions, pid)
                     bad, _ = _report(f"soak round {k + 1}/{args.soak_rounds}", results, cpu_seconds(pid) - c0)
+                    print(f"    server RSS {rss_mb(pid):.0f} MB")
                     failures += bad
-                rss2 = rss_mb(pid)
+                rss2 = await _settled_rss(pid, args.settle)
             finally:
                 await browser.close()
     print(f"server RSS: {rss0:.0f} MB at start, {rss1:.0f} MB after the rounds above, "
           f"{rss2:.0f} MB after {args.soak_rounds} soak rounds of {args.soak_sessions} "
+          f"(each read {args.settle:.0f} s after the last session closed) "
           f"(growth over the soak {rss2 - rss1:+.0f} MB; target < 50 MB)")
     if warm_cpu is not None:
         print(f"server CPU per warm tour ({args.sessions[0]} session(s)): {warm_cpu:.2f} s (target < 1 s)")
@@ -207,6 +223,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sessions", type=int, nargs="+", default=[1, 5, 10, 20])
     parser.add_argument("--soak-rounds", type=int, default=5)
     parser.add_argument("--soak-sessions", type=int, default=5)
+    parser.add_argument("--settle", type=float, default=SESSION_TTL_S + 10,
+                        help="seconds to wait before reading the server's memory (default: past the session TTL)")
     args = parser.parse_args(argv)
     if any(not 1 <= n <= MAX_SESSIONS for n in [*args.sessions, args.soak_sessions]):
         parser.error(f"sessions must be between 1 and {MAX_SESSIONS}")
