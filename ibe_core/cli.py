@@ -44,6 +44,8 @@ from ibe_core.experiments import (
     DEFAULT_SIZES,
     FIGURES,
     FIM_SIZES,
+    KERNEL_METRICS,
+    METRICS,
     REGISTRY,
     SETTINGS,
     SweepConfig,
@@ -329,7 +331,7 @@ def _check_paths(args) -> None:
     _check_writable_dir(args.out, "--out")
 
 
-def _run_grid(args, env_names, methods, settings, label: str) -> pd.DataFrame:
+def _run_grid(args, env_names, methods, settings, label: str, metrics=METRICS) -> pd.DataFrame:
     sizes = _flatten(args.sizes) or list(DEFAULT_SIZES)
     cache = None if args.no_cache else args.cache
     frames = []
@@ -338,7 +340,8 @@ def _run_grid(args, env_names, methods, settings, label: str) -> pd.DataFrame:
         frames.append(sweep(env, methods, sample_sizes=sizes, runs=args.runs, setting=list(settings),
                             radius=args.radius, seed=args.seed, n_jobs=args.jobs,
                             env_params=dict(args.param) or None, cache_dir=cache, progress=bar,
-                            scheduler=args.scheduler, config=SweepConfig(ties=args.ties, sampling=args.sampling)))
+                            scheduler=args.scheduler, config=SweepConfig(ties=args.ties, sampling=args.sampling),
+                            metrics=metrics))
     return pd.concat(frames, ignore_index=True)
 
 
@@ -439,7 +442,9 @@ def _reproduce(args) -> list[Path]:
     methods = list(spec.methods)
     if args.methods:
         methods = list(dict.fromkeys([*_flatten(args.methods), *spec.references]))
-    rows = _run_grid(args, env_names, methods, (spec.setting,), stem)
+    # Fig. 2 draws the kernels' error only: its cells plan and learn nothing (the same numbers, far faster)
+    metrics = KERNEL_METRICS if spec.metric in KERNEL_METRICS else METRICS
+    rows = _run_grid(args, env_names, methods, (spec.setting,), stem, metrics)
     if spec.metric == "bound":
         # one file per environment (each figure has a panel per method)
         figs = _per_env_figures(spec, rows, env_names, methods, stem, title)

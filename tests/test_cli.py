@@ -221,3 +221,13 @@ def test_jobs_capped_at_tasks_and_cores(tmp_path, capsys, monkeypatch):
     assert engine.worker_count(16, 100) == 8
     assert engine.worker_count(-1, 3) == 3 and engine.worker_count(-2, 100) == 7
     assert engine.worker_count(1, 100) == 1 and engine.worker_count(-100, 5) == 1
+
+
+def test_figure_2_computes_the_kernels_error_only_with_the_full_sweeps_numbers(tmp_path, capsys):
+    code, _, err = run(["reproduce", "--figure", "2", "--env", "frozen_lake", "--out", str(tmp_path), "--no-cache",
+                        *TINY], capsys)
+    assert code == 0, err
+    rows = pd.read_csv(tmp_path / "fig2.csv")
+    assert rows["performance"].isna().all() and rows["tv_error"].notna().all()
+    full = experiments.sweep("frozen_lake", list(cli.FIGURES[2].methods), sample_sizes=[5, 50], runs=2)
+    pd.testing.assert_series_equal(rows["tv_error"], full["tv_error"], check_exact=False, rtol=1e-12)
