@@ -397,7 +397,11 @@ def _study(args, spec) -> list[Path]:
         figs = {stem: figure_for(spec, rows, methods=shown, title=title)}
     else:
         figs = _per_env_figures(spec, rows, env_names, shown, stem, title)
-    return _write(Path(args.out), stem, rows, figs, summary=studies.summarize_study(rows, spec.number))
+    paths = _write(Path(args.out), stem, rows, figs, summary=studies.summarize_study(rows, spec.number))
+    if spec.number == "ties":
+        paths.append(Path(args.out) / "ties_conclusions.csv")
+        studies.ties_conclusions(rows).to_csv(paths[-1], index=False)
+    return paths
 
 
 def _selection(args) -> list[Path]:

@@ -244,3 +244,23 @@ def test_the_experiments_page_offers_the_studies_beyond_the_paper():
     assert any(c.value.startswith("Beyond the paper: When does side information start to hurt?") for c in at.caption)
     spec = json.loads(at.get_by_key("exp_curves").proto.spec)
     assert "side-information factor" in json.dumps(spec["layout"])
+
+
+def test_ties_conclusions_read_the_means_of_each_rule():
+    def row(method, ties, perf, run=0):
+        return {"env": ENV, "method": method, "setting": "nonrobust", "ties": ties, "n": 10, "run": run,
+                "performance": perf, "robust_performance": -perf}
+
+    rows = pd.DataFrame([row("vanilla", "first", 1.0), row("density_local", "first", 2.0),
+                         row("dro_conservative", "first", 0.5), row("source_optimal", "first", 0.7),
+                         row("target_optimal", "first", 9.0),
+                         row("vanilla", "random", 3.0), row("density_local", "random", 2.0, 0),
+                         row("density_local", "random", 2.4, 1),
+                         row("dro_conservative", "random", 0.9), row("source_optimal", "random", 0.7)])
+    out = studies.ties_conclusions(rows).set_index("ties")
+    assert out.loc["first", "best"] == "density_local" and out.loc["first", "density_local_best"] == 1
+    assert out.loc["first", "ibe_above_vanilla"] == 1 and out.loc["first", "conservative_below_source"] == 1
+    assert out.loc["random", "best"] == "vanilla" and out.loc["random", "ibe_above_vanilla"] == 0
+    assert out.loc["random", "conservative_below_source"] == 0
+    with pytest.raises(ValueError, match="'ties' study rows"):
+        studies.ties_conclusions(rows.drop(columns="ties"))

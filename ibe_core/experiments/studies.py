@@ -59,7 +59,7 @@ from ibe_core.experiments.engine import (
     sweep,
 )
 from ibe_core.experiments.figures import STUDIES
-from ibe_core.experiments.registry import ESTIMATOR_METHODS, check_methods
+from ibe_core.experiments.registry import ESTIMATOR_METHODS, REFERENCE_METHODS, check_methods
 from ibe_core.experiments.summary import SUMMARY_COLUMNS, summarize
 from ibe_core.limits import MAX_SWEEP_CELLS
 
@@ -258,6 +258,44 @@ def study_rows(
         if col not in rows.columns:
             rows[col] = math.nan
     return rows
+
+
+_IBE = ("distance", "moment", "density_global", "density_local")
+
+
+def ties_conclusions(rows: pd.DataFrame) -> pd.DataFrame:
+    """The conclusions of Fig. 3 and 4, per environment, setting, tie rule and ``n``, from ``"ties"`` study rows.
+
+    The metric is target performance in the non-robust setting (Fig. 3) and
+    robust target performance in the robust one (Fig. 4), mean over runs.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``env, setting, ties, n``, ``best`` (the method with the
+        highest mean among the curves, the source and target policies left
+        out), ``density_local_best``, ``ibe_above_vanilla`` (every IBE method
+        with side information present beats vanilla) and
+        ``conservative_below_source`` (over-conservative DRO below the source
+        policy; NaN if either is missing).
+    """
+    if not isinstance(rows, pd.DataFrame) or rows.empty or "ties" not in rows.columns:
+        raise ValueError("rows must be a non-empty DataFrame of 'ties' study rows (experiments.study_rows)")
+    out = []
+    for (env, setting, ties, n), part in rows.groupby(["env", "setting", "ties", "n"], sort=False):
+        metric = "robust_performance" if setting == "robust" else "performance"
+        mean = part.groupby("method", sort=False)[metric].mean()
+        curves = mean.drop([m for m in REFERENCE_METHODS if m in mean.index])
+        ibe = [m for m in _IBE if m in mean.index]
+        below = math.nan
+        if {"dro_conservative", "source_optimal"} <= set(mean.index):
+            below = float(mean["dro_conservative"] < mean["source_optimal"])
+        out.append({"env": env, "setting": setting, "ties": ties, "n": int(n), "best": curves.idxmax(),
+                    "density_local_best": float(curves.idxmax() == "density_local"),
+                    "ibe_above_vanilla": float(bool(ibe) and "vanilla" in mean.index
+                                               and bool((mean[ibe] > mean["vanilla"]).all())),
+                    "conservative_below_source": below})
+    return pd.DataFrame(out)
 
 
 def _parts(study: str, env: str, methods, grid, common: dict, config: SweepConfig) -> list[Callable]:
