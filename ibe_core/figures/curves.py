@@ -268,6 +268,7 @@ def panel_curves_figure(
     title: str = "",
     log_x: bool = True,
     x_title: str | None = None,
+    y_title: str | None = None,
     level: float = 0.95,
 ) -> go.Figure:
     """Mean ``metric`` vs any column ``x``, a ``level`` t-band per curve, panels by one or two columns.
@@ -294,7 +295,8 @@ def panel_curves_figure(
         How panel and variant values are written (default ``str``; environments by their title).
     title : str
     log_x : bool
-    x_title : str, optional
+    x_title, y_title : str, optional
+        Axis titles (default: the sample axis or ``x``; the metric's title).
     level : float
 
     Returns
@@ -359,15 +361,17 @@ def panel_curves_figure(
                                               method_info(method).label not in shown), row=i, col=j)
                 shown.add(method_info(method).label)
     if log_x:
-        fig.update_xaxes(type="log")
+        # decades for sample sizes; the grid's own values otherwise (plotly would label minor ticks)
+        ticks = {"dtick": 1} if x == "n" else {"tickvals": sorted(set(table[x]))}
+        fig.update_xaxes(type="log", **ticks)
     fig.update_xaxes(title_text=x_title or (SAMPLE_AXIS if x == "n" else x), row=len(row_values))
     for i in range(1, len(row_values) + 1):
-        fig.update_yaxes(title_text=METRIC_TITLES.get(metric, metric), row=i, col=1)
+        fig.update_yaxes(title_text=y_title or METRIC_TITLES.get(metric, metric), row=i, col=1)
+    height = 380 * len(row_values) + 170
     fig.update_layout(
-        title=title, height=380 * len(row_values) + 180, width=max(560, 430 * len(col_values)),
-        template="plotly_white", margin={"l": 70, "r": 20, "t": 80, "b": 150},
-        legend={"orientation": "h", "y": -0.12 - 0.3 / len(row_values), "x": 0.5, "xanchor": "center",
-                "yanchor": "top"},
+        title=title, height=height, width=max(560, 430 * len(col_values)),
+        template="plotly_white", margin={"l": 70, "r": 20, "t": 80, "b": 130},
+        legend={"orientation": "h", "y": -70 / (height - 210), "x": 0.5, "xanchor": "center", "yanchor": "top"},
     )
     return fig
 

@@ -99,4 +99,5 @@ def study_figure(spec: FigureSpec, rows: pd.DataFrame, methods: Sequence[str] | 
                                    labels={"ties": lambda t: f"{t} ties"})
     return panel_curves_figure(rows, "robust_performance", x="radius", cols="uncertainty", facet_rows="n",
                                methods=curves, title=title, log_x=False, x_title="radius of the ball",
+                               y_title="robust target value over the ball",
                                labels={"uncertainty": _SET_NAMES.get, **n_label})
