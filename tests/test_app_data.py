@@ -300,6 +300,16 @@ def test_too_many_transitions_are_refused(monkeypatch):
     assert any("at most 2" in e for e in errors(at)) and uploads.TRANSITIONS not in at.session_state
 
 
+def test_uploads_dropped_by_the_server_are_registered_again_from_the_session():
+    at = upload_problem(start(), "lake.npz", GOOD)
+    upload_transitions(at, "log.csv", b"s,a,s_next\n0,1,4\n1,1,5\n")
+    service_uploads._problems.clear()
+    service_uploads._counts.clear()
+    at.switch_page("pages/policy.py").run()
+    assert not at.exception and not errors(at)
+    assert any(m.label.endswith("n = 2") for m in at.metric)
+
+
 def test_transitions_for_an_uploaded_problem():
     at = upload_problem(start(), "lake.npz", GOOD)
     upload_transitions(at, "log.csv", b"s,a,s_next\n0,1,4\n")

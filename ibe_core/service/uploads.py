@@ -161,11 +161,13 @@ def attach(prob: ShiftProblem, key: str) -> ShiftProblem:
     if counts.shape[:2] != (prob.n_states, prob.n_actions):
         raise ValueError(f"the uploaded transitions count {counts.shape[0]} states x {counts.shape[1]} actions; "
                          f"this problem has {prob.n_states} x {prob.n_actions}")
-    _attached[prob] = key
+    with _lock:
+        _attached[prob] = key
     return prob
 
 
 def attached_counts(prob: ShiftProblem) -> np.ndarray | None:
     """The uploaded counts attached to ``prob`` by :func:`attach`, or ``None``."""
-    key = _attached.get(prob)
+    with _lock:
+        key = _attached.get(prob)
     return None if key is None else uploaded_counts(key)
