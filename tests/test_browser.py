@@ -300,3 +300,26 @@ def test_clicking_a_map_cell_selects_its_state(browser, server):
         assert "s=17" in page.url
     finally:
         page.close()
+
+
+def test_uploading_a_problem_and_a_bad_file_in_the_browser(browser, server, tmp_path):
+    """The Environment page's uploader in Chromium: a good .npz becomes the environment, a bad file an error."""
+    from ibe_core import envs, io
+
+    good, bad = tmp_path / "lake.npz", tmp_path / "broken.npz"
+    io.save_problem(envs.make("frozen_lake", r_t=0.6), good)
+    bad.write_bytes(b"not an archive")
+    page = _new_page(browser)
+    page.goto(f"{server}/environment")
+    _wait_idle(page)
+    page.get_by_text("Your own problem").first.click()
+    chooser = page.locator('.st-key-upload_problem_file input[type="file"]')
+    chooser.set_input_files(str(bad))
+    page.get_by_text("the problem file is not an .npz archive").first.wait_for(timeout=60_000)
+    chooser.set_input_files(str(good))
+    _wait_idle(page)
+    page.wait_for_function("() => new URL(location.href).searchParams.get('data') === 'problem'", timeout=60_000)
+    env_box = page.locator('[data-testid="stSidebar"] [data-testid="stSelectbox"]').filter(has_text="Environment")
+    assert "lake.npz" in env_box.locator("input").input_value()
+    assert _metric_value(page, "states |S|") == "16"
+    page.close()
