@@ -11,7 +11,8 @@ before.  Each time is reported with its ratio to the reference measured in
 the same run: one rerun of the lesson page, which computes nothing (so the
 ratio says how much of a visit is the page's own work, whatever the load of
 the machine).  Targets: Estimation on Taxi under 2 s, every other first
-visit under 1 s, a radius move under 0.3 s.
+visit under 1 s, a radius move under 0.3 s.  On Taxi the Robust page's newer
+controls are timed too (:func:`robust_controls`).
 """
 from __future__ import annotations
 
@@ -88,6 +89,54 @@ def radius_moves(env: str, moves: int) -> list[float]:
     return times
 
 
+def _rerun(at: AppTest, act) -> float:
+    t0 = time.perf_counter()
+    act()
+    at.run()
+    elapsed = time.perf_counter() - t0
+    if at.exception:
+        raise RuntimeError(str(at.exception))
+    return elapsed
+
+
+def robust_controls(env: str) -> list[tuple[str, str, float, float]]:
+    """The Robust page's newer controls, each a rerun after one change on a page already drawn.
+
+    Set selector (KL, χ², back to TV: cached), data-driven R′ and a new δ, the
+    price-of-robustness curve drawn the first time (six estimators and both DROs
+    over 21 radii, TV; the page's estimates are cached by then) and a KL line
+    added to it; the Policy page with its tied-state marks.  Target: 1 s per new
+    figure, 3 s for the TV curve (the KL line has no target: it is reported).
+    """
+    _fresh()
+    at = AppTest.from_file(APP, default_timeout=900)
+    at.session_state["env"] = env
+    at.switch_page("pages/robust.py").run()
+    rows = [
+        ("Robust: set → KL (rerun, plans 8 policies)", env,
+         _rerun(at, lambda: at.radio(key="robust_uncertainty").set_value("kl")), 1.0),
+        ("Robust: set → χ² (rerun, plans 8 policies)", env,
+         _rerun(at, lambda: at.radio(key="robust_uncertainty").set_value("chi2")), 1.0),
+        ("Robust: set → TV again (rerun, cached)", env,
+         _rerun(at, lambda: at.radio(key="robust_uncertainty").set_value("tv")), 0.3),
+        ("Robust: data-driven R′ on (rerun)", env,
+         _rerun(at, lambda: at.radio(key="robust_radius_mode").set_value("data")), 1.0),
+        ("Robust: data-driven δ moves (rerun)", env,
+         _rerun(at, lambda: at.select_slider(key="robust_delta").set_value(0.2)), 1.0),
+    ]
+    at.radio(key="robust_radius_mode").set_value("slider").run()
+    rows.append(("Robust: price curve, TV, first time (rerun)", env,
+                 _rerun(at, lambda: at.toggle(key="price_show").set_value(True)), 3.0))
+    rows.append(("Robust: price curve, evaluation radius moves", env,
+                 _rerun(at, lambda: at.slider(key="robust_eval_radius").set_value(0.17)), 1.0))
+    rows.append(("Robust: price curve, KL line added (rerun)", env,
+                 _rerun(at, lambda: at.multiselect(key="price_sets").set_value(["tv", "kl"])), float("inf")))
+    at.switch_page("pages/policy.py").run()
+    rows.append(("Policy: estimator changes, tied marks (rerun)", env,
+                 _rerun(at, lambda: at.selectbox(key="policy_method").set_value("vanilla")), 1.0))
+    return rows
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", nargs="+", default=service.env_names(), choices=service.env_names())
@@ -104,18 +153,21 @@ def main(argv=None) -> None:
             rows.append((f"first visit: {page}", env, t, target(env, page)))
         moves = radius_moves(env, args.moves)
         rows.append(("Robust: evaluation radius move (median)", env, statistics.median(moves), 0.3))
+        if env == "taxi" and "robust" in args.pages:
+            rows += robust_controls(env)
 
     if args.markdown:
         print(f"Reference: one rerun of the lesson page, {1e3 * reference:.0f} ms.\n")
         print("| what | environment | time (s) | × reference | target (s) | met |")
         print("| --- | --- | ---: | ---: | ---: | --- |")
         for what, env, t, goal in rows:
-            print(f"| {what} | {env} | {t:.2f} | {t / reference:.0f} | {goal:g} | {'yes' if t < goal else 'no'} |")
+            met = "—" if goal == float("inf") else ("yes" if t < goal else "no")
+            print(f"| {what} | {env} | {t:.2f} | {t / reference:.0f} | {goal:g} | {met} |")
     else:
         print(f"reference: lesson page rerun {1e3 * reference:.1f} ms")
         for what, env, t, goal in rows:
-            print(f"{what:<42s} {env:<14s} {t:7.2f} s  x{t / reference:6.0f}  target {goal:g} s  "
-                  f"{'met' if t < goal else 'NOT met'}")
+            met = "(no target)" if goal == float("inf") else ("met" if t < goal else "NOT met")
+            print(f"{what:<46s} {env:<14s} {t:7.2f} s  x{t / reference:6.0f}  target {goal:g} s  {met}")
     if "taxi" in args.envs:
         from bench_maths import report  # reruns of the newer figures and the price-of-robustness curve, on Taxi
 

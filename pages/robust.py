@@ -115,7 +115,7 @@ with cache.user_errors():
 maths.keep()
 if data_driven:
     maths.certificate_section(cfg, r_train, delta)
-maths.adversary_section(cfg, view, r_train)
+maths.adversary_section(cfg, view, r_train, trained=uncertainty == "tv" and not data_driven)
 if uncertainty != "tv":
     st.caption("The adversary above is drawn for the TV ball of radius R′ (its closed form); the KL and χ² "
                "worst cases tilt the row smoothly instead of moving mass onto one state.")

@@ -87,7 +87,8 @@ def test_training_and_evaluation_use_the_chosen_set(uncertainty):
     training = plans.robust_training("frozen_lake", FL, 300, 0, 0.2, uncertainty=uncertainty)
     P_hat = service.estimate("frozen_lake", FL, 300, 0, "distance")
     label = service.method_label("distance")
-    expected = planning.solve(P_hat, prob.R, prob.gamma, radius=0.2, uncertainty=uncertainty).policy
+    expected = planning.solve(P_hat, prob.R, prob.gamma, radius=0.2, uncertainty=uncertainty,
+                              tol=plans.PLAN_TOL[uncertainty]).policy
     np.testing.assert_array_equal(training[label]["policy"], expected)
     assert all(np.isnan(item["bound"]) for item in training.values())  # the theorem is for TV balls
     table = plans.robust_evaluation("frozen_lake", FL, training, 0.15, uncertainty)
@@ -260,3 +261,20 @@ def test_hostile_values_of_the_new_keys_are_warned_and_dropped(params, named):
     assert any(named in w.value for w in at.warning), [w.value for w in at.warning]
     assert at.session_state["robust_uncertainty"] == "tv" and at.session_state["robust_delta"] == 0.05
     assert at.session_state["robust_radius_mode"] == "slider"
+
+
+def test_reused_plans_give_the_same_views_as_planning_afresh():
+    training = plans.robust_training("taxi", service.default_params("taxi"), 300, 0, 0.15)
+    TX = service.default_params("taxi")
+    label = service.method_label("distance")
+    fresh = views.adversary_view("taxi", TX, 300, 0, "distance", 0.15, 7, 2)
+    reused = views.adversary_view("taxi", TX, 300, 0, "distance", 0.15, 7, 2, plan=training[label]["plan"])
+    for key in ("values", "nominal", "worst", "removed"):
+        np.testing.assert_array_equal(fresh[key], reused[key])
+    policies = {"plain": views.plain_policy("taxi", TX, 300, 0, "distance"), "robust": training[label]["policy"]}
+    a = views.robust_vs_plain("taxi", TX, 300, 0, "distance", 0.15, 0.05)
+    b = views.robust_vs_plain("taxi", TX, 300, 0, "distance", 0.15, 0.05, policies=policies)
+    for key in ("plain", "robust"):
+        np.testing.assert_array_equal(a[key]["policy"], b[key]["policy"])
+        assert a[key]["performance"] == b[key]["performance"]
+    assert a["differ"] == b["differ"]

@@ -75,9 +75,13 @@ def _given(env, params, n, seed, kernel):
 
 
 @_data
-def adversary_view(env, params, n, seed, kernel, radius, s, a):
+def adversary_view(env, params, n, seed, kernel, radius, s, a, trained=False):
+    # ``trained``: the page's robust training planned this estimate at this TV radius already; reuse its plan.
+    plan = None
+    if trained and kernel != views.TARGET:
+        plan = cache.robust_training(env, params, n, seed, radius)[service.method_label(kernel)]["plan"]
     return views.adversary_view(env, params, n, seed, kernel, radius, s, a,
-                                given=_given(env, params, n, seed, kernel))
+                                given=_given(env, params, n, seed, kernel), plan=plan)
 
 
 @_data
@@ -114,9 +118,19 @@ def certificate_table(env, params, n, seed, train_radius, delta):
 
 
 @_data
+def plain_policy(env, params, n, seed, method):
+    return views.plain_policy(env, params, n, seed, method, given=cache.estimate(env, params, n, seed, method))
+
+
+@_data
 def robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, uncertainty="tv"):
-    return views.robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius,
-                                 given=cache.estimate(env, params, n, seed, method), uncertainty=uncertainty)
+    # Both policies come from caches (the plain one does not depend on R′, the robust one is the page's
+    # training): a radius move only re-evaluates.
+    policies = {"plain": plain_policy(env, params, n, seed, method),
+                "robust": cache.robust_training(env, params, n, seed, train_radius, uncertainty)[
+                    service.method_label(method)]["policy"]}
+    return views.robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, uncertainty=uncertainty,
+                                 policies=policies)
 
 
 @_data
@@ -182,7 +196,7 @@ def simplex_section(cfg, view_env: dict, kind: str, feature_map: str, mode: str,
 
 
 # --------------------------------------------------------------------------- robust page
-def adversary_section(cfg, view_env: dict, r_train: float) -> None:
+def adversary_section(cfg, view_env: dict, r_train: float, trained: bool = False) -> None:
     """What the adversary does to one pair's row at the training radius."""
     st.subheader("What the adversary does")
     st.markdown(
@@ -199,7 +213,7 @@ def adversary_section(cfg, view_env: dict, r_train: float) -> None:
     s = c[1].selectbox("state s", states, key="adv_state", format_func=lambda i: view_env["state_labels"][i])
     a = c[2].selectbox("action a", actions, key="adv_action", format_func=lambda i: view_env["action_names"][i])
     with section_errors():
-        res = adversary_view(cfg.env, cfg.params, cfg.n, cfg.seed, kernel, r_train, s, a)
+        res = adversary_view(cfg.env, cfg.params, cfg.n, cfg.seed, kernel, r_train, s, a, trained)
         m = st.columns(3)
         m[0].metric("expected next value, nominal", f"{res['nominal_value']:.3f}")
         m[1].metric("… in the worst case", f"{res['worst_value']:.3f}",

@@ -206,11 +206,12 @@ def _kernel(env: str, params: Params, n: int, seed: int, kernel: str, given: np.
 
 
 def adversary_view(env: str, params: Params, n: int, seed: int, kernel: str, radius: float, s: int, a: int,
-                   given: np.ndarray | None = None) -> dict:
+                   given: np.ndarray | None = None, plan: planning.PlanResult | None = None) -> dict:
     """What the TV adversary does to one pair's row, against the robust values planned at ``radius``.
 
     ``kernel`` is ``"target"`` or an estimator (see :func:`service.estimate`;
-    ``given`` may hold that kernel already).  The values are the robust
+    ``given`` may hold that kernel already, ``plan`` its ``planning.solve`` at
+    ``radius``).  The values are the robust
     optimum ``V`` on that kernel at the radius; the adversary is
     :func:`planning.adversary` of ``P[s, a]`` against them.
 
@@ -225,7 +226,8 @@ def adversary_view(env: str, params: Params, n: int, seed: int, kernel: str, rad
     s, a = simplex._check_pair(s, a, prob.n_states, prob.n_actions)
     r = _check_radius(radius, "training radius R′")
     P = _kernel(env, params, n, seed, kernel, given)
-    plan = planning.solve(P, prob.R, prob.gamma, radius=r)
+    if plan is None:  # a caller that planned already (the robust training) passes its result
+        plan = planning.solve(P, prob.R, prob.gamma, radius=r)
     adv = planning.adversary(P[s, a], plan.values, r)
     env_view = service.environment_view(env, params)
     labels = env_view["state_labels"]
@@ -289,7 +291,7 @@ def policies_over_radii(env: str, params: Params, n: int, seed: int, who: str,
     for k, r in enumerate(radii):
         rho = plans.conservative_radius(Ps, Pt, r, uncertainty) if who == "dro_conservative" else r
         try:
-            policies[k] = planning.solve(centre, R, gamma, radius=rho, uncertainty=uncertainty).policy
+            policies[k] = plans.robust_plan(centre, R, gamma, rho, uncertainty).policy
         except RuntimeError as exc:  # a worst case that did not converge: leave a gap, say where
             failed.append((r, str(exc)))
     return {"label": label, "color": _color(who), "policies": policies, "failed": tuple(failed)}
@@ -369,7 +371,7 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
             nominal, robust = judge(pol)
             rows.append((label, r, nominal, robust, training["colors"][label]))
     best_nominal = planning.performance(planning.solve(Pt, R, gamma).values)
-    best_robust = planning.performance(planning.solve(Pt, R, gamma, radius=r_eval, uncertainty=uncertainty).values)
+    best_robust = planning.performance(plans.robust_plan(Pt, R, gamma, r_eval, uncertainty).values)
     color = _color("target_optimal")
     rows += [("Target-optimal", r, best_nominal, best_robust, color) for r in training["radii"]]
     out = pd.DataFrame(rows, columns=["policy", "radius", "nominal", "robust", "color"])
@@ -398,11 +400,23 @@ def trace_view(env: str, params: Params, n: int, seed: int, kernel: str, radius:
             "converged": tr.converged, "gamma": tr.gamma, "method": method}
 
 
+def plain_policy(env: str, params: Params, n: int, seed: int, method: str,
+                 given: np.ndarray | None = None) -> np.ndarray:
+    """The estimator's plug-in policy (R′ = 0), shape (S,) int: ``planning.solve`` on its estimate."""
+    prob = service.problem(env, params)
+    check_choice(method, service.ESTIMATORS, "method")
+    P = given if given is not None else service.estimate(env, params, n, seed, method)
+    return np.asarray(planning.solve(P, prob.R, prob.gamma).policy)
+
+
 def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, train_radius: float,
-                    eval_radius: float, given: np.ndarray | None = None, uncertainty: str = "tv") -> dict:
+                    eval_radius: float, given: np.ndarray | None = None, uncertainty: str = "tv",
+                    policies: Mapping[str, np.ndarray] | None = None) -> dict:
     """One estimator's plain (R′ = 0) and robust (R′) plug-in policies, with their robust target values at R.
 
-    Both radii are of the ``uncertainty`` set (``"tv"``, ``"kl"``, ``"chi2"``).
+    Both radii are of the ``uncertainty`` set (``"tv"``, ``"kl"``, ``"chi2"``).  ``policies``
+    optionally holds the two policies already planned (``{"plain": ..., "robust": ...}``, as
+    :func:`plain_policy` and the robust training give them), so that only the evaluation runs.
 
     Returns
     -------
@@ -414,12 +428,15 @@ def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, tr
     r_train = _check_radius(train_radius, "training radius R′")
     r_eval = _check_radius(eval_radius, "evaluation radius R")
     uncertainty = plans.check_uncertainty(uncertainty)
-    P = given if given is not None else service.estimate(env, params, n, seed, method)
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
+    if policies is None:
+        P = given if given is not None else service.estimate(env, params, n, seed, method)
+        policies = {"plain": plain_policy(env, params, n, seed, method, given=P),
+                    "robust": plans.robust_plan(P, R, gamma, r_train, uncertainty).policy}
     tag = "" if uncertainty == "tv" else f" {plans.UNCERTAINTY_LABELS[uncertainty]}"
     panels = {}
-    for key, r, title in (("plain", 0.0, "plain (R′ = 0)"), ("robust", r_train, f"robust (R′ = {r_train:.2f}{tag})")):
-        pol = planning.solve(P, R, gamma, radius=r, uncertainty=uncertainty).policy
+    for key, title in (("plain", "plain (R′ = 0)"), ("robust", f"robust (R′ = {r_train:.2f}{tag})")):
+        pol = policies[key]
         values = planning.evaluate(pol, Pt, R, gamma, radius=r_eval, uncertainty=uncertainty)
         panels[key] = {"title": f"{service.method_label(method)}, {title}", "policy": np.asarray(pol),
                        "values": np.asarray(values), "performance": planning.performance(values)}

@@ -98,6 +98,17 @@ DEFAULT_DELTA = 0.05
 _OFF_SUPPORT_RADIUS = 1e6
 
 
+#: Planning tolerance per set.  TV keeps the library's default.  Over KL and χ² balls the values are
+#: certified to 1e-6 (the pages show three decimals): at 1e-8 their policy iteration often stalls on the
+#: rounding of the worst case and falls back on value iteration, about ten times slower (Taxi, docs/math.md).
+PLAN_TOL = {"tv": 1e-8, "kl": 1e-6, "chi2": 1e-6}
+
+
+def robust_plan(P, R, gamma, radius, uncertainty: str = "tv") -> planning.PlanResult:
+    """``planning.solve`` over the ``uncertainty`` ball at the set's :data:`PLAN_TOL`."""
+    return planning.solve(P, R, gamma, radius=radius, uncertainty=uncertainty, tol=PLAN_TOL[uncertainty])
+
+
 def check_uncertainty(uncertainty: str) -> str:
     """One of :data:`UNCERTAINTY_LABELS` (``"tv"``, ``"kl"``, ``"chi2"``)."""
     return check_choice(uncertainty, tuple(UNCERTAINTY_LABELS), "uncertainty")
@@ -189,7 +200,8 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
     Returns
     -------
     dict label -> {``policy`` (S,) int, ``color`` str, ``bound`` float or nan, ``radius`` (S, A)
-    radii planned at}, where ``bound`` is the reward-scaled evaluation bound
+    radii planned at, ``plan`` (the ``planning.PlanResult``; not for the over-conservative DRO)},
+    where ``bound`` is the reward-scaled evaluation bound
     ``theory.evaluation_bound(P̂, Pt, γ, R)`` (for DRO the source plays P̂; proved for
     TV balls of one radius R′ = R, so nan for KL, chi-square, data-driven radii and the
     over-conservative radius).  With ``delta`` each estimator and DRO also carry
@@ -211,14 +223,15 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
     out = {}
     for label, (m, centre) in _centres(prob, kernels).items():
         rho = radii[label]
-        pol = np.asarray(planning.solve(centre, R, gamma, radius=rho, uncertainty=uncertainty).policy)
+        plan = robust_plan(centre, R, gamma, rho, uncertainty)
+        pol = np.asarray(plan.policy)
         bound = float(theory.evaluation_bound(centre, Pt, gamma, R)) if plain_tv else float("nan")
-        out[label] = {"policy": pol, "color": method_color(m), "bound": bound, "radius": rho}
+        out[label] = {"policy": pol, "color": method_color(m), "bound": bound, "radius": rho, "plan": plan}
         if delta is not None:
             out[label]["certificate"] = _certificate(pol, centre, prob, rho)
     wide = conservative_radius(Ps, Pt, r_train, uncertainty)
     out[OVER_CONSERVATIVE] = {
-        "policy": np.asarray(planning.solve(Ps, R, gamma, radius=wide, uncertainty=uncertainty).policy),
+        "policy": np.asarray(robust_plan(Ps, R, gamma, wide, uncertainty).policy),
         "color": method_color("dro_conservative"), "bound": float("nan"), "radius": wide}
     return out
 
@@ -265,7 +278,7 @@ def robust_evaluation(env: str, params: Params, training: Mapping[str, Mapping],
     r_eval = check_tv_radius(eval_radius, "evaluation radius R")
     uncertainty = check_uncertainty(uncertainty)
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
-    v_star = np.asarray(planning.solve(Pt, R, gamma, radius=r_eval, uncertainty=uncertainty).values)
+    v_star = np.asarray(robust_plan(Pt, R, gamma, r_eval, uncertainty).values)
     rows = [(TARGET_OPTIMAL, float(planning.performance(v_star)), 0.0, float("nan"), None,
              method_color("target_optimal"))]
     seen: dict[bytes, np.ndarray] = {}
