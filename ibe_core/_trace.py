@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ibe_core import planning
 from ibe_core._planning import TVModel, single_threaded_blas
-from ibe_core.checks import check_choice
+from ibe_core._planning.solvers import best_value, check_mdp, evaluate_policy, improve
+from ibe_core.checks import check_choice, check_stopping
 
 METHODS = ("vi", "pi")
 # Every iterate is kept: refuse traces that would hold more values than this.
@@ -84,7 +84,7 @@ def trace(P, R, gamma, radius=0.0, method: str = "vi", tol: float = 1e-8, max_it
 
     Parameters
     ----------
-    P : array_like of shape (S, A, S)
+    P : array_like of shape (S, A, S), or CSR of shape (S*A, S)
     R : array_like of shape (S, A)
     gamma : float in [0, 1)
     radius : float or array_like of shape (S, A)
@@ -104,16 +104,16 @@ def trace(P, R, gamma, radius=0.0, method: str = "vi", tol: float = 1e-8, max_it
     RuntimeWarning
         If ``max_iter`` entries pass without the certificate (``converged=False``).
     """
-    P, R, gamma, rho = planning._check_mdp(P, R, gamma, radius)
-    tol, max_iter = planning._check_stopping(tol, max_iter)
+    P, R, gamma, rho = check_mdp(P, R, gamma, radius)
+    tol, max_iter = check_stopping(tol, max_iter)
     method = check_choice(method, METHODS, "trace method")
-    S = P.shape[0]
+    model = TVModel(P, R, gamma, rho)
+    S = model.S
     if max_iter * S > MAX_RECORDED:
         raise ValueError(f"max_iter = {max_iter} with S = {S} states would record {max_iter * S:,} values; "
                          f"at most {MAX_RECORDED:,} are kept (lower max_iter)")
-    model = TVModel(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
-    with single_threaded_blas(S <= planning._MAX_STATES_FOR_SOLVES):
+    with single_threaded_blas():
         steps = _vi_steps(model, eps, max_iter) if method == "vi" else _pi_steps(model, eps, tol, max_iter)
         values, policies, residuals = (np.array(x) for x in zip(*steps))
     changed = np.zeros(policies.shape, dtype=bool)
@@ -137,8 +137,8 @@ def _vi_steps(model, eps: float, max_iter: int):
     margin = eps / 4.0
     for _ in range(max_iter):
         q = model.q(V)
-        Tv = planning._best_value(q)
-        pi = q.argmax(axis=1) if pi is None else planning._improve(q, pi, margin)
+        Tv = best_value(q)
+        pi = q.argmax(axis=1) if pi is None else improve(q, pi, margin)
         residual = float(np.abs(Tv - V).max())
         yield V, pi, residual
         if residual <= eps:
@@ -154,11 +154,11 @@ def _pi_steps(model, eps: float, tol: float, max_iter: int):
     margin = eps / 4.0
     for _ in range(max_iter):
         # Exact (robust) evaluation, well inside the certificate.
-        V = planning._evaluate(model, eye_A[pi], tol * 1e-3, 100_000)
+        V = evaluate_policy(model, eye_A[pi], tol * 1e-3, 100_000)
         q = model.q(V, cached=False)
-        residual = float(np.abs(planning._best_value(q) - V).max())
+        residual = float(np.abs(best_value(q) - V).max())
         yield V, pi, residual
-        nxt = planning._improve(q, pi, margin)
+        nxt = improve(q, pi, margin)
         if residual <= eps or np.array_equal(nxt, pi):
             return
         pi = nxt

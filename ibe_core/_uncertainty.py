@@ -69,6 +69,13 @@ objectives. *JMLR* 20 (the chi-square dual).
 All functions here trust their inputs: rows of ``P2`` (shape ``(N, S)``) are
 probability vectors, ``V`` is finite of shape ``(S,)``, radii ``rho`` are
 nonnegative and finite of shape ``(N,)``.
+
+Sparse kernels.  Both balls keep ``q`` on the support of ``p``, so a sparse
+row is solved on its support alone.  The closed forms and the tilt solver
+also take *per-row* values: ``P2`` of shape ``(N, L)`` holding each row's
+stored entries (zero-padded) and ``V`` of shape ``(N, L)`` their values
+(:class:`SupportWorstCase` gathers them, rows grouped by length so the
+padding stays below the number of stored entries).
 """
 from __future__ import annotations
 
@@ -84,9 +91,24 @@ _KL_MAX_STEPS = 200
 DIVERGENCES = ("kl", "chi2")
 
 
+def _rowdot(X: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``X @ v`` for shared values ``v`` (S,), row by row for per-row values (N, S)."""
+    return X @ v if v.ndim == 1 else np.einsum("ij,ij->i", X, v)
+
+
+def _outer(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``t[i] * v[j]`` (shared ``v``) or ``t[i] * v[i, j]`` (per-row ``v``), shape (N, S)."""
+    return np.multiply.outer(t, v) if v.ndim == 1 else t[:, None] * v
+
+
+def _per_row(V: np.ndarray) -> np.ndarray:
+    """``V`` as a 2-D array that broadcasts against the rows."""
+    return V[None, :] if V.ndim == 1 else V
+
+
 def _support_min(P2: np.ndarray, V: np.ndarray, full: np.ndarray | None = None) -> np.ndarray:
     """Smallest value on each row's support, shape (N,); ``full`` (N,) marks rows known to have full support."""
-    if full is None:
+    if full is None or V.ndim == 2:
         return np.where(P2 > 0, V, np.inf).min(axis=1)
     m = np.full(P2.shape[0], V.min())
     if not full.all():
@@ -96,10 +118,10 @@ def _support_min(P2: np.ndarray, V: np.ndarray, full: np.ndarray | None = None) 
 
 def kl_limit(P2: np.ndarray, V: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``-log p(A)``, the divergence of the point mass on each row's minimisers ``A = {V = m}``, shape (N,)."""
-    if (m == m[0]).all():  # one minimum for all rows (e.g. full supports): a few columns
+    if V.ndim == 1 and (m == m[0]).all():  # one minimum for all rows (e.g. full supports): a few columns
         mass = P2[:, V == m[0]].sum(axis=1)
     else:
-        mass = np.where(V[None, :] == m[:, None], P2, 0.0).sum(axis=1)
+        mass = np.where(_per_row(V) == m[:, None], P2, 0.0).sum(axis=1)
     return -np.log(mass)
 
 
@@ -114,29 +136,31 @@ class _Tilt:
     def __init__(self, p: np.ndarray, y: np.ndarray, m: np.ndarray):
         self.p, self.y, self.y2, self.m = p, y, y * y, m
         self.total = p.sum(axis=1)
-        py, py2 = p @ y, p @ self.y2
+        py, py2 = _rowdot(p, y), _rowdot(p, self.y2)
         self.pw = py - m * self.total  # sum_j p_j w_j
         self.pw2 = py2 - 2.0 * m * py + m * m * self.total
         self.shifted = bool(m.any())  # rows whose support minimum is not min V
 
     def take(self, keep: np.ndarray) -> _Tilt:
         sub = object.__new__(_Tilt)
-        sub.p, sub.y, sub.y2, sub.m = self.p[keep], self.y, self.y2, self.m[keep]
+        sub.p, sub.m = self.p[keep], self.m[keep]
+        sub.y, sub.y2 = (self.y, self.y2) if self.y.ndim == 1 else (self.y[keep], self.y2[keep])
         for name in ("total", "pw", "pw2"):
             setattr(sub, name, getattr(self, name)[keep])
         sub.shifted = bool(sub.m.any())
         return sub
 
     def moments(self, t: np.ndarray):
-        X = np.multiply.outer(-t, self.y)
+        X = _outer(-t, self.y)
         if self.shifted:
             X += (t * self.m)[:, None]
             np.minimum(X, 0.0, out=X)  # off the support (p = 0): keep exp finite
         np.expm1(X, out=X)
         X *= self.p  # p (exp(-t w) - 1)
         zs = X.sum(axis=1)
-        s1 = X @ self.y - self.m * zs
-        s2 = X @ self.y2 - 2.0 * self.m * (X @ self.y) + self.m * self.m * zs
+        Xy = _rowdot(X, self.y)
+        s1 = Xy - self.m * zs
+        s2 = _rowdot(X, self.y2) - 2.0 * self.m * Xy + self.m * self.m * zs
         Z = self.total + zs
         mean = (self.pw + s1) / Z
         var = np.maximum((self.pw2 + s2) / Z - mean * mean, 0.0)
@@ -176,7 +200,7 @@ def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, u0: np.ndarray | No
     limit = kl_limit(P2, V, m)
     t = np.zeros(P2.shape[0])
     u = np.full(P2.shape[0], np.nan)
-    sigma = P2 @ V
+    sigma = _rowdot(P2, V)
     at_min = (rho >= limit) & (rho > 0)
     t[at_min] = np.inf
     sigma[at_min] = m[at_min]
@@ -184,7 +208,8 @@ def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, u0: np.ndarray | No
     if active.size:
         v0 = V.min()
         full = active.size == P2.shape[0]
-        tilt = _Tilt(P2 if full else P2[active], V - v0, m[active] - v0)
+        y = V - v0
+        tilt = _Tilt(P2 if full else P2[active], y if V.ndim == 1 or full else y[active], m[active] - v0)
         span = V.max() - m[active]
         guess = None if u0 is None else u0[active]
         t_act, mean, u[active] = _kl_newton(tilt, rho[active], span, guess)
@@ -272,13 +297,14 @@ def kl_kernel(P2: np.ndarray, V: np.ndarray, t: np.ndarray, full: np.ndarray | N
     """
     m = _support_min(P2, V, full)
     finite = np.isfinite(t)
-    X = np.multiply.outer(-np.where(finite, t, 0.0), V)
+    X = _outer(-np.where(finite, t, 0.0), V)
     X += (np.where(finite, t, 0.0) * m)[:, None]
     np.minimum(X, 0.0, out=X)  # off the support (p = 0) only
     np.exp(X, out=X)
     X *= P2
     if not finite.all():
-        X[~finite] = np.where(V[None, :] == m[~finite, None], P2[~finite], 0.0)
+        Vr = _per_row(V)
+        X[~finite] = np.where((Vr if V.ndim == 1 else Vr[~finite]) == m[~finite, None], P2[~finite], 0.0)
     return X / X.sum(axis=1, keepdims=True)
 
 
@@ -291,7 +317,8 @@ def _chi2_active(p: np.ndarray, v: np.ndarray, rho: np.ndarray, V_sorted: np.nda
     """Index ``c`` (N,) of the last active entry in sorted order: entries ``0..c`` keep mass.
 
     ``p`` (N, S) and ``v`` (N, S) are in ascending order ``V_sorted`` (S,) of
-    ``V``; ``v`` is shifted by each row's support minimum.
+    ``V`` (or (N, S), each row's values in its own order); ``v`` is shifted
+    by each row's support minimum.
     """
     N, S = p.shape
     Pc = np.cumsum(p, axis=1)[:, :-1]
@@ -303,6 +330,11 @@ def _chi2_active(p: np.ndarray, v: np.ndarray, rho: np.ndarray, V_sorted: np.nda
     rising = np.ones((N, S), dtype=bool)  # the dual's slope at v[0] is 1
     rising[:, 1:] = (A <= 0) | ((1.0 + rho)[:, None] * A * A < B)
     # One decision per group of equal values (taken where the group starts).
+    if V_sorted.ndim == 2:
+        starts = np.ones((N, S), dtype=bool)
+        starts[:, 1:] = V_sorted[:, 1:] != V_sorted[:, :-1]
+        first = np.maximum.accumulate(np.where(starts, np.arange(S), 0), axis=1)
+        return np.take_along_axis(rising, first, axis=1).sum(axis=1) - 1
     starts = np.ones(S, dtype=bool)
     starts[1:] = V_sorted[1:] != V_sorted[:-1]
     first = np.maximum.accumulate(np.where(starts, np.arange(S), 0))
@@ -311,11 +343,16 @@ def _chi2_active(p: np.ndarray, v: np.ndarray, rho: np.ndarray, V_sorted: np.nda
 
 def _chi2_solution(P2: np.ndarray, V: np.ndarray, rho: np.ndarray):
     """Sorted order and the parameters of every row's minimiser: ``(order, p, v, c, mu, kappa, var, m)``."""
-    order = np.argsort(V, kind="stable")
-    p = P2[:, order]
     m = _support_min(P2, V)
-    V_sorted = V[order]
-    v = V_sorted[None, :] - m[:, None]
+    if V.ndim == 2:
+        order = np.argsort(V, axis=1, kind="stable")
+        p = np.take_along_axis(P2, order, axis=1)
+        V_sorted = np.take_along_axis(V, order, axis=1)
+    else:
+        order = np.argsort(V, kind="stable")
+        p = P2[:, order]
+        V_sorted = V[order]
+    v = _per_row(V_sorted) - m[:, None]
     c = _chi2_active(p, v, rho, V_sorted)
     act = np.arange(p.shape[1])[None, :] <= c[:, None]
     pa = np.where(act, p, 0.0)
@@ -333,7 +370,7 @@ def _chi2_solution(P2: np.ndarray, V: np.ndarray, rho: np.ndarray):
 def chi2_sigma(P2: np.ndarray, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """Exact chi-square worst-case values ``sigma`` of every row, shape (N,)."""
     _, _, _, _, mu, kappa, var, m = _chi2_solution(P2, V, rho)
-    return np.where(rho > 0, m + mu - kappa * var, P2 @ V)
+    return np.where(rho > 0, m + mu - kappa * var, _rowdot(P2, V))
 
 
 def chi2_kernel(P2: np.ndarray, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -341,7 +378,10 @@ def chi2_kernel(P2: np.ndarray, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
     order, p, v, act, mu, kappa, _, _ = _chi2_solution(P2, V, rho)
     q_sorted = np.where(act, p * np.maximum(1.0 + kappa[:, None] * (mu[:, None] - v), 0.0), 0.0)
     Q = np.empty_like(q_sorted)
-    Q[:, order] = q_sorted / q_sorted.sum(axis=1, keepdims=True)
+    if order.ndim == 2:
+        np.put_along_axis(Q, order, q_sorted / q_sorted.sum(axis=1, keepdims=True), axis=1)
+    else:
+        Q[:, order] = q_sorted / q_sorted.sum(axis=1, keepdims=True)
     return np.where(rho[:, None] > 0, Q, P2)
 
 
@@ -382,6 +422,10 @@ class KLWorstCase:
         self.full = (P2 > 0).all(axis=1)
         self._u: np.ndarray | None = None  # last tilts, in units of the small-radius tilt
 
+    def restricted(self, pairs: np.ndarray):
+        """The same worst case on the rows ``pairs`` only (e.g. those a policy uses)."""
+        return KLWorstCase(self.P2[pairs], self.rho[pairs])
+
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every pair, shape (N,)."""
         sigma, _, self._u = kl_tilts(self.P2, V, self.rho, self._u, self.full)
@@ -416,6 +460,10 @@ class Chi2WorstCase:
         self.PT = np.ascontiguousarray(P2.T)
         self.total = P2.sum(axis=1)
         self._k_hint = min(P2.shape[1], 16)
+
+    def restricted(self, pairs: np.ndarray):
+        """The same worst case on the rows ``pairs`` only (e.g. those a policy uses)."""
+        return Chi2WorstCase(self.P2[pairs], self.rho[pairs])
 
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every pair, shape (N,)."""
@@ -524,6 +572,83 @@ def _first_active(C, ys, ends, K, T0, T1, T2, r1):
 
 
 # --------------------------------------------------------------------------
+# Sparse kernels: every row on its own support
+# --------------------------------------------------------------------------
+
+
+def _length_groups(indptr: np.ndarray):
+    """Rows grouped by length (up to the next power of two), each as ``(rows, entries)``.
+
+    ``entries`` (n, L) holds the stored-entry indices of each row, ``-1``
+    past its end; grouping keeps the padding below the number of entries.
+    """
+    lengths = np.diff(indptr)
+    classes = np.ceil(np.log2(np.maximum(lengths, 1))).astype(np.int64)
+    groups = []
+    for c in np.unique(classes):
+        rows = np.flatnonzero(classes == c)
+        L = int(lengths[rows].max())
+        j = np.arange(L)
+        entries = np.where(j < lengths[rows, None], indptr[rows, None] + j, -1)
+        groups.append((rows, entries))
+    return groups
+
+
+class SupportWorstCase:
+    """KL or chi-square worst case of every row of a CSR kernel, solved on each row's support.
+
+    ``P2`` (N, S) canonical CSR rows, ``rho`` (N,) radii.  Each length group
+    is a dense ``(n, L)`` block of stored masses (zero-padded) whose values
+    ``V[columns]`` are gathered per call; the per-row closed form (chi-square)
+    or tilt solve (KL) runs on it.  Worst rows keep the structure of ``P2``.
+    """
+
+    def __init__(self, P2, rho: np.ndarray, uncertainty: str):
+        self.P2, self.rho, self.kl = P2, rho, uncertainty == "kl"
+        self.groups = []
+        for rows, entries in _length_groups(P2.indptr):
+            pad = entries < 0
+            safe = np.where(pad, entries.max(axis=1, keepdims=True), entries)  # a stored column of the row
+            self.groups.append((rows, entries, np.where(pad, 0.0, P2.data[safe]), P2.indices[safe]))
+        self._u = np.full(P2.shape[0], np.nan)  # last KL tilts, in units of the small-radius tilt
+
+    def restricted(self, pairs: np.ndarray):
+        """The same worst case on the rows ``pairs`` only (e.g. those a policy uses)."""
+        return SupportWorstCase(self.P2[pairs], self.rho[pairs], "kl" if self.kl else "chi2")
+
+    def _solve(self, V: np.ndarray, rows, p, cols, want_kernel: bool):
+        values, rho = V[cols], self.rho[rows]
+        if self.kl:
+            sigma, t, self._u[rows] = kl_tilts(p, values, rho, self._u[rows])
+            return sigma, (kl_kernel(p, values, t) if want_kernel else None)
+        return chi2_sigma(p, values, rho), (chi2_kernel(p, values, rho) if want_kernel else None)
+
+    def sweep(self, V: np.ndarray) -> np.ndarray:
+        """``sigma`` of every row, shape (N,)."""
+        out = np.empty(self.P2.shape[0])
+        for rows, _, p, cols in self.groups:
+            out[rows] = self._solve(V, rows, p, cols, False)[0]
+        return out
+
+    sigma = sweep
+
+    def worst_rows(self, V: np.ndarray, rows: np.ndarray):
+        """The worst-case rows ``q`` of the pairs ``rows``: CSR (len(rows), S) on their supports."""
+        wanted = np.zeros(self.P2.shape[0], dtype=bool)
+        wanted[rows] = True
+        data = np.zeros(self.P2.nnz)
+        for group_rows, entries, p, cols in self.groups:
+            keep = wanted[group_rows]
+            if keep.any():
+                _, Q = self._solve(V, group_rows[keep], p[keep], cols[keep], True)
+                inside = entries[keep] >= 0
+                data[entries[keep][inside]] = Q[inside]
+        full = self.P2.__class__((data, self.P2.indices, self.P2.indptr), shape=self.P2.shape, copy=False)
+        full.has_canonical_format = True
+        return full[rows]
+
+
+# --------------------------------------------------------------------------
 # The planning model
 # --------------------------------------------------------------------------
 
@@ -542,8 +667,12 @@ class DivergenceModel(TVModel):
         super().__init__(P, R, gamma, np.zeros_like(rho))  # the layout, without a TV worst case
         self.rho = rho.reshape(self.S * self.A)
         self.robust = bool((self.rho > 0).any())
-        engine = KLWorstCase if uncertainty == "kl" else Chi2WorstCase
-        self.worst = engine(self.P2, self.rho) if self.robust else None
+        if not self.robust:
+            self.worst = None
+        elif self.sparse:
+            self.worst = SupportWorstCase(self.P2, self.rho, uncertainty)
+        else:
+            self.worst = (KLWorstCase if uncertainty == "kl" else Chi2WorstCase)(self.P2, self.rho)
 
 
 def make_model(P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray, uncertainty: str) -> TVModel:

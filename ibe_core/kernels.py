@@ -47,7 +47,8 @@ from ibe_core.limits import MAX_ACTIONS, MAX_MAGNITUDE, MAX_NONZEROS, MAX_SPARSE
 
 __all__ = [
     "check_counts", "check_kernel", "check_kernel_pair", "check_sparse_bounds", "describe_kind", "freeze",
-    "from_rows", "is_sparse", "kernel_bytes", "row_label", "row_max", "row_sums", "rows_of", "shape_of",
+    "from_rows", "is_sparse", "kernel_bytes", "row_ids", "row_label", "row_max", "row_sums", "rows_of",
+    "segment_cumsum", "shape_of",
     "to_dense", "to_sparse",
 ]
 
@@ -305,6 +306,33 @@ def row_max(M) -> np.ndarray:
     full = lengths > 0
     if M.nnz:
         out[full] = np.maximum.reduceat(M.data, M.indptr[:-1][full])
+    return out
+
+
+def row_ids(indptr: np.ndarray) -> np.ndarray:
+    """The row of every stored entry of a CSR matrix with row pointers ``indptr``, shape (nnz,) int64."""
+    return np.repeat(np.arange(indptr.shape[0] - 1), np.diff(indptr))
+
+
+def segment_cumsum(values: np.ndarray, indptr: np.ndarray) -> np.ndarray:
+    """Cumulative sums of ``values`` within each row segment ``indptr[k]:indptr[k+1]``, shape (nnz,).
+
+    Summed left to right within each row, as ``np.cumsum`` sums a dense row
+    (so the result agrees with the dense row's cumulative sums bit for bit),
+    never through a running total over all rows (which would lose digits).
+    Rows are processed longest first, one vectorised step per position:
+    ``O(nnz)`` in all whatever the row lengths.
+    """
+    out = np.array(values, dtype=np.float64, copy=True)
+    lengths = np.diff(indptr)
+    if not lengths.size:
+        return out
+    by_length = np.argsort(-lengths, kind="stable")
+    sorted_lengths = lengths[by_length]
+    starts = indptr[:-1][by_length]
+    for j in range(1, int(sorted_lengths[0])):
+        live = starts[: int(np.searchsorted(-sorted_lengths, -j, side="left"))] + j
+        out[live] += out[live - 1]
     return out
 
 

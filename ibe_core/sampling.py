@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ibe_core.checks import as_index_array, check_budget, check_entries, check_positive_int, check_rng
-from ibe_core.kernels import check_kernel, is_sparse, shape_of
+from ibe_core.kernels import check_kernel, is_sparse, segment_cumsum, shape_of
 from ibe_core.limits import MAX_ACTIONS, MAX_SAMPLES, MAX_SPARSE_STATES, MAX_STATES
 
 _CHUNK = 2**20
@@ -132,18 +132,9 @@ def cumulative_entries(P) -> np.ndarray:
         ``i``, summed left to right as :func:`cumulative_rows` sums the dense
         row (so the two agree bit for bit), divided by the row's total.
     """
-    data, indptr = P.data, P.indptr
-    F = data.copy()
-    lengths = np.diff(indptr)
-    # Position j of every row with more than j entries, longest rows first: one
-    # vectorised step per position, O(nnz) in all whatever the row lengths.
-    by_length = np.argsort(-lengths, kind="stable")
-    sorted_lengths = lengths[by_length]
-    starts = indptr[:-1][by_length]
-    for j in range(1, int(sorted_lengths[0]) if lengths.size else 0):
-        live = starts[: int(np.searchsorted(-sorted_lengths, -j, side="left"))] + j
-        F[live] += F[live - 1]
-    totals = np.repeat(F[indptr[1:] - 1], lengths)
+    F = segment_cumsum(P.data, P.indptr)
+    lengths = np.diff(P.indptr)
+    totals = np.repeat(F[P.indptr[1:][lengths > 0] - 1], lengths[lengths > 0])
     return F / totals
 
 

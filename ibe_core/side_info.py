@@ -505,11 +505,3 @@ def check_feasible(info: SideInfo, Ps) -> None:
         pairs,
     )
 
-
-def __getattr__(name: str):
-    # Drawing the sets lives in ibe_core.simplex, which builds on the types above (PEP 562: no import cycle).
-    if name == "region_on_simplex":
-        from ibe_core.simplex import region_on_simplex
-
-        return region_on_simplex
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

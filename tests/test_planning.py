@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from ibe_core import planning
-from ibe_core._planning import TVModel
+from ibe_core._planning import TVModel, solvers
 
 SETTINGS = settings(max_examples=60, deadline=None)
 
@@ -470,25 +470,27 @@ def test_operator_validation_messages():
 
 
 @pytest.mark.parametrize("rho", [0.0, 0.2])
-def test_value_iteration_path_for_large_state_spaces(monkeypatch, rho):
+def test_the_iterative_path_for_large_state_spaces(monkeypatch, rho):
     rng = np.random.default_rng(9)
     P, R = random_mdp(rng, 12, 3)
     expected = planning.solve(P, R, 0.9, rho).values
     pi = rng.integers(0, 3, 12)
     expected_eval = planning.evaluate(pi, P, R, 0.9, rho)
-    monkeypatch.setattr(planning, "_MAX_STATES_FOR_SOLVES", 5)  # pretend 12 states is large
+    monkeypatch.setattr(solvers, "MAX_STATES_FOR_SOLVES", 5)  # pretend 12 states is large
     res = planning.solve(P, R, 0.9, rho)
-    assert res.converged and res.solves == 0 and res.sweeps == res.iterations
+    assert res.converged and res.solves == 0 and res.policy_sweeps > 0
     np.testing.assert_allclose(res.values, expected, atol=2e-8)
     np.testing.assert_allclose(planning.evaluate(pi, P, R, 0.9, rho), expected_eval, atol=1e-9)
 
 
-def test_stalled_policy_iteration_falls_back_to_value_iteration(monkeypatch):
+def test_stalled_solver_falls_back_to_value_iteration(monkeypatch):
     rng = np.random.default_rng(10)
     P, R = random_mdp(rng, 25, 4)
     expected = robust_vi_twin(P, R, 0.9, 0.3)
-    # One adversary step per evaluation cannot settle it: PI must hand over to VI.
-    monkeypatch.setattr(planning, "_MAX_ADVERSARY_STEPS", 1)
+    # One adversary step per exact evaluation cannot settle it, and no partial evaluation helps.
+    monkeypatch.setattr(solvers, "MAX_ADVERSARY_STEPS", 1)
+    monkeypatch.setattr(solvers, "MAX_PARTIAL_SWEEPS", 0)
+    monkeypatch.setattr(solvers, "STALL_STEPS", 0)
     res = planning.solve(P, R, 0.9, 0.3)
     assert res.converged and res.sweeps > 10
     np.testing.assert_allclose(res.values, expected, atol=1e-8)
@@ -669,7 +671,7 @@ def test_value_iteration_builds_few_kernels():
     rng = np.random.default_rng(14)
     P, R = random_mdp(rng, 80, 4)
     model = TVModel(P, R, 0.9, np.full((80, 4), 0.1))
-    V, _, residual, sweeps = planning._value_iteration(model, np.zeros(80), 1e-9, 10_000)
+    V, _, residual, sweeps = solvers.value_iteration(model, np.zeros(80), 1e-9, 10_000)
     assert residual <= 1e-9 and sweeps > 100
     assert 1 <= model.worst.builds <= 10
     np.testing.assert_allclose(V, robust_vi_twin(P, R, 0.9, 0.1), atol=1e-8)

@@ -443,6 +443,8 @@ EXEMPT = {
     "kernels.freeze": "a read-only version of a checked kernel (documented)",
     "kernels.kernel_bytes": "the size of a checked kernel (documented)",
     "kernels.row_sums": "inner helper on checked matrices (documented)",
+    "kernels.row_ids": "inner helper on the row pointers of a checked matrix (documented)",
+    "kernels.segment_cumsum": "inner helper on the entries of a checked matrix (documented)",
     "kernels.row_max": "inner helper on checked matrices (documented)",
     "kernels.check_sparse_bounds": "the sparse branch of side_info.Density (its messages: tests/test_sparse_kernels.py)",
     "sampling.inverse_cdf": "inner kernel on checked arrays (documented)",
@@ -528,12 +530,12 @@ def test_every_public_function_is_probed():
     missing = []
     for short in PROBED_MODULES:
         module = importlib.import_module(f"ibe_core.{short}")
-        # names a module loads on first use (PEP 562) are public too
-        lazy = list(getattr(module, "_EXTRAS", ()))
-        for name in list(getattr(module, "__all__", dir(module))) + lazy:
+        # names a module re-exports in its __all__ (from private modules) are public too
+        exported = set(getattr(module, "__all__", ()))
+        for name in list(getattr(module, "__all__", dir(module))):
             obj = getattr(module, name)
             home = getattr(obj, "__module__", "") or ""
-            if name.startswith("_") or not callable(obj) or not (home.startswith(f"ibe_core.{short}") or name in lazy):
+            if name.startswith("_") or not callable(obj) or not (home.startswith(f"ibe_core.{short}") or name in exported):
                 continue
             if not any(obj is fn for fn in probed) and f"{short}.{name}" not in EXEMPT:
                 missing.append(f"{short}.{name}")

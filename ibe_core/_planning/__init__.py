@@ -1,13 +1,17 @@
 """Private engines of :mod:`ibe_core.planning`; tests and benchmarks import them from here.
 
-- :mod:`.tv`   -- the TV worst case of every pair (closed form, cached worst kernel);
-- :mod:`.blas` -- one BLAS thread for planning's small dense solves.
+- :mod:`.tv`        -- the TV worst case of every pair of a dense kernel (closed form, cached worst
+  kernel), and :class:`TVModel`, the layout every loop works on (dense or sparse);
+- :mod:`.sparse_tv` -- the TV worst case of every row of a CSR kernel, ``O(nnz)`` per sweep;
+- :mod:`.solvers`   -- modified policy iteration, evaluation, value iteration, the certificate;
+- :mod:`.blas`      -- one BLAS thread for planning's small dense solves.
 
 Inputs are trusted (the public functions of :mod:`ibe_core.planning` validate them).
 """
 from __future__ import annotations
 
 from ibe_core._planning.blas import single_threaded_blas
+from ibe_core._planning.sparse_tv import SparseTVWorstCase
 from ibe_core._planning.tv import TVModel, TVWorstCase
 
-__all__ = ["TVModel", "TVWorstCase", "single_threaded_blas"]
+__all__ = ["SparseTVWorstCase", "TVModel", "TVWorstCase", "single_threaded_blas"]

@@ -24,6 +24,10 @@ Inputs are trusted: :mod:`ibe_core.planning` validates them.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+
+from ibe_core._planning.sparse_tv import SparseTVWorstCase, policy_rows
+from ibe_core.kernels import is_sparse, rows_of, shape_of
 
 
 def _uniform(rho: np.ndarray):
@@ -142,6 +146,10 @@ class TVWorstCase:
         self.builds = 0  # kernels built so far (a benchmark figure)
 
     # -- cached sweep ----------------------------------------------------------------
+
+    def restricted(self, pairs: np.ndarray):
+        """The same worst case on the rows ``pairs`` only (e.g. those a policy uses)."""
+        return TVWorstCase(self.P2[pairs], self.rho[pairs])
 
     def same_ranking(self, V: np.ndarray) -> bool:
         """Whether the cached kernel is a worst case for ``V`` (conditions (i)-(iii) above)."""
@@ -351,19 +359,26 @@ class TVWorstCase:
 
 
 class TVModel:
-    """A validated MDP in the layout the sweeps want; ``worst`` is its TV worst case (None if not robust)."""
+    """A validated MDP in the layout the sweeps want; ``worst`` is its TV worst case (None if not robust).
 
-    def __init__(self, P: np.ndarray, R: np.ndarray, gamma: float, rho: np.ndarray):
-        S, A, _ = P.shape
+    ``P`` is a dense ``(S, A, S)`` kernel or a CSR ``(S*A, S)`` one; ``P2``
+    is its ``(S*A, S)`` row view either way, and every product below is an
+    ndarray or CSR product accordingly.
+    """
+
+    def __init__(self, P, R: np.ndarray, gamma: float, rho: np.ndarray):
+        S, A = shape_of(P)
         self.S, self.A = S, A
-        self.P2 = P.reshape(S * A, S)
+        self.sparse = is_sparse(P)
+        self.P2 = rows_of(P)
         self.R = R
         self.r_flat = R.reshape(S * A)
         self.gamma = gamma
         # A TV ball of radius >= 1 is the whole simplex.
         self.rho = np.minimum(rho.reshape(S * A), 1.0)
         self.robust = bool((self.rho > 0).any())
-        self.worst = TVWorstCase(self.P2, self.rho) if self.robust else None
+        engine = SparseTVWorstCase if self.sparse else TVWorstCase
+        self.worst = engine(self.P2, self.rho) if self.robust else None
 
     def sigma(self, V: np.ndarray, cached: bool = True) -> np.ndarray:
         """Worst-case expected next value of every pair, shape (S*A,).
@@ -379,16 +394,25 @@ class TVModel:
         """Robust action values ``R + gamma sigma(V)``, shape (S, A)."""
         return (self.r_flat + self.gamma * self.sigma(V, cached)).reshape(self.S, self.A)
 
-    def policy_kernel(self, V: np.ndarray, pi: np.ndarray) -> np.ndarray:
-        """The adversary's best reply to ``V`` under policy ``pi``: ``Q_pi`` of shape (S, S).
+    def action_kernel(self, V: np.ndarray, actions: np.ndarray):
+        """The adversary's reply to ``V`` under the deterministic policy ``actions`` (S,): (S, S), dense or CSR."""
+        rows = np.arange(self.S) * self.A + actions
+        if self.worst is not None:
+            return self.worst.worst_rows(V, rows)
+        return policy_rows(self.P2, rows) if self.sparse else self.P2[rows]
+
+    def policy_kernel(self, V: np.ndarray, pi: np.ndarray):
+        """The adversary's best reply to ``V`` under policy ``pi``: ``Q_pi`` of shape (S, S), dense or CSR.
 
         ``pi`` is (S, A) action probabilities; a one-hot policy needs only its
         ``S`` rows of the kernel.
         """
         S, A = self.S, self.A
-        det = (pi == 1.0).sum(axis=1) == 1
-        rows = np.arange(S) * A + pi.argmax(axis=1) if det.all() else np.arange(S * A)
-        Q_rows = self.P2[rows] if self.worst is None else self.worst.worst_rows(V, rows)
-        if det.all():
-            return Q_rows
+        if bool(((pi == 1.0).sum(axis=1) == 1).all()):
+            return self.action_kernel(V, pi.argmax(axis=1))
+        rows = np.arange(S * A)
+        Q_rows = self.P2 if self.worst is None else self.worst.worst_rows(V, rows)
+        if self.sparse:  # sum_a pi(a|s) Q[s*A + a] as one product with the (S, S*A) policy matrix
+            mix = sp.csr_array((pi.ravel(), np.arange(S * A), np.arange(0, S * A + 1, A)), shape=(S, S * A))
+            return type(Q_rows)(mix @ Q_rows)
         return np.einsum("sa,sat->st", pi, Q_rows.reshape(S, A, S))

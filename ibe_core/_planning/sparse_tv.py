@@ -1,0 +1,367 @@
+r"""The TV worst case of every row of a sparse (CSR) kernel, in ``O(nnz)`` per sweep.
+
+For a row ``p`` with support ``J`` and values ``V`` the worst case over the
+TV ball of radius ``rho``
+
+.. math:: \sigma = \min \{ q \cdot V : q \in \Delta,\ \tfrac12 \|q - p\|_1 \le \rho \}
+
+moves up to ``rho`` of mass away from the highest-valued states of ``J``,
+highest first, onto a lowest-valued state *of the whole space*
+(:mod:`ibe_core._planning.tv` has the argument).  So a sparse row needs only
+its own support plus ``argmin V``: its worst row has support ``J ∪ {argmin
+V}``, and nothing of size ``S`` is formed per row.
+
+How the mass is found without sorting.  The compiled kernel
+(:func:`removed_mass`, numba when it is installed) walks each row: it picks
+the highest-valued entry not yet emptied, takes ``min(p_j, rho left)`` from
+it and stops once ``rho`` is moved -- a couple of picks for a Garnet row, a
+sort of the row when more than :data:`MAX_PICKS` are needed.  Its numpy
+twin (:func:`removed_mass_numpy`, the reference, and the path without
+numba) *peels* the rows instead: at each depth,
+every row still short of its radius finds the highest value among its
+entries not yet emptied (a segmented maximum), empties that group of equal
+values as far as its remaining radius allows (sharing the amount in
+proportion to the entries' masses -- they have one value, so any split
+gives the same ``q . V``), and drops out once it has moved ``rho`` or has
+nothing left above ``min V``.  Depth ``d`` works on the rows still active
+only; a Garnet row of five entries at ``rho = 0.1`` is done after one or two
+peels.  Rows still active after :data:`MAX_PEELS` depths (long rows of tiny
+masses) are finished by sorting their remaining entries once.  With ``w``
+the mass taken from each entry,
+
+``sigma = (P - W) V + (sum_j w_j) min V``
+
+-- one CSR product.  Entries valued ``min V`` are never peeled (moving
+their mass changes nothing), and stored zeros hold no mass.
+
+Why no cached ranking here.  Checking that a cached worst case still holds
+(the emptied entries above the partly emptied one, above the rest) costs the
+same few passes over the entries as peeling afresh, so a sweep always peels.
+The cache of the dense engine survives in the solvers' partial evaluations,
+which apply one fixed worst policy kernel ``Q_pi`` as a CSR product.
+
+Inputs are trusted: :mod:`ibe_core.planning` validates them.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ibe_core.kernels import row_ids, segment_cumsum
+
+#: Peeling depths before the rows still short of their radius are sorted.
+MAX_PEELS = 8
+#: Picks of the compiled kernel in one row before it sorts the rest of the row.
+MAX_PICKS = 16
+
+
+def removed_mass(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Mass ``w`` the adversary takes from each stored entry of ``P2``, shape (nnz,) (compiled when possible).
+
+    Same contract as :func:`removed_mass_numpy`; among entries of equal value
+    it empties the first (lowest column) first, where the twin shares.
+    """
+    if _COMPILED is None:
+        return removed_mass_numpy(P2, V, rho)
+    w = np.zeros(P2.data.shape[0])
+    _COMPILED["walk"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), w)
+    return w
+
+
+def sigma_rows(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """``sigma`` of every row of ``P2``, shape (N,): ``P V`` minus what the adversary's moves cost."""
+    if _COMPILED is None:
+        w = removed_mass_numpy(P2, V, rho)
+        moved = np.bincount(row_ids(P2.indptr), weights=w, minlength=P2.shape[0])
+        kept = P2.__class__((P2.data - w, P2.indices, P2.indptr), shape=P2.shape, copy=False)
+        kept.has_canonical_format = True  # the structure of P2
+        return kept @ V + moved * V.min()
+    out = np.empty(P2.shape[0])
+    longest = int(np.diff(P2.indptr).max(initial=0))
+    _COMPILED["sigma"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), np.zeros(longest), out)
+    return out
+
+
+# The compiled kernels (numba, nopython).  ``_greedy_row`` writes the mass taken
+# from entry ``e`` of the row ``start:stop`` to ``w[base + e - start]`` (zero on
+# entry) and returns ``sum w (V - vmin)``, what the moves cost.
+
+
+def _greedy_row(data, indices, start, stop, left, V, vmin, w, base):  # pragma: no cover - compiled
+    gain = 0.0
+    picks = 0
+    while left > 0.0:
+        if picks == MAX_PICKS:
+            return gain + _sort_rest(data, indices, start, stop, left, V, vmin, w, base)
+        best, pick = vmin, -1
+        for e in range(start, stop):
+            if w[base + e - start] == 0.0 and data[e] > 0.0 and V[indices[e]] > best:
+                best, pick = V[indices[e]], e
+        if pick < 0:
+            break
+        take = data[pick] if data[pick] < left else left
+        w[base + pick - start] = take
+        gain += take * (best - vmin)
+        left -= take
+        picks += 1
+    return gain
+
+
+def _sort_rest(data, indices, start, stop, left, V, vmin, w, base):  # pragma: no cover - compiled
+    """Finish a long row: its entries not yet taken, by decreasing value."""
+    n = stop - start
+    keys = np.empty(n)
+    for i in range(n):
+        v = V[indices[start + i]]
+        free = w[base + i] == 0.0 and data[start + i] > 0.0 and v > vmin
+        keys[i] = -v if free else np.inf
+    gain = 0.0
+    for i in np.argsort(keys, kind="mergesort"):
+        if left <= 0.0 or keys[i] == np.inf:
+            break
+        take = data[start + i] if data[start + i] < left else left
+        w[base + i] = take
+        gain += take * (-keys[i] - vmin)
+        left -= take
+    return gain
+
+
+def _top_entry(data, indices, start, stop, V, vmin):  # pragma: no cover - compiled
+    """``(p . V, entry)``: a row's expected value and its first highest-valued entry above ``vmin`` (-1: none)."""
+    total, best, pick = 0.0, vmin, -1
+    for e in range(start, stop):
+        v = V[indices[e]]
+        p = data[e]
+        total += p * v
+        if p > 0.0 and v > best:
+            best = v
+            pick = e
+    return total, pick
+
+
+def _row_moves(data, indices, start, stop, left, V, vmin, w, base):  # pragma: no cover - compiled
+    """The greedy of one row (``w`` as for :func:`_greedy_row`, zero on entry); returns ``(p . V, cost)``.
+
+    The top entry alone covers the radius in most rows; the others go on picking.
+    """
+    total, pick = _top_entry(data, indices, start, stop, V, vmin)
+    if left <= 0.0 or pick < 0:
+        return total, 0.0
+    p, v = data[pick], V[indices[pick]]
+    if p >= left:
+        w[base + pick - start] = left
+        return total, left * (v - vmin)
+    w[base + pick - start] = p
+    return total, p * (v - vmin) + _greedy_row(data, indices, start, stop, left - p, V, vmin, w, base)
+
+
+def _walk_rows(data, indices, indptr, rho, V, vmin, w):  # pragma: no cover - compiled
+    for r in range(indptr.shape[0] - 1):
+        _row_moves(data, indices, indptr[r], indptr[r + 1], rho[r], V, vmin, w, indptr[r])
+
+
+def _sigma_rows(data, indices, indptr, rho, V, vmin, scratch, out):  # pragma: no cover - compiled
+    for r in range(indptr.shape[0] - 1):
+        start, stop, left = indptr[r], indptr[r + 1], rho[r]
+        total, pick = _top_entry(data, indices, start, stop, V, vmin)
+        if left > 0.0 and pick >= 0:
+            p, cost = data[pick], V[indices[pick]] - vmin
+            if p >= left:  # the common case: the top entry alone covers the radius
+                total -= left * cost
+            else:
+                scratch[: stop - start] = 0.0
+                scratch[pick - start] = p
+                total -= p * cost + _greedy_row(data, indices, start, stop, left - p, V, vmin, scratch, 0)
+        out[r] = total
+
+
+def _worst_rows(data, indices, indptr, rows, rho, V, vmin, low, scratch,
+                out_ptr, out_data, out_cols):  # pragma: no cover - compiled
+    """Rows ``rows`` of the worst kernel: each row's kept mass, and the moved mass at column ``low``."""
+    pos = 0
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        start, stop = indptr[r], indptr[r + 1]
+        for j in range(stop - start):
+            scratch[j] = 0.0
+        _row_moves(data, indices, start, stop, rho[r], V, vmin, scratch, 0)
+        moved, has_low = 0.0, False
+        for j in range(stop - start):
+            moved += scratch[j]
+            has_low = has_low or indices[start + j] == low
+        pending = moved > 0.0 and not has_low
+        out_ptr[i] = pos
+        for j in range(stop - start):
+            col = indices[start + j]
+            if pending and col > low:
+                out_data[pos], out_cols[pos] = moved, low
+                pos += 1
+                pending = False
+            kept = data[start + j] - scratch[j]
+            out_data[pos], out_cols[pos] = kept + moved if col == low else kept, col
+            pos += 1
+        if pending:
+            out_data[pos], out_cols[pos] = moved, low
+            pos += 1
+    out_ptr[rows.shape[0]] = pos
+
+
+def _compile():
+    """The numba kernels (cached on disk), or None without numba."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is optional
+        return None
+    jit = numba.njit(cache=True, nogil=True)
+    inline = numba.njit(inline="always")  # per-row helpers: a call per row would cost more than the row
+    global _greedy_row, _sort_rest, _top_entry, _row_moves
+    _sort_rest = jit(_sort_rest)
+    _greedy_row = inline(_greedy_row)
+    _top_entry = inline(_top_entry)
+    _row_moves = inline(_row_moves)
+    return {"walk": jit(_walk_rows), "sigma": jit(_sigma_rows), "worst": jit(_worst_rows)}
+
+
+def removed_mass_numpy(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Mass ``w`` the adversary takes from each stored entry of ``P2``, shape (nnz,).
+
+    Parameters
+    ----------
+    P2 : CSR of shape (N, S), canonical, rows summing to 1
+    V : ndarray of shape (S,)
+    rho : ndarray of shape (N,), in [0, 1]
+
+    Returns
+    -------
+    ndarray of shape (nnz,)
+        ``0 <= w <= p`` entrywise; each row's ``w`` sums to ``min(rho, mass above min V)``.
+    """
+    data, indptr = P2.data, P2.indptr
+    vals = V[P2.indices]
+    w = np.zeros(data.shape[0])
+    # entries worth emptying: mass valued above the minimum
+    avail = (data > 0) & (vals > V.min())
+    remaining = rho.astype(np.float64, copy=True)
+    rows = np.flatnonzero((remaining > 0) & (np.diff(indptr) > 0))
+    for _ in range(MAX_PEELS):
+        if not rows.size:
+            return w
+        entries, starts, seg = _segments(indptr, rows)
+        live = avail[entries]
+        masked = np.where(live, vals[entries], -np.inf)
+        top_value = np.maximum.reduceat(masked, starts)
+        top = live & (masked == top_value[seg])
+        group_mass = np.add.reduceat(np.where(top, data[entries], 0.0), starts)
+        take = np.minimum(group_mass, remaining[rows])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = np.where(group_mass > 0, take / group_mass, 0.0)  # exactly 1 for an emptied group
+        hit = entries[top]
+        w[hit] = data[hit] * share[seg[top]]
+        avail[hit] = False
+        remaining[rows] -= take
+        rows = rows[(remaining[rows] > 0) & (group_mass > 0)]
+    if rows.size:
+        _finish_by_sorting(P2, vals, avail, remaining, rows, w)
+    return w
+
+
+def _segments(indptr: np.ndarray, rows: np.ndarray):
+    """The stored entries of ``rows`` (in row order), where each row's run starts, and each entry's run."""
+    lengths = indptr[rows + 1] - indptr[rows]
+    starts = np.zeros(rows.size, dtype=np.int64)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    seg = np.repeat(np.arange(rows.size), lengths)
+    entries = np.arange(int(lengths.sum())) - starts[seg] + indptr[rows][seg]
+    return entries, starts, seg
+
+
+def _finish_by_sorting(P2, vals, avail, remaining, rows, w) -> None:
+    """The greedy on the available entries of ``rows``, sorted by decreasing value (writes ``w``)."""
+    entries, _, seg = _segments(P2.indptr, rows)
+    keep = avail[entries]
+    entries, seg = entries[keep], seg[keep]
+    order = np.lexsort((-vals[entries], seg))
+    entries, seg = entries[order], seg[order]
+    sub_ptr = np.zeros(rows.size + 1, dtype=np.int64)
+    np.cumsum(np.bincount(seg, minlength=rows.size), out=sub_ptr[1:])
+    p = P2.data[entries]
+    before = segment_cumsum(p, sub_ptr) - p
+    w[entries] = np.clip(remaining[rows][seg] - before, 0.0, p)
+
+
+class SparseTVWorstCase:
+    """The TV worst case of every row of one CSR kernel (the sparse twin of :class:`~ibe_core._planning.TVWorstCase`).
+
+    ``P2`` (N, S) canonical CSR rows, ``rho`` (N,) radii in [0, 1], some > 0.
+    """
+
+    def __init__(self, P2, rho: np.ndarray):
+        self.P2, self.rho, self.S = P2, rho, P2.shape[1]
+        self.builds = 0  # worst kernels built (a benchmark figure, as for the dense engine)
+
+    def restricted(self, pairs: np.ndarray):
+        """The same worst case on the rows ``pairs`` only (e.g. those a policy uses)."""
+        return SparseTVWorstCase(self.P2[pairs], self.rho[pairs])
+
+    def sweep(self, V: np.ndarray, build: bool = False) -> np.ndarray:
+        """``sigma`` of every row, shape (N,) (``build`` is accepted for the dense engine's interface)."""
+        return sigma_rows(self.P2, V, self.rho)
+
+    def sigma(self, V: np.ndarray) -> np.ndarray:
+        """``sigma`` of every row, shape (N,): a sweep (see the module docstring on caching)."""
+        return self.sweep(V)
+
+    def worst_rows(self, V: np.ndarray, rows: np.ndarray):
+        """Worst-case rows of the pairs ``rows``, CSR of shape (len(rows), S), support ``J ∪ {argmin V}``.
+
+        Each row keeps its entries (emptied ones as stored zeros) and gains
+        ``argmin V`` at its place in column order, unless it holds it already.
+        """
+        self.builds += 1
+        if _COMPILED is None:
+            return _worst_rows_numpy(self.P2, self.rho, V, rows)
+        P2, n = self.P2, rows.size
+        size = int((P2.indptr[rows + 1] - P2.indptr[rows]).sum()) + n
+        out_ptr, out_data, out_cols = np.empty(n + 1, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.int64)
+        longest = int(np.diff(P2.indptr).max(initial=0))
+        _COMPILED["worst"](P2.data, P2.indices, P2.indptr, rows.astype(np.int64), self.rho, V, float(V.min()),
+                           int(np.argmin(V)), np.zeros(longest), out_ptr, out_data, out_cols)
+        end = int(out_ptr[-1])
+        Q = P2.__class__((out_data[:end], out_cols[:end], out_ptr), shape=(n, self.S), copy=False)
+        Q.has_canonical_format = True  # columns ascend in every row, none repeated
+        return Q
+
+
+def policy_rows(P2, rows: np.ndarray):
+    """Rows ``rows`` of a CSR matrix, CSR of shape (len(rows), S) (scipy's row gather is as fast as a compiled one)."""
+    return P2[rows]
+
+
+def _worst_rows_numpy(P2, rho_all, V: np.ndarray, rows: np.ndarray):
+    """:meth:`SparseTVWorstCase.worst_rows` without numba (the same rows, built by vectorised scatters)."""
+    sub = P2[rows]
+    w = removed_mass_numpy(sub, V, rho_all[rows])
+    n, low = rows.size, int(np.argmin(V))
+    row_of = row_ids(sub.indptr)
+    moved = np.bincount(row_of, weights=w, minlength=n)
+    kept = sub.data - w
+    has_low = sub.indices == low
+    kept[has_low] += moved[row_of[has_low]]
+    add = moved > 0
+    add[row_of[has_low]] = False
+    lengths = np.diff(sub.indptr) + add
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(lengths, out=indptr[1:])
+    # old entries move by their row's offset, one more if the new entry goes before them
+    pos = np.arange(sub.nnz) + (indptr[:-1] - sub.indptr[:-1])[row_of] + (add[row_of] & (sub.indices > low))
+    data = np.empty(int(indptr[-1]))
+    cols = np.empty(int(indptr[-1]), dtype=np.int64)
+    data[pos], cols[pos] = kept, sub.indices
+    new = np.flatnonzero(add)
+    before = np.bincount(row_of[sub.indices < low], minlength=n)[new]
+    data[indptr[new] + before], cols[indptr[new] + before] = moved[new], low
+    Q = P2.__class__((data, cols, indptr), shape=(n, P2.shape[1]), copy=False)
+    Q.has_canonical_format = True  # columns ascend in every row, none repeated
+    return Q
+
+
+_COMPILED = _compile()
