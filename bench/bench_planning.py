@@ -23,7 +23,7 @@ which are what an idle machine shows), all in the same run:
   Algorithm 1) with its amortised time per sweep (whole call / sweeps, so
   validation and set-up included) and kernels built, against the same
   iteration with the cache switched off;
-- the whole robust solve (:func:`planning.solve`, policy iteration) with its
+- the whole robust solve (:func:`planning.solve`, modified policy iteration) with its
   improvement steps, sweeps and linear solves;
 - the non-robust solve.
 
@@ -44,7 +44,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from ibe_core import planning  # noqa: E402
-from ibe_core._planning import TVModel  # noqa: E402
+from ibe_core._planning import TVModel, solvers  # noqa: E402
 
 GAMMA, RADIUS, TOL = 0.9, 0.1, 1e-8
 
@@ -130,7 +130,7 @@ def uncached_value_iteration(P, R, gamma):
     model = TVModel(P, R, gamma, np.full((S, A), RADIUS))
     model.sigma = lambda V, cached=True: model.worst.sweep(V)
     with threadpool_limits(1, user_api="blas"):
-        return planning._value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
+        return solvers.value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
 
 
 def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: int) -> dict:
@@ -151,7 +151,7 @@ def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: i
     numpy_t = _times(lambda: numpy_robust_sweep(PT, V, RADIUS), repeats)
     # kernels built inside a whole value iteration (the private loop on a model we can inspect)
     model = TVModel(P, R, gamma, np.full((S, A), RADIUS))
-    planning._value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
+    solvers.value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
     vi = planning.value_iteration(P, R, gamma, RADIUS, tol=TOL)
     V_unc, _, _, unc_sweeps = uncached_value_iteration(P, R, gamma)
     t = _times_interleaved({
