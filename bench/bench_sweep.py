@@ -18,9 +18,10 @@ fixed cost (the target optimum and the planner rows), which dominates for
 the cheap methods.
 
 Task overhead: the round trip of an empty batch (same context, same code
-path) in worker-seconds, against the mean computing time of a task in the
-all-methods sweep (``attrs["tasks"]``) -- and, for comparison, against one
-``(n, run)`` group, what a task held before batches.  Also the idle share,
+path) in worker-seconds, against the mean computing time of a task
+(``attrs["tasks"]``) -- and, for comparison, against one ``(n, run)``
+group, what a task held before batches -- in the all-methods sweep and in a
+sweep of cheap cells (three estimators, TV error only, 40 runs).  Also the idle share,
 ``1 - task seconds / (workers x wall)``, which adds start-up and the last
 tasks' imbalance.
 
@@ -47,6 +48,9 @@ from ibe_core.experiments import cells, engine, tasks
 
 TOY_TEXT = ["frozen_lake", "cliff_walking", "taxi"]
 WORKERS = 2
+#: A sweep of cheap cells (TV error only, nothing planned): many groups of a few milliseconds.
+CHEAP_METHODS = ["vanilla", "distance", "density_local"]
+CHEAP_RUNS = 40
 
 
 def run(env_names, runs: int, jobs: int, sizes) -> dict:
@@ -107,8 +111,11 @@ def backends(env: str, sizes, runs: int) -> dict:
                 rows, wall = _sweep(env, chosen, sizes, runs, **kw)
                 table[method][name] = len(rows) / wall
                 if method == "all methods":
-                    logs[name] = {**rows.attrs["tasks"], "wall": wall}
+                    logs[f"{name}, all methods"] = {**rows.attrs["tasks"], "wall": wall, "noop": name}
             print(f"  {method:<18} " + "  ".join(f"{v:8.1f}" for v in table[method].values()), flush=True)
+        for name, kw in backends_kw.items():  # cheap cells (the Estimation page's kind): batches matter
+            rows, wall = _sweep(env, CHEAP_METHODS, sizes, CHEAP_RUNS, metrics=("tv_error",), **kw)
+            logs[f"{name}, TV error only"] = {**rows.attrs["tasks"], "wall": wall, "noop": name}
         params = engine.resolved_env_params(env, None)
         ctx = cells.build_context(env, params, experiments.DEFAULT_RADIUS, 0, experiments.SweepConfig(), 0,
                                   {(m, s) for m in methods for s in experiments.SETTINGS})
@@ -122,8 +129,8 @@ def backends(env: str, sizes, runs: int) -> dict:
         per_group = log["task_seconds"] / max(log["groups"], 1)
         capacity = max(log["workers"], 1) * log["wall"]
         overhead[name] = {"tasks": log["tasks"], "groups": log["groups"], "mean task s": per_task,
-                          "round trip s": noop[name], "overhead / task": noop[name] / per_task,
-                          "overhead / group": noop[name] / per_group,
+                          "round trip s": noop[log["noop"]], "overhead / task": noop[log["noop"]] / per_task,
+                          "overhead / group": noop[log["noop"]] / per_group,
                           "idle share": 1 - log["task_seconds"] / capacity}
     return {"cells_per_second": pd.DataFrame(table).T, "overhead": pd.DataFrame(overhead).T,
             "context_bytes": sizes_bytes}

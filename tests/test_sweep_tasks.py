@@ -31,12 +31,23 @@ def test_batches_grow_to_the_target_time_and_hand_out_every_group_once():
     assert handed == groups(200)  # in order, each once
     assert max(sizes) == 20
     # the tail: no batch takes more than a quarter of what is left (two per worker)
+    # unless it would be shorter than the minimum task
+    floor = int(tasks.MIN_TASK_SECONDS / (tasks.TARGET_TASK_SECONDS / 20))
     left = 200
     for size in sizes:
-        assert size <= max(1, -(-left // 4))
+        assert size <= max(1, -(-left // 4), floor)
         left -= size
     assert queue.stats.as_dict() == {"tasks": len(sizes), "groups": 200,
                                      "task_seconds": pytest.approx(200 * tasks.TARGET_TASK_SECONDS / 20)}
+
+
+def test_cheap_groups_never_travel_in_tasks_shorter_than_the_minimum():
+    queue = TaskQueue(groups(1000), workers=2)
+    queue.take()
+    per_group = tasks.MIN_TASK_SECONDS / 50
+    queue.done(1, per_group)
+    sizes = [len(b) for b in queue.batches()]
+    assert all(s >= 50 for s in sizes[:-1]) and sum(sizes) == 999
 
 
 def test_slow_groups_travel_one_per_task():

@@ -8,7 +8,7 @@ milliseconds of work when the cells are cheap; sending a few big batches
 leaves workers idle at the end.  :class:`TaskQueue` hands out batches whose
 size follows the measured time per group, aiming at
 :data:`TARGET_TASK_SECONDS` per task, and keeps the last batches small
-enough for every worker to get some.
+enough for every worker to get some, down to :data:`MIN_TASK_SECONDS`.
 
 The context (:class:`~ibe_core.experiments.cells.EnvContext`) pickles
 without its problem's arrays; a worker builds the problem once and keeps it
@@ -28,6 +28,8 @@ from ibe_core.experiments import cells
 
 #: What one task should take: a per-task round trip of a few milliseconds is then about 1 %.
 TARGET_TASK_SECONDS = 0.5
+#: ...but no task shorter than this to spread the last ones: a 10 ms round trip stays under 5 %.
+MIN_TASK_SECONDS = 0.2
 #: Weight of the newest task in the running mean of the seconds per group.
 _SMOOTHING = 0.3
 
@@ -78,8 +80,12 @@ class TaskQueue:
     def take(self) -> list[tuple]:
         """The next batch (empty when every group was handed out)."""
         left = len(self._queue)
-        size = 1 if self._per_group is None else int(TARGET_TASK_SECONDS / max(self._per_group, 1e-9))
-        size = min(size, -(-left // (2 * self.workers)))  # the last tasks stay spread over the workers
+        if self._per_group is None:
+            size = 1
+        else:
+            per_group = max(self._per_group, 1e-9)
+            spread = -(-left // (2 * self.workers))  # the last tasks stay spread over the workers...
+            size = min(int(TARGET_TASK_SECONDS / per_group), max(spread, int(MIN_TASK_SECONDS / per_group)))
         return [self._queue.popleft() for _ in range(min(max(size, 1), left))]
 
     def batches(self):
