@@ -25,6 +25,10 @@ sweep of cheap cells (three estimators, TV error only, 40 runs).  Also the idle 
 ``1 - task seconds / (workers x wall)``, which adds start-up and the last
 tasks' imbalance.
 
+The machine's free capacity is measured before and after (two CPU-bound
+processes at once against one alone): on a shared machine two workers can
+only be as fast as the cores they get.
+
 ``--whole`` times every method on the default grid per environment and says
 which methods dominate.
 """
@@ -92,6 +96,24 @@ def _noop_dask(client, ctx, k: int) -> float:
     return (time.perf_counter() - t0) * WORKERS / k
 
 
+def _spin(_=None) -> float:
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(3_000_000):
+        total += i * i
+    return time.perf_counter() - t0
+
+
+def free_cores() -> float:
+    """How many cores two CPU-bound processes get at once right now (2.0 on an idle 2-core machine)."""
+    import multiprocessing
+
+    alone = _spin()
+    with multiprocessing.get_context("spawn").Pool(WORKERS) as pool:
+        together = pool.map(_spin, range(WORKERS))
+    return WORKERS * alone / max(together)
+
+
 def backends(env: str, sizes, runs: int) -> dict:
     """Cells per second per method and backend, and the task overhead of each backend."""
     from dask.distributed import Client, LocalCluster
@@ -151,8 +173,10 @@ def main(argv=None) -> dict:
     if not args.whole:
         sizes, runs = args.sizes or [10, 100, 1000, 5000], args.runs or 4
         print(f"backends: {args.env}, sizes {sizes}, {runs} runs, both settings; cpu_count={os.cpu_count()}")
+        print(f"free cores before: {free_cores():.2f} of {WORKERS} (two CPU-bound processes at once)")
         print("cells per second:  " + "  ".join(["1 process", "joblib x2", "Dask x2"]))
         res = backends(args.env, sizes, runs)
+        print(f"free cores after: {free_cores():.2f} of {WORKERS}")
         pd.set_option("display.width", 160)
         print("\ncells per second:\n" + res["cells_per_second"].round(1).to_string())
         print("\ntask overhead:\n" + res["overhead"].round(4).to_string())

@@ -199,7 +199,17 @@ def _built(env: str, params_json: str) -> ShiftProblem:
 
 def built_problem(env: str, env_params: Mapping) -> ShiftProblem:
     """``envs.make(env, **env_params)``, built once per process (problems are read-only)."""
-    return _built(env, json.dumps(dict(env_params), sort_keys=True))
+    return _built(env, _params_key(env_params))
+
+
+def _params_key(env_params: Mapping) -> str:
+    return json.dumps(dict(env_params), sort_keys=True)
+
+
+@functools.lru_cache(maxsize=BUILT_PROBLEMS)
+def _built_digest(env: str, params_json: str) -> str:
+    """:func:`problem_digest` of :func:`_built`, hashed once per process."""
+    return problem_digest(_built(env, params_json))
 
 
 def problem_digest(prob: ShiftProblem) -> str:
@@ -213,8 +223,9 @@ def problem_digest(prob: ShiftProblem) -> str:
 
 def _shipped_context(fields: dict) -> EnvContext:
     """An :class:`EnvContext` unpickled in a worker: the problem rebuilt there once, and checked."""
-    prob = built_problem(fields["env"], fields["env_params"])
-    if problem_digest(prob) != fields["digest"]:
+    key = _params_key(fields["env_params"])
+    prob = _built(fields["env"], key)
+    if _built_digest(fields["env"], key) != fields["digest"]:
         raise RuntimeError(f"environment {fields['env']!r} built in a worker differs from the sweep's; "
                            "its construction must be deterministic")
     return EnvContext(problem=prob, v_star=MappingProxyType(fields.pop("v_star")),

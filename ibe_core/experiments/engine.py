@@ -159,18 +159,21 @@ def _execute_dask(ctx, tasks: TaskQueue, scheduler) -> Iterator[dict]:
         tasks.workers = max(1, sum(client.nthreads().values()))
         ctx_future = client.scatter(ctx, broadcast=True)
 
-        def submit() -> list:
+        def submit():
+            """The future of the next batch (``None`` once every group was handed out)."""
             batch = tasks.take()
-            if batch:
-                futures.append(client.submit(run_batch, ctx_future, batch, pure=False))
-            return futures[-1:] if batch else []
+            if not batch:
+                return None
+            futures.append(client.submit(run_batch, ctx_future, batch, pure=False))
+            return futures[-1]
 
-        running = as_completed([f for _ in range(2 * tasks.workers) for f in submit()], loop=client.loop)
+        first = [submit() for _ in range(2 * tasks.workers)]
+        running = as_completed([f for f in first if f is not None], loop=client.loop)
         for future in running:
             rows, n_groups, seconds = future.result()
             tasks.done(n_groups, seconds)
-            for f in submit():
-                running.add(f)
+            if (following := submit()) is not None:
+                running.add(following)
             yield from rows
     finally:
         if futures:
