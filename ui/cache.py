@@ -133,7 +133,9 @@ def policy_view(env, params, method, n, seed) -> dict:
 
 @_budgeted
 @_data
-def robust_training(env, params, n, seed, train_radius, uncertainty="tv", delta=None) -> dict:
+def robust_training(env, params, n, seed, train_radius, uncertainty, delta) -> dict:
+    # No defaults: st.cache_data keys on the arguments as passed, so every caller spells them all out
+    # and shares one entry.
     given = service.estimates(env, params, n, seed, one=estimate)
     return service.robust_training(env, params, n, seed, train_radius, given=given, uncertainty=uncertainty,
                                    delta=delta)
@@ -141,7 +143,7 @@ def robust_training(env, params, n, seed, train_radius, uncertainty="tv", delta=
 
 @_budgeted
 @_data
-def robust_evaluation(env, params, n, seed, train_radius, eval_radius, uncertainty="tv", delta=None):
+def robust_evaluation(env, params, n, seed, train_radius, eval_radius, uncertainty, delta):
     # The training stage is its own cache entry: an evaluation-radius move never re-plans.
     training = robust_training(env, params, n, seed, train_radius, uncertainty, delta)
     return service.robust_evaluation(env, params, training, eval_radius, uncertainty)

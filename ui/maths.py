@@ -79,7 +79,7 @@ def adversary_view(env, params, n, seed, kernel, radius, s, a, trained=False):
     # ``trained``: the page's robust training planned this estimate at this TV radius already; reuse its plan.
     plan = None
     if trained and kernel != views.TARGET:
-        plan = cache.robust_training(env, params, n, seed, radius)[service.method_label(kernel)]["plan"]
+        plan = cache.robust_training(env, params, n, seed, radius, "tv", None)[service.method_label(kernel)]["plan"]
     return views.adversary_view(env, params, n, seed, kernel, radius, s, a,
                                 given=_given(env, params, n, seed, kernel), plan=plan)
 
@@ -127,7 +127,7 @@ def robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, unc
     # Both policies come from caches (the plain one does not depend on R′, the robust one is the page's
     # training): a radius move only re-evaluates.
     policies = {"plain": plain_policy(env, params, n, seed, method),
-                "robust": cache.robust_training(env, params, n, seed, train_radius, uncertainty)[
+                "robust": cache.robust_training(env, params, n, seed, train_radius, uncertainty, None)[
                     service.method_label(method)]["policy"]}
     return views.robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, uncertainty=uncertainty,
                                  policies=policies)
