@@ -264,3 +264,21 @@ def test_ties_conclusions_read_the_means_of_each_rule():
     assert out.loc["random", "conservative_below_source"] == 0
     with pytest.raises(ValueError, match="'ties' study rows"):
         studies.ties_conclusions(rows.drop(columns="ties"))
+
+
+def test_an_unsolved_robust_plan_is_flagged_not_fatal(monkeypatch):
+    from ibe_core import planning
+
+    solve = planning.solve
+
+    def flaky(P, R, gamma, radius=0.0, uncertainty="tv", **kwargs):
+        if uncertainty == "kl" and radius > 0:
+            raise RuntimeError("the KL worst case did not converge")
+        return solve(P, R, gamma, radius=radius, uncertainty=uncertainty, **kwargs)
+
+    monkeypatch.setattr(planning, "solve", flaky)
+    rows = rows_of("uncertainty", methods=["vanilla"], grid=[0.0, 0.1])
+    bad = rows[(rows["uncertainty"] == "kl") & (rows["radius"] == 0.1)]
+    assert (bad["solved"] == 0).all() and bad["robust_performance"].isna().all()
+    good = rows.drop(bad.index)
+    assert (good["solved"] == 1).all() and good["robust_performance"].notna().all()

@@ -31,7 +31,9 @@ stopped run finished.
     same ball around the true target.  ``target_optimal`` plans on the true
     target (the best robust value there is; it has no sample, so its rows sit
     at run 0).  Column ``tv_radius``: the TV radius of a ball containing the
-    set (``theory.tv_radius``), where the TV bounds apply.
+    set (``theory.tv_radius``), where the TV bounds apply; ``solved`` is 0
+    where the robust solve raised ``RuntimeError`` (a KL worst case that did
+    not converge; the cell's values are then NaN).
 
 The studies' own cells (misspec, uncertainty) are seeded like sweep cells and
 grouped by ``(n, run)``, one sample per group; they are computed in this
@@ -79,7 +81,7 @@ STUDY_COLUMNS = {
     "misspec": ("factor", "contains_target", "feasible"),
     "iwfqi-source": ("source_per_pair",),
     "ties": ("ties",),
-    "uncertainty": ("uncertainty", "tv_radius"),
+    "uncertainty": ("uncertainty", "tv_radius", "solved"),
 }
 #: The columns that tell a study's curves apart, besides the sweep's (env, method, setting, n).
 STUDY_KEYS = {"misspec": ("factor",), "iwfqi-source": ("source_per_pair",), "ties": ("ties",),
@@ -477,7 +479,7 @@ class _MisspecCells(_OwnCells):
 
 
 class _UncertaintyCells(_OwnCells):
-    columns = ("env", "method", "setting", "uncertainty", "radius", "tv_radius", "n", "run", "seed",
+    columns = ("env", "method", "setting", "uncertainty", "radius", "tv_radius", "n", "run", "seed", "solved",
                "tv_error", "performance", "robust_performance", "seconds")
     text_columns = ("env", "method", "setting", "uncertainty")
 
@@ -513,9 +515,14 @@ class _UncertaintyCells(_OwnCells):
                     kernels[method] = (P_hat, time.perf_counter() - t0)
             P_hat, fit_seconds = kernels[method]
             t0 = time.perf_counter()
-            pi = planning.solve(P_hat, prob.R, prob.gamma, radius=radius, uncertainty=uncertainty).policy
-            yield {"env": self.env, "method": method, "setting": "robust", "uncertainty": uncertainty,
+            row = {"env": self.env, "method": method, "setting": "robust", "uncertainty": uncertainty,
                    "radius": radius, "tv_radius": float(theory.tv_radius(radius, uncertainty)), "n": n, "run": run,
-                   "seed": self.seed, "tv_error": mean_tv(P_hat, Pt), "performance": _value(prob, pi),
-                   "robust_performance": _value(prob, pi, radius, uncertainty),
-                   "seconds": fit_seconds + time.perf_counter() - t0}
+                   "seed": self.seed, "solved": 1.0, "tv_error": mean_tv(P_hat, Pt), "performance": math.nan,
+                   "robust_performance": math.nan}
+            try:
+                pi = planning.solve(P_hat, prob.R, prob.gamma, radius=radius, uncertainty=uncertainty).policy
+                row.update(performance=_value(prob, pi), robust_performance=_value(prob, pi, radius, uncertainty))
+            except RuntimeError:
+                # a worst case that did not converge (seen for KL): the cell says so instead of stopping the study
+                row["solved"] = 0.0
+            yield {**row, "seconds": fit_seconds + time.perf_counter() - t0}
