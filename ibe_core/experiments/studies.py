@@ -403,7 +403,8 @@ def _own_cells(study: _OwnCells, progress: Progress | None, only_cached: bool) -
     numeric = tuple(c for c in study.columns if c not in study.text_columns)
     if cache is not None:
         fingerprint = source_fingerprint()
-        keys = {c: cell_key(study.descriptor(c), fingerprint) for c in cells}
+        # the columns join the key: a study that reports another column is another cell, not a corrupt one
+        keys = {c: cell_key({**study.descriptor(c), "columns": list(study.columns)}, fingerprint) for c in cells}
         for c in cells:
             row = cache.load(keys[c], study.columns, numeric)
             if row is not None:
