@@ -23,8 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ibe_core import kernels
 from ibe_core import side_info as si
 from ibe_core._ibe import solve_density, solve_distance, solve_moment
+from ibe_core._ibe.moment import solve_moment_local
+from ibe_core._ibe.rows import Dense, Sparse
 from ibe_core.checks import ROW_SUM_TOL, check_choice, check_counts, check_kernel
 
 METHODS = ("vanilla", "vanilla_source", "distance", "moment", "density_global", "density_local")
@@ -33,26 +36,30 @@ PRIORS = ("uniform", "source")
 CONSTRAINT_TOL = 1e-9
 
 
-def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, backend: str = "fast") -> np.ndarray:
+def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, backend: str = "fast"):
     """Estimate the target kernel from transition counts.
 
     Parameters
     ----------
-    counts : array_like of shape (S, A, S)
-        Nonnegative integer counts ``counts[s, a, j]`` of observed transitions.
-    Ps : array_like of shape (S, A, S)
-        Source kernel.
+    counts : array_like of shape (S, A, S), or scipy.sparse CSR of shape (S·A, S)
+        Nonnegative integer counts ``counts[s, a, j]`` of observed transitions,
+        in the kind of ``Ps``.
+    Ps : array_like of shape (S, A, S), or scipy.sparse CSR of shape (S·A, S)
+        Source kernel (see :mod:`ibe_core.kernels`).
     info : Distance, Moment, Density or None
         Side information; ``None`` gives the vanilla MLE.
     prior : {"uniform", "source"}, optional
         Row used for pairs without samples.  Default: ``"uniform"`` for
         vanilla, ``"source"`` with side information.
     backend : {"fast", "cvxpy"}
+        ``"cvxpy"`` needs a dense kernel.
 
     Returns
     -------
-    ndarray of shape (S, A, S)
+    ndarray of shape (S, A, S), or CSR of shape (S·A, S) (same class as ``Ps``)
         A stochastic kernel; every sampled row meets the side information.
+        A sparse estimate stores, in each row, the support of the source row
+        plus the observed next states (see :func:`support_rule`).
 
     Raises
     ------
@@ -74,30 +81,47 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     >>> bool(side_info.contains(info, prob.source.P, P_hat).all())   # inside the constraint set
     True
     """
-    Ps = check_kernel(Ps, "Ps")
-    n = check_counts(counts, Ps.shape)
+    Ps = kernels.check_kernel(Ps, "Ps")
+    sparse = kernels.is_sparse(Ps)
+    counts = kernels.check_counts(counts, Ps) if sparse else _lean_counts(counts, Ps.shape)
     check_choice(backend, BACKENDS, "backend")
+    if sparse and backend != "fast":
+        raise ValueError("backend 'cvxpy' needs a dense kernel; convert with ibe_core.kernels.to_dense "
+                         "(the reference solves one conic program per pair, for small problems)")
     if prior is None:
         prior = "uniform" if info is None else "source"
     prior = check_choice(prior, PRIORS, "prior")
     if info is not None:
         si.check_feasible(info, Ps)
+    rows = Sparse(counts, Ps) if sparse else Dense(counts, Ps)
+    out = rows.with_prior(prior)
+    for block in rows.blocks():
+        if info is None:
+            p = block.n / block.n.sum(axis=1, keepdims=True)
+        else:
+            p = _fast_rows(info, block) if backend == "fast" else _reference_rows(info, block)
+        _check_distributions(p, block)
+        if info is not None and backend == "fast":
+            _check_block(p, info, block)
+        rows.write(out, block, p)
+    return out
 
-    S = Ps.shape[0]
-    P_hat = Ps.copy() if prior == "source" else np.full(Ps.shape, 1.0 / S)
-    N = n.sum(axis=2)
-    sampled = N > 0
-    if not sampled.any():
-        return P_hat
-    rows_n, rows_q = n[sampled], Ps[sampled]
-    if info is None:
-        P_hat[sampled] = rows_n / N[sampled][:, None]
-    elif backend == "fast":
-        P_hat[sampled] = _fast_rows(info, rows_n, rows_q, Ps, sampled)
-    else:
-        P_hat[sampled] = _reference_rows(info, rows_n, rows_q, Ps, sampled)
-    _check_result(P_hat, info, Ps, sampled, backend)
-    return P_hat
+
+def support_rule() -> str:
+    """The support of a sparse estimate's rows, in words (also the module's documentation)."""
+    return _SUPPORT_RULE
+
+
+_SUPPORT_RULE = (
+    "A sparse estimate's row (s, a) stores the states in the support of the source row Ps[s, a] "
+    "plus the next states observed from (s, a); every other state gets probability 0. "
+    "Distance, density and vanilla answers never put mass elsewhere (their dense optimum lives there), "
+    "so sparse and dense agree. Moment IBE is solved over that support: its unobserved coordinates "
+    "may only take mass on states the source row reaches; the dense program may also move mass to "
+    "unobserved states outside it (the extremes of a feature), so where it does the two differ "
+    "(the sparse answer is the optimum of the program restricted to the support). "
+    "Pairs without samples keep the source row; the uniform prior is uniform over the source row's support."
+)
 
 
 def estimate_method(
@@ -130,39 +154,69 @@ def log_likelihood(counts, P) -> np.ndarray:
     return (n * logs).sum(axis=2)
 
 
-def _fast_rows(info, n, q, Ps, sampled) -> np.ndarray:
+def _lean_counts(counts, shape):
+    """Dense counts validated without a float copy of an integer array (chunk by chunk; the full check on error)."""
+    if not (isinstance(counts, np.ndarray) and counts.shape == tuple(shape) and counts.dtype.kind in "iuf"):
+        return check_counts(counts, shape)
+    step = max(1, (1 << 16) // max(1, shape[1] * shape[2]))
+    for s0 in range(0, shape[0], step):
+        try:
+            check_counts(counts[s0:s0 + step], (min(step, shape[0] - s0),) + tuple(shape[1:]))
+        except ValueError:
+            check_counts(counts, shape)  # the message names the entry in the whole array
+            raise
+    return counts
+
+
+def _fast_rows(info, block) -> np.ndarray:
     if isinstance(info, si.Distance):
-        return solve_distance(n, q, info.d[sampled])
+        return solve_distance(block.n, block.q, block.bound(info.d))
     if isinstance(info, si.Moment):
-        return solve_moment(n, q, info.features, info.delta[sampled])
-    return solve_density(n, q, info.B[sampled])
+        delta = block.bound(info.delta)
+        if block.idx is None:
+            return solve_moment(block.n, block.q, info.features, delta)
+        return solve_moment_local(block.n, block.q, block.idx, block.width, info.features, delta)
+    return solve_density(block.n, block.q, block.bound(info.B))
 
 
-def _reference_rows(info, n, q, Ps, sampled) -> np.ndarray:
+def _reference_rows(info, block) -> np.ndarray:
     from ibe_core._ibe import reference  # cvxpy loads only when asked for
 
     if isinstance(info, si.Distance):
-        return reference.solve_rows("distance", n, q, d=info.d[sampled])
+        return reference.solve_rows("distance", block.n, block.q, d=block.bound(info.d))
     if isinstance(info, si.Moment):
-        return reference.solve_rows("moment", n, q, features=info.features, delta=info.delta[sampled])
-    return reference.solve_rows("density", n, q, caps=info.caps(Ps)[sampled])
+        return reference.solve_rows("moment", block.n, block.q, features=info.features,
+                                    delta=block.bound(info.delta))
+    B = block.bound(info.B)
+    return reference.solve_rows("density", block.n, block.q, caps=(B if B.ndim == 2 else B[:, None]) * block.q)
 
 
-def _check_result(P_hat, info, Ps, sampled, backend) -> None:
-    """Refuse to return a kernel that is not stochastic or, for the fast backend, outside the set."""
-    sums = P_hat.sum(axis=2)
-    bad = ~np.isfinite(sums) | (P_hat < 0).any(axis=2) | ~(np.abs(sums - 1.0) <= ROW_SUM_TOL)
+def _check_distributions(p, block) -> None:
+    """Refuse to return rows that are not distributions."""
+    sums = p.sum(axis=1)
+    bad = ~np.isfinite(sums) | (p < 0).any(axis=1) | ~(np.abs(sums - 1.0) <= ROW_SUM_TOL)
     if bad.any():
-        s, a = np.argwhere(bad)[0]
-        raise RuntimeError(f"estimate row ({s}, {a}) is not a distribution (sum {sums[s, a]:.15g}); this is a bug")
-    if info is None or backend != "fast":
-        return
-    excess = np.where(sampled, si.excess(info, Ps, P_hat), 0.0)
-    if not (excess <= _tolerance(info)).all():
-        s, a = np.argwhere(~(excess <= _tolerance(info)))[0]
-        raise RuntimeError(
-            f"estimate row ({s}, {a}) violates the {info.kind} side information by {excess[s, a]:.3g}; this is a bug"
-        )
+        k = int(np.argmax(bad))
+        raise RuntimeError(f"estimate {block.label(k)} is not a distribution (sum {sums[k]:.15g}); this is a bug")
+
+
+def _check_block(p, info, block) -> None:
+    """Refuse fast-backend rows outside the side-information set (row by row, in the block's columns)."""
+    q = block.q
+    if isinstance(info, si.Distance):
+        amount = np.abs(p - q).sum(axis=1) - block.bound(info.d)
+    elif isinstance(info, si.Moment):
+        moved = np.einsum("bc,bcm->bm", p - q, info.features[block.idx]) if block.idx is not None else (
+            (p - q) @ info.features)
+        amount = (np.abs(moved) - block.bound(info.delta)).max(axis=1)
+    else:
+        B = block.bound(info.B)
+        amount = (p - (B if B.ndim == 2 else B[:, None]) * q).max(axis=1)
+    bad = ~(np.maximum(amount, 0.0) <= _tolerance(info))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise RuntimeError(f"estimate {block.label(k)} violates the {info.kind} side information by "
+                           f"{amount[k]:.3g}; this is a bug")
 
 
 def _tolerance(info) -> float:

@@ -199,6 +199,53 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     return p
 
 
+def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.ndarray, features: np.ndarray,
+                       delta: np.ndarray) -> np.ndarray:
+    """Moment-IBE rows, each over its own candidate states (a sparse row's support).
+
+    The program of :func:`solve_moment` with the states of row ``b`` limited
+    to ``idx[b, :width[b]]``: mass may go only there.  Every candidate starts
+    in the working set (sparse rows are short), so the compiled loop needs a
+    single round; rows it leaves (zero bounds, rows it cannot certify) are
+    solved one by one by :func:`solve_moment` on their candidates.
+
+    Parameters
+    ----------
+    n, q : ndarrays of shape (rows, C)
+        Counts (each row with at least one) and source masses per candidate; 0 on padding.
+    idx : ndarray of shape (rows, C), int
+        State of each candidate.
+    width : ndarray of shape (rows,), int
+        Candidates per row.
+    features : ndarray of shape (S, M)
+    delta : ndarray of shape (rows, M)
+
+    Returns
+    -------
+    ndarray of shape (rows, C)
+        Stochastic rows (0 on padding).
+    """
+    out = np.zeros(q.shape)
+    done = np.zeros(q.shape[0], dtype=bool)
+    std, scaled_delta = _standardised(features, delta)
+    frame = _Frame.of(std)
+    if moment_jit.ENABLED and frame.rank:
+        scaled = scaled_delta[:, frame.keep] / frame.norms
+        coords = _Coords.of(frame, np.zeros(frame.G.shape[0], dtype=bool))
+        open_rows = np.flatnonzero(~(scaled <= 0.0).any(axis=1))
+        if coords.G is None and open_rows.size:
+            sub = (n[open_rows], q[open_rows], idx[open_rows], width[open_rows])
+            part = np.zeros(sub[1].shape)
+            ok = moment_jit.solve_local(_unit_counts(sub[0]), sub[1], sub[2], sub[3],
+                                        np.arange(q.shape[1])[None, :] < sub[3][:, None], coords.basis,
+                                        coords.bounds(scaled[open_rows]), part)
+            out[open_rows[ok]], done[open_rows[ok]] = part[ok], True
+    for b in np.flatnonzero(~done):
+        k = int(width[b])
+        out[b, :k] = solve_moment(n[b:b + 1, :k], q[b:b + 1, :k], features[idx[b, :k]], delta[b:b + 1])[0]
+    return out
+
+
 def _solve_compiled(frame: _Frame, n, q, todo, seeds, scaled, closed, out) -> np.ndarray:
     """Rows ``todo`` without a zero bound, by :func:`.moment_jit.solve_open`, written into ``out``.
 

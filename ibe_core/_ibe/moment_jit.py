@@ -355,25 +355,28 @@ def _repair_row(F, x, m, r, L, rhs, corr):
 
 
 @_jit
-def _restricted_row(n, q, in_set, basis, m, delta, F, w, x0, x, cols, lam, r, moves, virtual, wk, wr, L):
-    """The program on the states ``in_set`` plus the virtual column; returns (certified, k, share)."""
-    S, rho = basis.shape
+def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, r, moves, virtual, wk, wr, L):
+    """The program on the candidates ``in_set`` plus the virtual column; returns (certified, k, share).
+
+    Candidate ``c`` is state ``idx[c]`` with count ``n[c]`` and source mass ``q[c]``.
+    """
+    rho = basis.shape[1]
     k = 0
     total = 0.0
     q_rest = 0.0
     virtual[:] = 0.0
-    for j in range(S):
-        if in_set[j]:
-            cols[k] = j
-            F[k] = basis[j]
-            w[k] = n[j]
-            x0[k] = q[j]  # the source point first; mixed with the uniform row below
-            total += n[j]
+    for c in range(idx.size):
+        if in_set[c]:
+            cols[k] = c
+            F[k] = basis[idx[c]]
+            w[k] = n[c]
+            x0[k] = q[c]  # the source point first; mixed with the uniform row below
+            total += n[c]
             k += 1
-        elif q[j] > 0.0:
-            q_rest += q[j]
+        elif q[c] > 0.0:
+            q_rest += q[c]
             for i in range(rho):
-                virtual[i] += q[j] * basis[j, i]
+                virtual[i] += q[c] * basis[idx[c], i]
     has_virtual = q_rest > 0.0
     if has_virtual:
         for i in range(rho):
@@ -402,52 +405,71 @@ def _restricted_row(n, q, in_set, basis, m, delta, F, w, x0, x, cols, lam, r, mo
 
 
 @_jit
+def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_set, reduced, wk, wr, L):
+    """One row's working-set method over its candidates ``idx``; writes ``out`` (per candidate), True if solved."""
+    C = idx.size
+    rho = basis.shape[1]
+    w, x0, x = ws[0], ws[1], ws[2]
+    lam, r, m, moves, virtual = wr[22], wr[23, :rho], wr[24, :rho], wr[25, :rho], wr[26, :rho]
+    cols, wanted = wi[0], wi[1]
+    m[:] = 0.0
+    for c in range(C):
+        in_set[c] = n[c] > 0.0 or seeds[c]
+        for i in range(rho):
+            m[i] += q[c] * basis[idx[c], i]
+    for _ in range(MAX_ROUNDS):
+        good, k, share = _restricted_row(n, q, idx, in_set[:C], basis, m, delta, F, w, x0, x, cols, lam, r, moves,
+                                         virtual, wk, wr, L)
+        if not good:
+            return False
+        n_wanted = 0
+        for c in range(C):
+            if not in_set[c]:
+                d = lam[0]
+                for i in range(rho):
+                    d += basis[idx[c], i] * lam[1 + i]
+                if d <= REDUCED_COST_MARGIN:
+                    reduced[n_wanted] = d
+                    wanted[n_wanted] = c
+                    n_wanted += 1
+        if n_wanted == 0:
+            for c in range(C):
+                out[c] = 0.0 if in_set[c] else q[c] * share
+            for j in range(k):
+                out[cols[j]] = x[j]
+                if n[cols[j]] > 0.0 and x[j] < TINY_OBSERVED:
+                    return False  # (a tiny observed state needs the barrier's relative accuracy)
+            return True
+        order = np.argsort(reduced[:n_wanted], kind="mergesort")
+        for j in range(min(n_wanted, ADD_PER_ROUND)):
+            in_set[wanted[order[j]]] = True
+    return False
+
+
+@_jit
 def _solve_open(n, q, rows, seeds, basis, delta, out, ok):
-    """Column generation for every listed row, compiled (see :func:`solve_open`)."""
+    """Dense rows: every state a candidate (see :func:`solve_open`)."""
     S, rho = basis.shape
-    R1 = rho + 1
-    F = np.empty((S + 1, rho))
-    w, x0, x, reduced = np.empty(S + 1), np.empty(S + 1), np.empty(S + 1), np.empty(S)
-    cols, wanted = np.empty(S + 1, dtype=np.int64), np.empty(S, dtype=np.int64)
-    in_set = np.empty(S, dtype=np.bool_)
-    lam, r, m, moves, virtual = np.empty(R1), np.empty(rho), np.empty(rho), np.empty(rho), np.empty(rho)
-    wk, wr, L = np.empty((13, S + 1)), np.empty((22, R1)), np.empty((R1, R1))
+    idx = np.arange(S)
+    F, ws, wi = np.empty((S + 1, rho)), np.empty((3, S + 1)), np.empty((2, S + 1), dtype=np.int64)
+    in_set, reduced = np.empty(S, dtype=np.bool_), np.empty(S)
+    wk, wr, L = np.empty((13, S + 1)), np.empty((27, rho + 1)), np.empty((rho + 1, rho + 1))
     for b in range(rows.size):
-        row = rows[b]
-        nb, qb = n[row], q[row]
-        m[:] = 0.0
-        for j in range(S):
-            in_set[j] = nb[j] > 0.0 or seeds[b, j]
-            for i in range(rho):
-                m[i] += qb[j] * basis[j, i]
-        ok[b] = False
-        for _ in range(MAX_ROUNDS):
-            good, k, share = _restricted_row(nb, qb, in_set, basis, m, delta[b], F, w, x0, x, cols, lam, r, moves,
-                                             virtual, wk, wr, L)
-            if not good:
-                break
-            n_wanted = 0
-            for j in range(S):
-                if not in_set[j]:
-                    d = lam[0]
-                    for i in range(rho):
-                        d += basis[j, i] * lam[1 + i]
-                    if d <= REDUCED_COST_MARGIN:
-                        reduced[n_wanted] = d
-                        wanted[n_wanted] = j
-                        n_wanted += 1
-            if n_wanted == 0:
-                tiny = False
-                for j in range(S):
-                    out[row, j] = 0.0 if in_set[j] else qb[j] * share
-                for c in range(k):
-                    out[row, cols[c]] = x[c]
-                    tiny = tiny or (nb[cols[c]] > 0.0 and x[c] < TINY_OBSERVED)
-                ok[b] = not tiny  # (a tiny observed state needs the barrier's relative accuracy)
-                break
-            order = np.argsort(reduced[:n_wanted], kind="mergesort")
-            for c in range(min(n_wanted, ADD_PER_ROUND)):
-                in_set[wanted[order[c]]] = True
+        ok[b] = _column_generation_row(n[rows[b]], q[rows[b]], idx, seeds[b], basis, delta[b], out[rows[b]], F, ws,
+                                       wi, in_set, reduced, wk, wr, L)
+
+
+@_jit
+def _solve_local(n, q, idx, width, seeds, basis, delta, out, ok):
+    """Rows on their own candidates ``idx[b, :width[b]]`` (see :func:`solve_local`)."""
+    C, rho = idx.shape[1], basis.shape[1]
+    F, ws, wi = np.empty((C + 1, rho)), np.empty((3, C + 1)), np.empty((2, C + 1), dtype=np.int64)
+    in_set, reduced = np.empty(C, dtype=np.bool_), np.empty(C)
+    wk, wr, L = np.empty((13, C + 1)), np.empty((27, rho + 1)), np.empty((rho + 1, rho + 1))
+    for b in range(idx.shape[0]):
+        k = width[b]
+        ok[b] = _column_generation_row(n[b, :k], q[b, :k], idx[b, :k], seeds[b, :k], basis, delta[b], out[b, :k],
+                                       F, ws, wi, in_set, reduced, wk, wr, L)
 
 
 def solve_open(n: np.ndarray, q: np.ndarray, rows: np.ndarray, seeds: np.ndarray, basis: np.ndarray,
@@ -481,6 +503,31 @@ def solve_open(n: np.ndarray, q: np.ndarray, rows: np.ndarray, seeds: np.ndarray
         many rounds) are left to the numpy method and its barrier fallback.
     """
     ok = np.zeros(rows.size, dtype=np.bool_)
-    _solve_open(n, q, np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(seeds, dtype=np.bool_),
-                np.ascontiguousarray(basis, dtype=np.float64), np.ascontiguousarray(delta, dtype=np.float64), out, ok)
+    _solve_open(_c(n), _c(q), _c(rows, np.int64), _c(seeds, np.bool_), _c(basis), _c(delta), out, ok)
     return ok
+
+
+def solve_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.ndarray, seeds: np.ndarray,
+                basis: np.ndarray, delta: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """As :func:`solve_open`, each row restricted to its own candidate states (a sparse row's support).
+
+    Parameters
+    ----------
+    n, q : ndarrays of shape (B, C)
+        Counts and source masses of each row's candidates (padding after ``width``).
+    idx : ndarray of shape (B, C), int
+        The state of each candidate.
+    width : ndarray of shape (B,), int
+        Candidates per row.
+    seeds : ndarray of shape (B, C), bool
+    basis, delta, out
+        As for :func:`solve_open`; ``out`` has shape (B, C).
+    """
+    ok = np.zeros(idx.shape[0], dtype=np.bool_)
+    _solve_local(_c(n), _c(q), _c(idx, np.int64), _c(width, np.int64), _c(seeds, np.bool_), _c(basis), _c(delta),
+                 out, ok)
+    return ok
+
+
+def _c(a, dtype=np.float64):
+    return np.ascontiguousarray(a, dtype=dtype)
