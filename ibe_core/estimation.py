@@ -158,7 +158,8 @@ def _lean_counts(counts, shape):
     """Dense counts validated without a float copy of an integer array (chunk by chunk; the full check on error)."""
     if not (isinstance(counts, np.ndarray) and counts.shape == tuple(shape) and counts.dtype.kind in "iuf"):
         return check_counts(counts, shape)
-    step = max(1, (1 << 16) // max(1, shape[1] * shape[2]))
+    per_state = max(1, shape[1] * shape[2])
+    step = max(1, max(1 << 12, shape[0] * per_state // 16) // per_state)  # chunks of about 1/16 of the array
     for s0 in range(0, shape[0], step):
         try:
             check_counts(counts[s0:s0 + step], (min(step, shape[0] - s0),) + tuple(shape[1:]))

@@ -19,7 +19,7 @@ import numpy as np
 
 from ibe_core import kernels
 
-_MIN_BLOCK = 1 << 15  # entries: below this a block is not worth splitting
+_MIN_BLOCK = 1 << 12  # entries: below this a block is not worth splitting
 
 
 @dataclass(frozen=True)
