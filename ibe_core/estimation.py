@@ -17,7 +17,15 @@ vanilla.  The prior is returned as it is (it is not projected onto the
 side-information set; the oracle sets always contain the source).
 
 Backends: ``"fast"`` (exact, vectorised over all pairs, no cvxpy) and
-``"cvxpy"`` (one conic program per pair, the reference).
+``"cvxpy"`` (one conic program per pair, the reference; dense kernels only).
+
+Kernels may be dense ``(S, A, S)`` arrays or scipy.sparse CSR ``(S·A, S)``
+matrices (:mod:`ibe_core.kernels`); the estimate has the kind of the source.
+A sparse estimate's row stores the support of the source row plus the
+observed next states (:data:`SUPPORT_RULE` says what that means for moment
+IBE's unobserved coordinates and for the uniform prior).  Rows are solved in
+blocks written straight into the estimate, so the peak memory stays within
+about twice one kernel array (dense) or its stored entries (sparse).
 """
 from __future__ import annotations
 
@@ -59,7 +67,7 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     ndarray of shape (S, A, S), or CSR of shape (S·A, S) (same class as ``Ps``)
         A stochastic kernel; every sampled row meets the side information.
         A sparse estimate stores, in each row, the support of the source row
-        plus the observed next states (see :func:`support_rule`).
+        plus the observed next states (:data:`SUPPORT_RULE`).
 
     Raises
     ------
@@ -107,12 +115,8 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     return out
 
 
-def support_rule() -> str:
-    """The support of a sparse estimate's rows, in words (also the module's documentation)."""
-    return _SUPPORT_RULE
-
-
-_SUPPORT_RULE = (
+#: The support of a sparse estimate's rows, in words.
+SUPPORT_RULE = (
     "A sparse estimate's row (s, a) stores the states in the support of the source row Ps[s, a] "
     "plus the next states observed from (s, a); every other state gets probability 0. "
     "Distance, density and vanilla answers never put mass elsewhere (their dense optimum lives there), "
