@@ -40,7 +40,7 @@ __all__ = [
     "check_entries", "check_gamma", "check_int", "check_kernel", "check_kernel_pair", "check_magnitude",
     "check_path", "check_policy", "check_positive_int", "check_probability", "check_radius", "check_real",
     "check_rewards", "check_rng", "check_scalar_radius", "check_seed", "check_sizes", "check_stopping",
-    "check_values", "show",
+    "check_finite", "check_values", "show",
 ]
 
 
@@ -269,12 +269,14 @@ def _refuse_non_numeric(arr: np.ndarray, x, name: str) -> None:
         raise ValueError(f"{name} must be a numeric array, got dtype {arr.dtype}")
 
 
-def as_float_array(x, name: str, ndim: int | None = None) -> np.ndarray:
-    """Convert ``x`` to a float64 array, checking type, dimension and finiteness.
+def as_float_array(x, name: str, ndim: int | None = None, finite: bool = True) -> np.ndarray:
+    """Convert ``x`` to a float64 array, checking type, dimension and (unless ``finite=False``) finiteness.
 
     Refused: text, complex entries with a nonzero imaginary part, objects that
     are not numbers, integers too large for float64, and arrays past
     :data:`~ibe_core.limits.MAX_ARRAY_ENTRIES` (checked before any copy).
+    A caller that passes ``finite=False`` checks finiteness itself
+    (:func:`check_finite`).
     """
     if isinstance(x, np.ndarray):
         check_entries(x.shape, name)
@@ -289,10 +291,16 @@ def as_float_array(x, name: str, ndim: int | None = None) -> np.ndarray:
         raise ValueError(f"{name} must be a numeric array ({exc})") from None
     if ndim is not None and arr.ndim != ndim:
         raise ValueError(f"{name} must have {ndim} dimensions, got shape {arr.shape}")
+    if finite:
+        check_finite(arr, name)
+    return arr
+
+
+def check_finite(arr: np.ndarray, name: str) -> None:
+    """Refuse NaN and infinite entries, naming the first one."""
     if not np.all(np.isfinite(arr)):
         where = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ValueError(f"{name}{list(where)} is {arr[where]}; all entries must be finite")
-    return arr
 
 
 def as_reward_table(R, name: str = "R") -> np.ndarray:
@@ -367,12 +375,16 @@ def check_kernel(P, name: str = "P") -> np.ndarray:
         )
     if isinstance(P, np.ndarray) and P.ndim == 3:
         _check_kernel_shape(P.shape, name)
-    P = as_float_array(P, name, ndim=3)
+    P = as_float_array(P, name, ndim=3, finite=False)
     _check_kernel_shape(P.shape, name)
-    if (P < 0).any():
+    # Two passes and no temporaries of the kernel's size when it is valid: a NaN or an
+    # infinity shows in its row sum (the full scan then names it), a negative entry in the minimum.
+    sums = P.sum(axis=2)
+    if not np.isfinite(sums).all():
+        check_finite(P, name)
+    if P.size and P.min() < 0:
         s, a, t = (int(i) for i in np.argwhere(P < 0)[0])
         raise ValueError(f"{name}[{s}, {a}, {t}] = {P[s, a, t]:.6g}; probabilities must be nonnegative")
-    sums = P.sum(axis=2)
     bad = np.abs(sums - 1.0) > ROW_SUM_TOL
     if bad.any():
         s, a = (int(i) for i in np.argwhere(bad)[0])

@@ -487,13 +487,14 @@ def test_stalled_solver_falls_back_to_value_iteration(monkeypatch):
     rng = np.random.default_rng(10)
     P, R = random_mdp(rng, 25, 4)
     expected = robust_vi_twin(P, R, 0.9, 0.3)
-    # One adversary step per exact evaluation cannot settle it, and no partial evaluation helps.
+    # One adversary step per exact evaluation cannot settle it, and a span that never falls is a stall.
     monkeypatch.setattr(solvers, "MAX_ADVERSARY_STEPS", 1)
-    monkeypatch.setattr(solvers, "MAX_PARTIAL_SWEEPS", 0)
-    monkeypatch.setattr(solvers, "STALL_STEPS", 0)
+    shift = solvers.macqueen_shift
+    monkeypatch.setattr(solvers, "macqueen_shift", lambda d, gamma: (0.0, np.inf))
     res = planning.solve(P, R, 0.9, 0.3)
-    assert res.converged and res.sweeps > 10
+    assert res.converged and res.sweeps > res.policy_sweeps + 50  # value iteration finished it
     np.testing.assert_allclose(res.values, expected, atol=1e-8)
+    monkeypatch.setattr(solvers, "macqueen_shift", shift)  # the evaluation's own iteration finishes it
     pi = rng.dirichlet(np.ones(4), 25)
     np.testing.assert_allclose(planning.evaluate(pi, P, R, 0.9, 0.3), robust_eval_twin(pi, P, R, 0.9, 0.3),
                                atol=1e-9)

@@ -15,7 +15,9 @@ Schaefer 2013).  Repeat: one Bellman sweep gives ``Tv`` and a greedy policy
 ``pi``; then *partial evaluation* applies ``V <- r_pi + gamma Q_pi V`` with
 ``Q_pi`` the adversary's reply to the current ``V`` (``P_pi`` without
 robustness), ``m`` times.  ``m`` adapts: evaluation stops once
-``span(ΔV)`` is :data:`EVAL_FRACTION` of the last Bellman span, and when the
+``span(ΔV)`` is :data:`EVAL_FRACTION` of the last Bellman span (or, when the
+improvement step kept the policy, once it is at the certificate's level: that
+policy is likely the answer), and when the
 measured contraction of ``span(ΔV)`` predicts more sweeps than an exact dense
 solve costs (:func:`solve_sweeps`), an exact evaluation replaces them --
 that is policy iteration, chosen where it is the cheaper way.
@@ -27,15 +29,18 @@ the extremes of ``d``,
 
 .. math:: Tv + \frac{\gamma\, lo}{1-\gamma} \le V^* \le Tv + \frac{\gamma\, hi}{1-\gamma},
 
-and ``V' = Tv + gamma (lo + hi) / (2 (1 - gamma))`` has ``T V' - V'`` within
-``± gamma span(d) / 2`` (apply the two bounds to ``T(Tv)``).  So once
-``gamma span(d) / 2 <= eps``, the shifted point ``V'`` meets the residual rule
-``||T V' - V'||_inf <= eps`` that :func:`ibe_core.planning.solve` certifies
-and returns -- checked by one more sweep, never assumed.  The span of ``d``
-falls much faster than its sup norm when the kernel mixes (its error along
-the constant vector, which only decays like ``gamma^k``, is what the shift
+and the shifted point ``V' = V + c``, ``c = (lo + hi) / (2 (1 - gamma))``,
+has ``T V' - V' = d - (lo + hi) / 2`` (as ``T V' = T V + gamma c``), within
+``± span(d) / 2``.  So once ``span(d) / 2 <= eps``, ``V'`` meets the residual
+rule ``||T V' - V'||_inf <= eps`` that :func:`ibe_core.planning.solve`
+certifies and returns; its residual and greedy policy come from the sweep
+that gave ``d`` (a shift changes no greedy policy), and the rule is
+accepted only with room for the rounding of ``T V + gamma c`` (else the
+loop goes on and certifies from a fresh sweep).  The span of ``d`` falls
+much faster than its sup norm when the kernel mixes (its error along the
+constant vector, which only decays like ``gamma^k``, is what the shift
 removes), so the span rule typically saves most sweeps.  Every iterate is
-shifted so, which changes no greedy policy.
+shifted the same way (``Tv + gamma c``).
 
 If the iteration stalls (the span stops falling: rounding, or a partial
 evaluation against a fixed adversary that does not help), plain value
@@ -150,7 +155,7 @@ def solve_sweeps(S: int) -> float:
 
 
 def greedy(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(q.max(axis=1), q.argmax(axis=1))`` of an (S, A) array, in one pass over the action columns.
+    """``(q.max(axis=1), q.argmax(axis=1))`` of an (S, A) array, in passes over the action columns.
 
     A reduction along a short contiguous axis is slow in numpy; a running
     maximum over the few action columns is several times faster.  Ties go to
@@ -158,12 +163,10 @@ def greedy(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     if q.shape[1] > 8:
         return q.max(axis=1), q.argmax(axis=1)
-    best = q[:, 0].copy()
-    arg = np.zeros(q.shape[0], dtype=np.int64)
-    for a in range(1, q.shape[1]):
-        better = q[:, a] > best
-        arg[better] = a
-        np.maximum(best, q[:, a], out=best)
+    best = best_value(q)
+    arg = np.full(q.shape[0], q.shape[1] - 1, dtype=np.int64)
+    for a in range(q.shape[1] - 2, -1, -1):  # last to first: the first maximiser is written last
+        arg = np.where(q[:, a] == best, a, arg)
     return best, arg
 
 
@@ -193,9 +196,20 @@ def improve(q: np.ndarray, pi: np.ndarray, margin: float, greedy_q=None) -> np.n
 
 
 def macqueen_shift(d: np.ndarray, gamma: float) -> tuple[float, float]:
-    """``(shift, gamma span(d) / 2)`` for ``d = Tv - V``: ``Tv + shift`` has residual at most the second number."""
+    """``(c, span(d) / 2)`` for ``d = T V - V``: ``V + c`` has residual at most ``span(d) / 2`` (module docstring)."""
     lo, hi = float(d.min()), float(d.max())
-    return gamma * (lo + hi) / (2.0 * (1.0 - gamma)), gamma * (hi - lo) / 2.0
+    return (lo + hi) / (2.0 * (1.0 - gamma)), (hi - lo) / 2.0
+
+
+def shifted_if_certified(V: np.ndarray, Tv: np.ndarray, d: np.ndarray, gamma: float, eps: float):
+    """``(V + c, its residual)`` when MacQueen's shift certifies it with room for rounding, else ``None``."""
+    c, half_span = macqueen_shift(d, gamma)
+    rounding = 64.0 * np.finfo(np.float64).eps * (float(np.abs(Tv).max()) + abs(c))
+    if half_span + rounding > eps:
+        return None
+    V_c = V + c
+    residual = float(np.abs(Tv + gamma * c - V_c).max())
+    return (V_c, residual) if residual + rounding <= eps else None
 
 
 # --------------------------------------------------------------------------
@@ -269,8 +283,11 @@ def evaluate_policy(model, pi: np.ndarray, tol: float, max_iter: int) -> np.ndar
         residual = float(np.abs(d).max())
         if residual <= eps:
             return V
+        certified = shifted_if_certified(V, Tv, d, gamma, eps)
+        if certified is not None:
+            return certified[0]
         shift, spread = macqueen_shift(d, gamma)
-        V = Tv + shift
+        V = Tv + gamma * shift
         since_best = 0 if spread < best else since_best + 1
         best = min(best, spread)
         if since_best > STALL_STEPS:
@@ -291,14 +308,18 @@ def _evaluate_partially(model, pi: np.ndarray, V: np.ndarray, target: float, exa
     Q = model.action_kernel(V, pi)
     gamma = model.gamma
     previous = None
+    diff = np.empty(model.S)
     for k in range(1, MAX_PARTIAL_SWEEPS + 1):
-        V_next = r_pi + gamma * (Q @ V)
-        change = _span(V_next - V)
+        V_next = Q @ V  # in place from here on: these sweeps are short, their overhead shows
+        V_next *= gamma
+        V_next += r_pi
+        np.subtract(V_next, V, out=diff)
+        change = float(diff.max() - diff.min())
         V = V_next
         if change <= target:
             return V, k, 0
         if exact and previous is not None and k >= 3:
-            rate = change / previous if previous > 0 else 0.0
+            rate = change / previous  # previous > target > 0
             if rate >= 1.0 or math.log(target / change) / math.log(rate) > solve_sweeps(model.S):
                 onehot = np.zeros((model.S, model.A))
                 onehot[np.arange(model.S), pi] = 1.0
@@ -306,10 +327,6 @@ def _evaluate_partially(model, pi: np.ndarray, V: np.ndarray, target: float, exa
                 return V, k, solves
         previous = change
     return V, MAX_PARTIAL_SWEEPS, 0
-
-
-def _span(x: np.ndarray) -> float:
-    return float(x.max() - x.min())
 
 
 # --------------------------------------------------------------------------
@@ -353,19 +370,21 @@ def modified_policy_iteration(model, eps: float, tol: float, max_iter: int, exac
         Tv, arg = greedy(q)
         d = Tv - V
         residual = float(np.abs(d).max())
-        if residual <= eps:
-            return finish(V, improve(q, pi, margin, (Tv, arg)), residual, iterations, sweeps, solves, eps, tol,
-                          gamma, max_iter, policy_sweeps)
+        certified = (V, residual) if residual <= eps else shifted_if_certified(V, Tv, d, gamma, eps)
+        if certified is not None:
+            return finish(certified[0], improve(q, pi, margin, (Tv, arg)), certified[1], iterations, sweeps, solves,
+                          eps, tol, gamma, max_iter, policy_sweeps)
         shift, spread = macqueen_shift(d, gamma)
         since_best = 0 if spread < best else since_best + 1
         best = min(best, spread)
         if since_best > STALL_STEPS or iterations >= max_iter:
             break
         iterations += 1
-        pi = improve(q, pi, margin, (Tv, arg))
-        V = Tv + shift
-        if spread > eps:  # not yet certifiable: evaluate the greedy policy a while
-            V, n, k = _evaluate_partially(model, pi, V, EVAL_FRACTION * 2.0 * spread / gamma, exact, eps)
+        previous, pi = pi, improve(q, pi, margin, (Tv, arg))
+        V = Tv + gamma * shift
+        if gamma * spread > eps:  # evaluate the greedy policy a while; to the end if it did not change
+            target = eps if np.array_equal(pi, previous) else EVAL_FRACTION * 2.0 * spread
+            V, n, k = _evaluate_partially(model, pi, V, target, exact, eps)
             policy_sweeps += n
             solves += k
         q = model.q(V, cached=False)
