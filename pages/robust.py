@@ -53,6 +53,14 @@ with cache.user_errors(), st.spinner(f"planning over {plans.UNCERTAINTY_LABELS[u
 
 best = table.iloc[0]
 ours = table.iloc[1:]
+missing = list(ours.loc[ours["value"].isna(), "policy"])
+if missing:
+    st.warning(f"Planning over {plans.UNCERTAINTY_LABELS[uncertainty]} balls did not converge for "
+               f"{', '.join(missing)} at this radius (its worst case failed to converge); they are left out. "
+               "Another radius or set usually works.")
+    ours = ours.dropna(subset=["value"])
+    if ours.empty:
+        st.stop()
 top = ours.loc[ours["value"].idxmax()]
 m = st.columns(3)
 m[0].metric("robust optimum on the target", f"{best['value']:.3f}")

@@ -278,3 +278,38 @@ def test_reused_plans_give_the_same_views_as_planning_afresh():
         np.testing.assert_array_equal(a[key]["policy"], b[key]["policy"])
         assert a[key]["performance"] == b[key]["performance"]
     assert a["differ"] == b["differ"]
+
+
+def _fail_fourth_kl_solve(monkeypatch) -> None:
+    """planning.solve raises (as a KL worst case that does not converge) on the 4th KL solve: Moment IBE's."""
+    real, calls = planning.solve, []
+
+    def flaky(P, R, gamma, radius=0.0, uncertainty="tv", **kw):
+        if uncertainty == "kl":
+            calls.append(1)
+            if len(calls) == 4:
+                raise RuntimeError("the KL worst case did not converge")
+        return real(P, R, gamma, radius=radius, uncertainty=uncertainty, **kw)
+
+    monkeypatch.setattr(planning, "solve", flaky)
+
+
+def test_a_policy_whose_planning_fails_is_left_out_of_the_table(monkeypatch):
+    _fail_fourth_kl_solve(monkeypatch)
+    training = plans.robust_training("frozen_lake", FL, 300, 0, 0.1, uncertainty="kl")
+    moment = service.method_label("moment")
+    assert training[moment]["policy"] is None and "did not converge" in training[moment]["failed"]
+    table = plans.robust_evaluation("frozen_lake", FL, training, 0.1, "kl")
+    assert table[table.policy == moment]["value"].isna().all()
+    assert table[table.policy != moment]["value"].notna().all()
+
+
+def test_the_page_says_which_policy_failed_and_draws_the_rest(monkeypatch):
+    at = start("robust", env="frozen_lake")
+    _fail_fourth_kl_solve(monkeypatch)
+    at.radio(key="robust_uncertainty").set_value("kl").run()
+    assert not at.exception
+    assert any("did not converge for Moment IBE" in w.value for w in at.warning)
+    bars = figure(at, "robust_values")["data"][0]
+    names = bars["y"] if isinstance(bars["y"], list) else bars["x"]
+    assert "Moment IBE" not in str(names) and len(names) == 7

@@ -126,9 +126,11 @@ def plain_policy(env, params, n, seed, method):
 def robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, uncertainty="tv"):
     # Both policies come from caches (the plain one does not depend on R′, the robust one is the page's
     # training): a radius move only re-evaluates.
-    policies = {"plain": plain_policy(env, params, n, seed, method),
-                "robust": cache.robust_training(env, params, n, seed, train_radius, uncertainty, None)[
-                    service.method_label(method)]["policy"]}
+    trained = cache.robust_training(env, params, n, seed, train_radius, uncertainty, None)[service.method_label(method)]
+    if trained["policy"] is None:
+        raise ValueError(f"{service.method_label(method)}: planning at R′ = {train_radius:g} did not converge "
+                         f"({trained['failed']}); choose another radius, set or estimator")
+    policies = {"plain": plain_policy(env, params, n, seed, method), "robust": trained["policy"]}
     return views.robust_vs_plain(env, params, n, seed, method, train_radius, eval_radius, uncertainty=uncertainty,
                                  policies=policies)
 

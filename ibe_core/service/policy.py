@@ -200,8 +200,9 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
     Returns
     -------
     dict label -> {``policy`` (S,) int, ``color`` str, ``bound`` float or nan, ``radius`` (S, A)
-    radii planned at, ``plan`` (the ``planning.PlanResult``; not for the over-conservative DRO)},
-    where ``bound`` is the reward-scaled evaluation bound
+    radii planned at, ``plan`` (the ``planning.PlanResult``)}; where planning raised (the KL
+    worst case can fail to converge) ``policy`` and ``plan`` are None and ``failed`` says why.
+    ``bound`` is the reward-scaled evaluation bound
     ``theory.evaluation_bound(P̂, Pt, γ, R)`` (for DRO the source plays P̂; proved for
     TV balls of one radius R′ = R, so nan for KL, chi-square, data-driven radii and the
     over-conservative radius).  With ``delta`` each estimator and DRO also carry
@@ -221,18 +222,22 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
              else dict.fromkeys(_centres(prob, kernels), np.full(shape, r_train)))
     plain_tv = uncertainty == "tv" and delta is None
     out = {}
-    for label, (m, centre) in _centres(prob, kernels).items():
-        rho = radii[label]
-        plan = robust_plan(centre, R, gamma, rho, uncertainty)
-        pol = np.asarray(plan.policy)
-        bound = float(theory.evaluation_bound(centre, Pt, gamma, R)) if plain_tv else float("nan")
-        out[label] = {"policy": pol, "color": method_color(m), "bound": bound, "radius": rho, "plan": plan}
-        if delta is not None:
-            out[label]["certificate"] = _certificate(pol, centre, prob, rho)
     wide = conservative_radius(Ps, Pt, r_train, uncertainty)
-    out[OVER_CONSERVATIVE] = {
-        "policy": np.asarray(robust_plan(Ps, R, gamma, wide, uncertainty).policy),
-        "color": method_color("dro_conservative"), "bound": float("nan"), "radius": wide}
+    centres = {**_centres(prob, kernels), OVER_CONSERVATIVE: ("dro_conservative", Ps)}
+    for label, (m, centre) in centres.items():
+        rho = wide if label == OVER_CONSERVATIVE else radii[label]
+        item = out[label] = {"policy": None, "color": method_color(m), "bound": float("nan"), "radius": rho,
+                             "plan": None}
+        try:
+            plan = robust_plan(centre, R, gamma, rho, uncertainty)
+        except RuntimeError as exc:  # a worst case that did not converge: this policy only is missing
+            item["failed"] = str(exc)
+            continue
+        item["policy"], item["plan"] = np.asarray(plan.policy), plan
+        if plain_tv and label != OVER_CONSERVATIVE:
+            item["bound"] = float(theory.evaluation_bound(centre, Pt, gamma, R))
+        if delta is not None and label != OVER_CONSERVATIVE:
+            item["certificate"] = _certificate(item["policy"], centre, prob, rho)
     return out
 
 
@@ -272,7 +277,8 @@ def robust_evaluation(env: str, params: Params, training: Mapping[str, Mapping],
     DataFrame, one row per policy (plus the robust target optimum), columns
     ``policy``, ``value`` (state-average robust target value), ``error``
     (‖V^π_R − V*_R‖∞ on the target ball), ``bound`` (nan where none applies),
-    ``within_bound`` (bool or None), ``color`` (the method's colour in every figure).
+    ``within_bound`` (bool or None), ``color`` (the method's colour in every figure); nan
+    values for a policy whose training failed.
     """
     prob = problem(env, params)
     r_eval = check_tv_radius(eval_radius, "evaluation radius R")
@@ -283,6 +289,9 @@ def robust_evaluation(env: str, params: Params, training: Mapping[str, Mapping],
              method_color("target_optimal"))]
     seen: dict[bytes, np.ndarray] = {}
     for label, item in training.items():
+        if item["policy"] is None:  # planning failed for this one (see robust_training)
+            rows.append((label, float("nan"), float("nan"), float("nan"), None, item["color"]))
+            continue
         key = np.asarray(item["policy"]).tobytes()
         if key not in seen:  # policies often coincide (small radii, DRO at large ones): evaluate each once
             seen[key] = np.asarray(planning.evaluate(item["policy"], Pt, R, gamma, radius=r_eval,
