@@ -153,7 +153,8 @@ def test_cell_counts_are_the_sample_every_method_of_the_cell_sees():
 
 
 def test_identical_rows_for_any_n_jobs():
-    kw = {"methods": FAST, "sample_sizes": [5, 50, 500], "runs": 3, "setting": BOTH, "seed": 11}
+    # FQI and IWFQI too: their compiled trees draw keyed random numbers, the same in any process
+    kw = {"methods": [*FAST, "fqi", "iwfqi"], "sample_sizes": [5, 50, 500], "runs": 3, "setting": BOTH, "seed": 11}
     local = experiments.sweep(ENV, n_jobs=1, **kw)
     parallel = experiments.sweep(ENV, n_jobs=2, **kw)
     pd.testing.assert_frame_equal(local[NOT_SECONDS], parallel[NOT_SECONDS])
