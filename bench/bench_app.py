@@ -94,8 +94,8 @@ def _rerun(at: AppTest, act) -> float:
     act()
     at.run()
     elapsed = time.perf_counter() - t0
-    if at.exception:
-        raise RuntimeError(str(at.exception))
+    if at.exception or at.error:  # an error page is fast but is not the figure
+        raise RuntimeError(str(at.exception or [e.value for e in at.error]))
     return elapsed
 
 
