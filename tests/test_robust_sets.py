@@ -87,8 +87,7 @@ def test_training_and_evaluation_use_the_chosen_set(uncertainty):
     training = plans.robust_training("frozen_lake", FL, 300, 0, 0.2, uncertainty=uncertainty)
     P_hat = service.estimate("frozen_lake", FL, 300, 0, "distance")
     label = service.method_label("distance")
-    expected = planning.solve(P_hat, prob.R, prob.gamma, radius=0.2, uncertainty=uncertainty,
-                              tol=plans.PLAN_TOL[uncertainty]).policy
+    expected = planning.solve(P_hat, prob.R, prob.gamma, radius=0.2, uncertainty=uncertainty).policy
     np.testing.assert_array_equal(training[label]["policy"], expected)
     assert all(np.isnan(item["bound"]) for item in training.values())  # the theorem is for TV balls
     table = plans.robust_evaluation("frozen_lake", FL, training, 0.15, uncertainty)

@@ -98,15 +98,9 @@ DEFAULT_DELTA = 0.05
 _OFF_SUPPORT_RADIUS = 1e6
 
 
-#: Planning tolerance per set.  TV keeps the library's default.  Over KL and χ² balls the values are
-#: certified to 1e-6 (the pages show three decimals): at 1e-8 their policy iteration often stalls on the
-#: rounding of the worst case and falls back on value iteration, about ten times slower (Taxi, docs/math.md).
-PLAN_TOL = {"tv": 1e-8, "kl": 1e-6, "chi2": 1e-6}
-
-
 def robust_plan(P, R, gamma, radius, uncertainty: str = "tv") -> planning.PlanResult:
-    """``planning.solve`` over the ``uncertainty`` ball at the set's :data:`PLAN_TOL`."""
-    return planning.solve(P, R, gamma, radius=radius, uncertainty=uncertainty, tol=PLAN_TOL[uncertainty])
+    """``planning.solve`` over the ``uncertainty`` ball (the library's tolerance, as everywhere else)."""
+    return planning.solve(P, R, gamma, radius=radius, uncertainty=uncertainty)
 
 
 def check_uncertainty(uncertainty: str) -> str:
