@@ -67,3 +67,32 @@ def test_bad_input_is_refused(lake, kwargs, match):
     args = {"candidates": {"vanilla": None}, "folds": 5, "rng": np.random.default_rng(0)} | kwargs
     with pytest.raises(ValueError, match=match):
         experiments.select_side_info(tr, Ps, **args)
+
+
+def test_hit_rates_count_hits_with_a_wilson_interval():
+    import pandas as pd
+
+    from ibe_core.experiments import selection
+
+    rows = pd.DataFrame({"env": ["frozen_lake"] * 4, "n": [10, 10, 10, 50], "hit": [True, False, True, False],
+                         "chosen": ["a", "b", "a", "b"], "best_by_tv": ["a", "a", "a", "c"],
+                         "tv_chosen": [0.1, 0.3, 0.2, 0.5], "tv_best": [0.1, 0.2, 0.2, 0.4]})
+    out = selection.hit_rates(rows).set_index("n")
+    assert out.loc[10, "hits"] == 2 and out.loc[10, "runs"] == 3 and out.loc[10, "hit_rate"] == pytest.approx(2 / 3)
+    assert out.loc[10, "tv_regret"] == pytest.approx(0.1 / 3) and out.loc[10, "chosen_most"] == "a"
+    # Wilson's interval: inside [0, 1], around the rate, and not degenerate at 0 hits
+    assert 0 < out.loc[10, "ci_low"] < 2 / 3 < out.loc[10, "ci_high"] < 1
+    assert out.loc[50, "ci_low"] == 0 and 0.5 < out.loc[50, "ci_high"] < 1
+    low, high = selection._wilson(50, 100)
+    assert (low, high) == pytest.approx((0.4038, 0.5962), abs=1e-4)
+
+
+def test_the_study_reports_progress_and_the_tv_of_both_choices():
+    seen = []
+    rows = experiments.selection_study("frozen_lake", sizes=[100, 200], runs=2, kinds=("distance",), folds=3,
+                                       progress=lambda d, t: seen.append((d, t)))
+    assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    for r in rows:
+        assert r["tv_best"] <= r["tv_chosen"] + 1e-12 and (r["tv_best"] == r["tv_chosen"]) == r["hit"]
+    with pytest.raises(ValueError, match="runs"):
+        experiments.selection_study("frozen_lake", sizes=[100], runs=0)
