@@ -213,16 +213,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     rep = sub.add_parser(
-        "reproduce", help="reproduce one figure of the paper",
+        "reproduce", help="reproduce one figure of the paper, or run a study beyond it",
         description="Run the sweep behind one figure of the paper and write figN.csv (one row per "
-                    "cell), figN_summary.csv (means and 95 % t-intervals) and figN.html into --out. "
+                    "cell), figN_summary.csv (means and 95 % t-intervals) and figN.html into --out "
+                    "(a study: STUDY.csv, STUDY_summary.csv, STUDY.html). "
                     "Finished cells are cached, so a rerun reloads and an interrupted run resumes.\n\n"
                     + "\n".join(f"  {k:>2}: {s.caption}" for k, s in FIGURES.items())
                     + "\n\nStudies beyond the paper (sizes default to "
                     + ",".join(map(str, studies.DEFAULT_SIZES)) + "):\n"
                     + "\n".join(f"  {k}: {s.caption}" for k, s in STUDIES.items())
                     + f"\n  {SELECTION}: how often the held-out log-likelihood picks the best side information by "
-                      "true TV (frozen lake, taxi)",
+                      "true TV (default: the toy-text worlds, sizes 50,200,1000,5000)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     rep.add_argument("--figure", type=_figure_arg, required=True, choices=FIGURE_IDS, metavar="N|STUDY",
