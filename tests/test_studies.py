@@ -134,6 +134,7 @@ def test_a_stopped_study_keeps_its_cells_and_a_rerun_computes_only_the_rest(stud
      ({"study": "ties", "grid": ["sometimes"]}, "Unknown tie rule 'sometimes'"),
      ({"study": "iwfqi-source", "grid": [0]}, "source transitions per pair must be a whole number"),
      ({"study": "uncertainty", "grid": "0.1"}, "must be a non-empty list"),
+     ({"study": "uncertainty", "grid": [0.1, 1.5]}, "radius 1.5 in the grid of study 'uncertainty' must be a number in [0, 1]"),
      ({"study": "uncertainty", "methods": ["fqi"]}, "Unknown method of study 'uncertainty' 'fqi'"),
      ({"study": "misspec", "runs": 0}, "runs must be a whole number in [1, ")],
 )

@@ -37,7 +37,8 @@ stopped run finished.
 
 The studies' own cells (misspec, uncertainty) are seeded like sweep cells and
 grouped by ``(n, run)``, one sample per group; they are computed in this
-process (``n_jobs`` applies to the sweep parts).
+process (``n_jobs`` applies to the sweep parts) and take no claims: two runs
+sharing a cache may both compute a missing cell (their rows are the same).
 """
 from __future__ import annotations
 
@@ -108,7 +109,7 @@ def check_grid(study: str, grid) -> tuple:
         return checks.check_choices(list(values), GRIDS["ties"], "grid", "tie rule")
     if study == "iwfqi-source":
         return tuple(checks.check_int(v, "source transitions per pair", 1, 1000) for v in values)
-    low, high, what = (1e-3, 1e3, "side-information factor") if study == "misspec" else (0.0, 10.0, "radius")
+    low, high, what = (1e-3, 1e3, "side-information factor") if study == "misspec" else (0.0, 1.0, "radius")
     out = []
     for v in values:
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not low <= v <= high:
