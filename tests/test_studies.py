@@ -172,6 +172,9 @@ def test_reproduce_writes_a_study_as_csv_and_html(study, grid, tmp_path, capsys)
     html = (tmp_path / f"{study}.html").read_text()
     assert "plotly" in html.lower() and experiments.STUDIES[study].title in html
     assert str(tmp_path / f"{study}.html") in out
+    if study == "ties":
+        conclusions = pd.read_csv(tmp_path / "ties_conclusions.csv")
+        assert set(conclusions["ties"]) == {"first", "random"} and set(conclusions["n"]) == {5, 50}
 
 
 def test_reproduce_selection_writes_hit_rates(tmp_path, capsys):
