@@ -1,4 +1,4 @@
-"""Robust page: robust policies of every estimator and of the DRO baselines, judged on a TV ball."""
+"""Robust page: robust policies of every estimator and of the DRO baselines, on TV, KL or χ² balls."""
 from __future__ import annotations
 
 import streamlit as st
@@ -13,8 +13,9 @@ RADIUS_MODES = {"slider": "the slider", "data": "data-driven"}
 sidebar.show("Robust")
 st.title("🛡️ Robust")
 st.markdown(
-    "A robust policy plans against the worst kernel within total-variation distance **R′** of its model "
-    "(training), and is judged against the worst kernel within **R** of the true target (evaluation). "
+    "A robust policy plans against the worst kernel within distance **R′** of its model (training), and is "
+    "judged against the worst kernel within **R** of the true target (evaluation) — distance in total "
+    "variation as in the paper, or in KL or χ² divergence (the set chosen below). "
     "DRO plans around the *source* instead; the over-conservative DRO widens its ball by the source–target "
     "gap so that it surely contains the target, and pays for that caution. The paper's theorem bounds how "
     "far the plug-in policy can fall short of the robust optimum:"

@@ -278,6 +278,7 @@ def uncertainty_note(uncertainty: str, r_train: float, r_eval: float) -> None:
     ball = {"kl": r"\mathrm{KL}(q\,\|\,p)=\sum_j q_j\lograc{q_j}{p_j}\le r",
             "chi2": r"\chi^2(q\,\|\,p)=\sum_jrac{(q_j-p_j)^2}{p_j}\le r"}[uncertainty]
     st.latex(r"\mathcal P_r(p)=\{\,q\in\Delta:\ " + ball + r",\ q\ll p\,\}")
+    # theory.TV_CONTAINMENT in the page's notation; the radii below are theory.tv_radius's.
     rule = {"kl": "Pinsker's inequality, TV(q, p) ≤ √(KL(q ‖ p) / 2)",
             "chi2": "TV(q, p) ≤ ½ √χ²(q ‖ p) (Cauchy–Schwarz)"}[uncertainty]
     st.caption(
