@@ -87,6 +87,10 @@ from ibe_core._planning import TVModel
 #: is at most this times the row's value span on the support.
 KL_TOL = 1e-14
 _KL_MAX_STEPS = 200
+#: Below this fraction of E_p[y^2], a variance computed from shared-offset sums is mostly rounding.
+_CANCELLATION = 1e-8
+#: A tilt that keeps less than this fraction of the row's mass is summed directly (see _Tilt.moments).
+_FAR = 0.5
 #: Names of the divergence balls implemented here.
 DIVERGENCES = ("kl", "chi2")
 
@@ -116,6 +120,15 @@ def _support_min(P2: np.ndarray, V: np.ndarray, full: np.ndarray | None = None) 
     return m
 
 
+def _support_spread(P2: np.ndarray, V: np.ndarray, m: np.ndarray, rows: np.ndarray,
+                    full: np.ndarray | None = None) -> np.ndarray:
+    """``max V - min V`` on the support of each row in ``rows``, shape (len(rows),); ``m`` (N,) the minima."""
+    if V.ndim == 1 and full is not None and full[rows].all():
+        return V.max() - m[rows]
+    values = V if V.ndim == 1 else V[rows]
+    return np.where(P2[rows] > 0, values, -np.inf).max(axis=1) - m[rows]
+
+
 def kl_limit(P2: np.ndarray, V: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``-log p(A)``, the divergence of the point mass on each row's minimisers ``A = {V = m}``, shape (N,)."""
     if V.ndim == 1 and (m == m[0]).all():  # one minimum for all rows (e.g. full supports): a few columns
@@ -137,6 +150,7 @@ class _Tilt:
         self.p, self.y, self.y2, self.m = p, y, y * y, m
         self.total = p.sum(axis=1)
         py, py2 = _rowdot(p, y), _rowdot(p, self.y2)
+        self.py2 = py2
         self.pw = py - m * self.total  # sum_j p_j w_j
         self.pw2 = py2 - 2.0 * m * py + m * m * self.total
         self.shifted = bool(m.any())  # rows whose support minimum is not min V
@@ -145,10 +159,28 @@ class _Tilt:
         sub = object.__new__(_Tilt)
         sub.p, sub.m = self.p[keep], self.m[keep]
         sub.y, sub.y2 = (self.y, self.y2) if self.y.ndim == 1 else (self.y[keep], self.y2[keep])
-        for name in ("total", "pw", "pw2"):
+        for name in ("total", "pw", "pw2", "py2"):
             setattr(sub, name, getattr(self, name)[keep])
         sub.shifted = bool(sub.m.any())
         return sub
+
+    def variance(self) -> np.ndarray:
+        """``Var_p(w)`` of every row, shape (n,).
+
+        From the stored sums where they keep their digits; directly (a pass over
+        the row) where ``V``'s spread on the support is tiny beside its size and
+        the shared-offset sums cancel.
+        """
+        mean = self.pw / self.total
+        var = self.pw2 / self.total - mean * mean
+        lost = ~(var > _CANCELLATION * (self.py2 / self.total))
+        if lost.any():
+            y = self.y if self.y.ndim == 1 else self.y[lost]
+            w = _per_row(y) - self.m[lost, None]
+            p = self.p[lost]
+            mu = (p * w).sum(axis=1) / self.total[lost]
+            var[lost] = (p * (w - mu[:, None]) ** 2).sum(axis=1) / self.total[lost]
+        return var
 
     def moments(self, t: np.ndarray):
         X = _outer(-t, self.y)
@@ -165,6 +197,25 @@ class _Tilt:
         mean = (self.pw + s1) / Z
         var = np.maximum((self.pw2 + s2) / Z - mean * mean, 0.0)
         kl = -t * mean - np.log1p(zs / self.total)  # KL(q_t || p / sum(p)), see the module docstring
+        # Once the tilt has moved most of the mass, total + zs cancels (badly so when the minimisers
+        # hold a mass near rounding, as unobserved states of an estimate do): sum those rows directly.
+        far = ~(Z > _FAR * self.total)
+        if far.any():
+            kl[far], mean[far], var[far] = self._direct(t[far], far)
+        return kl, mean, var
+
+    def _direct(self, t: np.ndarray, rows: np.ndarray):
+        """:meth:`moments` of ``rows`` (mask) from ``p exp(-t w)`` itself, for tilts far from ``p``."""
+        y = self.y if self.y.ndim == 1 else self.y[rows]
+        W = _per_row(y) - self.m[rows, None]  # w; negative only off the support, where p = 0
+        E = np.minimum(-t[:, None] * W, 0.0)
+        np.exp(E, out=E)
+        E *= self.p[rows]
+        Z = E.sum(axis=1)
+        mean = (E * W).sum(axis=1) / Z
+        W -= mean[:, None]
+        var = (E * W * W).sum(axis=1) / Z
+        kl = -t * mean - np.log(Z / self.total[rows])
         return kl, mean, var
 
 
@@ -206,6 +257,12 @@ def kl_tilts(P2: np.ndarray, V: np.ndarray, rho: np.ndarray, u0: np.ndarray | No
     sigma[at_min] = m[at_min]
     active = np.flatnonzero((rho > 0) & ~at_min)
     if active.size:
+        # V equal on a row's support up to rounding: every q on the support is worth p V within
+        # the tolerance, and the tilt equation has no well-conditioned root; q = p.
+        flat = _support_spread(P2, V, m, active, full) <= KL_TOL * (V.max() - m[active])
+        t[active[flat]] = 0.0
+        active = active[~flat]
+    if active.size:
         v0 = V.min()
         full = active.size == P2.shape[0]
         y = V - v0
@@ -240,7 +297,7 @@ def _kl_newton(tilt: _Tilt, r: np.ndarray, span: np.ndarray, u0: np.ndarray | No
     """
     n = r.shape[0]
     # exact as r -> 0: KL(q_t || p) = t^2 Var_p(w) / 2 + O(t^3)
-    var_p = tilt.pw2 / tilt.total - (tilt.pw / tilt.total) ** 2
+    var_p = tilt.variance()
     t_small = np.sqrt(2.0 * r / np.maximum(var_p, 1e-300))
     u = np.ones(n) if u0 is None else np.array(u0, dtype=np.float64)
     u[~(np.isfinite(u) & (u > 0))] = 1.0
