@@ -14,11 +14,15 @@ Timings on a shared machine are noisy; compare ratios, not absolute times.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from ibe_core import envs, planning
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ibe_core import envs, planning  # noqa: E402
 
 
 def best_of(fn, repeat: int, clock=time.perf_counter) -> float:

@@ -89,8 +89,9 @@ KL_TOL = 1e-14
 _KL_MAX_STEPS = 200
 #: Below this fraction of E_p[y^2], a variance computed from shared-offset sums is mostly rounding.
 _CANCELLATION = 1e-8
-#: A tilt that keeps less than this fraction of the row's mass is summed directly (see _Tilt.moments).
-_FAR = 0.5
+#: A tilt that keeps less than this fraction of the row's mass is summed directly (see _Tilt.moments):
+#: above it, the shortcut sums lose at most 1e-16 / _FAR of the span, within KL_TOL.
+_FAR = 0.01
 #: Names of the divergence balls implemented here.
 DIVERGENCES = ("kl", "chi2")
 
