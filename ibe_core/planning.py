@@ -83,7 +83,7 @@ from ibe_core._ties import break_ties, check_ties, tied
 from ibe_core._trace import Trace, trace
 from ibe_core._uncertainty import UNCERTAINTIES, make_model
 from ibe_core.checks import as_float_array, check_choice, check_policy, check_radius, check_stopping, check_values
-from ibe_core.kernels import check_kernel, from_rows, shape_of
+from ibe_core.kernels import check_kernel, from_rows, is_sparse, shape_of
 
 __all__ = [
     "Adversary", "PlanResult", "Trace", "UNCERTAINTIES", "adversary", "bellman_operator", "evaluate",
@@ -255,7 +255,7 @@ def solve(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 10_000, un
     ties, rng = check_ties(ties, rng)
     model = _model(P, R, gamma, rho, uncertainty)
     eps = tol * (1.0 - gamma)
-    with single_threaded_blas():
+    with single_threaded_blas(not is_sparse(P)):
         result = modified_policy_iteration(model, eps, tol, max_iter, exact_solves_fit(P))
         if ties == "first":
             return result
@@ -274,7 +274,7 @@ def value_iteration(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 
     tol, max_iter = check_stopping(tol, max_iter)
     model = TVModel(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
-    with single_threaded_blas():
+    with single_threaded_blas(not is_sparse(P)):
         V, q, residual, sweeps = _value_iteration(model, np.zeros(model.S), eps, max_iter)
     return finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
 
@@ -312,5 +312,5 @@ def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int 
     S, A = shape_of(P)
     pi = check_policy(policy, S, A)
     model = _model(P, R, gamma, rho, uncertainty)
-    with single_threaded_blas():
+    with single_threaded_blas(not is_sparse(P)):
         return evaluate_policy(model, pi, tol, max_iter)

@@ -113,7 +113,7 @@ def test_the_numpy_path_alone(monkeypatch):
     V = rng.normal(size=S)
     compiled = planning.worst_case_tv(Q, V, 0.4)
     kernel_compiled = planning.worst_case(Q, V, 0.4).toarray()
-    monkeypatch.setattr(sparse_tv, "_COMPILED", None)
+    monkeypatch.setattr(sparse_tv, "_compiled", lambda: None)
     np.testing.assert_allclose(planning.worst_case_tv(Q, V, 0.4), compiled, atol=1e-13)
     np.testing.assert_allclose(planning.worst_case(Q, V, 0.4).toarray() @ V, kernel_compiled @ V, atol=1e-13)
     np.testing.assert_allclose(compiled, planning.worst_case_tv(P, V, 0.4), atol=1e-13)

@@ -67,6 +67,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ibe_core._planning.sparse_tv import policy_sweep
 from ibe_core.checks import check_gamma, check_radius, check_rewards
 from ibe_core.kernels import check_kernel, is_sparse, shape_of
 
@@ -310,12 +311,15 @@ def _evaluate_partially(model, pi: np.ndarray, V: np.ndarray, target: float, exa
     previous = None
     diff = np.empty(model.S)
     for k in range(1, MAX_PARTIAL_SWEEPS + 1):
-        V_next = Q @ V  # in place from here on: these sweeps are short, their overhead shows
-        V_next *= gamma
-        V_next += r_pi
-        np.subtract(V_next, V, out=diff)
-        change = float(diff.max() - diff.min())
-        V = V_next
+        if model.sparse:
+            V, change = policy_sweep(Q, r_pi, gamma, V)
+        else:
+            V_next = Q @ V  # in place from here on: these sweeps are short, their overhead shows
+            V_next *= gamma
+            V_next += r_pi
+            np.subtract(V_next, V, out=diff)
+            change = float(diff.max() - diff.min())
+            V = V_next
         if change <= target:
             return V, k, 0
         if exact and previous is not None and k >= 3:
@@ -361,7 +365,7 @@ def modified_policy_iteration(model, eps: float, tol: float, max_iter: int, exac
     """
     gamma, margin = model.gamma, eps / 4.0
     V = np.zeros(model.S)
-    q = model.q(V, cached=False)
+    q = model.R.copy()  # q(0) = R: every row of every kernel in the ball sums to 1
     pi = greedy(q)[1]
     iterations = solves = policy_sweeps = 0
     sweeps = 1

@@ -12,7 +12,8 @@ its own support plus ``argmin V``: its worst row has support ``J ∪ {argmin
 V}``, and nothing of size ``S`` is formed per row.
 
 How the mass is found without sorting.  The compiled kernel
-(:func:`removed_mass`, numba when it is installed) walks each row: it picks
+(:func:`removed_mass`, numba, ``cache=True``; ``IBE_LAB_NO_JIT=1`` turns it
+off) walks each row: it picks
 the highest-valued entry not yet emptied, takes ``min(p_j, rho left)`` from
 it and stops once ``rho`` is moved -- a couple of picks for a Garnet row, a
 sort of the row when more than :data:`MAX_PICKS` are needed.  Its numpy
@@ -44,6 +45,9 @@ Inputs are trusted: :mod:`ibe_core.planning` validates them.
 """
 from __future__ import annotations
 
+import functools
+import os
+
 import numpy as np
 
 from ibe_core.kernels import row_ids, segment_cumsum
@@ -60,16 +64,18 @@ def removed_mass(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
     Same contract as :func:`removed_mass_numpy`; among entries of equal value
     it empties the first (lowest column) first, where the twin shares.
     """
-    if _COMPILED is None:
+    compiled = _compiled()
+    if compiled is None:
         return removed_mass_numpy(P2, V, rho)
     w = np.zeros(P2.data.shape[0])
-    _COMPILED["walk"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), w)
+    compiled["walk"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), w)
     return w
 
 
 def sigma_rows(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """``sigma`` of every row of ``P2``, shape (N,): ``P V`` minus what the adversary's moves cost."""
-    if _COMPILED is None:
+    compiled = _compiled()
+    if compiled is None:
         w = removed_mass_numpy(P2, V, rho)
         moved = np.bincount(row_ids(P2.indptr), weights=w, minlength=P2.shape[0])
         kept = P2.__class__((P2.data - w, P2.indices, P2.indptr), shape=P2.shape, copy=False)
@@ -77,7 +83,7 @@ def sigma_rows(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
         return kept @ V + moved * V.min()
     out = np.empty(P2.shape[0])
     longest = int(np.diff(P2.indptr).max(initial=0))
-    _COMPILED["sigma"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), np.zeros(longest), out)
+    compiled["sigma"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), np.zeros(longest), out)
     return out
 
 
@@ -125,33 +131,45 @@ def _sort_rest(data, indices, start, stop, left, V, vmin, w, base):  # pragma: n
     return gain
 
 
-def _top_entry(data, indices, start, stop, V, vmin):  # pragma: no cover - compiled
-    """``(p . V, entry)``: a row's expected value and its first highest-valued entry above ``vmin`` (-1: none)."""
+def _top_entry(data, indices, start, stop, V, vmin, skip):  # pragma: no cover - compiled
+    """``(p . V, value, entry)``: a row's expected value and its first highest-valued entry above ``vmin``.
+
+    The entry ``skip`` is passed over (-1: none); the selects are branch-free, which
+    matters here: which entry wins is data, and a mispredicted branch costs more than the entry.
+    """
     total, best, pick = 0.0, vmin, -1
     for e in range(start, stop):
         v = V[indices[e]]
         p = data[e]
         total += p * v
-        if p > 0.0 and v > best:
-            best = v
-            pick = e
-    return total, pick
+        better = (p > 0.0) & (v > best) & (e != skip)
+        pick = e if better else pick
+        best = v if better else best
+    return total, best, pick
 
 
 def _row_moves(data, indices, start, stop, left, V, vmin, w, base):  # pragma: no cover - compiled
-    """The greedy of one row (``w`` as for :func:`_greedy_row`, zero on entry); returns ``(p . V, cost)``.
+    """The greedy of one row; returns ``(p . V, cost)`` and writes the taken masses to ``w`` (see :func:`_greedy_row`).
 
-    The top entry alone covers the radius in most rows; the others go on picking.
+    The top entry alone covers the radius in most rows, the top two in most of
+    the others; :func:`_after_two` goes on for the rest.
     """
-    total, pick = _top_entry(data, indices, start, stop, V, vmin)
+    total, best, pick = _top_entry(data, indices, start, stop, V, vmin, -1)
     if left <= 0.0 or pick < 0:
         return total, 0.0
-    p, v = data[pick], V[indices[pick]]
+    p = data[pick]
+    w[base + pick - start] = min(p, left)
     if p >= left:
-        w[base + pick - start] = left
-        return total, left * (v - vmin)
-    w[base + pick - start] = p
-    return total, p * (v - vmin) + _greedy_row(data, indices, start, stop, left - p, V, vmin, w, base)
+        return total, left * (best - vmin)
+    cost, left = p * (best - vmin), left - p
+    _, best2, pick2 = _top_entry(data, indices, start, stop, V, vmin, pick)
+    if pick2 < 0:
+        return total, cost
+    p2 = data[pick2]
+    w[base + pick2 - start] = min(p2, left)
+    if p2 >= left:
+        return total, cost + left * (best2 - vmin)
+    return total, cost + p2 * (best2 - vmin) + _greedy_row(data, indices, start, stop, left - p2, V, vmin, w, base)
 
 
 def _walk_rows(data, indices, indptr, rho, V, vmin, w):  # pragma: no cover - compiled
@@ -159,18 +177,32 @@ def _walk_rows(data, indices, indptr, rho, V, vmin, w):  # pragma: no cover - co
         _row_moves(data, indices, indptr[r], indptr[r + 1], rho[r], V, vmin, w, indptr[r])
 
 
+def _after_two(data, indices, start, stop, left, V, vmin, scratch, pick, pick2):  # pragma: no cover - compiled
+    """Cost of the greedy beyond a row's two top entries ``pick``, ``pick2`` (both emptied), ``left`` to move."""
+    for i in range(stop - start):
+        scratch[i] = 0.0
+    scratch[pick - start] = data[pick]
+    scratch[pick2 - start] = data[pick2]
+    return _greedy_row(data, indices, start, stop, left, V, vmin, scratch, 0)
+
+
 def _sigma_rows(data, indices, indptr, rho, V, vmin, scratch, out):  # pragma: no cover - compiled
+    # _row_moves without its writes, spelled out: it is the hot loop, and measured several
+    # times faster than calling _row_moves (whose stores and calls keep it from compiling tight)
     for r in range(indptr.shape[0] - 1):
         start, stop, left = indptr[r], indptr[r + 1], rho[r]
-        total, pick = _top_entry(data, indices, start, stop, V, vmin)
+        total, best, pick = _top_entry(data, indices, start, stop, V, vmin, -1)
         if left > 0.0 and pick >= 0:
-            p, cost = data[pick], V[indices[pick]] - vmin
-            if p >= left:  # the common case: the top entry alone covers the radius
-                total -= left * cost
-            else:
-                scratch[: stop - start] = 0.0
-                scratch[pick - start] = p
-                total -= p * cost + _greedy_row(data, indices, start, stop, left - p, V, vmin, scratch, 0)
+            p = data[pick]
+            total -= min(p, left) * (best - vmin)
+            if p < left:
+                left -= p
+                _, best2, pick2 = _top_entry(data, indices, start, stop, V, vmin, pick)
+                if pick2 >= 0:
+                    p2 = data[pick2]
+                    total -= min(p2, left) * (best2 - vmin)
+                    if p2 < left:
+                        total -= _after_two(data, indices, start, stop, left - p2, V, vmin, scratch, pick, pick2)
         out[r] = total
 
 
@@ -205,20 +237,66 @@ def _worst_rows(data, indices, indptr, rows, rho, V, vmin, low, scratch,
     out_ptr[rows.shape[0]] = pos
 
 
+def _policy_sweep(data, indices, indptr, r, gamma, V, out):  # pragma: no cover - compiled
+    """``out = r + gamma Q V`` for a CSR ``Q``; returns ``span(out - V)``."""
+    lo, hi = np.inf, -np.inf
+    for i in range(indptr.shape[0] - 1):
+        total = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            total += data[e] * V[indices[e]]
+        out[i] = r[i] + gamma * total
+        change = out[i] - V[i]
+        lo = min(lo, change)
+        hi = max(hi, change)
+    return hi - lo
+
+
+def policy_sweep(Q, r: np.ndarray, gamma: float, V: np.ndarray) -> tuple[np.ndarray, float]:
+    """One partial-evaluation sweep on a CSR policy kernel: ``(r + gamma Q V, span of its change)``.
+
+    Compiled when possible: these sweeps are short, and scipy's per-product
+    overhead (about 20 µs) would otherwise cost more than the product on a
+    few thousand states.
+    """
+    compiled = _compiled()
+    if compiled is None:
+        out = Q @ V
+        out *= gamma
+        out += r
+        change = out - V
+        return out, float(change.max() - change.min())
+    out = np.empty(Q.shape[0])
+    return out, float(compiled["policy"](Q.data, Q.indices, Q.indptr, r, gamma, V, out))
+
+
 def _compile():
-    """The numba kernels (cached on disk), or None without numba."""
+    """The numba kernels (cached on disk), or None without numba or with ``IBE_LAB_NO_JIT=1``."""
+    if os.environ.get("IBE_LAB_NO_JIT", "") not in ("", "0"):
+        return None
     try:
         import numba
-    except ImportError:  # pragma: no cover - numba is optional
+    except ImportError:  # pragma: no cover - numba is installed with the requirements
         return None
     jit = numba.njit(cache=True, nogil=True)
-    inline = numba.njit(inline="always")  # per-row helpers: a call per row would cost more than the row
-    global _greedy_row, _sort_rest, _top_entry, _row_moves
+    inline = numba.njit(inline="always")  # the per-row scan: a call per row would cost more than the row
+    global _greedy_row, _sort_rest, _top_entry, _row_moves, _after_two
     _sort_rest = jit(_sort_rest)
-    _greedy_row = inline(_greedy_row)
+    _greedy_row = jit(_greedy_row)
+    _after_two = jit(_after_two)
     _top_entry = inline(_top_entry)
-    _row_moves = inline(_row_moves)
-    return {"walk": jit(_walk_rows), "sigma": jit(_sigma_rows), "worst": jit(_worst_rows)}
+    _row_moves = jit(_row_moves)
+    kernels = {"walk": jit(_walk_rows), "sigma": jit(_sigma_rows), "worst": jit(_worst_rows),
+               "policy": jit(_policy_sweep)}
+    try:  # compile now, on a one-state kernel: a failure means numpy from here on
+        one, ptr, index = np.ones(1), np.array([0, 1]), np.zeros(1, dtype=np.int64)
+        kernels["walk"](one, index, ptr, one, one, 0.0, np.zeros(1))
+        kernels["sigma"](one, index, ptr, one, one, 0.0, np.zeros(1), np.zeros(1))
+        kernels["worst"](one, index, ptr, index, one, one, 0.0, 0, np.zeros(1), np.zeros(2, dtype=np.int64),
+                         np.zeros(2), np.zeros(2, dtype=np.int64))
+        kernels["policy"](one, index, ptr, one, 0.5, one, np.zeros(1))
+    except Exception:  # pragma: no cover - numba installed but unable to compile here
+        return None
+    return kernels
 
 
 def removed_mass_numpy(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -317,13 +395,14 @@ class SparseTVWorstCase:
         ``argmin V`` at its place in column order, unless it holds it already.
         """
         self.builds += 1
-        if _COMPILED is None:
+        compiled = _compiled()
+        if compiled is None:
             return _worst_rows_numpy(self.P2, self.rho, V, rows)
         P2, n = self.P2, rows.size
         size = int((P2.indptr[rows + 1] - P2.indptr[rows]).sum()) + n
         out_ptr, out_data, out_cols = np.empty(n + 1, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.int64)
         longest = int(np.diff(P2.indptr).max(initial=0))
-        _COMPILED["worst"](P2.data, P2.indices, P2.indptr, rows.astype(np.int64), self.rho, V, float(V.min()),
+        compiled["worst"](P2.data, P2.indices, P2.indptr, rows.astype(np.int64), self.rho, V, float(V.min()),
                            int(np.argmin(V)), np.zeros(longest), out_ptr, out_data, out_cols)
         end = int(out_ptr[-1])
         Q = P2.__class__((out_data[:end], out_cols[:end], out_ptr), shape=(n, self.S), copy=False)
@@ -364,4 +443,7 @@ def _worst_rows_numpy(P2, rho_all, V: np.ndarray, rows: np.ndarray):
     return Q
 
 
-_COMPILED = _compile()
+@functools.cache
+def _compiled():
+    """The compiled kernels, built on first use (numba loads only when a sparse robust sweep needs it)."""
+    return _compile()
