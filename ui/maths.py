@@ -106,10 +106,16 @@ def price_training(env, params, n, seed, methods, uncertainty="tv", progress=Non
 
 
 @_data
+def _price_nominal(env, params, n, seed, methods, uncertainty):
+    return views.judged_values(env, params, price_training(env, params, n, seed, methods, uncertainty))
+
+
+@_data
 def price_of_robustness(env, params, n, seed, methods, eval_radius, uncertainty="tv"):
-    # Training is its own entry: a new R re-evaluates only, a new R′ touches nothing.
+    # Training and the plain values are their own entries: a new R re-evaluates the robust values only,
+    # a new R′ touches nothing.
     return views.price_of_robustness(env, params, price_training(env, params, n, seed, methods, uncertainty),
-                                     eval_radius)
+                                     eval_radius, nominal=_price_nominal(env, params, n, seed, methods, uncertainty))
 
 
 @_data

@@ -333,7 +333,30 @@ def robust_policies_over_radii(env: str, params: Params, n: int, seed: int, meth
             "tv_mean": float(tv.mean()), "tv_max": float(tv.max())}
 
 
-def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius: float) -> pd.DataFrame:
+def judged_values(env: str, params: Params, training: Mapping, eval_radius: float | None = None) -> dict:
+    """State-average target value of each distinct trained policy: plain, or robust at R over the training's set.
+
+    Returns
+    -------
+    dict policy bytes -> float, plus ``"optimum"`` -> the target optimum's value (plain or robust).
+    The plain values do not depend on R, so a caller may keep them across radius moves.
+    """
+    prob = service.problem(env, params)
+    Pt, R, gamma = prob.target.P, prob.R, prob.gamma
+    uncertainty = plans.check_uncertainty(training.get("uncertainty", "tv"))
+    r = 0.0 if eval_radius is None else _check_radius(eval_radius, "evaluation radius R")
+    out: dict = {}
+    for pols in training["policies"].values():
+        for pol in pols:
+            key = pol.tobytes()
+            if key not in out and not (pol < 0).any():
+                out[key] = planning.performance(planning.evaluate(pol, Pt, R, gamma, radius=r, uncertainty=uncertainty))
+    out["optimum"] = planning.performance(plans.robust_plan(Pt, R, gamma, r, uncertainty).values)
+    return out
+
+
+def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius: float,
+                        nominal: Mapping | None = None) -> pd.DataFrame:
     """Target value of each trained policy, nominal and robust at R (each distinct policy evaluated once).
 
     Parameters
@@ -341,6 +364,8 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
     training : output of :func:`robust_policies_over_radii`; the robust value is taken over the
         ball of its ``uncertainty`` set (TV when absent) around the true target
     eval_radius : float in [0, 1]
+    nominal : :func:`judged_values` of ``training`` without a radius, optional (kept by a caller
+        across radius moves)
 
     Returns
     -------
@@ -349,31 +374,17 @@ def price_of_robustness(env: str, params: Params, training: Mapping, eval_radius
     plus the target optimum of each as rows of policy ``"Target-optimal"`` (one per radius, the same
     value).  Radii where planning failed have nan values.
     """
-    prob = service.problem(env, params)
-    r_eval = _check_radius(eval_radius, "evaluation radius R")
     uncertainty = plans.check_uncertainty(training.get("uncertainty", "tv"))
-    Pt, R, gamma = prob.target.P, prob.R, prob.gamma
-    seen: dict[bytes, tuple[float, float]] = {}
-
-    def judge(pol: np.ndarray) -> tuple[float, float]:
-        if (pol < 0).any():
-            return float("nan"), float("nan")
-        key = pol.tobytes()
-        if key not in seen:
-            seen[key] = (planning.performance(planning.evaluate(pol, Pt, R, gamma)),
-                         planning.performance(planning.evaluate(pol, Pt, R, gamma, radius=r_eval,
-                                                                uncertainty=uncertainty)))
-        return seen[key]
-
+    plain = judged_values(env, params, training) if nominal is None else nominal
+    robust = judged_values(env, params, training, eval_radius)
+    nan = float("nan")
     rows = []
     for label, pols in training["policies"].items():
         for r, pol in zip(training["radii"], pols):
-            nominal, robust = judge(pol)
-            rows.append((label, r, nominal, robust, training["colors"][label]))
-    best_nominal = planning.performance(planning.solve(Pt, R, gamma).values)
-    best_robust = planning.performance(plans.robust_plan(Pt, R, gamma, r_eval, uncertainty).values)
+            key = pol.tobytes()
+            rows.append((label, r, plain.get(key, nan), robust.get(key, nan), training["colors"][label]))
     color = _color("target_optimal")
-    rows += [("Target-optimal", r, best_nominal, best_robust, color) for r in training["radii"]]
+    rows += [("Target-optimal", r, plain["optimum"], robust["optimum"], color) for r in training["radii"]]
     out = pd.DataFrame(rows, columns=["policy", "radius", "nominal", "robust", "color"])
     out["set"] = uncertainty
     return out
