@@ -38,6 +38,11 @@ HX_CAP = 1e13
 MAX_ITER = 120
 PATIENCE = 12
 REPAIR_TOL = 1e-10
+RIDGE = 1e-13
+CAREFUL_AFTER = 3
+LOOSE_PRIMAL = 1e-6
+LOOSE_DUAL = 1e-7
+LOOSE_GAP = 1e-9
 REDUCED_COST_MARGIN = 1e-7
 TINY_OBSERVED = 1e-7
 MAX_ROUNDS = 8
@@ -144,11 +149,37 @@ def _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
         dx[j] = gx[j] - hx[j] * d
 
 
+@_jit(inline="always")
+def _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau):
+    """``‖v c − w − τ‖² + ‖r_eq‖² + ‖r_r‖²`` at the point moved by ``alpha`` along the step."""
+    K, rho = F.shape
+    total = 0.0
+    eq0 = -1.0
+    for j in range(K):
+        xj = x[j] + alpha * dx[j]
+        u = lam[0] + alpha * dlam[0]
+        for i in range(rho):
+            u += F[j, i] * (lam[1 + i] + alpha * dlam[1 + i])
+        c = xj * max(u, 1e-300) - w[j] - tau
+        total += c * c
+        eq0 += xj
+    total += eq0 * eq0
+    for i in range(rho):
+        e = -m[i] - (r[i] + alpha * dr[i])
+        for j in range(K):
+            e += F[j, i] * (x[j] + alpha * dx[j])
+        a = (sp[i] - alpha * dr[i]) * (zp[i] + alpha * dzp[i]) - tau
+        b = (sm[i] + alpha * dr[i]) * (zm[i] + alpha * dzm[i]) - tau
+        d = (zp[i] + alpha * dzp[i]) - (zm[i] + alpha * dzm[i]) - (lam[1 + i] + alpha * dlam[1 + i])
+        total += e * e + a * a + b * b + d * d
+    return total
+
+
 @_jit
 def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
     """One row's program from the feasible start ``x0``; writes ``x``, ``lam``, ``r``; True if certified.
 
-    ``wk`` (13, K), ``wr`` (22, ρ + 1) and ``L`` (ρ + 1, ρ + 1) are scratch space.
+    ``wk`` (14, K), ``wr`` (29, ρ + 1) and ``L`` (ρ + 1, ρ + 1) are scratch space.
     """
     K, rho = F.shape
     R1 = rho + 1
@@ -162,6 +193,7 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
     req, rhs, dlama, dlam, dlam2 = wr[17, :R1], wr[18, :R1], wr[19, :R1], wr[20, :R1], wr[21, :R1]
     zp[:] = 1.0
     zm[:] = 1.0
+    M = np.empty((R1, R1))
 
     for i in range(rho):
         r[i] = -m[i]
@@ -175,7 +207,9 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
     lam[:] = 0.0
     lam[0] = 1.0
     best = np.inf
+    best_loose = False
     stale = 0
+    bx, blam, br = wk[13], wr[27, :R1], wr[28, :rho]
     for _ in range(MAX_ITER):
         # residuals
         req[0] = -1.0
@@ -220,12 +254,17 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
         if primal <= TOL_PRIMAL and dual <= TOL_DUAL and comp <= TOL_GAP and hi - lo <= CENTRALITY * max(mu, 1e-300):
             return True
         size = max(primal / TOL_PRIMAL, dual / TOL_DUAL, comp / TOL_GAP)
-        if size < best:
-            best, stale = size, 0
+        loose = primal <= LOOSE_PRIMAL and dual <= LOOSE_DUAL and comp <= LOOSE_GAP
+        # best so far: loose-acceptable iterates first, then the smallest residual (as the numpy method)
+        if (loose and not best_loose) or (loose == best_loose and size < best):
+            best, best_loose, stale = size, loose, 0
+            bx[:] = x
+            blam[:] = lam
+            br[:] = r
         else:
             stale += 1
             if stale > PATIENCE:
-                return False
+                break
 
         # Newton matrix Ãᵀ diag(x/u) Ã + diag(0, 1/D), factored once for both directions
         L[:, :] = 0.0
@@ -241,8 +280,18 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
         for i in range(rho):
             D[i] = zp[i] / sp[i] + zm[i] / sm[i]
             L[1 + i, 1 + i] += 1.0 / D[i]
+        M[:, :] = L
         if not _cholesky(L, R1):
-            return False
+            # columns spanning fewer directions than the multipliers: a ridge of rounding size picks
+            # the minimum-norm step (as the numpy method's least-squares fallback does)
+            ridge = 0.0
+            for i in range(R1):
+                ridge = max(ridge, M[i, i])
+            L[:, :] = M
+            for i in range(R1):
+                L[i, i] += RIDGE * ridge
+            if not _cholesky(L, R1):
+                return False
 
         # predictor
         for j in range(K):
@@ -292,6 +341,24 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
                 dzm[:] = dzm2
                 dlam[:] = dlam2
         alpha = min(1.0, max(STEP_FRACTION, 1.0 - 10.0 * comp) * alpha)
+        if stale >= CAREFUL_AFTER:
+            # no progress lately: a damped centred step (target τ = μ/4) with a backtracking search on
+            # the perturbed KKT residual, as the numpy method does (plain Mehrotra steps can cycle)
+            tau = max(0.25 * mu, 0.1 * TOL_GAP)
+            for j in range(K):
+                tgt[j] = tau
+            for i in range(rho):
+                tgp[i] = tau
+                tgm[i] = tau
+            _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+                       dx, du, dr, dzp, dzm, dlam, rhs, gx)
+            alpha = STEP_FRACTION * _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm)
+            start = _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, 0.0, tau)
+            for _ in range(30):
+                if _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau) <= (
+                        1.0 - 1e-4 * alpha) * start:
+                    break
+                alpha *= 0.5
 
         for j in range(K):
             x[j] += alpha * dx[j]
@@ -303,7 +370,12 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
             r[i] += alpha * dr[i]
         for i in range(R1):
             lam[i] += alpha * dlam[i]
-    return False
+    # stalled (degenerate rows stall in the last digits) or out of iterations: the best iterate,
+    # accepted within the loose tolerances (the repair then restores the equations)
+    x[:] = bx
+    lam[:] = blam
+    r[:] = br
+    return best_loose
 
 
 @_jit
@@ -453,7 +525,7 @@ def _solve_open(n, q, rows, seeds, basis, delta, out, ok):
     idx = np.arange(S)
     F, ws, wi = np.empty((S + 1, rho)), np.empty((3, S + 1)), np.empty((2, S + 1), dtype=np.int64)
     in_set, reduced = np.empty(S, dtype=np.bool_), np.empty(S)
-    wk, wr, L = np.empty((13, S + 1)), np.empty((27, rho + 1)), np.empty((rho + 1, rho + 1))
+    wk, wr, L = np.empty((14, S + 1)), np.empty((29, rho + 1)), np.empty((rho + 1, rho + 1))
     for b in range(rows.size):
         ok[b] = _column_generation_row(n[rows[b]], q[rows[b]], idx, seeds[b], basis, delta[b], out[rows[b]], F, ws,
                                        wi, in_set, reduced, wk, wr, L)
@@ -465,7 +537,7 @@ def _solve_local(n, q, idx, width, seeds, basis, delta, out, ok):
     C, rho = idx.shape[1], basis.shape[1]
     F, ws, wi = np.empty((C + 1, rho)), np.empty((3, C + 1)), np.empty((2, C + 1), dtype=np.int64)
     in_set, reduced = np.empty(C, dtype=np.bool_), np.empty(C)
-    wk, wr, L = np.empty((13, C + 1)), np.empty((27, rho + 1)), np.empty((rho + 1, rho + 1))
+    wk, wr, L = np.empty((14, C + 1)), np.empty((29, rho + 1)), np.empty((rho + 1, rho + 1))
     for b in range(idx.shape[0]):
         k = width[b]
         ok[b] = _column_generation_row(n[b, :k], q[b, :k], idx[b, :k], seeds[b, :k], basis, delta[b], out[b, :k],
