@@ -40,6 +40,7 @@ PATIENCE = 12
 REPAIR_TOL = 1e-10
 RIDGE = 1e-13
 CAREFUL_AFTER = 3
+THIN_START = 1e-6
 LOOSE_PRIMAL = 1e-6
 LOOSE_DUAL = 1e-7
 LOOSE_GAP = 1e-9
@@ -202,6 +203,9 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
         for i in range(rho):
             r[i] += F[j, i] * x0[j]
     for i in range(rho):
+        # (an infeasible start, outside the box, keeps its slacks at half width; the equations'
+        # residual then carries the difference, which the steps remove)
+        r[i] = min(max(r[i], -0.5 * delta[i]), 0.5 * delta[i])
         sp[i] = delta[i] - r[i]
         sm[i] = delta[i] + r[i]
     lam[:] = 0.0
@@ -467,6 +471,10 @@ def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, 
     for i in range(rho):
         if abs(moves[i]) > 0.0:
             eps = min(eps, 0.5 * delta[i] / abs(moves[i]))
+    if eps < THIN_START:
+        # a box thinner than the rounding of the moments would pin the start to the source and every
+        # step to zero length: start off the box instead (its slacks at half width, see _solve_row)
+        eps = 0.5
     for j in range(k):
         x0[j] = (1.0 - eps) * x0[j] + eps / k
     Fk, xk = F[:k], x[:k]
