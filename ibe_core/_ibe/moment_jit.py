@@ -611,3 +611,11 @@ def solve_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.ndarray
 
 def _c(a, dtype=np.float64):
     return np.ascontiguousarray(a, dtype=dtype)
+
+
+def warm() -> None:
+    """Load (or compile) the compiled code now: numba's first use in a process costs about a second."""
+    if ENABLED:
+        basis = np.array([[-1.0], [0.0], [1.0]])
+        solve_open(np.array([[0.0, 0.0, 1.0]]), np.full((1, 3), 1.0 / 3.0), np.zeros(1, dtype=np.int64),
+                   np.zeros((1, 3), dtype=bool), basis, np.full((1, 1), 0.1), np.zeros((1, 3)))

@@ -7,12 +7,14 @@ both pages for the same seed.
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import pandas as pd
 
 from ibe_core import estimation, experiments, theory
+from ibe_core._ibe import moment_jit
 from ibe_core.checks import check_choice
 from ibe_core.experiments.figures import FIGURES, FIM_SECOND_MOMENT_BOUND
 from ibe_core.service.environment import state_labels
@@ -28,6 +30,10 @@ from ibe_core.service.params import (
     problem,
     size_by_size,
 )
+
+# numba's first use in a process (loading moment IBE's compiled code) takes about a second: a server
+# does it in the background when the page family is imported, not during a visitor's first visit
+threading.Thread(target=moment_jit.warm, name="moment-ibe-warm-up", daemon=True).start()
 
 #: Fig. 11 (``experiments.FIGURES[11]``), drawn from :func:`fim_view`'s rows.
 FIM_FIGURE = FIGURES[11]
