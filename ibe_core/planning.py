@@ -157,7 +157,10 @@ def worst_case(P, V, radius, uncertainty: str = "tv"):
     model = _model(P, np.zeros((S, A)), 0.0, rho, uncertainty)
     if model.worst is None:
         return P.copy()
-    return from_rows(model.worst.worst_rows(V, np.arange(S * A)), P)
+    Q = from_rows(model.worst.worst_rows(V, np.arange(S * A)), P)
+    if is_sparse(Q):
+        Q.eliminate_zeros()  # entries the adversary emptied
+    return Q
 
 
 def q_values(P, R, gamma, V, radius=0.0, uncertainty: str = "tv") -> np.ndarray:

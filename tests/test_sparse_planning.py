@@ -206,3 +206,18 @@ def test_sparse_inputs_give_sparse_outputs_and_dense_give_dense():
     assert isinstance(planning.worst_case(Q, V, 0.2), sp.csr_matrix)
     assert isinstance(planning.worst_case(Q, V, 0.0), sp.csr_matrix)
     assert isinstance(planning.worst_case(P, V, 0.2), np.ndarray)
+
+
+def test_the_lower_bound_on_a_sparse_estimate():
+    from ibe_core import theory
+
+    _, P_hat, R, _ = problem(6, 8, 2, 3, False)
+    _, Pt, _, _ = problem(7, 8, 2, 3, False)
+    pi = planning.solve(P_hat, R, 0.9).policy
+    dense = theory.lower_bound(pi, P_hat, R, 0.9, 0.2, Pt=Pt)
+    sparse = theory.lower_bound(pi, kernels.to_sparse(P_hat), R, 0.9, 0.2, Pt=kernels.to_sparse(Pt))
+    np.testing.assert_allclose(sparse.values, dense.values, atol=1e-9)
+    np.testing.assert_allclose(sparse.target, dense.target, atol=1e-9)
+    assert sparse.assumption == dense.assumption
+    with pytest.raises(ValueError, match="give both kernels in the same kind"):
+        theory.tv_per_pair(P_hat, kernels.to_sparse(Pt))
