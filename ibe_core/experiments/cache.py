@@ -47,6 +47,7 @@ CODE_VERSION = "experiments-1"
 NUMERIC_SOURCES = (
     "checks.py", "mdp.py", "envs", "sampling.py", "side_info.py", "estimation.py", "_ibe",
     "planning.py", "theory.py", "baselines.py", "_extra_trees.py", "experiments/cells.py",
+    "kernels.py", "_planning", "_uncertainty.py", "_ties.py",
 )
 
 
