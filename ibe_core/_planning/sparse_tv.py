@@ -366,6 +366,15 @@ def _finish_by_sorting(P2, vals, avail, remaining, rows, w) -> None:
     w[entries] = np.clip(remaining[rows][seg] - before, 0.0, p)
 
 
+def wide_indices(P2):
+    """A CSR matrix with 64-bit indices (the compiled sweeps are built for those; 32-bit ones are copied once)."""
+    if P2.indices.dtype == np.int64 and P2.indptr.dtype == np.int64:
+        return P2
+    out = type(P2)((P2.data, P2.indices.astype(np.int64), P2.indptr.astype(np.int64)), shape=P2.shape, copy=False)
+    out.has_canonical_format = True  # the same (checked, canonical) structure
+    return out
+
+
 class SparseTVWorstCase:
     """The TV worst case of every row of one CSR kernel (the sparse twin of :class:`~ibe_core._planning.TVWorstCase`).
 
@@ -373,7 +382,7 @@ class SparseTVWorstCase:
     """
 
     def __init__(self, P2, rho: np.ndarray):
-        self.P2, self.rho, self.S = P2, rho, P2.shape[1]
+        self.P2, self.rho, self.S = wide_indices(P2), rho, P2.shape[1]
         self.builds = 0  # worst kernels built (a benchmark figure, as for the dense engine)
 
     def restricted(self, pairs: np.ndarray):
@@ -412,7 +421,7 @@ class SparseTVWorstCase:
 
 def policy_rows(P2, rows: np.ndarray):
     """Rows ``rows`` of a CSR matrix, CSR of shape (len(rows), S) (scipy's row gather is as fast as a compiled one)."""
-    return P2[rows]
+    return wide_indices(P2[rows])
 
 
 def _worst_rows_numpy(P2, rho_all, V: np.ndarray, rows: np.ndarray):

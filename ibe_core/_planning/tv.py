@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ibe_core._planning.sparse_tv import SparseTVWorstCase, policy_rows
+from ibe_core._planning.sparse_tv import SparseTVWorstCase, policy_rows, wide_indices
 from ibe_core.kernels import is_sparse, rows_of, shape_of
 
 
@@ -370,7 +370,7 @@ class TVModel:
         S, A = shape_of(P)
         self.S, self.A = S, A
         self.sparse = is_sparse(P)
-        self.P2 = rows_of(P)
+        self.P2 = wide_indices(rows_of(P)) if self.sparse else rows_of(P)
         self.R = R
         self.r_flat = R.reshape(S * A)
         self.gamma = gamma
