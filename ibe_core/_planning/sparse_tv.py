@@ -67,6 +67,7 @@ def removed_mass(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
     compiled = _compiled()
     if compiled is None:
         return removed_mass_numpy(P2, V, rho)
+    P2 = wide_indices(P2)
     w = np.zeros(P2.data.shape[0])
     compiled["walk"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), w)
     return w
@@ -81,6 +82,7 @@ def sigma_rows(P2, V: np.ndarray, rho: np.ndarray) -> np.ndarray:
         kept = P2.__class__((P2.data - w, P2.indices, P2.indptr), shape=P2.shape, copy=False)
         kept.has_canonical_format = True  # the structure of P2
         return kept @ V + moved * V.min()
+    P2 = wide_indices(P2)
     out = np.empty(P2.shape[0])
     longest = int(np.diff(P2.indptr).max(initial=0))
     compiled["sigma"](P2.data, P2.indices, P2.indptr, rho, V, float(V.min()), np.zeros(longest), out)
@@ -265,6 +267,7 @@ def policy_sweep(Q, r: np.ndarray, gamma: float, V: np.ndarray) -> tuple[np.ndar
         out += r
         change = out - V
         return out, float(change.max() - change.min())
+    Q = wide_indices(Q)
     out = np.empty(Q.shape[0])
     return out, float(compiled["policy"](Q.data, Q.indices, Q.indptr, r, gamma, V, out))
 
@@ -370,7 +373,9 @@ def wide_indices(P2):
     """A CSR matrix with 64-bit indices (the compiled sweeps are built for those; 32-bit ones are copied once)."""
     if P2.indices.dtype == np.int64 and P2.indptr.dtype == np.int64:
         return P2
-    out = type(P2)((P2.data, P2.indices.astype(np.int64), P2.indptr.astype(np.int64)), shape=P2.shape, copy=False)
+    out = P2.copy()
+    # set, not passed to the constructor: scipy narrows the index arrays it is given back to 32 bits
+    out.indices, out.indptr = P2.indices.astype(np.int64), P2.indptr.astype(np.int64)
     out.has_canonical_format = True  # the same (checked, canonical) structure
     return out
 
