@@ -373,7 +373,7 @@ def wide_indices(P2):
     """A CSR matrix with 64-bit indices (the compiled sweeps are built for those; 32-bit ones are copied once)."""
     if P2.indices.dtype == np.int64 and P2.indptr.dtype == np.int64:
         return P2
-    out = P2.copy()
+    out = P2.__class__((P2.data, P2.indices, P2.indptr), shape=P2.shape, copy=False)  # shares the values
     # set, not passed to the constructor: scipy narrows the index arrays it is given back to 32 bits
     out.indices, out.indptr = P2.indices.astype(np.int64), P2.indptr.astype(np.int64)
     out.has_canonical_format = True  # the same (checked, canonical) structure
