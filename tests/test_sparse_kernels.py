@@ -274,3 +274,13 @@ def test_sparse_side_information_messages():
     bad.data[0] = -1.0
     with pytest.raises(ValueError, match=r"B row 0 \(s=0, a=0\), column \d is -1; bounds must be nonnegative"):
         side_info.Density(bad)
+
+
+def test_a_read_only_dense_kernel_is_neither_copied_by_validation_nor_by_an_mdp():
+    P = random_kernel(np.random.default_rng(3), 4, 2)
+    P.setflags(write=False)
+    assert kernels.check_kernel(P) is P
+    assert TabularMDP(P, np.zeros((4, 2)), 0.9).P is P
+    view = np.asarray(random_kernel(np.random.default_rng(4), 4, 2))
+    mdp = TabularMDP(view, np.zeros((4, 2)), 0.9)  # writeable: the MDP keeps its own frozen copy
+    assert mdp.P is not view and not mdp.P.flags.writeable
