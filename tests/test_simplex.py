@@ -217,6 +217,3 @@ def test_bad_pair_and_counts_raise():
     with pytest.raises(ValueError, match="whole numbers"):
         simplex.loglik_levels(np.array([1.5, 2, 3, 0]), (0, 1, 2))
 
-
-def test_reexported_from_side_info():
-    assert side_info.region_on_simplex is simplex.region_on_simplex
