@@ -438,7 +438,7 @@ def test_moment_seeds_per_pattern_match_per_row(seed, n_features, n_rows):
     assume(frame.rank > 0)
     delta = rng.uniform(0.0, 1.0, size=(n_rows, frame.G.shape[0]))
     excess = rng.normal(scale=1.5, size=delta.shape)
-    got = moment._extreme_candidates(frame, excess, delta)
+    got = moment._extreme_candidates(moment._far_sides(frame), excess, delta)
     phi = frame.basis @ frame.G.T
     spread = np.ptp(phi, axis=0)
     for p in range(n_rows):

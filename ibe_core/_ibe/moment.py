@@ -157,7 +157,7 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     """
     n = _unit_counts(n)
     features, delta = _standardised(features, delta)
-    frame = _Frame.of(features)
+    frame, open_coords, far = _setup(features)
     N = n.sum(axis=1, keepdims=True)
     mle = np.divide(n, N, out=np.zeros_like(n), where=N > 0)
     if frame.rank == 0:  # every feature constant: the box says nothing (no usable count: the simplex's centre)
@@ -170,9 +170,9 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     todo = np.flatnonzero(~mle_ok)
     if todo.size == 0:
         return p
-    seeds = _extreme_candidates(frame, excess[todo], np.where(closed[todo], 0.0, scaled[todo]))
+    seeds = _extreme_candidates(far, excess[todo], np.where(closed[todo], 0.0, scaled[todo]))
     if moment_jit.ENABLED:  # most rows, compiled; the others (and any it leaves) below
-        done = _solve_compiled(frame, n, q, todo, seeds, scaled, closed, p)
+        done = _solve_compiled(open_coords, n, q, todo, seeds, scaled, closed, p)
         todo, seeds = todo[~done], seeds[~done]
         if todo.size == 0:
             return p
@@ -228,10 +228,9 @@ def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.
     out = np.zeros(q.shape)
     done = np.zeros(q.shape[0], dtype=bool)
     std, scaled_delta = _standardised(features, delta)
-    frame = _Frame.of(std)
+    frame, coords, _ = _setup(std)
     if moment_jit.ENABLED and frame.rank:
         scaled = scaled_delta[:, frame.keep] / frame.norms
-        coords = _Coords.of(frame, np.zeros(frame.G.shape[0], dtype=bool))
         open_rows = np.flatnonzero(~(scaled <= 0.0).any(axis=1))
         if coords.G is None and open_rows.size:
             sub = (n[open_rows], q[open_rows], idx[open_rows], width[open_rows])
@@ -246,14 +245,29 @@ def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.
     return out
 
 
-def _solve_compiled(frame: _Frame, n, q, todo, seeds, scaled, closed, out) -> np.ndarray:
+def _setup(features: np.ndarray, _last: list = []) -> tuple[_Frame, _Coords, np.ndarray]:  # noqa: B006
+    """The frame, the coordinates without equalities and the far sides of standardised ``features``.
+
+    They depend on the features only, and estimation solves its rows in blocks
+    with the same features: the last answer is kept (one entry, compared by value).
+    """
+    key = (features.shape, features.tobytes())
+    if _last and _last[0][0] == key:
+        return _last[0][1]
+    frame = _Frame.of(features)
+    coords = _Coords.of(frame, np.zeros(frame.G.shape[0], dtype=bool)) if frame.rank else None
+    value = (frame, coords, _far_sides(frame) if frame.rank else None)
+    _last[:] = [(key, value)]
+    return value
+
+
+def _solve_compiled(coords: _Coords, n, q, todo, seeds, scaled, closed, out) -> np.ndarray:
     """Rows ``todo`` without a zero bound, by :func:`.moment_jit.solve_open`, written into ``out``.
 
     Applies when the open bounds box the free coordinates themselves (as many
     independent bounded features as directions).  Returns which of ``todo`` are done.
     """
     done = np.zeros(todo.size, dtype=bool)
-    coords = _Coords.of(frame, np.zeros(frame.G.shape[0], dtype=bool))
     open_rows = np.flatnonzero(~closed[todo].any(axis=1))
     if coords.G is None and open_rows.size:
         rows = todo[open_rows]
@@ -377,7 +391,7 @@ class _Coords:
         return z if self.G is None else z @ self.G
 
 
-def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) -> np.ndarray:
+def _extreme_candidates(far: np.ndarray, excess: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """States at the far end of each feature the MLE's moment overshoots, shape (rows, S) bool.
 
     If the MLE's moment exceeds the box in feature ``k``, mass must move to
@@ -385,13 +399,8 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     the optimum uses the unobserved states where that feature is smallest
     (all of them, on a grid).  Seeding the working set with these saves a
     round of column generation in the common case; the rule is only a guess,
-    the reduced-cost test still decides.
+    the reduced-cost test still decides.  ``far`` (S, 2 M') is :func:`_far_sides`.
     """
-    phi = frame.basis @ frame.G.T  # (S, M') the bounded features, centred and scaled
-    spread = np.ptp(phi, axis=0)
-    lo = phi <= phi.min(axis=0) + 1e-9 * spread
-    hi = phi >= phi.max(axis=0) - 1e-9 * spread
-    far = np.concatenate([lo, hi], axis=1)  # (S, 2 M'): the far side of each feature and direction
     over = np.concatenate([excess > delta, excess < -delta], axis=1)  # (rows, 2 M')
     # the whole far side of every overshot feature: when one bound ends slack at the optimum,
     # the states along the other's far side tie (all wanted), and the corner is among them;
@@ -401,6 +410,15 @@ def _extreme_candidates(frame: _Frame, excess: np.ndarray, delta: np.ndarray) ->
     # few distinct overshoot patterns: build each one's seeds once
     codes, inverse = np.unique(over @ (1 << np.arange(over.shape[1], dtype=np.int64)), return_inverse=True)
     return _seeds_of((codes[:, None] >> np.arange(over.shape[1])) & 1 > 0, far)[inverse.ravel()]
+
+
+def _far_sides(frame: _Frame) -> np.ndarray:
+    """The far side of each bounded feature, low then high, shape (S, 2 M') bool."""
+    phi = frame.basis @ frame.G.T  # (S, M') the bounded features, centred and scaled
+    spread = np.ptp(phi, axis=0)
+    lo = phi <= phi.min(axis=0) + 1e-9 * spread
+    hi = phi >= phi.max(axis=0) - 1e-9 * spread
+    return np.concatenate([lo, hi], axis=1)
 
 
 def _seeds_of(over: np.ndarray, far: np.ndarray) -> np.ndarray:

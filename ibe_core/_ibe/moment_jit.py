@@ -62,7 +62,8 @@ def _jit(fn=None, inline="never"):
         return lambda f: _jit(f, inline)
     if njit is None:
         return fn
-    options = {"nogil": True, "error_model": "numpy", "inline": inline}
+    options = {"nogil": True, "error_model": "numpy", "inline": inline,
+               "fastmath": {"contract", "arcp", "reassoc", "nsz"}}  # (not nnan/ninf: the checks need them)
     try:
         return njit(cache=True, **options)(fn)
     except RuntimeError:  # no writable cache location: compile in memory, once per process
