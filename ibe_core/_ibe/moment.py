@@ -46,13 +46,22 @@ Where the program leaves a choice
 - Pairs whose MLE ``n / N`` meets the box return it (the unique optimum).
 - The observed coordinates of the optimum are unique.  The unobserved ones
   need mass only when the box cannot be met on the observed support; they may
-  then be non-unique, and we return the end of the central path, i.e.
-  approximately the analytic centre of the optimal face (barrier weight ``τ``
-  on every coordinate and every box slack; we stop at ``τ ≈ 1e-13`` with all
-  products centred to 25 %).  States off that face keep a mass of order
-  ``1e-12``; states tied on the face (equal features, say) get equal masses
-  to about ``1e-3`` relative — their prices, of order ``τ``, are resolved only
-  to their own rounding.
+  then be non-unique, and we return the end of the central path (barrier
+  weight ``τ`` on every coordinate and every box slack; we stop at
+  ``τ ≈ 1e-13`` with all products centred to 25 %).  This is a tie-break,
+  not a centre in any simple sense: the barrier that defines the path counts
+  the box slacks too, so its limit is the analytic centre of the optimal face
+  *in that barrier*, which sits wherever the slacks pull it — not the even
+  split of the unobserved mass, and not the centre of the face in the
+  coordinates alone (with one-hot features, say, each unobserved state's own
+  box draws its mass toward its interval's middle, and the answer can lie far
+  from the face's geometric centre).  And because the last steps resolve
+  prices of order ``τ`` only to their own rounding, it is reached only
+  approximately: states off the face keep a mass of order ``1e-12``; states
+  interchangeable on the face (equal features and bounds) get equal masses to
+  about ``1e-3`` relative; the compiled and the numpy paths, which stop at
+  different points near that limit, agree there to about ``1e-6`` on
+  Pendulum and within ``1e-2`` on the random test instances.
 - With equalities and a source with zeros, some states may be forced to 0
   on the whole feasible set (found by one small LP per affected pair); they
   get 0, and observed ones among them have their samples left out of the
