@@ -1138,8 +1138,12 @@ def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         sol = np.linalg.solve(matrix, b)
     except np.linalg.LinAlgError:
         # redundant equations (few columns, or equalities already implied by the
-        # excluded states): the minimum-norm solution is the consistent one
-        sol = np.linalg.pinv(matrix, rcond=1e-11) @ b
+        # excluded states): the minimum-norm solution is the consistent one; a row whose
+        # system is not finite gets a NaN step (it then stalls and leaves with its best iterate)
+        finite = np.isfinite(matrix).all(axis=(1, 2)) & np.isfinite(b).all(axis=(1, 2))
+        sol = np.full(b.shape, np.nan)
+        if finite.any():
+            sol[finite] = np.linalg.pinv(matrix[finite], rcond=1e-11) @ b[finite]
     return np.ascontiguousarray(sol[:, :, 0].T)
 
 
