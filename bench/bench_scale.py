@@ -26,6 +26,11 @@ machine may be shared, so absolute times are noisy):
     scaled to the number of sweeps robust value iteration needs (it runs the
     same iteration), which the table says.
 
+``estimation``
+    Every estimator from 10^3 to 10^5 pairs, dense and sparse: time, peak
+    traced memory against the kernel's, growth exponents
+    (``bench/bench_scale_estimation.py``; ``--pairs`` sets the sizes).
+
 QuantEcon is for this benchmark only (it is not a requirement of the
 library): ``pip install quantecon``.  Without it its columns are skipped.
 
@@ -238,7 +243,14 @@ def section_planning(args) -> None:
     planning_dense(tuple(s for s in (args.dense_sizes or DENSE_SIZES)), args.repeats, args.full_reference)
 
 
-SECTIONS = {"planning": section_planning}
+def section_estimation(args) -> None:  # (its own module: bench_scale_estimation.py)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_scale_estimation
+
+    bench_scale_estimation.section_estimation(args)
+
+
+SECTIONS = {"planning": section_planning, "estimation": section_estimation}
 
 
 def main(argv=None) -> None:
@@ -246,6 +258,7 @@ def main(argv=None) -> None:
     parser.add_argument("--only", choices=sorted(SECTIONS), action="append", help="run only this section")
     parser.add_argument("--sizes", type=int, nargs="+", help="sparse state counts (planning)")
     parser.add_argument("--dense-sizes", type=int, nargs="+", help="dense state counts (planning)")
+    parser.add_argument("--pairs", type=int, nargs="+", help="state-action pairs (estimation)")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats per call (minimum reported)")
     parser.add_argument("--full-reference", type=int, default=500,
                         help="run the numpy robust value iteration in full up to this many states")
