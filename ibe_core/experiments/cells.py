@@ -188,6 +188,12 @@ def mean_tv(P, Q) -> float:
     return float(theory.tv_per_pair(P, Q).mean())
 
 
+def tv_errors(P, Q) -> tuple[float, float]:
+    """The mean and the largest ``TV(P[s, a], Q[s, a])`` over the pairs, from one validated pass."""
+    tv = theory.tv_per_pair(P, Q)
+    return float(tv.mean()), float(tv.max())
+
+
 #: Problems a process keeps built (one per environment and parameters), so a worker builds each once.
 BUILT_PROBLEMS = 4
 
@@ -324,8 +330,7 @@ class _Evaluator:
         prob = self.ctx.problem
         out = dict.fromkeys(KERNEL_METRICS, math.nan)
         if P_hat is not None:
-            out["tv_error"] = mean_tv(P_hat, prob.target.P)
-            out["max_tv"] = float(theory.max_tv(P_hat, prob.target.P))
+            out["tv_error"], out["max_tv"] = tv_errors(P_hat, prob.target.P)
             if plug_in:
                 out["eval_bound"] = float(theory.evaluation_bound(P_hat, prob.target.P, prob.gamma, prob.R))
         return out

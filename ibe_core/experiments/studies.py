@@ -53,7 +53,7 @@ import pandas as pd
 from ibe_core import checks, envs, estimation, planning, side_info, theory
 from ibe_core.checks import check_choice
 from ibe_core.experiments.cache import CellCache, cell_key, source_fingerprint
-from ibe_core.experiments.cells import METRICS, SweepConfig, mean_tv
+from ibe_core.experiments.cells import METRICS, SweepConfig, mean_tv, tv_errors
 from ibe_core.experiments.engine import (
     DEFAULT_RADIUS,
     check_sizes,
@@ -474,8 +474,9 @@ class _MisspecCells(_OwnCells):
                 row["feasible"] = 0.0  # an empty density set: no estimate to judge
             else:
                 pi = planning.solve(P_hat, prob.R, prob.gamma).policy
-                row.update(tv_error=mean_tv(P_hat, Pt), max_tv=float(theory.max_tv(P_hat, Pt)),
-                           performance=_value(prob, pi), robust_performance=_value(prob, pi, self.radius))
+                tv_error, max_tv = tv_errors(P_hat, Pt)
+                row.update(tv_error=tv_error, max_tv=max_tv, performance=_value(prob, pi),
+                           robust_performance=_value(prob, pi, self.radius))
             row["seconds"] = time.perf_counter() - t0
             yield row
 
