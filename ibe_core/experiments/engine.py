@@ -36,6 +36,7 @@ from ibe_core.experiments.cells import (
     SETTINGS,
     SweepConfig,
     build_context,
+    built_problem,
     check_metrics,
     stable_id,
     task_rows,
@@ -91,8 +92,13 @@ def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
     if not isinstance(env_params, Mapping):
         raise ValueError(
             f"env_params must be a mapping of keyword -> value, got {type(env_params).__name__}")
-    envs.make(env, **dict(env_params))  # raises ValueError on a bad parameter
-    return canonical({**envs.parameters(env), **dict(env_params)})
+    try:
+        resolved = canonical({**envs.parameters(env), **dict(env_params)})
+    except ValueError:
+        envs.make(env, **dict(env_params))  # its message names the bad parameter
+        raise
+    built_problem(env, resolved)  # raises ValueError on a bad parameter; the sweep's own build, once per process
+    return resolved
 
 
 def _check_n_jobs(n_jobs) -> int:
