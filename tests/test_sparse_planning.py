@@ -1,6 +1,9 @@
 """Planning on sparse kernels: the same answers as on their dense twins, the LP where it is cheap, and scale."""
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -11,6 +14,10 @@ from ibe_core import kernels, planning
 from ibe_core._planning import sparse_tv
 from ibe_core._planning.sparse_tv import SparseTVWorstCase, removed_mass, removed_mass_numpy
 from tests.test_planning import mdp_lp, random_radius, sigma_lp
+
+# The Garnet generator is the scale benchmark's own (bench/bench_scale.py).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_scale import garnet  # noqa: E402
 
 SETTINGS = settings(max_examples=40, deadline=None)
 instances = st.tuples(st.integers(0, 2**32 - 1), st.integers(1, 9), st.integers(1, 3), st.integers(1, 9),
@@ -165,21 +172,6 @@ def test_value_iteration_on_a_sparse_kernel():
     for rho in (0.0, 0.3):
         a = planning.value_iteration(kernels.to_sparse(P), R, 0.9, rho)
         np.testing.assert_allclose(a.values, planning.solve(P, R, 0.9, rho).values, atol=2e-8)
-
-
-def garnet(S: int, A: int = 5, width: int = 5, seed: int = 0):
-    """A Garnet MDP: ``width`` distinct next states per row, masses from a uniform split of [0, 1]."""
-    rng = np.random.default_rng(seed)
-    N = S * A
-    cols = np.sort(rng.integers(0, S, size=(N, width)), axis=1)
-    repeat = (np.diff(cols, axis=1) == 0).any(axis=1)
-    while repeat.any():
-        cols[repeat] = np.sort(rng.integers(0, S, size=(int(repeat.sum()), width)), axis=1)
-        repeat = (np.diff(cols, axis=1) == 0).any(axis=1)
-    cuts = np.sort(rng.random((N, width - 1)), axis=1)
-    p = np.diff(np.concatenate([np.zeros((N, 1)), cuts, np.ones((N, 1))], axis=1), axis=1)
-    P = sp.csr_array((p.ravel(), cols.ravel(), np.arange(0, N * width + 1, width)), shape=(N, S))
-    return P, rng.random((S, A))
 
 
 def test_a_garnet_of_twenty_thousand_states_solves_with_its_certificate():
