@@ -152,6 +152,16 @@ def _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
 
 
 @_jit(inline="always")
+def _centred_targets(tgt, tgp, tgm, tau, K, rho):
+    """Every complementarity target ``τ``: the first ``K`` of ``tgt``, the first ``rho`` of ``tgp``, ``tgm``."""
+    for j in range(K):
+        tgt[j] = tau
+    for i in range(rho):
+        tgp[i] = tau
+        tgm[i] = tau
+
+
+@_jit(inline="always")
 def _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau):
     """``‖v c − w − τ‖² + ‖r_eq‖² + ‖r_r‖²`` at the point moved by ``alpha`` along the step."""
     K, rho = F.shape
@@ -329,11 +339,7 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
                    dx, du, dr, dzp, dzm, dlam, rhs, gx)
         alpha = _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm)
         if alpha < 0.5 * alpha_aff:  # the second-order term can point the wrong way: try the centred step
-            for j in range(K):
-                tgt[j] = tau
-            for i in range(rho):
-                tgp[i] = tau
-                tgm[i] = tau
+            _centred_targets(tgt, tgp, tgm, tau, K, rho)
             _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
                        dx2, du2, dr2, dzp2, dzm2, dlam2, rhs, gx)
             alpha2 = _step_length(ix, iu, dx2, du2, sp, sm, zp, zm, dr2, dzp2, dzm2)
@@ -350,11 +356,7 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
             # no progress lately: a damped centred step (target τ = μ/4) with a backtracking search on
             # the perturbed KKT residual, as the numpy method does (plain Mehrotra steps can cycle)
             tau = max(0.25 * mu, 0.1 * TOL_GAP)
-            for j in range(K):
-                tgt[j] = tau
-            for i in range(rho):
-                tgp[i] = tau
-                tgm[i] = tau
+            _centred_targets(tgt, tgp, tgm, tau, K, rho)
             _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
                        dx, du, dr, dzp, dzm, dlam, rhs, gx)
             alpha = STEP_FRACTION * _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm)
