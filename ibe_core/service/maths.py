@@ -291,7 +291,7 @@ def policies_over_radii(env: str, params: Params, n: int, seed: int, who: str,
     for k, r in enumerate(radii):
         rho = plans.conservative_radius(Ps, Pt, r, uncertainty) if who == "dro_conservative" else r
         try:
-            policies[k] = plans.robust_plan(centre, R, gamma, rho, uncertainty).policy
+            policies[k] = planning.solve(centre, R, gamma, radius=rho, uncertainty=uncertainty).policy
         except RuntimeError as exc:  # a worst case that did not converge: leave a gap, say where
             failed.append((r, str(exc)))
     return {"label": label, "color": _color(who), "policies": policies, "failed": tuple(failed)}
@@ -351,7 +351,7 @@ def judged_values(env: str, params: Params, training: Mapping, eval_radius: floa
             key = pol.tobytes()
             if key not in out and not (pol < 0).any():
                 out[key] = planning.performance(planning.evaluate(pol, Pt, R, gamma, radius=r, uncertainty=uncertainty))
-    out["optimum"] = planning.performance(plans.robust_plan(Pt, R, gamma, r, uncertainty).values)
+    out["optimum"] = planning.performance(planning.solve(Pt, R, gamma, radius=r, uncertainty=uncertainty).values)
     return out
 
 
@@ -443,7 +443,7 @@ def robust_vs_plain(env: str, params: Params, n: int, seed: int, method: str, tr
     if policies is None:
         P = given if given is not None else service.estimate(env, params, n, seed, method)
         policies = {"plain": plain_policy(env, params, n, seed, method, given=P),
-                    "robust": plans.robust_plan(P, R, gamma, r_train, uncertainty).policy}
+                    "robust": planning.solve(P, R, gamma, radius=r_train, uncertainty=uncertainty).policy}
     tag = "" if uncertainty == "tv" else f" {plans.UNCERTAINTY_LABELS[uncertainty]}"
     panels = {}
     for key, title in (("plain", "plain (R′ = 0)"), ("robust", f"robust (R′ = {r_train:.2f}{tag})")):

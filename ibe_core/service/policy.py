@@ -98,11 +98,6 @@ DEFAULT_DELTA = 0.05
 _OFF_SUPPORT_RADIUS = 1e6
 
 
-def robust_plan(P, R, gamma, radius, uncertainty: str = "tv") -> planning.PlanResult:
-    """``planning.solve`` over the ``uncertainty`` ball (the library's tolerance, as everywhere else)."""
-    return planning.solve(P, R, gamma, radius=radius, uncertainty=uncertainty)
-
-
 def check_uncertainty(uncertainty: str) -> str:
     """One of :data:`UNCERTAINTY_LABELS` (``"tv"``, ``"kl"``, ``"chi2"``)."""
     return check_choice(uncertainty, tuple(UNCERTAINTY_LABELS), "uncertainty")
@@ -223,7 +218,7 @@ def robust_training(env: str, params: Params, n: int, seed: int, train_radius: f
         item = out[label] = {"policy": None, "color": method_color(m), "bound": float("nan"), "radius": rho,
                              "plan": None}
         try:
-            plan = robust_plan(centre, R, gamma, rho, uncertainty)
+            plan = planning.solve(centre, R, gamma, radius=rho, uncertainty=uncertainty)
         except RuntimeError as exc:  # a worst case that did not converge: this policy only is missing
             item["failed"] = str(exc)
             continue
@@ -278,7 +273,7 @@ def robust_evaluation(env: str, params: Params, training: Mapping[str, Mapping],
     r_eval = check_tv_radius(eval_radius, "evaluation radius R")
     uncertainty = check_uncertainty(uncertainty)
     Pt, R, gamma = prob.target.P, prob.R, prob.gamma
-    v_star = np.asarray(robust_plan(Pt, R, gamma, r_eval, uncertainty).values)
+    v_star = np.asarray(planning.solve(Pt, R, gamma, radius=r_eval, uncertainty=uncertainty).values)
     rows = [(TARGET_OPTIMAL, float(planning.performance(v_star)), 0.0, float("nan"), None,
              method_color("target_optimal"))]
     seen: dict[bytes, np.ndarray] = {}
