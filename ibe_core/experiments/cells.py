@@ -354,7 +354,8 @@ def _tie_rng(ctx, method: str, setting: str, n: int = 0, run: int = 0):
 
 
 def build_context(env: str, env_params: Mapping, radius: float, seed: int, config: SweepConfig,
-                  env_id: int, needed: set, metrics: tuple[str, ...] = METRICS) -> EnvContext:
+                  env_id: int, needed: set, metrics: tuple[str, ...] = METRICS,
+                  problem: ShiftProblem | None = None) -> EnvContext:
     """Build the problem, the target optima and the planner rows a set of cells needs.
 
     Parameters
@@ -365,8 +366,12 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
     metrics : tuple of str
         What the rows report (:func:`check_metrics`); without a policy metric
         nothing is planned.
+    problem : ShiftProblem, optional
+        A problem no name rebuilds (``env`` is then only its label): the
+        context travels to workers with its arrays instead of its keywords
+        (``ibe_core.experiments.worlds`` says why).
     """
-    prob = built_problem(env, env_params)
+    prob = built_problem(env, env_params) if problem is None else problem
     reported = tuple(metrics)
     plans = needs_policy(reported)
     settings = sorted({s for _, s in needed}, key=SETTINGS.index) if plans else []
@@ -402,7 +407,7 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
         planned[(method, setting)] = {**row, "seconds": t_plan + t_eval}
     return EnvContext(env, env_id, prob, float(radius), int(seed), config,
                       MappingProxyType(v_star), MappingProxyType(planned), reported,
-                      dict(env_params), problem_digest(prob))
+                      None if problem is not None else dict(env_params), problem_digest(prob))
 
 
 def target_sample(ctx: EnvContext, n: int, run: int) -> np.ndarray:

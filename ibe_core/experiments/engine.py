@@ -13,7 +13,6 @@ randomness comes from ``SeedSequence(seed, spawn_key=(env_id, n, run, ...))``.
 """
 from __future__ import annotations
 
-import json
 import numbers
 import time
 import warnings
@@ -21,12 +20,10 @@ from collections.abc import Callable, Iterator, Mapping
 
 import pandas as pd
 
-from ibe_core import checks, envs
+from ibe_core import checks
 from ibe_core._planning.blas import single_threaded_blas
-from ibe_core.checks import check_choice
 from ibe_core.experiments.cache import (
     CellCache,
-    canonical,
     cell_key,
     source_fingerprint,
 )
@@ -36,13 +33,13 @@ from ibe_core.experiments.cells import (
     SETTINGS,
     SweepConfig,
     build_context,
-    built_problem,
     check_metrics,
-    stable_id,
     task_rows,
 )
 from ibe_core.experiments.registry import check_methods
 from ibe_core.experiments.tasks import TaskQueue, TaskStats, run_batch, run_batch_in_worker
+from ibe_core.experiments.worlds import World, resolve_world
+from ibe_core.experiments.worlds import resolved_env_params as resolved_env_params  # importable from here too
 from ibe_core.limits import MAX_SAMPLES, MAX_SWEEP_CELLS, MAX_SWEEP_SIZES
 
 #: The paper's grid {1, 5, 10, 50, 100, 150, ..., 10^4}, filled in with 500, 1000 and 5000.
@@ -82,23 +79,6 @@ def check_cells(n_methods: int, n_settings: int, n_sizes: int, runs) -> int:
             "(see ibe_core.limits)"
         )
     return runs
-
-
-def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
-    """Defaults of ``env`` updated by ``env_params``, checked by building the problem once."""
-    check_choice(env, envs.names(), "environment")
-    if env_params is None:
-        env_params = {}
-    if not isinstance(env_params, Mapping):
-        raise ValueError(
-            f"env_params must be a mapping of keyword -> value, got {type(env_params).__name__}")
-    try:
-        resolved = canonical({**envs.parameters(env), **dict(env_params)})
-    except ValueError:
-        envs.make(env, **dict(env_params))  # its message names the bad parameter
-        raise
-    built_problem(env, resolved)  # raises ValueError on a bad parameter; the sweep's own build, once per process
-    return resolved
 
 
 def _check_n_jobs(n_jobs) -> int:
@@ -323,8 +303,10 @@ def sweep(
 
     Parameters
     ----------
-    env : str
-        One of ``envs.names()``.
+    env : str or ShiftProblem
+        One of ``envs.names()``, or a problem given as it is (e.g.
+        ``io.load_problem`` of a file): its cells are keyed and seeded by its
+        content (:mod:`.worlds`), and its rows' ``env`` is its ``name``.
     methods : list of str, optional
         Names from ``experiments.METHOD_NAMES`` (default: all of them).
     sample_sizes : list of int >= 1
@@ -341,7 +323,7 @@ def sweep(
         1 runs in this process; otherwise joblib worker processes (-1: all
         cores).  Ignored when ``scheduler`` is given.
     env_params : mapping, optional
-        Keyword arguments of ``envs.make(env, ...)``.
+        Keyword arguments of ``envs.make(env, ...)`` (none for a given problem).
     cache_dir : str or Path, optional
         Directory of the per-cell cache (no caching if ``None``).
     progress : callable(done, total), optional
@@ -371,7 +353,7 @@ def sweep(
         ``groups``, ``task_seconds`` (computing inside the tasks) and
         ``wall_seconds`` (from building the context to the last row).
     """
-    params = resolved_env_params(env, env_params)
+    world = resolve_world(env, env_params)
     methods = check_methods(methods)
     sizes = check_sizes(sample_sizes)
     settings = check_settings(setting)
@@ -388,11 +370,10 @@ def sweep(
             f"config must be an experiments.SweepConfig, got {type(config).__name__}")
     metrics = check_metrics(metrics)
     cache = CellCache(cache_dir) if cache_dir is not None else None
-    env_id = _env_id(env, params)
 
     cells = [(m, s, n, r) for m in methods for s in settings for n in sizes for r in range(runs)]
     descriptors = {
-        c: {"env": env, "env_params": params, "method": c[0], "setting": c[1], "radius": radius,
+        c: {**world.descriptor(), "method": c[0], "setting": c[1], "radius": radius,
             "n": c[2], "run": c[3], "seed": seed, "method_params": config.method_params(c[0])}
         for c in cells
     }
@@ -418,8 +399,8 @@ def sweep(
     def compute(missing) -> Iterator[dict]:
         t0 = time.perf_counter()
         with single_threaded_blas():  # small solves: threaded BLAS only adds contention
-            ctx = build_context(env, params, radius, seed, config, env_id, {(m, s) for m, s, _, _ in missing},
-                                metrics)
+            ctx = build_context(world.env, world.params, radius, seed, config, world.env_id,
+                                {(m, s) for m, s, _, _ in missing}, metrics, world.given)
         tasks = TaskQueue(_groups(missing))
         if scheduler is not None:
             backend, results = "dask", _execute_dask(ctx, tasks, scheduler)
@@ -447,27 +428,27 @@ def sweep(
     return frame
 
 
-def _env_id(env: str, params: Mapping) -> int:
-    """Stable id of an environment and its resolved parameters (it seeds the cells)."""
-    return stable_id(json.dumps({"env": env, "env_params": params}, sort_keys=True))
-
-
-def cell_counts(env: str, n: int, run: int, seed: int = 0, env_params: Mapping | None = None):
-    """The target sample a sweep's cell ``(env, n, run)`` draws, as ``(S, A, S)`` counts.
-
-    Every method of that cell sees these counts, in any sweep with the same
-    ``seed`` and ``env_params``, whatever else the sweep runs.
-    """
+def world_counts(world: World, n: int, run: int, seed: int):
+    """The ``(S, A, S)`` counts of the target sample that cell ``(n, run)`` of a sweep on ``world`` draws."""
     from ibe_core import sampling
     from ibe_core.experiments.cells import EnvContext, target_sample
 
-    params = resolved_env_params(env, env_params)
+    prob = world.problem
+    ctx = EnvContext(world.env, world.env_id, prob, 0.0, seed, SweepConfig())
+    return sampling.counts_from_transitions(target_sample(ctx, n, run), prob.n_states, prob.n_actions)
+
+
+def cell_counts(env, n: int, run: int, seed: int = 0, env_params: Mapping | None = None):
+    """The target sample a sweep's cell ``(env, n, run)`` draws, as ``(S, A, S)`` counts.
+
+    Every method of that cell sees these counts, in any sweep with the same
+    ``seed`` and ``env_params``, whatever else the sweep runs.  ``env`` is a
+    name or a ``ShiftProblem``, as in :func:`sweep`.
+    """
+    world = resolve_world(env, env_params)
     n = check_sizes([n])[0]
     run = checks.check_int(run, "run", 0, MAX_SWEEP_CELLS - 1)  # a sweep never has more runs than cells
-    seed = checks.check_seed(seed)
-    prob = envs.make(env, **params)
-    ctx = EnvContext(env, _env_id(env, params), prob, 0.0, seed, SweepConfig())
-    return sampling.counts_from_transitions(target_sample(ctx, n, run), prob.n_states, prob.n_actions)
+    return world_counts(world, n, run, checks.check_seed(seed))
 
 
 def _frame(rows: list[dict]) -> pd.DataFrame:

@@ -50,7 +50,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from ibe_core import checks, envs, estimation, planning, side_info, theory
+from ibe_core import checks, estimation, planning, side_info, theory
 from ibe_core.checks import check_choice
 from ibe_core.experiments.cache import CellCache, cell_key, source_fingerprint
 from ibe_core.experiments.cells import METRICS, SweepConfig, mean_tv, tv_errors
@@ -58,12 +58,13 @@ from ibe_core.experiments.engine import (
     DEFAULT_RADIUS,
     check_sizes,
     check_sweep_radius,
-    resolved_env_params,
     sweep,
+    world_counts,
 )
 from ibe_core.experiments.figures import STUDIES
 from ibe_core.experiments.registry import ESTIMATOR_METHODS, REFERENCE_METHODS, check_methods
 from ibe_core.experiments.summary import SUMMARY_COLUMNS, summarize
+from ibe_core.experiments.worlds import resolve_world
 from ibe_core.limits import MAX_SWEEP_CELLS
 
 #: The small default grid of every study: sizes and runs the dashboard can answer quickly.
@@ -212,7 +213,8 @@ def study_rows(
     ----------
     study : str
         A name of :data:`~ibe_core.experiments.figures.STUDIES`.
-    env : str
+    env : str or ShiftProblem
+        As in :func:`~ibe_core.experiments.sweep`.
     methods : list of str, optional
         Default: the study's own (:func:`study_methods`; its references are always run).
     sample_sizes : list of int
@@ -238,7 +240,7 @@ def study_rows(
     sizes = check_sizes(sample_sizes)
     total = study_total(study, methods, sizes, runs, grid)
     # the arguments every part checks again, checked once before any part runs
-    resolved_env_params(env, env_params)
+    resolve_world(env, env_params)
     checks.check_seed(seed, "seed")
     check_sweep_radius(radius)
     checks.check_path(cache_dir, "cache_dir")
@@ -361,21 +363,18 @@ class _OwnCells:
     columns: tuple[str, ...] = ()
     text_columns: tuple[str, ...] = ("env", "method", "setting")
 
-    def __init__(self, env: str, methods, grid, common: dict, config: SweepConfig) -> None:
-        self.env = env
-        self.params = resolved_env_params(env, common["env_params"])
+    def __init__(self, env, methods, grid, common: dict, config: SweepConfig) -> None:
+        self.world = resolve_world(env, common["env_params"])
+        self.env = self.world.env
         self.methods, self.grid, self.config = tuple(methods), tuple(grid), config
         self.sizes, self.seed = common["sample_sizes"], checks.check_seed(common["seed"])
         self.runs = checks.check_positive_int(common["runs"], "runs")
         self.radius = check_sweep_radius(common["radius"])
         self.cache_dir = checks.check_path(common["cache_dir"], "cache_dir")
-        self._problem = None
 
     @property
     def problem(self):
-        if self._problem is None:
-            self._problem = envs.make(self.env, **self.params)
-        return self._problem
+        return self.world.problem
 
     def cells(self) -> list[tuple]:
         raise NotImplementedError
@@ -388,9 +387,7 @@ class _OwnCells:
 
     def counts(self, n: int, run: int) -> np.ndarray:
         """The target sample the sweep cell ``(env, n, run)`` draws (every method of that cell sees it)."""
-        from ibe_core.experiments.engine import cell_counts
-
-        return cell_counts(self.env, n, run, self.seed, self.params)
+        return world_counts(self.world, n, run, self.seed)
 
 
 def _own_cells(study: _OwnCells, progress: Progress | None, only_cached: bool) -> pd.DataFrame:
@@ -452,7 +449,7 @@ class _MisspecCells(_OwnCells):
 
     def descriptor(self, cell) -> dict:
         method, factor, n, run = cell
-        return {"study": "misspec", "env": self.env, "env_params": self.params, "method": method, "factor": factor,
+        return {"study": "misspec", **self.world.descriptor(), "method": method, "factor": factor,
                 "radius": self.radius, "n": n, "run": run, "seed": self.seed,
                 "backend": self.config.estimation_backend}
 
@@ -497,7 +494,7 @@ class _UncertaintyCells(_OwnCells):
 
     def descriptor(self, cell) -> dict:
         method, uncertainty, radius, n, run = cell
-        return {"study": "uncertainty", "env": self.env, "env_params": self.params, "method": method,
+        return {"study": "uncertainty", **self.world.descriptor(), "method": method,
                 "uncertainty": uncertainty, "radius": radius, "n": n, "run": run, "seed": self.seed,
                 "backend": self.config.estimation_backend}
 

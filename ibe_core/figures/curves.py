@@ -23,9 +23,15 @@ import pandas as pd
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from ibe_core.envs import title as title_of
+from ibe_core import envs as _envs
 from ibe_core.experiments.registry import REFERENCE_METHODS, method_info
 from ibe_core.experiments.summary import summarize, t_half_width
+
+
+def title_of(env: str) -> str:
+    """A panel's title: a built-in environment's title, or a given problem's own name (rows of ``sweep(problem)``)."""
+    return _envs.title(env) if env in _envs.names() else str(env)
+
 
 METRIC_TITLES = {
     "tv_error": "mean TV(P̂, Pt) over pairs",

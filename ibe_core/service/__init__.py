@@ -77,6 +77,7 @@ from ibe_core.service.experiments import (
     is_study,
     sweep_cells,
     sweep_figures,
+    sweep_limits,
     sweep_methods,
     sweep_rows,
     sweep_size,
@@ -96,6 +97,7 @@ from ibe_core.service.params import (
     method_label,
     params_key,
     problem,
+    sweep_env,
     target_counts,
 )
 from ibe_core.service.policy import (
@@ -191,7 +193,9 @@ __all__ = [
     "slice_names",
     "state_labels",
     "sweep_cells",
+    "sweep_env",
     "sweep_figures",
+    "sweep_limits",
     "sweep_methods",
     "sweep_rows",
     "sweep_size",

@@ -26,9 +26,9 @@ from ibe_core.service.params import (
     check_count,
     check_pair,
     check_sizes,
-    make_kwargs,
     problem,
     size_by_size,
+    sweep_env,
 )
 
 # numba's first use in a process (loading moment IBE's compiled code) takes about a second: a server
@@ -54,9 +54,10 @@ def tv_error_size(env: str, params: Params, methods: Sequence[str], n: int, runs
     DataFrame with columns :data:`TV_COLUMNS`, one row per (method, run) plus
     the :data:`TV_REFERENCE` rows holding TV(Ps, Pt), the error of using the source.
     """
-    rows = experiments.sweep(env, methods=[*methods, TV_REFERENCE], sample_sizes=[check_budget(n)],
+    world, env_params = sweep_env(env, params)
+    rows = experiments.sweep(world, methods=[*methods, TV_REFERENCE], sample_sizes=[check_budget(n)],
                              runs=check_count(runs, "runs", 1, MAX_RUNS), setting="nonrobust", seed=seed,
-                             env_params=make_kwargs(params), metrics=("tv_error",))
+                             env_params=env_params, metrics=("tv_error",))
     return rows[list(TV_COLUMNS)]
 
 

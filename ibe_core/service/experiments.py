@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 import pandas as pd
 
-from ibe_core import experiments
+from ibe_core import experiments, side_info
 from ibe_core.checks import check_choice
 from ibe_core.experiments import FigureSpec, studies
 from ibe_core.experiments.figures import STUDIES
@@ -26,9 +26,18 @@ from ibe_core.service.params import (
     check_count,
     check_sizes,
     check_tv_radius,
-    make_kwargs,
+    problem,
     size_by_size,
+    sweep_env,
 )
+from ibe_core.service.uploads import split_transitions
+
+#: The feature names of a problem without features of its own (``io.load_problem`` of a file without them).
+INDEX_FEATURES = ("state index",)
+#: The sweep methods that read the problem's features.
+FEATURE_METHODS = ("moment", "fqi", "iwfqi")
+#: The sweep methods that need a finite density ratio Pt / Ps.
+DENSITY_METHODS = ("density_global", "density_local")
 
 
 def sweep_figures() -> dict[int | str, str]:
@@ -81,9 +90,10 @@ def sweep_size(env: str, params: Params, figure: int, methods: Sequence[str], n:
     Paper figures only: a study runs through :func:`sweep_cells`.
     """
     spec = experiments.FIGURES[check_choice(figure, experiments.sweep_figure_numbers(), "figure")]
+    world, env_params = sweep_env(env, params)
     return experiments.sweep(
-        env, methods=list(methods), sample_sizes=[check_budget(n)], runs=check_count(runs, "runs", 1, MAX_RUNS),
-        setting=spec.setting, radius=check_tv_radius(radius, "radius R"), seed=seed, env_params=make_kwargs(params),
+        world, methods=list(methods), sample_sizes=[check_budget(n)], runs=check_count(runs, "runs", 1, MAX_RUNS),
+        setting=spec.setting, radius=check_tv_radius(radius, "radius R"), seed=seed, env_params=env_params,
     )
 
 
@@ -121,6 +131,31 @@ def sweep_rows(
     return size_by_size(sizes, lambda n: size_sweep(env, params, figure, methods, n, runs, seed, radius), progress)
 
 
+def sweep_limits(env: str, params: Params) -> dict:
+    """What the sweeps can run on a problem: the methods they cannot (not offered) and caveats on the others.
+
+    Built-in worlds and uploaded problems alike: density IBE needs the target to stay on the
+    source's support (``side_info.density_ratio``), and a problem without features of its own
+    (:data:`INDEX_FEATURES`) gives moment IBE, FQI and IWFQI the state index as their one feature.
+
+    Returns
+    -------
+    dict with ``unavailable`` (dict method -> one-line reason) and ``notes`` (list of one-line
+    caveats on methods that are offered).
+    """
+    prob = problem(env, split_transitions(params)[0])
+    unavailable: dict[str, str] = {}
+    try:
+        side_info.density_ratio(prob.source.P, prob.target.P)
+    except ValueError as exc:
+        unavailable = dict.fromkeys(DENSITY_METHODS, str(exc))
+    notes = []
+    if tuple(prob.feature_names) == INDEX_FEATURES:
+        notes.append("This problem has no features of its own: moment IBE, FQI and IWFQI use the state index "
+                     "scaled to [0, 1] as its one feature.")
+    return {"unavailable": unavailable, "notes": notes}
+
+
 # --------------------------------------------------------------------------- a sweep a teacher can steer
 
 
@@ -154,7 +189,8 @@ def sweep_cells(env: str, params: Params, figure: int | str, methods: Sequence[s
     Parameters
     ----------
     env, params, figure, methods, sizes, runs, seed, radius
-        As on the page (``params`` a :func:`~ibe_core.service.params_key`).
+        As on the page (``params`` a :func:`~ibe_core.service.params_key`); an uploaded
+        problem is swept as it is, its cells keyed by its content (``service.sweep_env``).
     cache_dir : str or Path, optional
         The per-cell cache (the app passes one directory per server).
     progress : callable(done, total), optional
@@ -170,13 +206,14 @@ def sweep_cells(env: str, params: Params, figure: int | str, methods: Sequence[s
         Sweep rows (``experiments.ROW_COLUMNS``), or a study's rows.
     """
     spec = figure_spec(figure)
+    world, env_params = sweep_env(env, params)
     common = {"sample_sizes": list(check_sizes(sizes)), "runs": check_count(runs, "runs", 1, MAX_RUNS),
-              "seed": seed, "radius": check_tv_radius(radius, "radius R"), "env_params": make_kwargs(params),
+              "seed": seed, "radius": check_tv_radius(radius, "radius R"), "env_params": env_params,
               "cache_dir": cache_dir, "progress": progress, "only_cached": only_cached}
     methods = list(sweep_methods(figure, methods))
     if spec.is_study:
-        return studies.study_rows(spec.number, env, methods, **common)
-    return experiments.sweep(env, methods=methods, setting=spec.setting, **common)
+        return studies.study_rows(spec.number, world, methods, **common)
+    return experiments.sweep(world, methods=methods, setting=spec.setting, **common)
 
 
 class SweepProgress:

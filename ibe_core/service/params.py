@@ -87,6 +87,19 @@ def problem(env: str, params: Params) -> ShiftProblem:
     return prob if sample is None else uploads.attach(prob, sample)
 
 
+def sweep_env(env: str, params: Params) -> tuple[str | ShiftProblem, dict | None]:
+    """What the experiment engine sweeps for a page's ``(env, params)``: ``(env, envs.make keywords)``,
+    or for an uploaded problem ``(the problem itself, None)`` (its cells are keyed by its content).
+
+    Uploaded transitions in ``params`` are dropped: a sweep over ``n`` draws its own samples of
+    every size from the target kernel.
+    """
+    params, _ = uploads.split_transitions(params)
+    if env == uploads.UPLOADED:
+        return problem(env, params), None
+    return env, make_kwargs(params)
+
+
 def check_budget(n) -> int:
     """A sample budget: a whole number of transitions in [1, MAX_BUDGET]."""
     return checks.check_budget(n, "sample budget n", 1, MAX_BUDGET)
