@@ -24,9 +24,10 @@ st.latex(
 
 cfg, view = sidebar.page_context()
 
+offered = sidebar.offered_methods(cfg, list(service.ESTIMATORS))
+sidebar.keep_valid("est_methods", offered)
 c1, c2, c3 = st.columns([2, 2, 1])
-methods = c1.multiselect("estimators", list(service.ESTIMATORS), key="est_methods",
-                         format_func=service.method_label)
+methods = c1.multiselect("estimators", offered, key="est_methods", format_func=service.method_label)
 sizes = c2.multiselect("sample budgets n", SIZE_CHOICES, key="est_sizes")
 runs = c3.slider("runs", 1, 20, key="est_runs")
 

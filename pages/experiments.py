@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, links, sidebar
+from ui import cache, charts, links, sidebar, uploads
 from ui.figures import figure_for
 
 SIZE_CHOICES = list(links.EXP_SIZES)
@@ -36,8 +36,9 @@ if spec.is_study:
     st.caption(f"Beyond the paper: {spec.beyond}")
 elif figure not in own:
     drawn = ", ".join(sidebar.pretty(e) for e in spec.envs)
-    st.caption(f"Fig. {figure} shows {drawn}; this is the same study on {sidebar.pretty(cfg.env)}.")
-options, _ = service.figure_methods(figure)
+    here = sidebar.pretty(cfg.env, uploads.problem_name(st.session_state))
+    st.caption(f"Fig. {figure} shows {drawn}; this is the same study on {here}.")
+options = sidebar.offered_methods(cfg, service.figure_methods(figure)[0])
 sidebar.keep_valid("exp_methods", options)
 methods = c2.multiselect("methods", options, key="exp_methods", format_func=service.method_label,
                          help=f"At most {sidebar.READABLE_CURVES} curves keep the figure readable on a projector.")

@@ -207,8 +207,6 @@ def test_a_good_problem_upload_drives_every_page():
     for page in PAGES[1:]:
         at.switch_page(f"pages/{page}.py").run()
         assert not at.exception and not errors(at), (page, at.exception, errors(at))
-        if page in uploads.SWEEP_PAGES:
-            assert any("cannot run on an uploaded problem" in w.value for w in at.warning)
     at.switch_page("pages/policy.py").run()
     assert {b.label for b in at.get("download_button")} >= {"Download its policy (CSV)"}
 

@@ -53,8 +53,8 @@ def check_size(env: str, params: service.Params) -> None:
     pairs = view["n_states"] * view["n_actions"]
     if pairs > MAX_PAIRS:
         raise ValueError(
-            f"this map gives {view['n_states']} states x {view['n_actions']} actions = {pairs} state-action pairs; "
-            f"this page computes on at most {MAX_PAIRS} (the server is shared). Use a smaller map, or the "
+            f"this problem has {view['n_states']} states x {view['n_actions']} actions = {pairs} state-action pairs; "
+            f"this page computes on at most {MAX_PAIRS} (the server is shared). Use a smaller map or problem, or the "
             "command line (python -m ibe_core) for larger problems."
         )
 
@@ -84,6 +84,11 @@ def feature_maps(env: str, params: service.Params) -> list[str]:
 @_data
 def side_info_view(env, params, kind, feature_map, mode, amount, n, seed, s, a) -> dict:
     return service.side_info_view(env, params, kind, feature_map, mode, amount, n, seed, s, a)
+
+
+@_data
+def sweep_limits(env: str, params: service.Params) -> dict:
+    return service.sweep_limits(env, params)
 
 
 @_data

@@ -366,16 +366,30 @@ def page_context() -> tuple[Settings, dict]:
     """What a page starts from: the shared settings and the environment's view (``cache.environment_view``).
 
     A malformed map or another invalid setting is shown as ``st.error`` and stops the page run
-    (``cache.user_errors``), so the page below never sees it.
+    (``cache.user_errors``), so the page below never sees it.  On a sweep page, uploaded
+    transitions of this environment are not used, and the page says so (``uploads.sweep_note``).
     """
-    if uploads.sweep_page(st.session_state) and st.session_state["env"] == uploads.UPLOADED:
-        st.warning("This page's sweeps run on the experiment engine, which builds the built-in environments by "
-                   "name and cannot run on an uploaded problem. The Environment, Side information, Policy, "
-                   "Planning and Robust pages use it; choose a built-in environment in the sidebar for this page.")
-        st.stop()
     with cache.user_errors():
         cfg = settings()
-        return cfg, cache.environment_view(cfg.env, cfg.params)
+        view = cache.environment_view(cfg.env, cfg.params)
+    if uploads.sweep_page(st.session_state):
+        uploads.sweep_note(st.session_state, cfg.env, view["n_states"], view["n_actions"])
+    return cfg, view
+
+
+def offered_methods(cfg: Settings, options: list[str]) -> list[str]:
+    """The sweep methods of ``options`` this problem can run, with one line per reason for those left out
+    and per caveat on the others (``service.sweep_limits``)."""
+    with cache.user_errors():
+        limits = cache.sweep_limits(cfg.env, cfg.params)
+    for kind, lead in (("unavailable", "Not offered for this problem — "), ("caveats", "")):
+        by_reason: dict[str, list[str]] = {}
+        for method in options:
+            if method in limits[kind]:
+                by_reason.setdefault(limits[kind][method], []).append(service.method_label(method))
+        for reason, labels in by_reason.items():
+            st.caption(f"{lead}{', '.join(labels)}: {reason}.")
+    return [m for m in options if m not in limits["unavailable"]]
 
 
 def readable_methods(figure: int) -> list[str]:

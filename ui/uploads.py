@@ -10,7 +10,9 @@ what it had.
 An uploaded problem is the environment ``service.uploads.UPLOADED``; uploaded
 transitions belong to the environment (and its state and action counts) they
 were checked against, and replace the simulated target sample there, except
-on the sweep pages (:data:`SWEEP_PAGES`), which draw samples of many sizes.
+on the sweep pages (:data:`SWEEP_PAGES`), which draw samples of many sizes
+(:func:`sweep_note` says so there).  The sweep pages run on an uploaded
+problem as on a built-in world (the engine keys its cells by the problem's content).
 """
 from __future__ import annotations
 
@@ -25,8 +27,7 @@ TRANSITIONS = "_upload_transitions"  # dict: name, key, data, env, n_states, n_a
 ERRORS = "_upload_errors"            # widget key -> (file id, message) of the refused file it holds
 PROBLEM_WIDGET = "upload_problem_file"
 TRANSITIONS_WIDGET = "upload_transitions_file"
-#: Pages whose curves draw fresh target samples of many sizes (uploaded transitions do not apply there,
-#: and the sweep engine rebuilds environments by name, which an uploaded problem does not have).
+#: Pages whose curves draw fresh target samples of many sizes (uploaded transitions do not apply there).
 SWEEP_PAGES = ("Estimation", "Experiments")
 PAGE = "_page_title"
 
@@ -80,6 +81,14 @@ def in_use(state, env: str, n_states: int | None, n_actions: int | None) -> list
 
 def sweep_page(state) -> bool:
     return state.get(PAGE) in SWEEP_PAGES
+
+
+def sweep_note(state, env: str, n_states: int, n_actions: int) -> None:
+    """On a sweep page: one line saying that the uploaded transitions of ``env``, if any, are not used here."""
+    held = transitions_for(state, env, n_states, n_actions)
+    if held is not None:
+        st.info(f"The uploaded target transitions ({held['name']}) are not used here: a sweep over n draws its "
+                "own samples of every size n from the target kernel. The other pages use them.", icon="📂")
 
 
 def _refuse(state, widget: str, file, exc: ValueError) -> None:

@@ -132,7 +132,7 @@ def sweep_rows(
 
 
 def sweep_limits(env: str, params: Params) -> dict:
-    """What the sweeps can run on a problem: the methods they cannot (not offered) and caveats on the others.
+    """What the sweeps can run on a problem: the methods they cannot (not offered), and caveats on others.
 
     Built-in worlds and uploaded problems alike: density IBE needs the target to stay on the
     source's support (``side_info.density_ratio``), and a problem without features of its own
@@ -140,8 +140,7 @@ def sweep_limits(env: str, params: Params) -> dict:
 
     Returns
     -------
-    dict with ``unavailable`` (dict method -> one-line reason) and ``notes`` (list of one-line
-    caveats on methods that are offered).
+    dict with ``unavailable`` and ``caveats``, each a dict method -> one-line reason.
     """
     prob = problem(env, split_transitions(params)[0])
     unavailable: dict[str, str] = {}
@@ -149,11 +148,11 @@ def sweep_limits(env: str, params: Params) -> dict:
         side_info.density_ratio(prob.source.P, prob.target.P)
     except ValueError as exc:
         unavailable = dict.fromkeys(DENSITY_METHODS, str(exc))
-    notes = []
+    caveats: dict[str, str] = {}
     if tuple(prob.feature_names) == INDEX_FEATURES:
-        notes.append("This problem has no features of its own: moment IBE, FQI and IWFQI use the state index "
-                     "scaled to [0, 1] as its one feature.")
-    return {"unavailable": unavailable, "notes": notes}
+        caveats = dict.fromkeys(FEATURE_METHODS, "this problem has no features of its own; its one feature is the "
+                                                 "state index scaled to [0, 1]")
+    return {"unavailable": unavailable, "caveats": caveats}
 
 
 # --------------------------------------------------------------------------- a sweep a teacher can steer
