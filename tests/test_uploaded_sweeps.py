@@ -7,6 +7,7 @@ get the arrays with the sweep's context.
 """
 from __future__ import annotations
 
+import base64
 import io as pyio
 import json
 from pathlib import Path
@@ -172,7 +173,6 @@ def curves(at: AppTest, key: str) -> list[float]:
     for trace in spec["data"]:
         y = trace.get("y")
         if isinstance(y, dict) and "bdata" in y:
-            import base64
             y = np.frombuffer(base64.b64decode(y["bdata"]), dtype=y["dtype"]).tolist()
         values += [float(v) for v in (y or []) if v is not None]
     return values
@@ -207,6 +207,14 @@ def test_estimation_and_experiments_run_on_an_uploaded_problem():
     at.multiselect(key="exp_methods").set_value(["vanilla", "moment", "distance"]).run()
     fine(at)
     assert summary(at).startswith(f"{total + 2} cells: 2 computed now, {total} from earlier runs")
+    # Stop shows the finished cells of the uploaded problem (read back by its content)
+    state = at.session_state
+    params = service.problem_params(state[uploads.PROBLEM]["key"])
+    at.session_state["exp_stopped"] = (service.UPLOADED, params, 3, ("vanilla", "moment", "distance"), (10,), 2, 0,
+                                       state["exp_radius"])
+    at.run()
+    fine(at)
+    assert any(i.value.startswith(f"Stopped after {total + 2} of {total + 2} cells") for i in at.info)
 
 
 def test_a_problem_without_features_offers_what_works_and_says_why():
