@@ -91,7 +91,7 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     """
     Ps = kernels.check_kernel(Ps, "Ps")
     sparse = kernels.is_sparse(Ps)
-    counts = kernels.check_counts(counts, Ps) if sparse else _lean_counts(counts, Ps.shape)
+    counts = kernels.check_counts(counts, Ps, keep_integers=True) if sparse else _lean_counts(counts, Ps.shape)
     check_choice(backend, BACKENDS, "backend")
     if sparse and backend != "fast":
         raise ValueError("backend 'cvxpy' needs a dense kernel; convert with ibe_core.kernels.to_dense "
@@ -112,6 +112,7 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
         if info is not None and backend == "fast":
             _check_block(p, info, block)
         rows.write(out, block, p)
+        del block, p  # (before the next block is built: two blocks' tables alive at once would double the peak)
     return out
 
 

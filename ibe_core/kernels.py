@@ -162,8 +162,11 @@ def _locate(P, bad: np.ndarray, A: int, name: str) -> str:
     return f"{name} {row_label(k, A)}, column {int(P.indices[i])}"
 
 
-def _canonical(P, name: str):
-    """``P`` with float64 values, valid structure and sorted, unique column indices (a copy only if needed)."""
+def _canonical(P, name: str, floats: bool = True):
+    """``P`` with float64 values, valid structure and sorted, unique column indices (a copy only if needed).
+
+    ``floats=False`` keeps integer values as they are (no float copy).
+    """
     data = P.data
     kind = data.dtype.kind
     if kind == "c":
@@ -180,7 +183,7 @@ def _canonical(P, name: str):
         raise ValueError(f"{name} has an invalid CSR structure (indptr); build it with scipy.sparse.csr_array")
     if indices.size and (indices.min() < 0 or indices.max() >= S):
         raise ValueError(f"{name} has a column index outside [0, {S}); build it with scipy.sparse.csr_array")
-    if data.dtype != np.float64:
+    if data.dtype != np.float64 and (floats or data.dtype.kind not in "iu"):
         P = type(P)((np.asarray(data, dtype=np.float64), indices, indptr), shape=P.shape, copy=False)
     if not P.has_canonical_format:
         P = P.copy()
@@ -202,17 +205,21 @@ def check_kernel_pair(P, Q, names: tuple[str, str] = ("Ps", "Pt")):
     return P, Q
 
 
-def check_counts(counts, like):
+def check_counts(counts, like, keep_integers: bool = False):
     """Validate counts for the checked kernel ``like``: same kind, whole numbers in ``[0, 2**53]``.
 
     Parameters
     ----------
     counts : array_like of shape (S, A, S), or CSR of shape (S*A, S)
     like : checked kernel (dense or sparse)
+    keep_integers : bool
+        Sparse counts with integer values keep them (no float64 copy of the
+        values; a reader gathering them into float tables needs none).
 
     Returns
     -------
     ndarray of shape (S, A, S), float64, or canonical CSR of shape (S*A, S), float64
+    (or of the input's integer dtype with ``keep_integers``)
     """
     if is_sparse(counts) != is_sparse(like):
         raise ValueError(
@@ -224,11 +231,14 @@ def check_counts(counts, like):
     _sparse_shape(counts, "counts")
     if counts.shape != like.shape:
         raise ValueError(f"counts has shape {counts.shape}; expected {like.shape} to match the kernel")
-    c = _canonical(counts, "counts")
-    _check_stored(c, "counts", (
+    c = _canonical(counts, "counts", floats=not keep_integers)
+    rules = (
         (lambda x: ~np.isfinite(x), "counts must be finite"), (lambda x: x < 0, "counts must be nonnegative"),
         (lambda x: x != np.round(x), "counts must be whole numbers"),
-        (lambda x: x > MAX_COUNT, "counts must be at most 2^53 (exact in float64)")))
+        (lambda x: x > MAX_COUNT, "counts must be at most 2^53 (exact in float64)"))
+    if c.data.dtype.kind in "iu":  # finite whole numbers already: no rounded copy of the values
+        rules = rules[1:2] + rules[3:]
+    _check_stored(c, "counts", rules)
     return c
 
 

@@ -97,34 +97,30 @@ class Sparse:
     def __init__(self, counts, Ps):
         self.S, self.A = kernels.shape_of(Ps)
         self.counts, self.Ps = counts, Ps
-        # the estimate's structure: source support plus observed states (stored zeros dropped); on
-        # unsampled rows its values are the source row's (the counts there are 0)
-        union = type(Ps)(Ps + counts)
-        union.eliminate_zeros()
-        union.sort_indices()
-        self.union = union
-        self.sampled = kernels.row_sums(counts) > 0
+        # the estimate's structure: source support plus observed states; its values are the source's, which
+        # unsampled rows keep (the prior) and sampled rows' answers overwrite
+        self.union = support_union(Ps, counts)
+        self.sampled = kernels.row_max(counts) > 0  # (counts are nonnegative: a row is sampled iff one is positive)
 
     def with_prior(self, prior: str):
         out = self.union
         if prior == "uniform":
-            lengths = np.diff(out.indptr)
-            for_row = np.repeat(np.where(self.sampled, 0.0, 1.0 / np.maximum(lengths, 1)), lengths)
-            np.copyto(out.data, for_row, where=for_row > 0)
+            empty = np.flatnonzero(~self.sampled)
+            lengths = out.indptr[empty + 1] - out.indptr[empty]
+            out.data[_positions(out, empty)] = np.repeat(1.0 / np.maximum(lengths, 1), lengths)
         return out
 
     def blocks(self):
         sampled = np.flatnonzero(self.sampled)
         lengths = np.diff(self.union.indptr)[sampled]
-        budget = max(_MIN_BLOCK, self.union.nnz // 8)
-        # consecutive rows whose tables (padded to the block's widest) stay within the budget
+        budget = max(_MIN_BLOCK, self.union.nnz // 16)
+        # as many consecutive rows as keep their table (padded to the block's widest) within the budget, at
+        # least one; a sampled row stores an entry at least, so a block has at most `budget` rows
         start = 0
         while start < sampled.size:
-            end = start + 1
-            widest = lengths[start]
-            while end < sampled.size and max(widest, lengths[end]) * (end + 1 - start) <= budget:
-                widest = max(widest, lengths[end])
-                end += 1
+            window = lengths[start:start + budget]
+            fits = np.maximum.accumulate(window) * np.arange(1, window.size + 1) <= budget
+            end = start + max(1, int(np.count_nonzero(fits)))  # (fits is True, then False)
             rows = sampled[start:end]
             idx, width = _table(self.union, rows)
             yield Block(rows, _gather(self.counts, rows, idx, width), _gather(self.Ps, rows, idx, width), idx, width,
@@ -133,6 +129,91 @@ class Sparse:
 
     def write(self, out, block: Block, p: np.ndarray) -> None:
         out.data[_positions(out, block.rows)] = p[np.arange(p.shape[1])[None, :] < block.width[:, None]]
+
+
+def support_union(P, Q):
+    """The positive entries of ``P`` and of ``Q`` (canonical CSR of one shape) as one canonical CSR of ``P``'s class.
+
+    Its values are ``P``'s (0 where only ``Q`` is positive).  It is built in
+    chunks of rows, in two passes (row lengths and the entries of ``Q`` that
+    ``P`` lacks, then the entries), so that nothing the size of the
+    matrices is allocated but the answer and those extra entries' keys --
+    scipy's ``P + Q`` holds room for both matrices' entries, in 64-bit
+    indices, and sorting its result copies again.  Indices are 32-bit when
+    they fit (as scipy builds them).
+
+    Returns
+    -------
+    CSR of shape ``P.shape``, float64, canonical
+        Row ``k`` stores, in ascending order, the columns ``j`` with
+        ``P[k, j] > 0`` or ``Q[k, j] > 0`` (stored zeros are not support).
+    """
+    N, S = P.shape
+    chunks = _chunks(P.indptr, Q.indptr)
+    lengths = np.empty(N, dtype=np.int64)
+    extras = []  # per chunk: keys (k - r0)·S + j, ascending, of Q's positive entries that P lacks
+    for r0, r1 in chunks:
+        rows, cols, _ = _positive(P, r0, r1)
+        keys = rows * S + cols
+        q_rows, q_cols, _ = _positive(Q, r0, r1)
+        extra = _not_in(q_rows * S + q_cols, keys)
+        extras.append(extra)
+        lengths[r0:r1] = np.bincount(rows, minlength=r1 - r0)
+        if extra.size:
+            lengths[r0:r1] += np.bincount(extra // S, minlength=r1 - r0)
+    nnz = int(lengths.sum())
+    index = np.int32 if max(nnz, S) <= np.iinfo(np.int32).max else np.int64
+    indptr = np.zeros(N + 1, dtype=index)
+    np.cumsum(lengths, out=indptr[1:])
+    del lengths
+    indices, data = np.empty(nnz, dtype=index), np.empty(nnz)
+    for (r0, r1), extra in zip(chunks, extras):
+        rows, cols, values = _positive(P, r0, r1)
+        lo = int(indptr[r0])
+        if not extra.size:  # (the common case: every observed state is in the source's support)
+            indices[lo:lo + cols.size], data[lo:lo + cols.size] = cols, values
+            continue
+        both = np.concatenate([rows * S + cols, extra])
+        order = np.argsort(both, kind="stable")  # the two ascending, disjoint key lists merged in one pass
+        hi = lo + both.size
+        np.remainder(both[order], S, out=indices[lo:hi], casting="unsafe")  # (columns fit the index type)
+        data[lo:hi] = np.concatenate([values, np.zeros(extra.size)])[order]
+    out = type(P)((data, indices, indptr), shape=P.shape, copy=False)
+    out.has_canonical_format = True  # columns ascend in every row, none repeated
+    return out
+
+
+def _chunks(*indptrs) -> list[tuple[int, int]]:
+    """Ranges of rows holding about a sixteenth of the matrices' entries together (at least ``_MIN_BLOCK``)."""
+    ends = sum(p.astype(np.int64) for p in indptrs)  # entries of all matrices before each row, shape (N + 1,)
+    total = int(ends[-1])
+    step = max(_MIN_BLOCK, total // 16)
+    cuts = np.unique(np.concatenate([[0], np.searchsorted(ends, np.arange(step, total, step)), [ends.size - 1]]))
+    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def _not_in(other: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """The keys of ``other`` missing from ``keys`` (both ascending, no repeats), ascending."""
+    both = np.concatenate([keys, other])
+    order = np.argsort(both, kind="stable")  # timsort: one linear merge of the two runs, keys first on a tie
+    ranked = both[order]
+    tie = ranked[1:] == ranked[:-1]
+    if np.count_nonzero(tie) == other.size:  # the common case: all of them are there
+        return other[:0]
+    found = np.zeros(both.size, dtype=bool)
+    found[order[1:][tie]] = True  # the second of a tie is other's
+    return other[~found[keys.size:]]
+
+
+def _positive(M, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``k - r0`` (int64), columns and values of the positive stored entries of rows ``r0:r1`` (storage order)."""
+    lo, hi = int(M.indptr[r0]), int(M.indptr[r1])
+    rows = np.repeat(np.arange(r1 - r0), np.diff(M.indptr[r0:r1 + 1]))
+    cols, values = M.indices[lo:hi], M.data[lo:hi]
+    positive = values > 0
+    if positive.all():
+        return rows, cols, values
+    return rows[positive], cols[positive], values[positive]
 
 
 def _positions(M, rows: np.ndarray) -> np.ndarray:
