@@ -24,8 +24,15 @@ matrices (:mod:`ibe_core.kernels`); the estimate has the kind of the source.
 A sparse estimate's row stores the support of the source row plus the
 observed next states (:data:`SUPPORT_RULE` says what that means for moment
 IBE's unobserved coordinates and for the uniform prior).  Rows are solved in
-blocks written straight into the estimate, so the peak memory stays within
-about twice one kernel array (dense) or its stored entries (sparse).
+blocks written straight into the estimate, and read-only inputs are validated
+without copies (integer counts are never converted to float), so the peak
+traced memory of a fast estimate stays within 3× one kernel array (dense:
+``8·S·A·S`` bytes) or 3× the source's stored bytes (sparse: values, column
+indices and row pointers) -- about 2× and below at 10⁴ pairs and more.  A
+sparse estimate needs about one source's worth itself (its indices are
+32-bit where they fit); observed states outside the source's support add
+entries to it, and so to the peak.  On tiny kernels the minimum block size
+(a few thousand entries) dominates the ratio.
 """
 from __future__ import annotations
 

@@ -1,7 +1,10 @@
 """Estimation on sparse kernels (agreement with the dense path) and its peak memory."""
 from __future__ import annotations
 
+import functools
+import sys
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +15,11 @@ from hypothesis import strategies as st
 from ibe_core import estimation as est
 from ibe_core import kernels, sampling
 from ibe_core import side_info as si
+from ibe_core._ibe import rows
+
+# The scale benchmark's Garnet pairs (bench/bench_scale_estimation.py)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_scale_estimation import PER_PAIR, garnet_pair  # noqa: E402
 
 AGREE = 1e-10           # distance, density and vanilla: the same exact rule on the same rows
 MOMENT_OBSERVED = 1e-8  # moment: observed coordinates, both at the end of the central path (τ ≈ 1e-13)
@@ -126,3 +134,56 @@ def test_peak_memory_is_a_few_kernels_sparse(method):
     prior = "source" if method == "vanilla_source" else None
     est.estimate(counts, Ps, info, prior=prior)
     assert _peak(lambda: est.estimate(counts, Ps, info, prior=prior)) <= PEAK_KERNELS * kernels.kernel_bytes(Ps)
+
+
+@functools.cache
+def _garnet_problem(pairs: int, index: str):
+    """The benchmark's problem with the kernels' index arrays in ``index`` (scipy builds int32 from dense arrays)."""
+    Ps, Pt, phi = garnet_pair(pairs)
+    Ps, Pt = (sp.csr_array((M.data, M.indices.astype(index), M.indptr.astype(index)), shape=M.shape) for M in (Ps, Pt))
+    return sampling.sample_counts(Pt, PER_PAIR * pairs, np.random.default_rng(1)), Ps, Pt, phi
+
+
+@pytest.mark.parametrize("index", ["int32", "int64"])
+@pytest.mark.parametrize("method", est.METHODS)
+def test_sparse_peak_memory_is_within_three_times_the_source_at_scale(method, index):
+    # 10^4 pairs, 5 next states per row, 10 samples per pair; the unit is the source's stored bytes (values,
+    # column indices and row pointers): the estimate itself, on the source's support, is about one of them
+    counts, Ps, Pt, phi = _garnet_problem(10_000, index)
+    info = None if method.startswith("vanilla") else si.oracle(method, Ps, Pt, features=phi)
+    prior = "source" if method == "vanilla_source" else None
+    est.estimate(counts, Ps, info, prior=prior)
+    assert _peak(lambda: est.estimate(counts, Ps, info, prior=prior)) <= PEAK_KERNELS * kernels.kernel_bytes(Ps)
+
+
+def _random_csr(rng, N, S, density, index, integers):
+    """A canonical CSR (N, S) with some stored zeros and some empty rows, index arrays in ``index``."""
+    dense = np.where(rng.random((N, S)) < density, rng.integers(0, 4, size=(N, S)), 0).astype(float)
+    dense[rng.random(N) < 0.2] = 0.0
+    M = sp.csr_array(dense)
+    M.data[rng.random(M.nnz) < 0.2] = 0.0  # stored zeros (not support)
+    if not integers:
+        M.data *= rng.random(M.nnz) + 0.5
+    data = M.data.astype(np.int64) if integers else M.data
+    return sp.csr_array((data, M.indices.astype(index), M.indptr.astype(index)), shape=(N, S))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), N=st.integers(1, 40), S=st.integers(1, 12),
+       density=st.sampled_from([0.0, 0.1, 0.4, 1.0]), index=st.sampled_from(["int32", "int64"]),
+       integers=st.booleans(), chunk=st.sampled_from([1, 7, 4096]))
+def test_support_union_is_the_union_of_positive_entries(seed, N, S, density, index, integers, chunk):
+    rng = np.random.default_rng(seed)
+    P = _random_csr(rng, N, S, 0.3, index, False)
+    Q = _random_csr(rng, N, S, density, index, integers)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(rows, "_MIN_BLOCK", chunk)  # (many chunks of rows, down to one entry each)
+        U = rows.support_union(P, Q)
+    U.check_format(full_check=True)
+    support = (P.toarray() > 0) | (Q.toarray() > 0)
+    got = np.zeros((N, S), dtype=bool)
+    got[np.repeat(np.arange(N), np.diff(U.indptr)), U.indices] = True
+    assert U.nnz == support.sum() and (got == support).all()  # each entry once, exactly the union
+    assert all((np.diff(U.indices[U.indptr[k]:U.indptr[k + 1]]) > 0).all() for k in range(N))
+    np.testing.assert_array_equal(U.toarray(), np.where(P.toarray() > 0, P.toarray(), 0.0))  # P's values
+    assert type(U) is type(P) and U.has_canonical_format and U.data.dtype == np.float64

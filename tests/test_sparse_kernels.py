@@ -155,6 +155,25 @@ def test_counts_are_checked_in_the_kernel_kind(pair):
         kernels.check_counts(sp.csr_array(np.ones((30, 5))), Q)
 
 
+def test_integer_counts_can_be_kept_without_a_float_copy(pair):
+    _, Q = pair
+    c = sampling.sample_counts(Q, 50, np.random.default_rng(0))
+    kept = kernels.check_counts(c, Q, keep_integers=True)
+    assert kept.data.dtype == c.data.dtype and np.shares_memory(kept.data, c.data)
+    np.testing.assert_array_equal(kept.toarray(), kernels.check_counts(c, Q).toarray())
+    bad = c.copy()
+    bad.data[1] = -2
+    with pytest.raises(ValueError, match=r"counts row \d+ \(s=\d, a=\d\), column \d is -2; counts must be nonnegative"):
+        kernels.check_counts(bad, Q, keep_integers=True)
+    bad.data[1] = 2**53 + 2
+    with pytest.raises(ValueError, match="counts must be at most 2"):
+        kernels.check_counts(bad, Q, keep_integers=True)
+    floats = c.astype(np.float64)
+    floats.data[0] = 0.5  # float counts are checked as before, whatever keep_integers says
+    with pytest.raises(ValueError, match="counts must be whole"):
+        kernels.check_counts(floats, Q, keep_integers=True)
+
+
 # --------------------------------------------------------------------------- MDPs
 
 

@@ -5,9 +5,13 @@ source masses).  A dense kernel's rows are its ``(S·A, S)`` view, every state
 a column; a sparse kernel's row ``k`` is a table of its own *candidates* —
 the support of the source row plus the observed next states, sorted — padded
 to the widest row of the block.  Rows are handed out in blocks whose tables
-hold about an eighth of the kernel's entries, so the solvers' working arrays
-stay a fraction of one kernel, and every answer is written straight into the
-estimate (no full-size copies of the inputs, no validation copies).
+hold about an eighth of the kernel's entries (dense) or a sixteenth of the
+estimate's (sparse: a stored entry costs 12-16 bytes, a table entry 8, and
+the solvers keep some twenty tables), so the solvers' working arrays stay a
+fraction of one kernel, and every answer is written straight into the
+estimate (no full-size copies of the inputs, no validation copies).  The
+sparse estimate's structure is built by :func:`support_union` in chunks of
+rows, never as a sum of two matrices.
 
 Symbols: ``N = S·A`` rows, ``B`` rows in a block, ``C`` columns of its table.
 """
