@@ -72,14 +72,18 @@ def _side_info(kind, Ps, Pt, phi, scale):
 # --------------------------------------------------------------------------- comparison helpers
 
 
-def _allowed(info, Ps):
-    """Next states the side information lets carry mass (samples elsewhere are ignored)."""
+def _allowed(info, Ps, rows=None):
+    """Next states the side information lets carry mass (samples elsewhere are ignored).
+
+    For moment side information only the pairs in ``rows`` (a (S, A) mask, default all) are decided.
+    """
     if isinstance(info, si.Distance):
         return (Ps > 0) | (info.d[:, :, None] > 0)
     if isinstance(info, si.Density):
         return info.caps(Ps) > 0
     allowed = np.ones(Ps.shape, dtype=bool)
-    for s, a in np.argwhere((info.delta == 0).any(axis=2) & (Ps <= 0).any(axis=2)):
+    rows = np.ones(Ps.shape[:2], dtype=bool) if rows is None else rows
+    for s, a in np.argwhere(rows & (info.delta == 0).any(axis=2) & (Ps <= 0).any(axis=2)):
         allowed[s, a] = reference._reachable(Ps[s, a], info.features, info.delta[s, a])
     return allowed
 
@@ -137,7 +141,7 @@ def _compare(counts, Ps, info):
     assert si.violation(info, Ps, fast)[sampled].max(initial=0.0) <= tol
     np.testing.assert_array_equal(fast[~sampled], Ps[~sampled])
 
-    allowed = _allowed(info, Ps)
+    allowed = _allowed(info, Ps, sampled)
     f_obj, r_obj = _objective(counts, fast, allowed), _objective(counts, ref, allowed)
     p_obj = _objective(counts, _project(info, Ps, ref, fast), allowed)
     assert np.isfinite(f_obj).all()

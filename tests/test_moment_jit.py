@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from test_estimation import _compare, instances
 
 from ibe_core import estimation as est
@@ -107,14 +108,39 @@ def test_disabled_by_the_environment():
     assert out.stdout.strip() == "False"
 
 
-def test_numpy_twin_is_still_used_for_equalities(monkeypatch):
-    # zero bounds (equalities) are outside the compiled path: the numpy method solves them alone
-    called = []
-    monkeypatch.setattr(moment_jit, "solve_open", lambda *a: called.append(1) or np.zeros(a[2].size, dtype=bool))
-    counts, Ps = np.zeros((4, 1, 4)), np.tile([0.1, 0.4, 0.25, 0.25], (4, 1, 1))
-    counts[0, 0, 3] = 6
-    info = si.Moment(np.array([[0.0], [0.0], [1.0], [2.0]]), np.zeros((4, 1, 1)))
+def _with_some_equalities(instance, seed):
+    """``instance`` with a random half of its moment bounds set to 0 (the source still meets them)."""
+    counts, Ps, info = instance
+    rng = np.random.default_rng(seed)
+    delta = np.where(rng.random(info.delta.shape) < 0.5, 0.0, info.delta)
+    return counts, Ps, si.Moment(info.features, delta)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(instances("moment"), st.integers(0, 2**32 - 1))
+def test_compiled_matches_numpy_twin_with_some_equalities(monkeypatch, instance, seed):
+    _assert_twins(*_with_some_equalities(instance, seed), monkeypatch)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances("moment"), st.integers(0, 2**32 - 1))
+def test_compiled_equalities_match_the_reference(instance, seed):
+    _compare(*_with_some_equalities(instance, seed))
+
+
+def test_equalities_take_the_compiled_path(monkeypatch):
+    # a zero bound pins its coordinate inside the compiled loop: the numpy method is not needed
+    rng = np.random.default_rng(5)
+    S, A = 30, 2
+    phi = np.stack([np.arange(S) % 6, np.arange(S) // 6], axis=1).astype(float)
+    Ps = rng.dirichlet(np.ones(S), size=(S, A))
+    Pt = 0.5 * Ps + 0.5 * rng.dirichlet(np.ones(S), size=(S, A))
+    counts = np.stack([[rng.multinomial(8, Pt[s, a]) for a in range(A)] for s in range(S)])
+    info = si.oracle("moment", Ps, Pt, features=phi)
+    info = si.Moment(phi, np.where(np.arange(2) == 0, 0.0, info.delta))  # the first feature's mean is pinned
+    groups = []
+    monkeypatch.setattr(moment, "_solve_group", lambda grp, seeds: groups.append(grp) or grp.q.copy())
     P = est.estimate(counts, Ps, info)
-    np.testing.assert_allclose(P[0, 0] @ info.features, Ps[0, 0] @ info.features, atol=1e-10)
-    assert not called
-    assert moment.solve_moment is not None
+    assert not groups
+    np.testing.assert_allclose(P[..., :] @ phi[:, 0], Ps @ phi[:, 0], atol=1e-10)

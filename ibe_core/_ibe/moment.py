@@ -38,7 +38,9 @@ dependent or duplicated features are harmless).  A bound ``δ_k = 0`` is an
 equality: the coordinates it pins are fixed (``r = 0`` there) and carry no
 slack, so the central path stays well scaled.  (A bound just above 0 stays
 a box, however thin: treating it as an equality would refuse samples the
-side information allows.)  Rows are solved in groups that share the same
+side information allows.  Only a bound below a moment's rounding, about
+``1e-15`` of the feature's largest magnitude, is taken as 0: see
+:func:`_standardised`.)  Rows are solved in groups that share the same
 set of equalities.
 
 Where the program leaves a choice
@@ -63,7 +65,7 @@ Where the program leaves a choice
   different points near that limit, agree there to about ``1e-6`` on
   Pendulum and within ``1e-2`` on the random test instances.
 - With equalities and a source with zeros, some states may be forced to 0
-  on the whole feasible set (found by one small LP per affected pair); they
+  on the whole feasible set (found by one LP per affected pair); they
   get 0, and observed ones among them have their samples left out of the
   likelihood (they contradict the side information).
 
@@ -93,12 +95,12 @@ then a feasible interior point); the answer is accepted when every state
 outside the set has a positive reduced cost ``ν + ψ_jᵀ y`` (then none carries
 mass at the optimum).  Otherwise the most wanted states join and the set is
 solved again; the few pairs left after that are solved on all states.
-Pairs without a zero bound whose box acts on the coordinates themselves (as
-many independent bounded features as directions, the common case) run this
-working-set method row by row in compiled code (:mod:`.moment_jit`, the
-same method and stopping test); the rows it does not certify, and every
-other pair, take the batched numpy path below, which is the compiled code's
-reference twin.
+Pairs whose box acts on the coordinates themselves (as many independent
+bounded features as directions, the common case; a zero bound then pins its
+coordinate) run this working-set method row by row in compiled code
+(:mod:`.moment_jit`, the same method and stopping test); the rows it does
+not certify, and every other pair, take the batched numpy path below, which
+is the compiled code's reference twin.
 """
 from __future__ import annotations
 
@@ -133,6 +135,7 @@ _COMPACT_AT = 0.3
 _STEP_FRACTION = 0.99
 _HX_CAP = 1e13
 _NEVER_BINDS = 4.0  # a standardised bound this large is never reached (moments move by at most 2)
+_ROUNDING_WIDTH = 1e-15  # a standardised bound below this is a moment's rounding: an equality
 _REPAIR_TOL = 1e-10  # equations met after the repair (scaled units; the contract is 1e-9)
 
 
@@ -181,7 +184,7 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
         return p
     seeds = _extreme_candidates(far, excess[todo], np.where(closed[todo], 0.0, scaled[todo]))
     if moment_jit.ENABLED:  # most rows, compiled; the others (and any it leaves) below
-        done = _solve_compiled(open_coords, n, q, todo, seeds, scaled, closed, p)
+        done = _solve_compiled(open_coords, n, q, todo, seeds, scaled, p)
         todo, seeds = todo[~done], seeds[~done]
         if todo.size == 0:
             return p
@@ -215,8 +218,8 @@ def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.
     The program of :func:`solve_moment` with the states of row ``b`` limited
     to ``idx[b, :width[b]]``: mass may go only there.  Every candidate starts
     in the working set (sparse rows are short), so the compiled loop needs a
-    single round; rows it leaves (zero bounds, rows it cannot certify) are
-    solved one by one by :func:`solve_moment` on their candidates.
+    single round; rows it leaves (rows it cannot certify, features it cannot
+    take) are solved one by one by :func:`solve_moment` on their candidates.
 
     Parameters
     ----------
@@ -238,16 +241,12 @@ def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.
     done = np.zeros(q.shape[0], dtype=bool)
     std, scaled_delta = _standardised(features, delta)
     frame, coords, _ = _setup(std)
-    if moment_jit.ENABLED and frame.rank:
+    if moment_jit.ENABLED and frame.rank and coords.G is None:
         scaled = scaled_delta[:, frame.keep] / frame.norms
-        open_rows = np.flatnonzero(~(scaled <= 0.0).any(axis=1))
-        if coords.G is None and open_rows.size:
-            sub = (n[open_rows], q[open_rows], idx[open_rows], width[open_rows])
-            part = np.zeros(sub[1].shape)
-            ok = moment_jit.solve_local(_unit_counts(sub[0]), sub[1], sub[2], sub[3],
-                                        np.arange(q.shape[1])[None, :] < sub[3][:, None], coords.basis,
-                                        coords.bounds(scaled[open_rows]), part)
-            out[open_rows[ok]], done[open_rows[ok]] = part[ok], True
+        part = np.zeros(q.shape)
+        done = moment_jit.solve_local(_unit_counts(n), q, idx, width, np.arange(q.shape[1])[None, :] < width[:, None],
+                                      coords.basis, coords.bounds(scaled), part)
+        out[done] = part[done]
     for b in np.flatnonzero(~done):
         k = int(width[b])
         out[b, :k] = solve_moment(n[b:b + 1, :k], q[b:b + 1, :k], features[idx[b, :k]], delta[b:b + 1])[0]
@@ -270,19 +269,16 @@ def _setup(features: np.ndarray, _last: list = []) -> tuple[_Frame, _Coords, np.
     return value
 
 
-def _solve_compiled(coords: _Coords, n, q, todo, seeds, scaled, closed, out) -> np.ndarray:
-    """Rows ``todo`` without a zero bound, by :func:`.moment_jit.solve_open`, written into ``out``.
+def _solve_compiled(coords: _Coords, n, q, todo, seeds, scaled, out) -> np.ndarray:
+    """Rows ``todo`` by :func:`.moment_jit.solve_open`, written into ``out``.
 
-    Applies when the open bounds box the free coordinates themselves (as many
-    independent bounded features as directions).  Returns which of ``todo`` are done.
+    Applies when the bounds box the coordinates themselves (as many
+    independent bounded features as directions); a zero bound pins its
+    coordinate.  Returns which of ``todo`` are done.
     """
-    done = np.zeros(todo.size, dtype=bool)
-    open_rows = np.flatnonzero(~closed[todo].any(axis=1))
-    if coords.G is None and open_rows.size:
-        rows = todo[open_rows]
-        done[open_rows] = moment_jit.solve_open(n, q, rows, seeds[open_rows], coords.basis,
-                                                coords.bounds(scaled[rows]), out)
-    return done
+    if coords.G is None:
+        return moment_jit.solve_open(n, q, todo, seeds, coords.basis, coords.bounds(scaled[todo]), out)
+    return np.zeros(todo.size, dtype=bool)
 
 
 def _unit_counts(n: np.ndarray) -> np.ndarray:
@@ -302,11 +298,16 @@ def _standardised(features: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, 
     ``c_k = max_j |φ_jk|``; afterwards ``|φ_kᵀ(p − q)| <= ‖p − q‖₁ <= 2``, so a
     bound above 2 never binds and is clipped to 4 (finite even when ``δ_k / c_k``
     overflows).  Any finite features and bounds are thus handled in units of order 1.
+    A bound below ``_ROUNDING_WIDTH`` is narrower than the rounding of a moment
+    ``φ_kᵀp`` of entries at most 1 (a few ulps): no computation could tell such
+    a box from its centre, and it is taken as the equality ``δ_k = 0`` (an oracle
+    computed in floats gives such widths where the two kernels' moments agree).
     """
     scale = np.abs(features).max(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     with np.errstate(over="ignore"):
-        return features / scale, np.minimum(delta / scale, _NEVER_BINDS)
+        delta = np.minimum(delta / scale, _NEVER_BINDS)
+    return features / scale, np.where(delta < _ROUNDING_WIDTH, 0.0, delta)
 
 
 @dataclass(frozen=True)
@@ -498,28 +499,36 @@ def _reachable_states(frame: _Frame, closed: np.ndarray, q: np.ndarray) -> tuple
     Only equalities can force a state to zero: mixing the source with a point
     of maximal support on the equality slice meets every open bound strictly.
     So this is needed only for rows with equalities and a source with zeros
-    (a rare, degenerate case).  For each state the source leaves empty, one
-    bounded LP ``max x_j`` over ``{x >= 0 : Σx = 1, equalities}`` decides; the
-    mean of the source and of the maximisers is positive on every reachable state.
+    (a rare, degenerate case).  One LP finds the maximal support, on the cone
+    over the slice: ``max Σ_j y_j`` over ``A x = b t``, ``0 <= y_j <= x_j``,
+    ``y_j <= 1`` (``j`` where the source is 0), ``x >= 0``, ``t >= 1``.  A state
+    with mass somewhere on the slice can be scaled up to ``y_j = 1``; any other
+    has ``y_j = 0``.  The mean of the source and of ``x / t`` is positive on
+    every reachable state.
     """
     S = q.size
     A = np.concatenate([np.ones((1, S)), (frame.basis @ frame.G[closed].T).T])
     b = A @ q
+    empty = np.flatnonzero(q <= 0)
+    E = empty.size
+    # variables (x, t, y): equations [A, -b, 0]; inequalities y_j − x_j <= 0
+    A_eq = np.concatenate([A, -b[:, None], np.zeros((A.shape[0], E))], axis=1)
+    A_ub = np.zeros((E, S + 1 + E))
+    A_ub[np.arange(E), empty] = -1.0
+    A_ub[np.arange(E), S + 1 + np.arange(E)] = 1.0
+    cost = np.concatenate([np.zeros(S + 1), -np.ones(E)])
+    bounds = [(0, None)] * S + [(1, None)] + [(0, 1)] * E
+    for method, options in (("highs", {}), ("highs-ds", {"presolve": False}), ("highs-ipm", {"presolve": False})):
+        res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(E), A_eq=A_eq, b_eq=np.zeros(A.shape[0]), bounds=bounds,
+                      method=method, options=options)
+        if res.status == 0:  # (q itself is feasible: "infeasible" is presolve's rounding)
+            break
+    else:
+        raise RuntimeError(f"moment IBE: support LP failed ({res.message})")
     reachable = q > 0
-    points = [q]
-    for j in np.flatnonzero(q <= 0):
-        cost = np.zeros(S)
-        cost[j] = -1.0
-        for method, options in (("highs", {}), ("highs-ds", {"presolve": False}), ("highs-ipm", {"presolve": False})):
-            res = linprog(cost, A_eq=A, b_eq=b, bounds=(0, None), method=method, options=options)
-            if res.status == 0:  # (q itself is feasible: "infeasible" is presolve's rounding)
-                break
-        else:
-            raise RuntimeError(f"moment IBE: support LP failed ({res.message})")
-        if res.x[j] > 1e-12:
-            reachable[j] = True
-            points.append(np.maximum(res.x, 0.0))
-    point = np.where(reachable, np.mean(points, axis=0), 0.0)
+    reachable[empty] = res.x[S + 1:] > 0.5
+    slice_point = np.maximum(res.x[:S], 0.0) / res.x[S]
+    point = np.where(reachable, 0.5 * (q + slice_point), 0.0)
     return reachable, point / point.sum()
 
 

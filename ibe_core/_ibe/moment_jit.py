@@ -5,8 +5,10 @@ passes over its ``(entries, rows)`` arrays per iteration; on a few thousand
 short rows the passes, not the arithmetic, are the cost.  This module runs the
 same primal–dual Mehrotra method one row at a time in a loop compiled by numba,
 every pass over the row's columns fused, for the programs whose box acts on
-the free coordinates themselves (``G = I``) and that have no equalities —
-independent features with positive bounds, the common case.
+the coordinates themselves (``G = I``) — independent features, the common
+case.  A zero bound is an equality: its coordinate is fixed (``r_i = 0``),
+has no slacks, and its multiplier is free; the start need not meet it (the
+method already starts off the box when the box is thinner than rounding).
 
 It is a fast path, not a second rule: same central path, same stopping test
 (the tolerances and the centrality test of :mod:`.moment`), so a row it
@@ -71,13 +73,17 @@ def _jit(fn=None, inline="never"):
 
 
 @_jit(inline="always")
-def _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm):
-    """Largest ``α <= 1`` keeping every positive variable and partner positive (``ix = 1/x``, ``iu = 1/u``)."""
+def _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm, fixed):
+    """Largest ``α <= 1`` keeping every positive variable and partner positive (``ix = 1/x``, ``iu = 1/u``).
+
+    A ``fixed`` coordinate (an equality) has no slacks.
+    """
     worst = 1.0
     for j in range(ix.size):
         worst = max(worst, -dx[j] * ix[j], -du[j] * iu[j])
     for i in range(sp.size):
-        worst = max(worst, dr[i] / sp[i], -dr[i] / sm[i], -dzp[i] / zp[i], -dzm[i] / zm[i])
+        if not fixed[i]:
+            worst = max(worst, dr[i] / sp[i], -dr[i] / sm[i], -dzp[i] / zp[i], -dzm[i] / zm[i])
     return 1.0 / worst
 
 
@@ -115,13 +121,15 @@ def _cho_solve(L, b, out, n):
 
 
 @_jit(inline="always")
-def _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+def _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm, fixed,
                dx, du, dr, dzp, dzm, dlam, rhs, gx):
     """Newton step towards ``x u − w = tgt`` and ``s± z± = tg±`` with the linear equations.
 
     The box acts on the free coordinates themselves, so ``Δr`` is eliminated
     and the system is the ``(ρ+1) × (ρ+1)`` matrix ``Ãᵀ diag(x/u) Ã + diag(0, 1/D)``
-    (factored in ``L``), as in :class:`ibe_core._ibe.moment._Newton`.
+    (factored in ``L``), as in :class:`ibe_core._ibe.moment._Newton`.  A
+    ``fixed`` coordinate (``r_i = 0``, an equality) has ``Δr_i = 0`` and no
+    slacks: its ``1/D`` is 0.
     """
     K, rho = F.shape
     R1 = rho + 1
@@ -134,12 +142,17 @@ def _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
         for i in range(rho):
             rhs[1 + i] += F[j, i] * g
     for i in range(rho):
+        if fixed[i]:
+            continue
         c = (tgp[i] / sp[i] - zp[i]) - (tgm[i] / sm[i] - zm[i])
         gr = -rr[i] - c
         rhs[1 + i] -= gr / D[i]
         dr[i] = gr  # completed below, once Δy is known
     _cho_solve(L, rhs, dlam, R1)
     for i in range(rho):
+        if fixed[i]:
+            dr[i] = dzp[i] = dzm[i] = 0.0
+            continue
         dr[i] = (dr[i] + dlam[1 + i]) / D[i]
         dzp[i] = tgp[i] / sp[i] - zp[i] + zp[i] * dr[i] / sp[i]
         dzm[i] = tgm[i] / sm[i] - zm[i] - zm[i] * dr[i] / sm[i]
@@ -162,7 +175,7 @@ def _centred_targets(tgt, tgp, tgm, tau, K, rho):
 
 
 @_jit(inline="always")
-def _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau):
+def _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau, fixed):
     """``‖v c − w − τ‖² + ‖r_eq‖² + ‖r_r‖²`` at the point moved by ``alpha`` along the step."""
     K, rho = F.shape
     total = 0.0
@@ -180,22 +193,32 @@ def _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, ta
         e = -m[i] - (r[i] + alpha * dr[i])
         for j in range(K):
             e += F[j, i] * (x[j] + alpha * dx[j])
-        a = (sp[i] - alpha * dr[i]) * (zp[i] + alpha * dzp[i]) - tau
-        b = (sm[i] + alpha * dr[i]) * (zm[i] + alpha * dzm[i]) - tau
-        d = (zp[i] + alpha * dzp[i]) - (zm[i] + alpha * dzm[i]) - (lam[1 + i] + alpha * dlam[1 + i])
-        total += e * e + a * a + b * b + d * d
+        total += e * e
+        if not fixed[i]:
+            a = (sp[i] - alpha * dr[i]) * (zp[i] + alpha * dzp[i]) - tau
+            b = (sm[i] + alpha * dr[i]) * (zm[i] + alpha * dzm[i]) - tau
+            d = (zp[i] + alpha * dzp[i]) - (zm[i] + alpha * dzm[i]) - (lam[1 + i] + alpha * dlam[1 + i])
+            total += a * a + b * b + d * d
     return total
 
 
 @_jit
-def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
-    """One row's program from the feasible start ``x0``; writes ``x``, ``lam``, ``r``; True if certified.
+def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L, fixed):
+    """One row's program from the start ``x0``; writes ``x``, ``lam``, ``r``; True if certified.
 
-    ``wk`` (14, K), ``wr`` (29, ρ + 1) and ``L`` (ρ + 1, ρ + 1) are scratch space.
+    A coordinate with ``delta[i] == 0`` is an equality (``fixed[i]`` is set
+    here): ``r_i = 0``, no slacks, its multiplier free.  The start need not
+    meet the equations (the residual is carried and removed by the steps).
+    ``wk`` (14, K), ``wr`` (29, ρ + 1), ``L`` (ρ + 1, ρ + 1) and ``fixed``
+    (ρ,) are scratch space.
     """
     K, rho = F.shape
     R1 = rho + 1
-    n_pairs = K + 2 * rho
+    n_fixed = 0
+    for i in range(rho):
+        fixed[i] = not delta[i] > 0.0
+        n_fixed += fixed[i]
+    n_pairs = K + 2 * (rho - n_fixed)
     u, iu, ix, rc, hx, gx, dxa, dua, dx, du, dx2, du2, tgt = (wk[0], wk[1], wk[2], wk[3], wk[4], wk[5], wk[6],
                                                              wk[7], wk[8], wk[9], wk[10], wk[11], wk[12])
     sp, sm, zp, zm, D, rr, dra, dzpa, dzma = (wr[0, :rho], wr[1, :rho], wr[2, :rho], wr[3, :rho], wr[4, :rho],
@@ -219,6 +242,9 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
         r[i] = min(max(r[i], -0.5 * delta[i]), 0.5 * delta[i])
         sp[i] = delta[i] - r[i]
         sm[i] = delta[i] + r[i]
+        if fixed[i]:  # (placeholders: never read for a fixed coordinate)
+            sp[i] = sm[i] = 1.0
+            zp[i] = zm[i] = 0.0
     lam[:] = 0.0
     lam[0] = 1.0
     best = np.inf
@@ -253,6 +279,9 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
                 req[1 + i] += F[j, i] * x[j]
         dual = 0.0
         for i in range(rho):
+            if fixed[i]:
+                rr[i] = 0.0
+                continue
             for c in (sp[i] * zp[i], sm[i] * zm[i]):
                 total += abs(c)
                 comp = max(comp, abs(c))
@@ -293,8 +322,9 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
                 for b in range(a + 1):
                     L[1 + a, 1 + b] += fa * F[j, b]
         for i in range(rho):
-            D[i] = zp[i] / sp[i] + zm[i] / sm[i]
-            L[1 + i, 1 + i] += 1.0 / D[i]
+            if not fixed[i]:
+                D[i] = zp[i] / sp[i] + zm[i] / sm[i]
+                L[1 + i, 1 + i] += 1.0 / D[i]
         M[:, :] = L
         if not _cholesky(L, R1):
             # columns spanning fewer directions than the multipliers: a ridge of rounding size picks
@@ -314,16 +344,17 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
         for i in range(rho):
             tgp[i] = 0.0
             tgm[i] = 0.0
-        _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+        _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm, fixed,
                    dxa, dua, dra, dzpa, dzma, dlama, rhs, gx)
-        alpha_aff = _step_length(ix, iu, dxa, dua, sp, sm, zp, zm, dra, dzpa, dzma)
+        alpha_aff = _step_length(ix, iu, dxa, dua, sp, sm, zp, zm, dra, dzpa, dzma, fixed)
         a2 = alpha_aff * alpha_aff
         gap = 0.0
         for j in range(K):
             gap += abs((1.0 - alpha_aff) * rc[j] + a2 * dxa[j] * dua[j])
         for i in range(rho):
-            gap += abs((1.0 - alpha_aff) * sp[i] * zp[i] - a2 * dra[i] * dzpa[i])
-            gap += abs((1.0 - alpha_aff) * sm[i] * zm[i] + a2 * dra[i] * dzma[i])
+            if not fixed[i]:
+                gap += abs((1.0 - alpha_aff) * sp[i] * zp[i] - a2 * dra[i] * dzpa[i])
+                gap += abs((1.0 - alpha_aff) * sm[i] * zm[i] + a2 * dra[i] * dzma[i])
         if not np.isfinite(gap):
             return False
         sigma = min(max((gap / n_pairs) / max(mu, 1e-300), 0.0), 1.0) ** 3
@@ -335,14 +366,14 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
         for i in range(rho):
             tgp[i] = tau + dra[i] * dzpa[i]
             tgm[i] = tau - dra[i] * dzma[i]
-        _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+        _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm, fixed,
                    dx, du, dr, dzp, dzm, dlam, rhs, gx)
-        alpha = _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm)
+        alpha = _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm, fixed)
         if alpha < 0.5 * alpha_aff:  # the second-order term can point the wrong way: try the centred step
             _centred_targets(tgt, tgp, tgm, tau, K, rho)
-            _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+            _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm, fixed,
                        dx2, du2, dr2, dzp2, dzm2, dlam2, rhs, gx)
-            alpha2 = _step_length(ix, iu, dx2, du2, sp, sm, zp, zm, dr2, dzp2, dzm2)
+            alpha2 = _step_length(ix, iu, dx2, du2, sp, sm, zp, zm, dr2, dzp2, dzm2, fixed)
             if alpha2 > alpha:
                 alpha = alpha2
                 dx[:] = dx2
@@ -357,12 +388,12 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L):
             # the perturbed KKT residual, as the numpy method does (plain Mehrotra steps can cycle)
             tau = max(0.25 * mu, 0.1 * TOL_GAP)
             _centred_targets(tgt, tgp, tgm, tau, K, rho)
-            _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm,
+            _direction(F, iu, rc, hx, req, rr, sp, sm, zp, zm, D, L, tgt, tgp, tgm, fixed,
                        dx, du, dr, dzp, dzm, dlam, rhs, gx)
-            alpha = STEP_FRACTION * _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm)
-            start = _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, 0.0, tau)
+            alpha = STEP_FRACTION * _step_length(ix, iu, dx, du, sp, sm, zp, zm, dr, dzp, dzm, fixed)
+            start = _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, 0.0, tau, fixed)
             for _ in range(30):
-                if _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau) <= (
+                if _merit(F, w, m, x, lam, r, sp, sm, zp, zm, dx, dlam, dr, dzp, dzm, alpha, tau, fixed) <= (
                         1.0 - 1e-4 * alpha) * start:
                     break
                 alpha *= 0.5
@@ -434,7 +465,8 @@ def _repair_row(F, x, m, r, L, rhs, corr):
 
 
 @_jit
-def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, r, moves, virtual, wk, wr, L):
+def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, r, moves, virtual, wk, wr, L,
+                    fixed):
     """The program on the candidates ``in_set`` plus the virtual column; returns (certified, k, share).
 
     Candidate ``c`` is state ``idx[c]`` with count ``n[c]`` and source mass ``q[c]``.
@@ -472,7 +504,7 @@ def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, 
             moves[i] += (1.0 / k - x0[j]) * F[j, i]
     eps = 0.5
     for i in range(rho):
-        if abs(moves[i]) > 0.0:
+        if abs(moves[i]) > 0.0 and delta[i] > 0.0:  # (an equality's residual is removed by the steps)
             eps = min(eps, 0.5 * delta[i] / abs(moves[i]))
     if eps < THIN_START:
         # a box thinner than the rounding of the moments would pin the start to the source and every
@@ -481,14 +513,14 @@ def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, 
     for j in range(k):
         x0[j] = (1.0 - eps) * x0[j] + eps / k
     Fk, xk = F[:k], x[:k]
-    good = _solve_row(Fk, w[:k], x0[:k], m, delta, xk, lam, r, wk[:, :k], wr, L)
+    good = _solve_row(Fk, w[:k], x0[:k], m, delta, xk, lam, r, wk[:, :k], wr, L, fixed)
     good = good and _repair_row(Fk, xk, m, r, L, wr[0], wr[1])
     share = x[k - 1] / q_rest if has_virtual else 0.0
     return good, k - 1 if has_virtual else k, share
 
 
 @_jit
-def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_set, reduced, wk, wr, L):
+def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_set, reduced, wk, wr, L, fixed):
     """One row's working-set method over its candidates ``idx``; writes ``out`` (per candidate), True if solved."""
     C = idx.size
     rho = basis.shape[1]
@@ -502,7 +534,7 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
             m[i] += q[c] * basis[idx[c], i]
     for _ in range(MAX_ROUNDS):
         good, k, share = _restricted_row(n, q, idx, in_set[:C], basis, m, delta, F, w, x0, x, cols, lam, r, moves,
-                                         virtual, wk, wr, L)
+                                         virtual, wk, wr, L, fixed)
         if not good:
             return False
         n_wanted = 0
@@ -537,9 +569,10 @@ def _solve_open(n, q, rows, seeds, basis, delta, out, ok):
     F, ws, wi = np.empty((S + 1, rho)), np.empty((3, S + 1)), np.empty((2, S + 1), dtype=np.int64)
     in_set, reduced = np.empty(S, dtype=np.bool_), np.empty(S)
     wk, wr, L = np.empty((14, S + 1)), np.empty((29, rho + 1)), np.empty((rho + 1, rho + 1))
+    fixed = np.empty(rho, dtype=np.bool_)
     for b in range(rows.size):
         ok[b] = _column_generation_row(n[rows[b]], q[rows[b]], idx, seeds[b], basis, delta[b], out[rows[b]], F, ws,
-                                       wi, in_set, reduced, wk, wr, L)
+                                       wi, in_set, reduced, wk, wr, L, fixed)
 
 
 @_jit
@@ -549,15 +582,16 @@ def _solve_local(n, q, idx, width, seeds, basis, delta, out, ok):
     F, ws, wi = np.empty((C + 1, rho)), np.empty((3, C + 1)), np.empty((2, C + 1), dtype=np.int64)
     in_set, reduced = np.empty(C, dtype=np.bool_), np.empty(C)
     wk, wr, L = np.empty((14, C + 1)), np.empty((29, rho + 1)), np.empty((rho + 1, rho + 1))
+    fixed = np.empty(rho, dtype=np.bool_)
     for b in range(idx.shape[0]):
         k = width[b]
         ok[b] = _column_generation_row(n[b, :k], q[b, :k], idx[b, :k], seeds[b, :k], basis, delta[b], out[b, :k],
-                                       F, ws, wi, in_set, reduced, wk, wr, L)
+                                       F, ws, wi, in_set, reduced, wk, wr, L, fixed)
 
 
 def solve_open(n: np.ndarray, q: np.ndarray, rows: np.ndarray, seeds: np.ndarray, basis: np.ndarray,
                delta: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Moment-IBE rows of a group without equalities, box on the coordinates, compiled row by row.
+    """Moment-IBE rows whose box is on the coordinates, compiled row by row (a zero half-width is an equality).
 
     The working-set method of :func:`ibe_core._ibe.moment._column_generation`
     for each row in turn: solve on the set plus a virtual column, add the
@@ -575,7 +609,7 @@ def solve_open(n: np.ndarray, q: np.ndarray, rows: np.ndarray, seeds: np.ndarray
     basis : ndarray of shape (S, ρ)
         The group's coordinates, boxed directly.
     delta : ndarray of shape (B, ρ)
-        Half-widths of the box (positive).
+        Half-widths of the box (nonnegative; 0 pins the coordinate to the source's).
     out : ndarray of shape (P, S)
         Receives the answer in the rows solved.
 
