@@ -30,6 +30,7 @@ import streamlit as st  # noqa: E402
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from ibe_core import service  # noqa: E402
+from ibe_core.experiments import shared  # noqa: E402
 from ui import cache  # noqa: E402
 
 APP = str(ROOT / "app.py")
@@ -41,6 +42,7 @@ def target(env: str, page: str) -> float:
 
 
 def _fresh() -> None:
+    shared.clear()  # the work sweeps share in a process (oracle side information, samples): a new server has none
     st.cache_data.clear()
     st.cache_resource.clear()
     shutil.rmtree(cache.cell_dir(), ignore_errors=True)
@@ -151,8 +153,9 @@ def main(argv=None) -> None:
         for page in args.pages:
             t = first_visit(env, page)
             rows.append((f"first visit: {page}", env, t, target(env, page)))
-        moves = radius_moves(env, args.moves)
-        rows.append(("Robust: evaluation radius move (median)", env, statistics.median(moves), 0.3))
+        if args.moves > 0:
+            moves = radius_moves(env, args.moves)
+            rows.append(("Robust: evaluation radius move (median)", env, statistics.median(moves), 0.3))
         if env == "taxi" and "robust" in args.pages:
             rows += robust_controls(env)
 

@@ -46,6 +46,8 @@ from ibe_core._ibe.rows import Dense, Sparse
 from ibe_core.checks import ROW_SUM_TOL, check_choice, check_counts, check_kernel
 
 METHODS = ("vanilla", "vanilla_source", "distance", "moment", "density_global", "density_local")
+#: The methods without side information.
+VANILLA = ("vanilla", "vanilla_source")
 BACKENDS = ("fast", "cvxpy")
 PRIORS = ("uniform", "source")
 CONSTRAINT_TOL = 1e-9
@@ -146,12 +148,20 @@ def estimate_method(
     ``side_info.oracle(method, Ps, Pt, features, slack)`` and call :func:`estimate`.
     """
     check_choice(method, METHODS, "method")
-    if method == "vanilla":
-        return estimate(counts, Ps, None, backend=backend)
-    if method == "vanilla_source":
-        return estimate(counts, Ps, None, prior="source", backend=backend)
-    info = si.oracle(method, Ps, Pt, features=features, slack=slack)
-    return estimate(counts, Ps, info, backend=backend)
+    info = None if method in VANILLA else si.oracle(method, Ps, Pt, features=features, slack=slack)
+    return estimate_with(method, counts, Ps, info, backend=backend)
+
+
+def estimate_with(method: str, counts, Ps, info: si.SideInfo | None, backend: str = "fast"):
+    """:func:`estimate_method` given the method's side information ``info`` (``None`` for :data:`VANILLA`).
+
+    For callers that estimate many samples of one problem and build its
+    oracle side information once (``ibe_core.experiments.shared``).
+    """
+    check_choice(method, METHODS, "method")
+    if (info is None) != (method in VANILLA):
+        raise ValueError(f"method {method!r} needs {'no' if method in VANILLA else 'its'} side information")
+    return estimate(counts, Ps, info, prior="source" if method == "vanilla_source" else None, backend=backend)
 
 
 def log_likelihood(counts, P) -> np.ndarray:

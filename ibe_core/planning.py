@@ -86,7 +86,7 @@ from ibe_core.checks import as_float_array, check_choice, check_policy, check_ra
 from ibe_core.kernels import check_kernel, from_rows, is_sparse, shape_of
 
 __all__ = [
-    "Adversary", "PlanResult", "Trace", "UNCERTAINTIES", "adversary", "bellman_operator", "evaluate",
+    "Adversary", "PlanResult", "PolicyEvaluator", "Trace", "UNCERTAINTIES", "adversary", "bellman_operator", "evaluate",
     "greedy_policy", "performance", "q_values", "solve", "tied_actions", "trace", "value_iteration",
     "worst_case", "worst_case_tv",
 ]
@@ -310,10 +310,35 @@ def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int 
     -------
     ndarray of shape (S,)
     """
-    P, R, gamma, rho = check_mdp(P, R, gamma, radius)
-    tol, max_iter = check_stopping(tol, max_iter)
-    S, A = shape_of(P)
-    pi = check_policy(policy, S, A)
-    model = _model(P, R, gamma, rho, uncertainty)
-    with single_threaded_blas(not is_sparse(P)):
-        return evaluate_policy(model, pi, tol, max_iter)
+    return PolicyEvaluator(P, R, gamma, radius, tol, max_iter, uncertainty)(policy)
+
+
+class PolicyEvaluator:
+    """:func:`evaluate` of many policies on one MDP: the MDP validated and its model built once.
+
+    ``PolicyEvaluator(P, R, gamma, radius, tol, max_iter, uncertainty)(policy)`` is
+    ``evaluate(policy, P, R, gamma, radius, tol, max_iter, uncertainty)``, the same numbers
+    (an exact evaluation reads nothing of the model that an earlier one changed).
+
+    Calling it with ``start`` (shape (S,)) starts a robust evaluation from
+    the adversary's reply to ``start`` instead of to zeros: with ``start``
+    the non-robust values of the same policy this typically takes one or two
+    linear solves instead of three or four, and it ends at the same
+    adversary (``tests/test_planning_evaluator.py`` compares the two).
+    """
+
+    def __init__(self, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int = 100_000,
+                 uncertainty: str = "tv") -> None:
+        P, R, gamma, rho = check_mdp(P, R, gamma, radius)
+        self.tol, self.max_iter = check_stopping(tol, max_iter)
+        self.S, self.A = shape_of(P)
+        self.sparse = is_sparse(P)
+        self._model = _model(P, R, gamma, rho, uncertainty)
+
+    def __call__(self, policy, start=None) -> np.ndarray:
+        """The (robust) value of ``policy`` ((S,) int or (S, A) probabilities), shape (S,)."""
+        pi = check_policy(policy, self.S, self.A)
+        if start is not None:
+            start = np.array(check_values(start, self.S, "start"), dtype=np.float64)
+        with single_threaded_blas(not self.sparse):
+            return evaluate_policy(self._model, pi, self.tol, self.max_iter, start)

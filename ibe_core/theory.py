@@ -124,6 +124,11 @@ def tv_per_pair(P_hat, P) -> np.ndarray:
     ndarray of shape (S, A)
     """
     P_hat, P = check_kernel_pair(P_hat, P, ("P_hat", "P"))
+    return tv_per_pair_trusted(P_hat, P)
+
+
+def tv_per_pair_trusted(P_hat, P) -> np.ndarray:
+    """:func:`tv_per_pair` of kernels already validated (of one kind and shape), without checking them again."""
     if is_sparse(P):
         return 0.5 * row_sums(abs(P_hat - P)).reshape(shape_of(P))
     return 0.5 * np.abs(P_hat - P).sum(axis=2)
@@ -159,7 +164,12 @@ def training_bound(P_hat, P, gamma, R) -> float:
     gamma = check_gamma(gamma)
     P = check_kernel(P, "P")
     R = check_rewards(R, *shape_of(P))
-    return gamma * max_tv(P_hat, P) * reward_span(R) / (1.0 - gamma) ** 2
+    return training_bound_of(max_tv(P_hat, P), gamma, reward_span(R))
+
+
+def training_bound_of(largest_tv: float, gamma: float, span: float) -> float:
+    """:func:`training_bound` from its pieces: ``max_tv``, a checked ``gamma`` and :func:`reward_span`."""
+    return gamma * largest_tv * span / (1.0 - gamma) ** 2
 
 
 def evaluation_bound(P_hat, P, gamma, R) -> float:

@@ -261,19 +261,26 @@ def _policy_operator(model, pi: np.ndarray):
     return apply, r_pi
 
 
-def evaluate_policy(model, pi: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
+def evaluate_policy(model, pi: np.ndarray, tol: float, max_iter: int, start: np.ndarray | None = None) -> np.ndarray:
     """(Robust) value of ``pi`` ((S, A) probabilities), certified by ``||T_pi V - V||_inf <= tol (1 - gamma)``.
 
     Dense kernels of at most ``MAX_STATES_FOR_SOLVES`` states: exact
     (adversary) policy iteration.  Otherwise, or if that stalls, iterations
     of ``T_pi`` with the MacQueen shift (``T_pi`` has the same three
-    properties as ``T``).
+    properties as ``T``).  Policy iteration starts from the adversary's
+    reply to ``start`` (default zeros): a start near the answer (the
+    non-robust values of ``pi``, for a robust evaluation) saves adversary
+    steps, and the iteration ends at the same adversary whatever its start
+    (the one whose reply no longer changes), so at the same values up to
+    rounding.  Without solves (sparse or large kernels) the iterations of
+    ``T_pi`` start from zeros whatever ``start`` (their answer moves with
+    their start, within ``tol``).
     """
     S, gamma = model.S, model.gamma
     eps = tol * (1.0 - gamma)
     V = np.zeros(S)
     if not model.sparse and S <= MAX_STATES_FOR_SOLVES:
-        V, residual, _, _ = evaluate_exact(model, pi, V, eps)
+        V, residual, _, _ = evaluate_exact(model, pi, V if start is None else start, eps)
         if residual <= eps:
             return V
     apply, _ = _policy_operator(model, pi)

@@ -77,6 +77,7 @@ from ibe_core import baselines, checks, envs, estimation, planning, sampling, th
 from ibe_core._ties import TIES
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.checks import check_choice, check_int
+from ibe_core.experiments import shared
 from ibe_core.limits import MAX_SAMPLES
 from ibe_core.mdp import ShiftProblem
 
@@ -280,6 +281,10 @@ class EnvContext:
     env_params: Mapping | None = None
     digest: str = ""
 
+    def shared(self) -> shared.SharedWork:
+        """The work every cell of this problem shares (:mod:`.shared`), keyed by :attr:`digest`."""
+        return shared.shared_work(self.digest or problem_digest(self.problem), self.problem)
+
     def __reduce__(self):
         fields = {"env": self.env, "env_id": self.env_id, "radius": self.radius, "seed": self.seed,
                   "config": self.config, "v_star": dict(self.v_star), "planned": dict(self.planned),
@@ -305,10 +310,8 @@ class _Evaluator:
         """``(V, seconds)``: target value of ``pi`` (robust over radius ``R`` if asked)."""
         key = (np.asarray(pi, dtype=np.int64).tobytes(), robust)
         if key not in self._memo:
-            prob = self.ctx.problem
             t0 = time.perf_counter()
-            V = planning.evaluate(pi, prob.target.P, prob.R, prob.gamma,
-                                  radius=self.ctx.radius if robust else 0.0)
+            V = target_value(self.ctx, pi, robust, start=self.value(pi, False)[0] if robust else None)
             self._memo[key] = (V, time.perf_counter() - t0)
         return self._memo[key]
 
@@ -326,18 +329,41 @@ class _Evaluator:
         return out, t_nom + t_rob
 
     def kernel_metrics(self, P_hat, plug_in: bool) -> dict:
-        """The :data:`KERNEL_METRICS` of the kernel a method plans on (NaN without one)."""
+        """The :data:`KERNEL_METRICS` of the kernel a method plans on (NaN without one, or not reported).
+
+        One TV pass gives all three, on kernels the sweep trusts (the
+        problem's, or an estimate of it): the numbers of :func:`tv_errors`
+        and ``theory.evaluation_bound`` (``tests/test_experiments_shared.py``
+        compares them).
+        """
         prob = self.ctx.problem
         out = dict.fromkeys(KERNEL_METRICS, math.nan)
-        if P_hat is not None:
-            out["tv_error"], out["max_tv"] = tv_errors(P_hat, prob.target.P)
-            if plug_in:
-                out["eval_bound"] = float(theory.evaluation_bound(P_hat, prob.target.P, prob.gamma, prob.R))
+        if P_hat is None or not any(m in self.ctx.metrics for m in KERNEL_METRICS):
+            return out
+        if P_hat is prob.source.P:
+            tv = self.ctx.shared().source_tv()
+        else:
+            tv = theory.tv_per_pair_trusted(P_hat, prob.target.P)
+        out["tv_error"], out["max_tv"] = float(tv.mean()), float(tv.max())
+        if plug_in:
+            bound = theory.training_bound_of(out["max_tv"], checks.check_gamma(prob.gamma), theory.reward_span(prob.R))
+            out["eval_bound"] = float(2.0 * bound)
         return out
 
     def without_policy(self, P_hat, plug_in: bool) -> dict:
         """The metrics of a row when no policy is judged: the kernel's, the rest NaN."""
         return {**dict.fromkeys(METRICS, math.nan), **self.kernel_metrics(P_hat, plug_in)}
+
+
+def target_value(ctx: EnvContext, pi, robust: bool, start=None) -> np.ndarray:
+    """``planning.evaluate(pi, Pt, R, gamma, radius)`` with ``radius = R`` if ``robust`` else 0, shape (S,).
+
+    Through the problem's shared evaluator (validated once); a robust
+    evaluation may ``start`` from the non-robust values of ``pi``, which
+    saves adversary steps and ends at the same values
+    (``planning.PolicyEvaluator``).
+    """
+    return ctx.shared().evaluator(ctx.radius if robust else 0.0)(pi, start=start)
 
 
 def _plan(P, prob, radius, ties: str = "first", rng=None) -> tuple[np.ndarray, float]:
@@ -378,10 +404,11 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
     v_star, target_pi = {}, {}
     for setting in settings:
         target_pi[setting] = _plan(prob.target.P, prob, setting_radius(setting, radius))
-        pi = target_pi[setting][0]
-        v_star[setting] = planning.evaluate(pi, prob.target.P, prob.R, prob.gamma,
-                                            radius=radius if setting == "robust" else 0.0)
-    ctx = EnvContext(env, env_id, prob, float(radius), int(seed), config, MappingProxyType(v_star))
+    digest = problem_digest(prob) if problem is not None else _built_digest(env, _params_key(env_params))
+    ctx = EnvContext(env, env_id, prob, float(radius), int(seed), config, MappingProxyType(v_star),
+                     metrics=reported, digest=digest)
+    for setting in settings:
+        v_star[setting] = target_value(ctx, target_pi[setting][0], setting == "robust")
     evaluator = _Evaluator(ctx)
     planned = {}
     Ps, Pt = prob.source.P, prob.target.P
@@ -407,13 +434,23 @@ def build_context(env: str, env_params: Mapping, radius: float, seed: int, confi
         planned[(method, setting)] = {**row, "seconds": t_plan + t_eval}
     return EnvContext(env, env_id, prob, float(radius), int(seed), config,
                       MappingProxyType(v_star), MappingProxyType(planned), reported,
-                      None if problem is not None else dict(env_params), problem_digest(prob))
+                      None if problem is not None else dict(env_params), digest)
 
 
-def target_sample(ctx: EnvContext, n: int, run: int) -> np.ndarray:
-    """The ``n`` target transitions of cell ``(env, n, run)``, shared by every method; shape (n, 3)."""
+def target_sample(ctx: EnvContext, n: int, run: int) -> sampling.Transitions:
+    """The ``n`` target transitions of cell ``(env, n, run)``, shared by every method."""
     rng = cell_generator(ctx.seed, ctx.env_id, n, run, 0)
     return sampling.sample_transitions(ctx.problem.target.P, n, rng, per_pair=ctx.config.sampling == "per-pair")
+
+
+def shared_target_sample(ctx: EnvContext, n: int, run: int) -> sampling.Transitions:
+    """:func:`target_sample`, drawn once per process for every sweep of the problem (read-only arrays).
+
+    The key is everything the draw depends on: the problem (its digest),
+    the seed, the stream ``(env_id, n, run)`` and the sampling scheme.
+    """
+    key = (ctx.digest or problem_digest(ctx.problem), ctx.seed, ctx.env_id, int(n), int(run), ctx.config.sampling)
+    return shared.sample(key, lambda: target_sample(ctx, n, run))
 
 
 def _learn_model_free(ctx: EnvContext, method: str, tr, rng, tie_rng=None) -> np.ndarray:
@@ -457,7 +494,7 @@ def task_rows(ctx: EnvContext, n: int, run: int, wanted: tuple) -> Iterator[dict
     methods = list(dict.fromkeys(m for m, _ in wanted))
     need_sample = any(m not in _PLANNERS for m in methods)
     if need_sample:
-        tr = target_sample(ctx, n, run)
+        tr = shared_target_sample(ctx, n, run)
         counts = sampling.counts_from_transitions(tr, S, A)
     plans = needs_policy(ctx.metrics)
     for method in methods:
@@ -467,8 +504,8 @@ def task_rows(ctx: EnvContext, n: int, run: int, wanted: tuple) -> Iterator[dict
             fitted = (None, None, 0.0)  # nothing to report: a learner has no kernel
         elif method in estimation.METHODS:
             t0 = time.perf_counter()
-            P_hat = estimation.estimate_method(method, counts, prob.source.P, prob.target.P,
-                                               features=prob.features, backend=ctx.config.estimation_backend)
+            info = None if method in estimation.VANILLA else ctx.shared().oracle(method)
+            P_hat = estimation.estimate_with(method, counts, prob.source.P, info, backend=ctx.config.estimation_backend)
             fitted = (P_hat, None, time.perf_counter() - t0)
         elif method in _MODEL_FREE:
             rng = cell_generator(ctx.seed, ctx.env_id, n, run, 1, stable_id(method))

@@ -18,6 +18,7 @@ import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 
+import numpy as np
 import pandas as pd
 
 from ibe_core import checks
@@ -171,6 +172,8 @@ def _execute_dask(ctx, tasks: TaskQueue, scheduler) -> Iterator[dict]:
 def worker_count(n_jobs: int, n_tasks: int) -> int:
     """Worker processes for ``n_tasks`` tasks: ``n_jobs`` (joblib's negative convention), capped
     at the task count and at the cores this process may use."""
+    if n_jobs == 1:  # this process: no need to ask how many cores there are
+        return 1
     from joblib import cpu_count
 
     cores = max(1, cpu_count())
@@ -451,7 +454,25 @@ def cell_counts(env, n: int, run: int, seed: int = 0, env_params: Mapping | None
     return world_counts(world, n, run, checks.check_seed(seed))
 
 
+_INT_COLUMNS = ("n", "run", "seed")
+_TEXT_COLUMNS = ("env", "method", "setting")
+
+
 def _frame(rows: list[dict]) -> pd.DataFrame:
+    """The rows as a frame of :data:`ROW_COLUMNS`: text, int64 and float64 columns."""
+    if not rows:
+        return _frame_of_records(rows)
+    # column by column: a few times faster than from records (a sweep of a few cells is mostly this)
+    data = {}
+    for col in ROW_COLUMNS:
+        values = [row[col] for row in rows]
+        data[col] = values if col in _TEXT_COLUMNS else np.array(
+            values, dtype=np.int64 if col in _INT_COLUMNS else np.float64)
+    return pd.DataFrame(data, columns=list(ROW_COLUMNS))
+
+
+def _frame_of_records(rows: list[dict]) -> pd.DataFrame:
+    """:func:`_frame` the simple way (its twin in the tests, and the empty frame)."""
     df = pd.DataFrame(rows, columns=list(ROW_COLUMNS))
     for col in ("n", "run", "seed"):
         df[col] = df[col].astype("int64")
