@@ -121,6 +121,8 @@ def test_a_kernel_metric_sweep_plans_nothing(monkeypatch):
 
     monkeypatch.setattr(cells.planning, "solve", no_planning)
     monkeypatch.setattr(cells.planning, "evaluate", no_planning)
+    monkeypatch.setattr(cells.planning, "PolicyEvaluator", no_planning)
+    cells.shared.clear()  # no evaluator built by an earlier sweep
     monkeypatch.setattr(cells.baselines, "fqi", no_planning)
     rows = experiments.sweep(ENV, ["vanilla", "fqi", "dro", "target_optimal"], sample_sizes=[10], runs=1,
                              setting=BOTH, metrics="tv_error")

@@ -34,7 +34,7 @@ SAMPLE_BYTES = 32 * 2**20
 
 
 class SharedWork:
-    """The oracle side information, the target's policy evaluators and ``TV(Ps, Pt)`` of one problem, built on first use.
+    """The oracle side information, policy evaluators and ``TV(Ps, Pt)`` of one problem, built on first use.
 
     Parameters
     ----------
