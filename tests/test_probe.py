@@ -318,6 +318,9 @@ SPECS = [
          {"info": "side information"}),
     Spec(estimation.estimate_method, {"method": "distance", "counts": COUNTS, "Ps": PS, "Pt": PT},
          {"method": "choice", "counts": "counts", "Ps": "kernel", "Pt": "kernel", "slack": "factor"}),
+    Spec(estimation.estimate_with, {"method": "distance", "counts": COUNTS, "Ps": PS, "info": DIST},
+         {"method": "choice", "counts": "counts", "Ps": "kernel", "info": "info", "backend": "choice"},
+         {"info": "side information"}),
     Spec(estimation.log_likelihood, {"counts": COUNTS, "P": PT}, {"counts": "counts", "P": "kernel"}),
     # planning
     *[Spec(fn, {"P": PT, "R": R, "gamma": 0.9},
@@ -326,6 +329,9 @@ SPECS = [
       for fn in (planning.solve, planning.value_iteration)],
     Spec(planning.evaluate, {"policy": np.zeros(S, dtype=int), "P": PT, "R": R, "gamma": 0.9},
          {"policy": "policy", "P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}),
+    Spec(planning.PolicyEvaluator, {"P": PT, "R": R, "gamma": 0.9},
+         {"P": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius", "tol": "factor",
+          "max_iter": "positive int"}),
     *[Spec(fn, {"P": PT, "R": R, "gamma": 0.9, "V": V},
            {"P": "kernel", "R": "rewards", "gamma": "gamma", "V": "values", "radius": "radius"})
       for fn in (planning.q_values, planning.bellman_operator, planning.greedy_policy)],
@@ -454,6 +460,8 @@ EXEMPT = {
     "planning.Trace": "a result record built by trace()",
     "planning.Adversary": "a result record built by adversary()",
     "theory.LowerBound": "a result record built by lower_bound",
+    "theory.tv_per_pair_trusted": "the unchecked twin of tv_per_pair, on checked kernels (documented)",
+    "theory.training_bound_of": "arithmetic on the checked pieces of training_bound (documented)",
     "theory.tv_radius": "entrywise formula on a radius of any shape and size (KL radii may exceed 1)",
     "experiments.Selection": "a result record built by select_side_info",
     "experiments.selection_study": "a study over registered environments; its arguments reach checked functions",
