@@ -102,14 +102,28 @@ def estimate(counts, Ps, info: si.SideInfo | None, prior: str | None = None, bac
     sparse = kernels.is_sparse(Ps)
     counts = kernels.check_counts(counts, Ps, keep_integers=True) if sparse else _lean_counts(counts, Ps.shape)
     check_choice(backend, BACKENDS, "backend")
-    if sparse and backend != "fast":
-        raise ValueError("backend 'cvxpy' needs a dense kernel; convert with ibe_core.kernels.to_dense "
-                         "(the reference solves one conic program per pair, for small problems)")
     if prior is None:
         prior = "uniform" if info is None else "source"
     prior = check_choice(prior, PRIORS, "prior")
     if info is not None:
         si.check_feasible(info, Ps)
+    return estimate_trusted(counts, Ps, info, prior, backend)
+
+
+def estimate_trusted(counts, Ps, info: si.SideInfo | None, prior: str, backend: str = "fast"):
+    """:func:`estimate` of inputs already validated, without validating them again.
+
+    For callers that made the inputs themselves: a sweep estimates from
+    counts it counted (``sampling.counts_from_transitions``), on a problem's
+    validated source kernel, with the oracle side information of that
+    problem (feasible: the target meets it).  ``prior`` must be given
+    (``"uniform"`` or ``"source"``).  The answer is still checked: every row
+    a distribution inside the side-information set.
+    """
+    sparse = kernels.is_sparse(Ps)
+    if sparse and backend != "fast":
+        raise ValueError("backend 'cvxpy' needs a dense kernel; convert with ibe_core.kernels.to_dense "
+                         "(the reference solves one conic program per pair, for small problems)")
     rows = Sparse(counts, Ps) if sparse else Dense(counts, Ps)
     out = rows.with_prior(prior)
     for block in rows.blocks():
@@ -161,7 +175,12 @@ def estimate_with(method: str, counts, Ps, info: si.SideInfo | None, backend: st
     check_choice(method, METHODS, "method")
     if (info is None) != (method in VANILLA):
         raise ValueError(f"method {method!r} needs {'no' if method in VANILLA else 'its'} side information")
-    return estimate(counts, Ps, info, prior="source" if method == "vanilla_source" else None, backend=backend)
+    return estimate(counts, Ps, info, prior=method_prior(method), backend=backend)
+
+
+def method_prior(method: str) -> str:
+    """The prior :func:`estimate_method` gives pairs without samples: uniform for vanilla, else the source."""
+    return "uniform" if method == "vanilla" else "source"
 
 
 def log_likelihood(counts, P) -> np.ndarray:

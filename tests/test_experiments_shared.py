@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ibe_core import envs, estimation, experiments, planning, sampling, side_info, theory
+from ibe_core import envs, estimation, experiments, kernels, planning, sampling, side_info, theory
 from ibe_core.experiments import cells, engine, shared
 from ibe_core.mdp import ShiftProblem, TabularMDP
 
@@ -45,9 +45,21 @@ def test_estimate_with_shared_information_is_estimate_method(method):
     prob = ctx.problem
     counts = sampling.sample_counts(prob.target.P, 300, np.random.default_rng(1))
     info = None if method in estimation.VANILLA else ctx.shared().oracle(method)
-    np.testing.assert_array_equal(estimation.estimate_with(method, counts, prob.source.P, info),
-                                  estimation.estimate_method(method, counts, prob.source.P, prob.target.P,
-                                                             features=prob.features))
+    twin = estimation.estimate_method(method, counts, prob.source.P, prob.target.P, features=prob.features)
+    np.testing.assert_array_equal(estimation.estimate_with(method, counts, prob.source.P, info), twin)
+    trusted = estimation.estimate_trusted(counts, prob.source.P, info, estimation.method_prior(method))
+    np.testing.assert_array_equal(trusted, twin)
+
+
+def test_the_trusted_estimate_still_checks_what_it_returns(monkeypatch):
+    ctx = _ctx("cliff_walking")
+    prob = ctx.problem
+    counts = sampling.sample_counts(prob.target.P, 300, np.random.default_rng(1))
+    monkeypatch.setattr(estimation, "solve_distance", lambda n, q, d: q + 0.5)  # rows that are not distributions
+    with pytest.raises(RuntimeError, match="is not a distribution"):
+        estimation.estimate_trusted(counts, prob.source.P, ctx.shared().oracle("distance"), "source")
+    with pytest.raises(ValueError, match="backend 'cvxpy' needs a dense kernel"):
+        estimation.estimate_trusted(counts, kernels.to_sparse(prob.source.P), None, "uniform", backend="cvxpy")
 
 
 def test_estimate_with_refuses_missing_or_spurious_information():

@@ -460,6 +460,8 @@ EXEMPT = {
     "planning.Trace": "a result record built by trace()",
     "planning.Adversary": "a result record built by adversary()",
     "theory.LowerBound": "a result record built by lower_bound",
+    "estimation.estimate_trusted": "the unchecked twin of estimate, for inputs a sweep made (documented)",
+    "estimation.method_prior": "a lookup on a method name checked by its callers",
     "theory.tv_per_pair_trusted": "the unchecked twin of tv_per_pair, on checked kernels (documented)",
     "theory.training_bound_of": "arithmetic on the checked pieces of training_bound (documented)",
     "theory.tv_radius": "entrywise formula on a radius of any shape and size (KL radii may exceed 1)",

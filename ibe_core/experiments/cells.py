@@ -505,7 +505,9 @@ def task_rows(ctx: EnvContext, n: int, run: int, wanted: tuple) -> Iterator[dict
         elif method in estimation.METHODS:
             t0 = time.perf_counter()
             info = None if method in estimation.VANILLA else ctx.shared().oracle(method)
-            P_hat = estimation.estimate_with(method, counts, prob.source.P, info, backend=ctx.config.estimation_backend)
+            # the sweep's own counts, the problem's kernel, its oracle information: nothing to validate again
+            P_hat = estimation.estimate_trusted(counts, prob.source.P, info, estimation.method_prior(method),
+                                                backend=ctx.config.estimation_backend)
             fitted = (P_hat, None, time.perf_counter() - t0)
         elif method in _MODEL_FREE:
             rng = cell_generator(ctx.seed, ctx.env_id, n, run, 1, stable_id(method))

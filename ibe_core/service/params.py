@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from ibe_core import checks, envs, estimation, experiments, sampling
+from ibe_core.experiments.cells import built_problem
 from ibe_core.mdp import ShiftProblem
 from ibe_core.service import uploads
 
@@ -70,7 +71,7 @@ def make_kwargs(params: Params) -> dict[str, object]:
 
 
 def problem(env: str, params: Params) -> ShiftProblem:
-    """Build the shift problem ``envs.make(env, **params)`` (which validates both).
+    """The shift problem ``envs.make(env, **params)`` (which validates both), built once per process.
 
     ``env`` may also be ``uploads.UPLOADED`` with ``uploads.problem_params``, and
     ``params`` may carry uploaded transitions (``uploads.with_transitions``):
@@ -83,7 +84,11 @@ def problem(env: str, params: Params) -> ShiftProblem:
             raise ValueError("an uploaded problem is named by its parameter 'problem' alone (uploads.problem_params)")
         prob = uploads.uploaded_problem(key)
     else:
-        prob = envs.make(env, **make_kwargs(params))
+        kwargs = make_kwargs(params)
+        try:  # built once per process: a page asks for it several times per visit, and problems are read-only
+            prob = built_problem(env, kwargs)
+        except TypeError:  # keywords that are not JSON, so no cache key: envs.make says what is wrong
+            prob = envs.make(env, **kwargs)
     return prob if sample is None else uploads.attach(prob, sample)
 
 
