@@ -161,3 +161,20 @@ def test_frame_is_the_frame_of_records(cells_drawn):
         row.update(env="e", method=method, setting="robust", n=n, run=n % 3, seed=1)
         rows.append(row)
     pd.testing.assert_frame_equal(engine._frame(rows), engine._frame_of_records(rows))
+
+
+@settings(max_examples=40)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 15), st.integers(1, 3), st.booleans())
+def test_trusted_tv_is_the_half_l1_distance(seed, S, A, sparse):
+    rng = np.random.default_rng(seed)
+    P, Q = (rng.dirichlet(np.ones(S), size=(S, A)) * (rng.random((S, A, S)) < 0.7) for _ in range(2))
+    P[..., 0] += 1e-3
+    Q[..., 0] += 1e-3
+    P, Q = P / P.sum(axis=2, keepdims=True), Q / Q.sum(axis=2, keepdims=True)
+    twin = 0.5 * np.abs(P - Q).sum(axis=2)
+    if sparse:
+        P, Q = kernels.to_sparse(P), kernels.to_sparse(Q)
+        np.testing.assert_allclose(theory.tv_per_pair_trusted(P, Q), twin, rtol=0, atol=1e-15)
+    else:
+        np.testing.assert_array_equal(theory.tv_per_pair_trusted(P, Q), twin)
+    np.testing.assert_array_equal(theory.tv_per_pair(P, Q), theory.tv_per_pair_trusted(P, Q))
