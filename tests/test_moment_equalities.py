@@ -109,3 +109,37 @@ def test_rounding_width_boxes_of_an_absorbing_cell_are_solved():
     counts[rows[:, 0], rows[:, 1], fell] = 1.0
     P = est.estimate(counts, prob.source.P, info)
     assert si.violation(info, prob.source.P, P)[rows[:, 0], rows[:, 1]].max() <= 1e-9
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.integers(1, 3))
+def test_face_rule_removes_only_forced_states(seed, S, M):
+    rng = np.random.default_rng(seed)
+    features = rng.integers(0, 3, size=(S, M)).astype(float)
+    q = np.where(rng.random(S) < 0.5, 0.0, rng.random(S))
+    q[rng.integers(S)] += 1.0
+    q /= q.sum()
+    closed = rng.random(M) < 0.7
+    std, _ = moment._standardised(features, np.zeros((1, M)))
+    frame = moment._Frame.of(std)
+    if frame.rank == 0 or not closed[frame.keep].any():
+        return
+    closed = closed[frame.keep]
+    face = moment._face_states(frame.phi, closed[None], q[None])[0]
+    reachable, _ = moment._reachable_states(frame, closed, q)
+    assert not (reachable & ~face).any()  # never a state some feasible point uses
+    if closed.sum() == 1:  # one pinned feature: a face is the only way to force a state to 0
+        np.testing.assert_array_equal(face, reachable)
+
+
+def test_few_physics_rows_leave_the_compiled_path(world, monkeypatch):
+    # degenerate rows (one sample on the absorbing cell: the optimum ties over most states) need a
+    # logarithmic number of working-set rounds, and forced zeros are removed first
+    prob, info = world
+    counts = sampling.sample_counts(prob.target.P, 1000, np.random.default_rng(0))
+    left = []
+    solve_group = moment._solve_group
+    monkeypatch.setattr(moment, "_solve_group", lambda grp, seeds: left.append(grp.q.shape[0]) or
+                        solve_group(grp, seeds))
+    est.estimate(counts, prob.source.P, info)
+    assert sum(left) <= 0.01 * (counts.sum(axis=2) > 0).sum()

@@ -186,6 +186,9 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     if moment_jit.ENABLED:  # most rows, compiled; the others (and any it leaves) below
         done = _solve_compiled(open_coords, n, q, todo, seeds, scaled, p)
         todo, seeds = todo[~done], seeds[~done]
+        if todo.size:  # equalities that force states to 0: the rows on the states they leave
+            done = _solve_on_supports(n, q, todo, features, delta, frame, closed, p)
+            todo, seeds = todo[~done], seeds[~done]
         if todo.size == 0:
             return p
     n, q, delta, scaled, closed = n[todo], q[todo], delta[todo], scaled[todo], closed[todo]
@@ -279,6 +282,76 @@ def _solve_compiled(coords: _Coords, n, q, todo, seeds, scaled, out) -> np.ndarr
     if coords.G is None:
         return moment_jit.solve_open(n, q, todo, seeds, coords.basis, coords.bounds(scaled[todo]), out)
     return np.zeros(todo.size, dtype=bool)
+
+
+def _solve_on_supports(n, q, todo, features, delta, frame: _Frame, closed, out) -> np.ndarray:
+    """Rows ``todo`` whose equalities force states to 0, solved on the states left; which are done.
+
+    The compiled loop cannot start such a row (its program has no interior):
+    with those states removed it can.  :func:`_face_states` finds the common
+    kind without an LP; for the other rows with equalities over a source with
+    zeros, the support LP decides (:func:`_reachable_states`).  The rows are
+    then solved together over their states by :func:`solve_moment_local`
+    (samples on forced states are left out, as on the numpy path).  A row with
+    no sample left is left to the numpy path.
+    """
+    done = np.zeros(todo.size, dtype=bool)
+    on_face = _face_states(frame.phi, closed[todo], q[todo])
+    for b in np.flatnonzero(on_face.all(axis=1) & closed[todo].any(axis=1) & (q[todo] <= 0).any(axis=1)):
+        on_face[b] = _reachable_states(frame, closed[todo[b]], q[todo[b]])[0]
+    rows = np.flatnonzero(~on_face.all(axis=1) & ((n[todo] > 0) & on_face).any(axis=1))
+    if rows.size == 0:
+        return done
+    width = on_face[rows].sum(axis=1)
+    order = np.argsort(~on_face[rows], axis=1, kind="stable")[:, :width.max()]  # each row's face states first
+    valid = np.arange(order.shape[1])[None, :] < width[:, None]
+    idx = np.where(valid, order, 0)
+    local = np.take_along_axis
+    n_face = np.where(valid, local(n[todo[rows]], idx, axis=1), 0.0)
+    q_face = np.where(valid, local(q[todo[rows]], idx, axis=1), 0.0)
+    x = solve_moment_local(n_face, q_face, idx, width, features, delta[todo[rows]])
+    rows_out = np.zeros((rows.size, q.shape[1]))
+    rows_out[np.nonzero(valid)[0], idx[valid]] = x[valid]
+    out[todo[rows]] = rows_out
+    done[rows] = True
+    return done
+
+
+def _face_states(phi: np.ndarray, closed: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """States not forced to 0 by a face of the simplex, shape (rows, S) bool.
+
+    If the source puts all its mass where a pinned feature ``φ_k`` takes its
+    least value among the states still allowed, then ``φ_kᵀx = φ_kᵀq`` holds
+    only for points with all their mass there (every other state has a larger
+    ``φ_k``): the others are forced to 0; likewise for the largest value.
+    Feature values are compared exactly (they are data: cell centres,
+    indicators), so the rule is exact.  Repeated until nothing changes, since
+    one face can make another feature's extreme value a face.  It finds the
+    forced zeros of single features; combinations need the support LP.
+
+    Parameters
+    ----------
+    phi : ndarray of shape (S, M')
+    closed : ndarray of shape (rows, M'), bool
+        The zero bounds.
+    q : ndarray of shape (rows, S)
+    """
+    allowed = np.ones(q.shape, dtype=bool)
+    support = q > 0
+    changed = True
+    while changed:
+        changed = False
+        for k in np.flatnonzero(closed.any(axis=0)):
+            f = phi[:, k]
+            for extreme in (np.min, np.max):
+                end = extreme(np.where(allowed, f, -extreme(-f)), axis=1, keepdims=True)  # per row
+                on = f[None, :] == end
+                face = closed[:, k] & ~(support & ~on).any(axis=1)
+                shrink = face[:, None] & allowed & ~on
+                if shrink.any():
+                    allowed &= ~shrink
+                    changed = True
+    return allowed
 
 
 def _unit_counts(n: np.ndarray) -> np.ndarray:
@@ -540,7 +613,9 @@ def _column_generation(grp: _Group, seeds) -> tuple[np.ndarray, np.ndarray]:
     feasible and the restricted program has an interior).  After each solve,
     states outside the set with a reduced cost ``ν + ψ_jᵀy <= REDUCED_COST_MARGIN``
     (the ones the full program would want) join the set, at most
-    ``_ADD_PER_ROUND`` per row and round, most negative first.  A row is
+    ``max(_ADD_PER_ROUND, size of the set)`` per row and round, most negative
+    first (so a degenerate row, whose optimum ties over most states, needs
+    only a logarithmic number of rounds).  A row is
     accepted once every allowed state outside its set has a positive reduced
     cost: then no such state carries mass at the optimum (nor on the central
     path's limit), and the answer is that of the full program.
@@ -571,9 +646,11 @@ def _column_generation(grp: _Group, seeds) -> tuple[np.ndarray, np.ndarray]:
         grow = converged & ~done
         if not grow.any():
             break
-        order = np.argsort(np.where(wanted[grow], reduced[grow], np.inf), axis=1)[:, :_ADD_PER_ROUND]
         grown = in_set[pending[grow]]
-        np.put_along_axis(grown, order, np.take_along_axis(wanted[grow] | grown, order, axis=1), axis=1)
+        limit = np.maximum(_ADD_PER_ROUND, grown.sum(axis=1, keepdims=True))
+        order = np.argsort(np.where(wanted[grow], reduced[grow], np.inf), axis=1)[:, :int(limit.max())]
+        joins = np.take_along_axis(wanted[grow], order, axis=1) & (np.arange(order.shape[1]) < limit)
+        np.put_along_axis(grown, order, np.take_along_axis(grown, order, axis=1) | joins, axis=1)
         in_set[pending[grow]] = grown
         pending = pending[grow]
     return p, ok

@@ -556,7 +556,10 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
                     return False  # (a tiny observed state needs the barrier's relative accuracy)
             return True
         order = np.argsort(reduced[:n_wanted], kind="mergesort")
-        for j in range(min(n_wanted, ADD_PER_ROUND)):
+        size = 0
+        for c in range(C):
+            size += in_set[c]
+        for j in range(min(n_wanted, max(ADD_PER_ROUND, size))):  # (the set at most doubles: see .moment)
             in_set[wanted[order[j]]] = True
     return False
 
@@ -595,7 +598,7 @@ def solve_open(n: np.ndarray, q: np.ndarray, rows: np.ndarray, seeds: np.ndarray
 
     The working-set method of :func:`ibe_core._ibe.moment._column_generation`
     for each row in turn: solve on the set plus a virtual column, add the
-    states with a non-positive reduced cost (at most ``ADD_PER_ROUND``, most
+    states with a non-positive reduced cost (at most ``max(ADD_PER_ROUND, set size)``, most
     negative first), until none is wanted.
 
     Parameters
