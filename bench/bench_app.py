@@ -30,7 +30,7 @@ import streamlit as st  # noqa: E402
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from ibe_core import service  # noqa: E402
-from ibe_core.experiments import shared  # noqa: E402
+from ibe_core.experiments import cells, shared  # noqa: E402
 from ui import cache  # noqa: E402
 
 APP = str(ROOT / "app.py")
@@ -43,6 +43,8 @@ def target(env: str, page: str) -> float:
 
 def _fresh() -> None:
     shared.clear()  # the work sweeps share in a process (oracle side information, samples): a new server has none
+    cells._built.cache_clear()  # (the process's built problems: a physics world is simulated again)
+    cells._built_digest.cache_clear()
     st.cache_data.clear()
     st.cache_resource.clear()
     shutil.rmtree(cache.cell_dir(), ignore_errors=True)
@@ -55,8 +57,7 @@ def first_visit(env: str, page: str) -> float:
     at.session_state["env"] = env
     if env != "frozen_lake":
         # What the environment choice in the sidebar does: its own figure on the Experiments page.
-        own = [k for k in service.sweep_figures() if env in service.figure_spec(k).envs]
-        at.session_state["exp_figure"] = own[0]
+        at.session_state["exp_figure"] = service.nearest_figures(env)[0]
     at.switch_page(f"pages/{page}.py")
     t0 = time.perf_counter()
     at.run()

@@ -25,8 +25,8 @@ cfg, _ = sidebar.page_context()
 titles = service.sweep_figures()
 # The figures the paper draws for this environment come first; the others run the same study beyond the
 # paper, and the studies (which the paper does not run) close the list.
-own = [k for k in titles if cfg.env in service.figure_spec(k).envs]
-order = own + [k for k in titles if k not in own and not service.is_study(k)] + \
+own, nearest = service.paper_figures(cfg.env), service.nearest_figures(cfg.env)
+order = nearest + [k for k in titles if k not in nearest and not service.is_study(k)] + \
     [k for k in titles if service.is_study(k)]
 c1, c2 = st.columns([1, 2])
 figure = c1.selectbox("figure", order, key="exp_figure", on_change=sidebar.reset_sweep_methods,

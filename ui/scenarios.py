@@ -53,6 +53,13 @@ SCENARIOS: dict[str, Scenario] = {
         "the holes, and how many samples the estimators need on a larger map.",
         {"param_desc": "SFFHFF\nFHFFFH\nFFFHFF\nHFFFFF\nFFHFHF\nPFFFFG", "n": 1000},
     ),
+    "heavier_pole": Scenario(
+        "A heavier pole (gymnasium's physics)",
+        "CartPole simulated from gymnasium's own dynamics, the target's pole five times heavier "
+        "(0.1 → 0.5 kg): on Environment read what changed and where the next cells differ most; on Policy "
+        "see how close a few hundred samples bring the estimators' plans to the heavier pole's optimum.",
+        {"env": "cart_pole_physics", "param_target_length": 0.5, "param_target_masspole": 0.5},
+    ),
 }
 
 DEFAULT_SCENARIO = "paper"

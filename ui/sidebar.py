@@ -201,7 +201,7 @@ def change_env() -> None:
     """A new environment: its paper parameters, and a figure the paper draws for it if the current one is not."""
     reset_env_params()
     env = st.session_state["env"]
-    own = [k for k in service.sweep_figures() if env in service.figure_spec(k).envs]
+    own = service.nearest_figures(env)
     if own and st.session_state.get("exp_figure") not in own:
         st.session_state["exp_figure"] = own[0]
         reset_sweep_methods()

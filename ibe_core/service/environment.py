@@ -19,12 +19,8 @@ SLICE_NOTES: dict[str, str] = {
 
 
 def env_names() -> list[str]:
-    """The environments the dashboard offers: every registered one except the physics-based worlds.
-
-    The physics worlds (``envs.is_physics``) have sparse kernels, on which moment IBE is still
-    far too slow for a page that must answer at once; they stay library-only until it is not.
-    """
-    return [name for name in envs.names() if not envs.is_physics(name)]
+    """The environments the dashboard offers: every registered one (``envs.names``), in its order."""
+    return list(envs.names())
 
 
 def env_title(env: str) -> str:

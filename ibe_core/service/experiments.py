@@ -14,10 +14,10 @@ from collections.abc import Callable, Sequence
 
 import pandas as pd
 
-from ibe_core import experiments, side_info
+from ibe_core import envs, experiments, side_info
 from ibe_core.checks import check_choice
 from ibe_core.experiments import FigureSpec, studies
-from ibe_core.experiments.figures import STUDIES
+from ibe_core.experiments.figures import CONTROL, STUDIES
 from ibe_core.service.params import (
     MAX_RUNS,
     Params,
@@ -55,6 +55,24 @@ def sweep_figures() -> dict[int | str, str]:
 def figure_spec(figure: int | str) -> FigureSpec:
     """The :class:`~ibe_core.experiments.FigureSpec` of a sweep figure (Fig. 11 is not one) or a study."""
     return experiments.figure_spec(check_choice(figure, list(sweep_figures()), "figure"))
+
+
+def paper_figures(env: str) -> list[int]:
+    """The sweep figures the paper draws for ``env`` (none for a world it does not use)."""
+    return [k for k in sweep_figures() if env in figure_spec(k).envs]
+
+
+def nearest_figures(env: str) -> list[int]:
+    """The figures to offer first for ``env``: the paper's own, or for a physics world the control problems'.
+
+    A physics world (``envs.is_physics``) is a classic-control problem with a
+    physical shift, so the paper's figures for the control problems are the
+    same studies on it (still beyond the paper: :func:`paper_figures` is empty).
+    """
+    own = paper_figures(env)
+    if own or not (env in envs.names() and envs.is_physics(env)):
+        return own
+    return [k for k in sweep_figures() if set(CONTROL) <= set(figure_spec(k).envs)]
 
 
 def is_study(figure: int | str) -> bool:
