@@ -323,11 +323,14 @@ def _face_states(phi: np.ndarray, closed: np.ndarray, q: np.ndarray) -> np.ndarr
     If the source puts all its mass where a pinned feature ``φ_k`` takes its
     least value among the states still allowed, then ``φ_kᵀx = φ_kᵀq`` holds
     only for points with all their mass there (every other state has a larger
-    ``φ_k``): the others are forced to 0; likewise for the largest value.
-    Feature values are compared exactly (they are data: cell centres,
-    indicators), so the rule is exact.  Repeated until nothing changes, since
-    one face can make another feature's extreme value a face.  It finds the
-    forced zeros of single features; combinations need the support LP.
+    ``φ_k``): the others are forced to 0; likewise for the largest value.  A
+    pinned indicator of one state (an absorbing cell's flag) fixes that
+    state's mass at the source's, so the faces are taken among the other
+    states.  Feature values are compared exactly (they are data: cell
+    centres, indicators), so the rule is exact.  Repeated until nothing
+    changes, since one face can make another feature's extreme value a face.
+    It finds the forced zeros of single features; other combinations need
+    the support LP.
 
     Parameters
     ----------
@@ -336,22 +339,37 @@ def _face_states(phi: np.ndarray, closed: np.ndarray, q: np.ndarray) -> np.ndarr
         The zero bounds.
     q : ndarray of shape (rows, S)
     """
-    allowed = np.ones(q.shape, dtype=bool)
     support = q > 0
+    fixed = np.zeros(q.shape, dtype=bool)  # states whose mass an indicator equality fixes
+    for k, state in _indicators(phi):
+        fixed[closed[:, k], state] = True
+    allowed = ~fixed | support
     changed = True
     while changed:
         changed = False
         for k in np.flatnonzero(closed.any(axis=0)):
             f = phi[:, k]
+            free = allowed & ~fixed
             for extreme in (np.min, np.max):
-                end = extreme(np.where(allowed, f, -extreme(-f)), axis=1, keepdims=True)  # per row
+                end = extreme(np.where(free, f, -extreme(-f)), axis=1, keepdims=True)  # per row
                 on = f[None, :] == end
-                face = closed[:, k] & ~(support & ~on).any(axis=1)
-                shrink = face[:, None] & allowed & ~on
+                face = closed[:, k] & ~(support & ~fixed & ~on).any(axis=1)
+                shrink = face[:, None] & free & ~on
                 if shrink.any():
                     allowed &= ~shrink
+                    free &= ~shrink
                     changed = True
     return allowed
+
+
+def _indicators(phi: np.ndarray) -> list[tuple[int, int]]:
+    """``(feature, state)`` for each feature that sets one state apart (one value there, another everywhere else)."""
+    out = []
+    for k in range(phi.shape[1]):
+        values, counts = np.unique(phi[:, k], return_counts=True)
+        if values.size == 2 and counts.min() == 1:
+            out.append((k, int(np.flatnonzero(phi[:, k] == values[np.argmin(counts)])[0])))
+    return out
 
 
 def _unit_counts(n: np.ndarray) -> np.ndarray:
