@@ -290,3 +290,24 @@ def test_a_negative_sampling_seed_is_named_in_the_page_message():
     prob = service.problem("frozen_lake", service.default_params("frozen_lake"))
     with pytest.raises(ValueError, match=r"sampling seed must be a whole number ≥ 0, got -1"):
         service.target_counts(prob, 10, -1)
+
+
+def test_physics_worlds_are_offered_with_the_control_figures_first():
+    names = service.env_names()
+    assert [n for n in names if envs.is_physics(n)] == ["cart_pole_physics", "pendulum_physics", "acrobot_physics",
+                                                       "mountain_car_physics"]
+    assert service.paper_figures("cart_pole_physics") == []  # the paper never draws them
+    assert service.nearest_figures("cart_pole_physics") == service.paper_figures("cart_pole") == [7, 8]
+    assert service.nearest_figures("frozen_lake") == service.paper_figures("frozen_lake")
+    assert service.nearest_figures("uploaded") == []
+
+
+def test_a_built_problem_is_shared_but_an_upload_marks_a_copy():
+    params = service.default_params("cart_pole_physics")
+    prob = service.problem("cart_pole_physics", params)
+    assert service.problem("cart_pole_physics", params) is prob  # simulated once per process
+    csv = b"s,a,s_next\n0,0,1\n"
+    key = service.register_transitions(csv, prob.n_states, prob.n_actions)
+    marked = service.problem("cart_pole_physics", service.with_transitions(params, key))
+    assert marked is not prob and marked.target.P is prob.target.P
+    assert service.target_counts(marked, 50, 0).sum() == 1 and service.target_counts(prob, 50, 0).sum() == 50

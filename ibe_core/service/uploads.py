@@ -20,6 +20,7 @@ holds the same bytes.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import threading
 import weakref
@@ -156,11 +157,16 @@ def split_transitions(params: tuple) -> tuple[tuple, str | None]:
 
 
 def attach(prob: ShiftProblem, key: str) -> ShiftProblem:
-    """Mark ``prob`` as sampled by the uploaded transitions ``key`` (checked against its shape)."""
+    """``prob`` marked as sampled by the uploaded transitions ``key`` (checked against its shape).
+
+    The mark goes on a shallow copy (the arrays shared): ``prob`` itself may be
+    the process's built problem, which other sessions use without uploads.
+    """
     counts = uploaded_counts(key)
     if counts.shape[:2] != (prob.n_states, prob.n_actions):
         raise ValueError(f"the uploaded transitions count {counts.shape[0]} states x {counts.shape[1]} actions; "
                          f"this problem has {prob.n_states} x {prob.n_actions}")
+    prob = dataclasses.replace(prob)
     with _lock:
         _attached[prob] = key
     return prob
