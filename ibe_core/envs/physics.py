@@ -30,6 +30,27 @@ with ``pseudo_count = 0`` the kernels are the raw frequencies (the density
 oracles then refuse pairs where the target reaches a cell the source never
 does).  The kernels stay sparse: a handful of next states per pair.
 
+Dense or sparse
+---------------
+By default the kernels are dense ``(S, A, S)`` arrays, for at most
+:data:`MAX_STATES` states.  With ``sparse=True`` they are ``scipy.sparse``
+CSR matrices of shape ``(S*A, S)`` (row ``s*A + a``, see
+:mod:`ibe_core.kernels`) holding the *same* probabilities: the counts are
+taken straight from the sorted keys ``pair * S + next cell`` of the
+simulated steps (nothing of size ``S*A*S`` is ever allocated), the
+simulation runs in chunks of cells (the start states are drawn from the one
+stream in the same order, so the draw is the dense path's), and the
+pseudo-count is added on the same union of supports -- source and target
+then share one CSR structure (with ``pseudo_count = 0`` each kernel keeps
+its own support).  ``.toarray()`` of a sparse kernel equals the dense
+kernel bit for bit whenever the row totals are exact in float64 (counts
+plus a pseudo-count that is a multiple of a power of two, such as the
+default 0.5); for other pseudo-counts the row totals are summed in another
+order and the two agree to a few units in the last place.  Fine grids (e.g.
+Pendulum at 101 x 101 = 10 201 states) need the sparse path: up to
+:data:`ibe_core.limits.MAX_SPARSE_STATES` states and :data:`MAX_SPARSE_STEPS`
+simulated steps.
+
 Rewards
 -------
 ``R[s, a]`` is the reward gymnasium returns for one step with action ``a``
@@ -54,19 +75,28 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
+from ibe_core import limits
 from ibe_core.checks import check_gamma
 from ibe_core.envs.control import Dimension
 from ibe_core.envs.params import check_seed
 from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
 
-#: Largest number of states (cells + terminal) a physics problem may have: the dense
+#: Largest number of states (cells + terminal) of a physics problem with dense kernels: the dense
 #: (S, A, S) kernels of the estimators and planners stay below a few tens of megabytes.
 MAX_STATES = 1000
-#: Largest number of gymnasium steps one build may take (cells x actions x samples x 2).
+#: Largest number of gymnasium steps one dense build may take (cells x actions x samples x 2).
 MAX_STEPS = 4_000_000
+#: Largest number of gymnasium steps one sparse build may take.  Pendulum and CartPole step about
+#: 3 million states a second (batched), Acrobot and MountainCar 10-50 thousand (one call each).
+#: Each configuration reaches at most ``samples`` cells per pair, so the CSR kernels store at most
+#: ``MAX_SPARSE_STEPS`` entries, well inside ``limits.MAX_NONZEROS``.
+MAX_SPARSE_STEPS = 20_000_000
 MAX_SAMPLES = 10_000
-MAX_BINS = 100
+MAX_BINS = 1000
+#: Start states simulated at once by a sparse build (its working memory is a few arrays of this length).
+CHUNK_STEPS = 2**19
 
 #: ``simulate(constants, states (N, D), actions (N,) int) -> (next_states (N, D), rewards (N,), terminated (N,) bool)``
 Simulator = Callable[[Mapping[str, float], np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -169,6 +199,7 @@ def defaults(spec: PhysicsSpec) -> dict[str, object]:
     out["pseudo_count"] = 0.5
     out["gamma"] = spec.gamma
     out["seed"] = 0
+    out["sparse"] = False
     return out
 
 
@@ -189,6 +220,12 @@ def _count(value, name: str, low: int, high: int) -> int:
     return int(value)
 
 
+def _flag(value, name: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def _nonnegative(value, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -206,10 +243,11 @@ class Config:
     pseudo_count: float
     gamma: float
     seed: int
+    sparse: bool = False
 
     @property
     def n_cells(self) -> int:
-        return int(np.prod([d.bins for d in self.dims]))
+        return math.prod(d.bins for d in self.dims)
 
 
 def check_params(spec: PhysicsSpec, params: Mapping[str, object]) -> Config:
@@ -231,20 +269,31 @@ def check_params(spec: PhysicsSpec, params: Mapping[str, object]) -> Config:
         dims.append(Dimension(ax.name, low, high, bins))
     samples = _count(p["samples"], "samples", 1, MAX_SAMPLES)
     cfg = Config(source, target, tuple(dims), samples, _nonnegative(p["pseudo_count"], "pseudo_count"),
-                 check_gamma(p["gamma"]), check_seed(p["seed"]))
-    n_states = cfg.n_cells + int(spec.terminal)
-    if n_states > MAX_STATES:
-        raise ValueError(
-            f"{spec.env}: {' x '.join(str(d.bins) for d in dims)} bins give {n_states} states; "
-            f"at most {MAX_STATES} are allowed (choose fewer bins)"
-        )
-    steps = 2 * cfg.n_cells * len(spec.action_names) * samples
-    if steps > MAX_STEPS:
-        raise ValueError(
-            f"{spec.env}: {cfg.n_cells} cells x {len(spec.action_names)} actions x {samples} samples x 2 "
-            f"configurations = {steps} simulated steps; at most {MAX_STEPS} are allowed (lower samples or bins)"
-        )
+                 check_gamma(p["gamma"]), check_seed(p["seed"]), _flag(p["sparse"], "sparse"))
+    _check_size(spec, cfg)
     return cfg
+
+
+def _check_size(spec: PhysicsSpec, cfg: Config) -> None:
+    """Refuse a build past the state and step limits of its kind (before anything is allocated)."""
+    n_states = cfg.n_cells + int(spec.terminal)
+    steps = 2 * cfg.n_cells * len(spec.action_names) * cfg.samples
+    max_states, max_steps = (limits.MAX_SPARSE_STATES, MAX_SPARSE_STEPS) if cfg.sparse else (MAX_STATES, MAX_STEPS)
+    fits_sparse = n_states <= limits.MAX_SPARSE_STATES and steps <= MAX_SPARSE_STEPS
+    kind = "sparse" if cfg.sparse else "dense"
+    if n_states > max_states:
+        hint = " or sparse=True" if fits_sparse and not cfg.sparse else ""
+        raise ValueError(
+            f"{spec.env}: {' x '.join(str(d.bins) for d in cfg.dims)} bins give {n_states} states; "
+            f"at most {max_states} are allowed with {kind} kernels (choose fewer bins{hint})"
+        )
+    if steps > max_steps:
+        hint = ", or sparse=True" if fits_sparse and not cfg.sparse else ""
+        raise ValueError(
+            f"{spec.env}: {cfg.n_cells} cells x {len(spec.action_names)} actions x {cfg.samples} samples x 2 "
+            f"configurations = {steps} simulated steps; at most {max_steps} are allowed with {kind} kernels "
+            f"(lower samples or bins{hint})"
+        )
 
 
 # --------------------------------------------------------------------------- discretisation
@@ -271,8 +320,11 @@ def bin_states(dims: tuple[Dimension, ...], states: np.ndarray) -> np.ndarray:
 
 
 def draw_starts(dims: tuple[Dimension, ...], n_actions: int, samples: int,
-                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``samples`` uniform start states in every cell, for every action.
+                rng: np.random.Generator, cells: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+    """``samples`` uniform start states in every cell (or the cells ``cells``), for every action.
+
+    Drawing the cells in consecutive slices from one ``rng`` gives the same
+    states as drawing them all at once (one uniform per coordinate, in order).
 
     Returns
     -------
@@ -282,11 +334,34 @@ def draw_starts(dims: tuple[Dimension, ...], n_actions: int, samples: int,
     """
     low = np.array([d.low for d in dims])
     width = np.array([(d.high - d.low) / d.bins for d in dims])
-    corner = low + width * cell_coordinates(dims)                        # (C, D)
+    corner = low + width * cell_coordinates(dims)[cells]                 # (C, D)
     u = rng.random((corner.shape[0], n_actions, samples, len(dims)))
     states = corner[:, None, None, :] + u * width
     actions = np.broadcast_to(np.arange(n_actions)[None, :, None], u.shape[:3])
     return states.reshape(-1, len(dims)), actions.reshape(-1).copy()
+
+
+def transition_keys(spec: PhysicsSpec, cfg: Config, constants: Mapping[str, float], starts: np.ndarray,
+                    actions: np.ndarray, first_pair: int = 0) -> np.ndarray:
+    """Simulate one step from every start state; the key ``pair * S + next state`` of each step.
+
+    ``starts`` are :func:`draw_starts`' states of consecutive pairs, the
+    first being flat pair ``first_pair = cell * A + action``.
+
+    Returns
+    -------
+    ndarray of shape (N,), int64
+        Nondecreasing in the pair; the next state is the terminal one for a
+        step gymnasium reports as ``terminated``.
+    """
+    n_cells = cfg.n_cells
+    S = n_cells + int(spec.terminal)
+    nxt, _, terminated = spec.simulate(constants, starts, actions)
+    cells = bin_states(cfg.dims, nxt)
+    if spec.terminal:
+        cells = np.where(terminated, n_cells, cells)
+    pair = np.repeat(np.arange(first_pair, first_pair + len(starts) // cfg.samples), cfg.samples)
+    return pair * S + cells
 
 
 def count_transitions(spec: PhysicsSpec, cfg: Config, constants: Mapping[str, float],
@@ -301,12 +376,8 @@ def count_transitions(spec: PhysicsSpec, cfg: Config, constants: Mapping[str, fl
     """
     n_cells, A = cfg.n_cells, len(spec.action_names)
     S = n_cells + int(spec.terminal)
-    nxt, _, terminated = spec.simulate(constants, starts, actions)
-    cells = bin_states(cfg.dims, nxt)
-    if spec.terminal:
-        cells = np.where(terminated, n_cells, cells)
-    pair = np.repeat(np.arange(n_cells * A), cfg.samples)
-    counts = np.bincount(pair * S + cells, minlength=n_cells * A * S).astype(np.float64)
+    keys = transition_keys(spec, cfg, constants, starts, actions)
+    counts = np.bincount(keys, minlength=n_cells * A * S).astype(np.float64)
     out = np.zeros((S, A, S))
     out[:n_cells] = counts.reshape(n_cells, A, S)
     return out
@@ -320,6 +391,78 @@ def smoothed_kernels(Cs: np.ndarray, Ct: np.ndarray, pseudo_count: float) -> tup
         C = C + pseudo_count * union
         kernels.append(C / C.sum(axis=2, keepdims=True))
     return kernels[0], kernels[1]
+
+
+#: Sorted distinct keys ``pair * S + next state`` and how often each occurs (both shape (nnz,)).
+KeyCounts = tuple[np.ndarray, np.ndarray]
+
+
+def sparse_counts(spec: PhysicsSpec, cfg: Config, rng: np.random.Generator) -> tuple[KeyCounts, KeyCounts]:
+    """The source's and the target's transition counts as sorted keys, simulated chunk by chunk.
+
+    Every chunk of cells draws its start states from ``rng`` in turn (the
+    dense path's draw), steps both configurations from them and keeps the
+    distinct keys; chunks cover consecutive pairs, so their keys concatenate
+    in order.  The terminal state (if any) gets one absorbing count per action.
+    """
+    n_cells, A = cfg.n_cells, len(spec.action_names)
+    S = n_cells + int(spec.terminal)
+    per_chunk = max(1, CHUNK_STEPS // (A * cfg.samples))
+    parts: tuple[list, list] = ([], [])
+    for first in range(0, n_cells, per_chunk):
+        starts, actions = draw_starts(cfg.dims, A, cfg.samples, rng, slice(first, first + per_chunk))
+        for part, constants in zip(parts, (cfg.source, cfg.target)):
+            part.append(np.unique(transition_keys(spec, cfg, constants, starts, actions, first * A),
+                                  return_counts=True))
+        del starts, actions
+    if spec.terminal:
+        absorbing = (np.arange(n_cells * A, S * A) * S + n_cells, np.ones(A, dtype=np.int64))
+        for part in parts:
+            part.append(absorbing)
+    source, target = (tuple(np.concatenate(x) for x in zip(*part)) for part in parts)
+    return source, target
+
+
+def _csr_rows(keys: np.ndarray, n_rows: int, n_cols: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flat row of each sorted, distinct key, and the CSR ``indices`` and ``indptr`` they make."""
+    rows = keys // n_cols
+    dtype = np.int32 if max(len(keys), n_rows, n_cols) < 2**31 else np.int64
+    indptr = np.zeros(n_rows + 1, dtype=dtype)
+    np.cumsum(np.bincount(rows, minlength=n_rows), out=indptr[1:])
+    return rows, (keys % n_cols).astype(dtype), indptr
+
+
+def _csr_kernel(values: np.ndarray, rows: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+                shape: tuple[int, int]) -> sp.csr_array:
+    """Values normalised per row into a read-only canonical CSR kernel (``indices``/``indptr`` shared)."""
+    data = values / np.bincount(rows, weights=values, minlength=shape[0])[rows]
+    for x in (data, indices, indptr):
+        x.setflags(write=False)
+    out = sp.csr_array((data, indices, indptr), shape=shape, copy=False)
+    out.has_canonical_format = True  # from sorted, distinct keys
+    return out
+
+
+def sparse_kernels(source: KeyCounts, target: KeyCounts, n_states: int, n_actions: int,
+                   pseudo_count: float) -> tuple[sp.csr_array, sp.csr_array]:
+    """:func:`smoothed_kernels` on key counts: CSR ``(S*A, S)`` kernels, ``pseudo_count`` on the union.
+
+    With a positive pseudo-count both kernels live on the union of the two
+    supports and share its ``indices`` and ``indptr``; with 0 each keeps its
+    own support (the dense kernels' zeros are not stored).
+    """
+    shape = (n_states * n_actions, n_states)
+    if pseudo_count == 0:
+        return tuple(_csr_kernel(c.astype(np.float64), *_csr_rows(k, *shape), shape) for k, c in (source, target))
+    union = np.union1d(source[0], target[0])
+    structure = _csr_rows(union, *shape)
+    out = []
+    for keys, counts in (source, target):
+        values = np.zeros(len(union))
+        values[np.searchsorted(union, keys)] = counts
+        values += pseudo_count          # the dense path's c + pseudo_count on the union, entry for entry
+        out.append(_csr_kernel(values, *structure, shape))
+    return out[0], out[1]
 
 
 def state_rewards(spec: PhysicsSpec, cfg: Config) -> np.ndarray:
@@ -365,15 +508,25 @@ def layout(spec: PhysicsSpec, cfg: Config) -> Layout:
     )
 
 
-def make_physics(spec: PhysicsSpec, **params) -> ShiftProblem:
-    """Build the source/target pair of a physics family (keywords: :func:`defaults`)."""
-    cfg = check_params(spec, params)
-    starts, actions = draw_starts(cfg.dims, len(spec.action_names), cfg.samples, np.random.default_rng(cfg.seed))
+def physics_kernels(spec: PhysicsSpec, cfg: Config):
+    """Source and target kernels of a build: dense ``(S, A, S)`` arrays, or CSR ``(S*A, S)`` with ``sparse``."""
+    rng = np.random.default_rng(cfg.seed)
+    A = len(spec.action_names)
+    if cfg.sparse:
+        source, target = sparse_counts(spec, cfg, rng)
+        return sparse_kernels(source, target, cfg.n_cells + int(spec.terminal), A, cfg.pseudo_count)
+    starts, actions = draw_starts(cfg.dims, A, cfg.samples, rng)
     Cs = count_transitions(spec, cfg, cfg.source, starts, actions)
     Ct = count_transitions(spec, cfg, cfg.target, starts, actions)
     if spec.terminal:
         Cs[-1, :, -1] = Ct[-1, :, -1] = 1.0       # absorbing
-    Ps, Pt = smoothed_kernels(Cs, Ct, cfg.pseudo_count)
+    return smoothed_kernels(Cs, Ct, cfg.pseudo_count)
+
+
+def make_physics(spec: PhysicsSpec, **params) -> ShiftProblem:
+    """Build the source/target pair of a physics family (keywords: :func:`defaults`)."""
+    cfg = check_params(spec, params)
+    Ps, Pt = physics_kernels(spec, cfg)
     R = state_rewards(spec, cfg)
     phi, names = features(spec, cfg)
     title = f"{spec.title} ({'x'.join(str(d.bins) for d in cfg.dims)})"
@@ -443,6 +596,10 @@ def maker(spec: PhysicsSpec):
     gamma : float in [0, 1), default {spec.gamma}
     seed : int >= 0
         Draws the start states (shared by source and target).
+    sparse : bool, default False
+        CSR ``(S*A, S)`` kernels instead of dense ``(S, A, S)`` ones, with the
+        same probabilities; needed past {MAX_STATES} states (up to
+        ``limits.MAX_SPARSE_STATES`` states and {MAX_SPARSE_STEPS:,} simulated steps).
 
     Returns
     -------
