@@ -6,13 +6,16 @@ time twins, the physically expected direction of a change, and validation.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ibe_core import envs
+from ibe_core import envs, estimation, kernels, limits, planning, sampling, side_info
 from ibe_core.envs import physics, physics_worlds
 from ibe_core.mdp import Layout, ShiftProblem
 
@@ -294,11 +297,19 @@ def test_bad_physical_constants_are_refused(value, match):
 
 
 @pytest.mark.parametrize("params, match", [
-    ({"bins_theta": 0}, r"bins_theta = 0; it must be an integer in \[1, 100\]"),
+    ({"bins_theta": 0}, r"bins_theta = 0; it must be an integer in \[1, 1000\]"),
     ({"bins_theta": 2.5}, "bins_theta must be an integer"),
-    ({"bins_theta": 40, "bins_theta_dot": 40}, "1600 states; at most 1000"),
+    ({"bins_theta": 40, "bins_theta_dot": 40},
+     r"1600 states; at most 1000 are allowed with dense kernels \(choose fewer bins or sparse=True\)"),
+    ({"samples": 10_000}, r"= 44100000 simulated steps; at most 4000000 are allowed with dense kernels "
+                          r"\(lower samples or bins\)$"),
+    ({"samples": 2000}, r"simulated steps; at most 4000000 are allowed with dense kernels "
+                        r"\(lower samples or bins, or sparse=True\)"),
+    ({"bins_theta": 1000, "bins_theta_dot": 1000, "sparse": True},
+     r"= 1000000000 simulated steps; at most 20000000 are allowed with sparse kernels \(lower samples or bins\)$"),
+    ({"sparse": "yes"}, "sparse must be True or False, got 'yes'"),
+    ({"sparse": 1}, "sparse must be True or False, got 1"),
     ({"samples": 0}, "samples = 0"),
-    ({"samples": 10_000}, "simulated steps; at most"),
     ({"pseudo_count": -1}, "pseudo_count must be a finite number >= 0"),
     ({"gamma": 1.0}, r"gamma must be a number in \[0, 1\)"),
     ({"seed": -1}, "seed must be a whole number"),
@@ -317,3 +328,127 @@ def test_bad_bounds_are_refused():
 def test_unknown_scenario():
     with pytest.raises(ValueError, match="Unknown pendulum_physics scenario 'wind'"):
         physics_worlds.scenario_params("pendulum_physics", "wind")
+
+
+# ---------------------------------------------------------------- sparse kernels (sparse=True)
+
+
+@pytest.mark.parametrize("name", PHYSICS)
+@pytest.mark.parametrize("pseudo_count", [0.5, 0.0])
+def test_sparse_kernels_are_the_dense_ones(name, pseudo_count):
+    """Same probabilities bit for bit (the row totals are exact here), in CSR, with the same support rule."""
+    kw = {**SMALL[name], "pseudo_count": pseudo_count}
+    dense, sparse = envs.make(name, **kw), envs.make(name, sparse=True, **kw)
+    S, A = dense.n_states, dense.n_actions
+    for D, Q in ((dense.source.P, sparse.source.P), (dense.target.P, sparse.target.P)):
+        assert isinstance(Q, sp.csr_array) and Q.shape == (S * A, S) and Q.has_canonical_format
+        np.testing.assert_array_equal(Q.toarray(), D.reshape(S * A, S))
+        assert Q.nnz == np.count_nonzero(D) and (Q.data > 0).all()   # nothing stored that the dense kernel lacks
+    if pseudo_count > 0:  # one structure for both, the union of the supports
+        assert np.shares_memory(sparse.source.P.indices, sparse.target.P.indices)
+    for key in ("R", "features"):
+        np.testing.assert_array_equal(getattr(sparse, key), getattr(dense, key))
+    np.testing.assert_array_equal(sparse.layout.cells, dense.layout.cells)
+    assert sparse.layout.shape == dense.layout.shape and sparse.feature_names == dense.feature_names
+    assert sparse.params == {**dense.params, "sparse": True}
+
+
+@pytest.mark.parametrize("name", PHYSICS)
+def test_sparse_params_rebuild_the_same_problem(name):
+    prob = envs.make(name, sparse=True, **SMALL[name])
+    assert set(prob.params) == set(envs.parameters(name)) and envs.parameters(name)["sparse"] is False
+    again = envs.make(name, **prob.params)
+    for P, Q in ((prob.source.P, again.source.P), (prob.target.P, again.target.P)):
+        assert kernels.is_sparse(Q)
+        np.testing.assert_array_equal(P.toarray(), Q.toarray())
+
+
+@settings(max_examples=30, deadline=None)
+@given(name=st.sampled_from(["pendulum_physics", "mountain_car_physics", "cart_pole_physics"]),
+       bins=st.tuples(st.integers(1, 5), st.integers(1, 5)), samples=st.integers(1, 6),
+       pseudo_count=st.sampled_from([0.0, 0.25, 1.0, 0.1, 0.3]), seed=st.integers(0, 2**32), chunk=st.integers(1, 40))
+def test_sparse_builds_agree_with_dense_ones_at_any_chunk_size(name, bins, samples, pseudo_count, seed, chunk):
+    """Chunked simulation and key counting against the dense path, for any grid, draw and chunk size."""
+    spec = physics_worlds.SPECS[name]
+    kw = {f"bins_{ax.key}": bins[k % 2] for k, ax in enumerate(spec.axes)}
+    kw.update(samples=samples, pseudo_count=pseudo_count, seed=seed)
+    dense = envs.make(name, **kw)
+    saved = physics.CHUNK_STEPS
+    physics.CHUNK_STEPS = chunk  # a few cells (often one) per chunk
+    try:
+        sparse = envs.make(name, sparse=True, **kw)
+    finally:
+        physics.CHUNK_STEPS = saved
+    S, A = dense.n_states, dense.n_actions
+    exact = pseudo_count in (0.0, 0.25, 1.0)   # row totals exact in float64: the same bits
+    for D, Q in ((dense.source.P, sparse.source.P), (dense.target.P, sparse.target.P)):
+        D = D.reshape(S * A, S)
+        np.testing.assert_array_equal(Q.toarray() > 0, D > 0)
+        if exact:
+            np.testing.assert_array_equal(Q.toarray(), D)
+        else:
+            np.testing.assert_allclose(Q.toarray(), D, rtol=1e-15, atol=0)
+
+
+def test_sparse_counts_never_allocate_a_dense_tensor(monkeypatch):
+    """The sparse path never builds S*A*S counts: the dense counting functions are not called."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("dense path used")
+
+    monkeypatch.setattr(physics, "count_transitions", refuse)
+    monkeypatch.setattr(physics, "smoothed_kernels", refuse)
+    prob = envs.make("pendulum_physics", sparse=True, **SMALL["pendulum_physics"])
+    assert kernels.is_sparse(prob.source.P)
+
+
+def test_fine_grids_need_the_sparse_path():
+    """A grid past the dense limit is refused dense (pointing to sparse=True) and built sparse."""
+    kw = {"bins_theta": 41, "bins_theta_dot": 41, "samples": 20}
+    with pytest.raises(ValueError, match="1681 states; at most 1000 are allowed with dense kernels"):
+        envs.make("pendulum_physics", **kw)
+    prob = envs.make("pendulum_physics", sparse=True, **kw)
+    assert prob.n_states == 1681 and prob.source.P.shape == (1681 * 5, 1681)
+    assert prob.source.P.nnz < 20 * prob.n_states * 5       # a handful of next cells per pair
+    assert prob.layout.shape == (41, 41)
+
+
+def test_sparse_limits_come_from_the_library():
+    assert physics.MAX_SPARSE_STEPS <= limits.MAX_NONZEROS   # each configuration reaches <= samples cells a pair
+    cells = {f"bins_{ax.key}": 1000 for ax in physics_worlds.CART_POLE.axes}
+    with pytest.raises(ValueError, match=f"at most {limits.MAX_SPARSE_STATES} are allowed with sparse kernels"):
+        envs.make("cart_pole_physics", sparse=True, **cells)
+
+
+@pytest.fixture(scope="module")
+def fine_pendulum():
+    start = time.perf_counter()
+    prob = envs.make("pendulum_physics", bins_theta=41, bins_theta_dot=41, sparse=True)
+    return prob, time.perf_counter() - start
+
+
+def test_every_estimator_runs_on_a_fine_sparse_pendulum(fine_pendulum):
+    prob, build = fine_pendulum
+    Ps, Pt = prob.source.P, prob.target.P
+    counts = sampling.sample_counts(Pt, n=10_000, rng=np.random.default_rng(0))
+    assert kernels.is_sparse(counts)
+    sampled = (counts @ np.ones(prob.n_states)).reshape(prob.n_states, prob.n_actions) > 0
+    start = time.perf_counter()
+    for method in estimation.METHODS:
+        P = estimation.estimate_method(method, counts, Ps, Pt, features=prob.features)
+        assert isinstance(P, sp.csr_array) and P.shape == Ps.shape
+        np.testing.assert_allclose(kernels.row_sums(P), 1.0, atol=1e-12)
+        if method not in estimation.VANILLA:
+            info = side_info.oracle(method, Ps, Pt, prob.features)
+            assert side_info.violation(info, Ps, P)[sampled].max() <= 1e-9, method
+    assert build + time.perf_counter() - start < 30.0  # (about 1 s on a quiet 2-core machine)
+
+
+def test_plain_and_robust_planning_on_a_fine_sparse_pendulum(fine_pendulum):
+    prob, _ = fine_pendulum
+    plain = planning.solve(prob.target.P, prob.R, prob.gamma)
+    robust = planning.solve(prob.target.P, prob.R, prob.gamma, radius=0.1)
+    assert plain.converged and robust.converged
+    assert (robust.values <= plain.values + 1e-7).all() and (robust.values < plain.values - 1e-3).any()
+    # the greedy policy's own values (sparse evaluation) are the optimal ones, to the certificate
+    np.testing.assert_allclose(planning.evaluate(plain.policy, prob.target.P, prob.R, prob.gamma), plain.values,
+                               atol=2e-8)
