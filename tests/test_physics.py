@@ -452,3 +452,20 @@ def test_plain_and_robust_planning_on_a_fine_sparse_pendulum(fine_pendulum):
     # the greedy policy's own values (sparse evaluation) are the optimal ones, to the certificate
     np.testing.assert_allclose(planning.evaluate(plain.policy, prob.target.P, prob.R, prob.gamma), plain.values,
                                atol=2e-8)
+
+
+def test_the_sparse_keyword_leaves_the_dense_worlds_keys_and_draws_as_they_were():
+    from ibe_core.experiments.worlds import World, resolve_world
+
+    world = resolve_world("pendulum_physics", {"bins_theta": 5})
+    assert world.params["sparse"] is False
+    before = World("pendulum_physics", {k: v for k, v in world.params.items() if k != "sparse"})
+    assert world.env_id == before.env_id and world.descriptor() == before.descriptor()
+
+
+def test_sweeps_refuse_sparse_worlds_before_building_them():
+    from ibe_core import experiments
+
+    with pytest.raises(ValueError, match="pendulum_physics: sweeps draw and estimate dense"):
+        experiments.sweep("pendulum_physics", ["vanilla"], sample_sizes=[10], runs=1,
+                          env_params={"bins_theta": 1000, "bins_theta_dot": 100, "sparse": True})
