@@ -66,22 +66,30 @@ def _reachable_one_lp_per_state(A, b, q):
     return reachable
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.integers(1, 3))
-def test_support_lp_matches_one_lp_per_state(seed, S, M):
+def _pinned_instance(seed, S, M):
+    """Integer features (ties make forced zeros common), a source with zeros, some bounds 0.
+
+    Returns the frame, the zero bounds among its kept features and the source row, or None.
+    """
     rng = np.random.default_rng(seed)
-    features = rng.integers(0, 3, size=(S, M)).astype(float)  # ties make forced zeros common
+    features = rng.integers(0, 3, size=(S, M)).astype(float)
     q = np.where(rng.random(S) < 0.5, 0.0, rng.random(S))
     q[rng.integers(S)] += 1.0
     q /= q.sum()
     closed = rng.random(M) < 0.7
     std, _ = moment._standardised(features, np.zeros((1, M)))
     frame = moment._Frame.of(std)
-    if frame.rank == 0:
+    if frame.rank == 0 or not closed[frame.keep].any():
+        return None
+    return frame, closed[frame.keep], q
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.integers(1, 3))
+def test_support_lp_matches_one_lp_per_state(seed, S, M):
+    if (drawn := _pinned_instance(seed, S, M)) is None:
         return
-    closed = closed[frame.keep]
-    if not closed.any():
-        return
+    frame, closed, q = drawn
     reachable, point = moment._reachable_states(frame, closed, q)
     A = np.concatenate([np.ones((1, S)), (frame.basis @ frame.G[closed].T).T])
     np.testing.assert_array_equal(reachable, _reachable_one_lp_per_state(A, A @ q, q))
@@ -114,17 +122,9 @@ def test_rounding_width_boxes_of_an_absorbing_cell_are_solved():
 @settings(max_examples=80, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.integers(1, 3))
 def test_face_rule_removes_only_forced_states(seed, S, M):
-    rng = np.random.default_rng(seed)
-    features = rng.integers(0, 3, size=(S, M)).astype(float)
-    q = np.where(rng.random(S) < 0.5, 0.0, rng.random(S))
-    q[rng.integers(S)] += 1.0
-    q /= q.sum()
-    closed = rng.random(M) < 0.7
-    std, _ = moment._standardised(features, np.zeros((1, M)))
-    frame = moment._Frame.of(std)
-    if frame.rank == 0 or not closed[frame.keep].any():
+    if (drawn := _pinned_instance(seed, S, M)) is None:
         return
-    closed = closed[frame.keep]
+    frame, closed, q = drawn
     face = moment._face_states(frame.phi, closed[None], q[None])[0]
     reachable, _ = moment._reachable_states(frame, closed, q)
     assert not (reachable & ~face).any()  # never a state some feasible point uses

@@ -54,14 +54,20 @@ def test_compiled_matches_numpy_twin_on_soak_instances(seed, monkeypatch):
     _assert_twins(counts, Ps, info, monkeypatch)
 
 
-def test_compiled_path_is_taken_and_matches_reference_on_a_grid(monkeypatch):
-    # a 6x5 grid of two features (the Pendulum case): every sampled row goes through the compiled loop
-    rng = np.random.default_rng(3)
+def _grid_problem(seed):
+    """A 6x5 grid of two features (the Pendulum case), 2 actions: features, source, target, counts."""
+    rng = np.random.default_rng(seed)
     S, A = 30, 2
     phi = np.stack([np.arange(S) % 6, np.arange(S) // 6], axis=1).astype(float)
     Ps = rng.dirichlet(np.ones(S), size=(S, A))
     Pt = 0.5 * Ps + 0.5 * rng.dirichlet(np.ones(S), size=(S, A))
     counts = np.stack([[rng.multinomial(8, Pt[s, a]) for a in range(A)] for s in range(S)])
+    return phi, Ps, Pt, counts
+
+
+def test_compiled_path_is_taken_and_matches_reference_on_a_grid(monkeypatch):
+    # every sampled row goes through the compiled loop
+    phi, Ps, Pt, counts = _grid_problem(3)
     calls = []
     solve_open = moment_jit.solve_open
 
@@ -131,12 +137,7 @@ def test_compiled_equalities_match_the_reference(instance, seed):
 
 def test_equalities_take_the_compiled_path(monkeypatch):
     # a zero bound pins its coordinate inside the compiled loop: the numpy method is not needed
-    rng = np.random.default_rng(5)
-    S, A = 30, 2
-    phi = np.stack([np.arange(S) % 6, np.arange(S) // 6], axis=1).astype(float)
-    Ps = rng.dirichlet(np.ones(S), size=(S, A))
-    Pt = 0.5 * Ps + 0.5 * rng.dirichlet(np.ones(S), size=(S, A))
-    counts = np.stack([[rng.multinomial(8, Pt[s, a]) for a in range(A)] for s in range(S)])
+    phi, Ps, Pt, counts = _grid_problem(5)
     info = si.oracle("moment", Ps, Pt, features=phi)
     info = si.Moment(phi, np.where(np.arange(2) == 0, 0.0, info.delta))  # the first feature's mean is pinned
     groups = []

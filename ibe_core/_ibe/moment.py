@@ -326,7 +326,8 @@ def _face_states(phi: np.ndarray, closed: np.ndarray, q: np.ndarray) -> np.ndarr
     ``φ_k``): the others are forced to 0; likewise for the largest value.  A
     pinned indicator of one state (an absorbing cell's flag) fixes that
     state's mass at the source's, so the faces are taken among the other
-    states.  Feature values are compared exactly (they are data: cell
+    states (and when the fixed states hold all the source's mass, every
+    other state is 0).  Feature values are compared exactly (they are data: cell
     centres, indicators), so the rule is exact.  Repeated until nothing
     changes, since one face can make another feature's extreme value a face.
     It finds the forced zeros of single features; other combinations need
@@ -344,6 +345,7 @@ def _face_states(phi: np.ndarray, closed: np.ndarray, q: np.ndarray) -> np.ndarr
     for k, state in _indicators(phi):
         fixed[closed[:, k], state] = True
     allowed = ~fixed | support
+    allowed &= fixed | (support & ~fixed).any(axis=1, keepdims=True)  # (the fixed states hold all the mass)
     changed = True
     while changed:
         changed = False
