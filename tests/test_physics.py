@@ -350,13 +350,15 @@ def test_sparse_kernels_are_the_dense_ones(name, pseudo_count):
         np.testing.assert_array_equal(getattr(sparse, key), getattr(dense, key))
     np.testing.assert_array_equal(sparse.layout.cells, dense.layout.cells)
     assert sparse.layout.shape == dense.layout.shape and sparse.feature_names == dense.feature_names
-    assert sparse.params == {**dense.params, "sparse": True}
+    assert "sparse" not in dense.params and sparse.params == {**dense.params, "sparse": True}
+    assert envs.make(name, sparse=False, **kw).params == dense.params
 
 
 @pytest.mark.parametrize("name", PHYSICS)
 def test_sparse_params_rebuild_the_same_problem(name):
     prob = envs.make(name, sparse=True, **SMALL[name])
-    assert set(prob.params) == set(envs.parameters(name)) and envs.parameters(name)["sparse"] is False
+    # a storage option, not a parameter of the world: the dashboard, which offers the parameters, never sees it
+    assert "sparse" not in envs.parameters(name) and set(prob.params) == {*envs.parameters(name), "sparse"}
     again = envs.make(name, **prob.params)
     for P, Q in ((prob.source.P, again.source.P), (prob.target.P, again.target.P)):
         assert kernels.is_sparse(Q)
@@ -457,13 +459,13 @@ def test_plain_and_robust_planning_on_a_fine_sparse_pendulum(fine_pendulum):
                                atol=2e-8)
 
 
-def test_the_sparse_keyword_leaves_the_dense_worlds_keys_and_draws_as_they_were():
-    from ibe_core.experiments.worlds import World, resolve_world
+def test_sparse_false_names_the_same_sweep_world():
+    from ibe_core.experiments.worlds import resolve_world
 
     world = resolve_world("pendulum_physics", {"bins_theta": 5})
-    assert world.params["sparse"] is False
-    before = World("pendulum_physics", {k: v for k, v in world.params.items() if k != "sparse"})
-    assert world.env_id == before.env_id and world.descriptor() == before.descriptor()
+    same = resolve_world("pendulum_physics", {"bins_theta": 5, "sparse": False})
+    assert "sparse" not in world.params and same.params == world.params
+    assert same.env_id == world.env_id and same.descriptor() == world.descriptor()
 
 
 def test_sweeps_refuse_sparse_worlds_before_building_them():
@@ -472,3 +474,5 @@ def test_sweeps_refuse_sparse_worlds_before_building_them():
     with pytest.raises(ValueError, match="pendulum_physics: sweeps draw and estimate dense"):
         experiments.sweep("pendulum_physics", ["vanilla"], sample_sizes=[10], runs=1,
                           env_params={"bins_theta": 1000, "bins_theta_dot": 100, "sparse": True})
+    with pytest.raises(ValueError, match="sparse must be True or False, got 'yes'"):
+        experiments.sweep("pendulum_physics", ["vanilla"], sample_sizes=[10], runs=1, env_params={"sparse": "yes"})

@@ -113,6 +113,8 @@ def make(name: str, **params) -> ShiftProblem:
         One of :func:`names`.
     **params
         Any of :func:`parameters` (``name``); the rest keep their defaults.
+        The physics worlds also take ``sparse=True`` (CSR kernels; see
+        :mod:`ibe_core.envs.physics`), which is not among their parameters.
 
     Returns
     -------
@@ -126,7 +128,8 @@ def make(name: str, **params) -> ShiftProblem:
         Unknown environment or keyword, or a value out of range.
     """
     module = _module(name)
-    allowed = tuple(parameters(name))
+    # a family's OPTIONS (the physics worlds' ``sparse``) choose how the problem is stored, not what it is
+    allowed = (*parameters(name), *getattr(module, "OPTIONS", ()))
     if name in _GRID and "seed" in params:
         check_seed(params.pop("seed"))
     for key in params:

@@ -96,7 +96,7 @@ MAX_SPARSE_STEPS = 20_000_000
 MAX_SAMPLES = 10_000
 MAX_BINS = 1000
 #: Start states simulated at once by a sparse build (its working memory is a few arrays of this length).
-CHUNK_STEPS = 2**19
+CHUNK_STEPS = 2**17
 
 #: ``simulate(constants, states (N, D), actions (N,) int) -> (next_states (N, D), rewards (N,), terminated (N,) bool)``
 Simulator = Callable[[Mapping[str, float], np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -199,8 +199,13 @@ def defaults(spec: PhysicsSpec) -> dict[str, object]:
     out["pseudo_count"] = 0.5
     out["gamma"] = spec.gamma
     out["seed"] = 0
-    out["sparse"] = False
     return out
+
+
+#: Keywords ``make`` accepts besides :func:`defaults`: how the problem is stored, not what it is.
+#: They are not among ``envs.parameters`` (which the dashboard offers); ``prob.params`` records
+#: one only where it differs from its default here, so ``make(name, **prob.params)`` rebuilds the kind.
+OPTIONS: dict[str, object] = {"sparse": False}
 
 
 def _positive(value, name: str, unit: str = "") -> float:
@@ -252,7 +257,7 @@ class Config:
 
 def check_params(spec: PhysicsSpec, params: Mapping[str, object]) -> Config:
     """Validate ``make``'s keywords (all of :func:`defaults`, filled in) and size the build."""
-    allowed = defaults(spec)
+    allowed = {**defaults(spec), **OPTIONS}
     unknown = [k for k in params if k not in allowed]
     if unknown:
         raise ValueError(f"Unknown {spec.env} parameter {unknown[0]!r}; allowed: {', '.join(allowed)}")
@@ -537,8 +542,16 @@ def make_physics(spec: PhysicsSpec, **params) -> ShiftProblem:
         layout=layout(spec, cfg),
         name=spec.env,
         feature_names=names,
-        params={**defaults(spec), **params},
+        params=recorded_params(spec, cfg, params),
     )
+
+
+def recorded_params(spec: PhysicsSpec, cfg: Config, params: Mapping[str, object]) -> dict[str, object]:
+    """``prob.params``: every keyword of :func:`defaults`, and the :data:`OPTIONS` that are not at their default."""
+    out = {**defaults(spec), **{k: v for k, v in params.items() if k not in OPTIONS}}
+    if cfg.sparse:
+        out["sparse"] = True
+    return out
 
 
 # --------------------------------------------------------------------------- what changed

@@ -267,11 +267,12 @@ SCENARIOS: dict[str, dict[str, dict[str, float]]] = {
 
 
 class Family:
-    """The registry entry of one physics family: its ``SPEC``, ``TITLE`` and ``make``."""
+    """The registry entry of one physics family: its ``SPEC``, ``TITLE``, ``make`` and the ``OPTIONS`` it takes."""
 
     def __init__(self, spec: PhysicsSpec) -> None:
         self.SPEC = spec
         self.TITLE = spec.title
+        self.OPTIONS = tuple(physics.OPTIONS)
         self.make = physics.maker(spec)
 
 

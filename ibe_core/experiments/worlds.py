@@ -79,18 +79,9 @@ class World:
         """The problem: the given one, or the built-in one built once per process."""
         return self.given if self.given is not None else built_problem(self.env, self.params)
 
-    @property
-    def keyed_params(self) -> dict:
-        """``params`` as they name the world in keys and seeds: ``sparse=False`` (the default kind) left out.
-
-        A physics world's ``sparse`` keyword was added after its cells were first
-        keyed; leaving its default out keeps the dense worlds' keys and draws as they were.
-        """
-        return {k: v for k, v in self.params.items() if not (k == "sparse" and v is False)}
-
     def descriptor(self) -> dict:
         """What names this world in a cell's cache key (a built-in environment's keys are as they always were)."""
-        out = {"env": self.env, "env_params": self.keyed_params}
+        out = {"env": self.env, "env_params": self.params}
         if self.given is not None:
             out["problem"] = self.digest
         return out
@@ -98,7 +89,7 @@ class World:
     @property
     def env_id(self) -> int:
         """Stable id of the world (it seeds the cells)."""
-        named = {"env": self.env, "env_params": self.keyed_params} if self.given is None else {"problem": self.digest}
+        named = {"env": self.env, "env_params": self.params} if self.given is None else {"problem": self.digest}
         return stable_id(json.dumps(named, sort_keys=True))
 
 
@@ -115,9 +106,12 @@ def resolved_env_params(env: str, env_params: Mapping | None) -> dict:
     except ValueError:
         envs.make(env, **dict(env_params))  # its message names the bad parameter
         raise
-    if resolved.get("sparse") is True:
+    sparse = resolved.pop("sparse", False)  # a physics world's storage option (False: keyed as without it)
+    if sparse is True:
         raise ValueError(f"{env}: sweeps draw and estimate dense (S, A, S) counts; sparse=True worlds are for "
                          "the library's functions (estimation, planning, sampling), not for sweeps yet")
+    if sparse is not False:
+        envs.make(env, sparse=sparse)  # its message says what sparse may be
     built_problem(env, resolved)  # raises ValueError on a bad parameter; the sweep's own build, once per process
     return resolved
 
