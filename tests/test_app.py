@@ -764,6 +764,14 @@ def test_every_numeric_control_is_bounded(env):
         assert at.sidebar.number_input(key=key).value != huge
 
 
+def test_every_built_in_world_fits_the_pages_limit():
+    from ibe_core import service
+
+    for env in service.env_names():
+        prob = service.problem(env, service.default_params(env))
+        assert prob.n_states * prob.n_actions <= ui_cache.MAX_PAIRS, env
+
+
 def test_a_30_by_30_map_is_shown_but_not_computed_on():
     import time
 
@@ -775,5 +783,5 @@ def test_a_30_by_30_map_is_shown_but_not_computed_on():
         t0 = time.perf_counter()
         at.switch_page(f"pages/{page}.py").run()
         assert not at.exception
-        assert any("at most 1200" in e and "3600 state-action pairs" in e for e in errors(at)), (page, errors(at))
+        assert any("at most 2400" in e and "3600 state-action pairs" in e for e in errors(at)), (page, errors(at))
         assert time.perf_counter() - t0 < 20, page

@@ -21,10 +21,11 @@ from ibe_core import service
 
 _data = st.cache_data(show_spinner=False, max_entries=256)
 
-#: The most state-action pairs a page estimates, plans or sweeps on: the largest built-in
-#: problem (Pendulum, 240 states x 5 actions).  One visitor's 30 x 30 map (3,600 pairs) would
-#: otherwise hold the shared server's cores for minutes; the Environment page still shows it.
-MAX_PAIRS = 1200
+#: The most state-action pairs a page estimates, plans or sweeps on: a little above the largest
+#: built-in problem (Pendulum from gymnasium's physics, 441 states x 5 actions = 2205 pairs).  One
+#: visitor's 30 x 30 map (3,600 pairs) would otherwise hold the shared server's cores for minutes;
+#: the Environment page still shows it.
+MAX_PAIRS = 2400
 
 
 @st.cache_resource(show_spinner=False)
