@@ -108,6 +108,9 @@ def save_problem(prob: ShiftProblem, path) -> None:
     """Write ``prob`` as a compressed ``.npz`` (keys: module docstring) to a path or binary buffer."""
     if not isinstance(prob, ShiftProblem):
         raise ValueError(f"prob must be a ShiftProblem, got {type(prob).__name__}")
+    if prob.source.sparse:  # (np.savez would pickle the matrices, which load_problem rightly refuses)
+        raise ValueError("prob holds sparse CSR kernels; a problem file stores dense (S, A, S) arrays "
+                         "(convert with ibe_core.kernels.to_dense, or build the world without sparse=True)")
     np.savez_compressed(path, **_problem_arrays(prob))
 
 

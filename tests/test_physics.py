@@ -476,3 +476,11 @@ def test_sweeps_refuse_sparse_worlds_before_building_them():
                           env_params={"bins_theta": 1000, "bins_theta_dot": 100, "sparse": True})
     with pytest.raises(ValueError, match="sparse must be True or False, got 'yes'"):
         experiments.sweep("pendulum_physics", ["vanilla"], sample_sizes=[10], runs=1, env_params={"sparse": "yes"})
+
+
+def test_a_sparse_world_is_not_written_as_a_pickle():
+    from ibe_core import io
+
+    prob = envs.make("pendulum_physics", sparse=True, **SMALL["pendulum_physics"])
+    with pytest.raises(ValueError, match="prob holds sparse CSR kernels; a problem file stores dense"):
+        io.problem_bytes(prob)

@@ -304,9 +304,10 @@ def _check_size(spec: PhysicsSpec, cfg: Config) -> None:
 # --------------------------------------------------------------------------- discretisation
 
 
-def cell_coordinates(dims: tuple[Dimension, ...]) -> np.ndarray:
-    """Per-dimension bin index of every cell, shape ``(C, D)``, C order."""
-    return np.indices(tuple(d.bins for d in dims)).reshape(len(dims), -1).T
+def cell_coordinates(dims: tuple[Dimension, ...], cells: slice = slice(None)) -> np.ndarray:
+    """Per-dimension bin index of every cell (or of the cells ``cells``), shape ``(C, D)``, C order."""
+    shape = tuple(d.bins for d in dims)
+    return np.column_stack(np.unravel_index(np.arange(*cells.indices(math.prod(shape))), shape))
 
 
 def cell_centres(dims: tuple[Dimension, ...]) -> np.ndarray:
@@ -339,7 +340,7 @@ def draw_starts(dims: tuple[Dimension, ...], n_actions: int, samples: int,
     """
     low = np.array([d.low for d in dims])
     width = np.array([(d.high - d.low) / d.bins for d in dims])
-    corner = low + width * cell_coordinates(dims)[cells]                 # (C, D)
+    corner = low + width * cell_coordinates(dims, cells)                 # (C, D)
     u = rng.random((corner.shape[0], n_actions, samples, len(dims)))
     states = corner[:, None, None, :] + u * width
     actions = np.broadcast_to(np.arange(n_actions)[None, :, None], u.shape[:3])
