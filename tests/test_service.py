@@ -311,3 +311,17 @@ def test_a_built_problem_is_shared_but_an_upload_marks_a_copy():
     marked = service.problem("cart_pole_physics", service.with_transitions(params, key))
     assert marked is not prob and marked.target.P is prob.target.P
     assert service.target_counts(marked, 50, 0).sum() == 1 and service.target_counts(prob, 50, 0).sum() == 50
+
+
+def test_importing_the_service_layer_starts_no_thread():
+    # headless users import the library without side effects; the dashboard's caching layer warms numba up
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import threading, ibe_core.service; "
+            "print(sorted(t.name for t in threading.enumerate() if t.name != 'MainThread'))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "moment-ibe-warm-up" not in out.stdout

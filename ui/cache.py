@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -20,6 +21,10 @@ import streamlit as st
 from ibe_core import service
 
 _data = st.cache_data(show_spinner=False, max_entries=256)
+
+# numba's first use in a process (loading moment IBE's compiled code) takes about a second: the server
+# does it in the background when the pages first import this layer, not during a visitor's first visit
+threading.Thread(target=service.warm_up, name="moment-ibe-warm-up", daemon=True).start()
 
 #: The most state-action pairs a page estimates, plans or sweeps on: a little above the largest
 #: built-in problem (Pendulum from gymnasium's physics, 441 states x 5 actions = 2205 pairs).  One

@@ -68,6 +68,7 @@ from ibe_core.service.estimation import (
     fim_view,
     tv_error_runs,
     tv_error_size,
+    warm_up,
 )
 from ibe_core.service.experiments import (
     SweepProgress,
@@ -207,6 +208,6 @@ __all__ = [
     "transitions_file",
     "transitions_from_counts",
     "tv_error_runs",
-    "tv_error_size",
+    "tv_error_size", "warm_up",
     "with_transitions",
 ]

@@ -7,7 +7,6 @@ both pages for the same seed.
 """
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -31,9 +30,10 @@ from ibe_core.service.params import (
     sweep_env,
 )
 
-# numba's first use in a process (loading moment IBE's compiled code) takes about a second: a server
-# does it in the background when the page family is imported, not during a visitor's first visit
-threading.Thread(target=moment_jit.warm, name="moment-ibe-warm-up", daemon=True).start()
+
+def warm_up() -> None:
+    """Load moment IBE's compiled code now (numba's first use in a process takes about a second)."""
+    moment_jit.warm()
 
 #: Fig. 11 (``experiments.FIGURES[11]``), drawn from :func:`fim_view`'s rows.
 FIM_FIGURE = FIGURES[11]
