@@ -89,9 +89,10 @@ MAX_STATES = 1000
 #: Largest number of gymnasium steps one dense build may take (cells x actions x samples x 2).
 MAX_STEPS = 4_000_000
 #: Largest number of gymnasium steps one sparse build may take.  Pendulum and CartPole step about
-#: 3 million states a second (batched), Acrobot and MountainCar 10-50 thousand (one call each).
-#: Each configuration reaches at most ``samples`` cells per pair, so the CSR kernels store at most
-#: ``MAX_SPARSE_STEPS`` entries, well inside ``limits.MAX_NONZEROS``.
+#: 4 million states a second (batched), Acrobot and MountainCar 10-50 thousand (one call each).
+#: Each configuration reaches at most ``samples`` cells per pair, so a CSR kernel stores at most
+#: ``MAX_SPARSE_STEPS`` entries (plus one per action for the terminal state), well inside
+#: ``limits.MAX_NONZEROS``.
 MAX_SPARSE_STEPS = 20_000_000
 MAX_SAMPLES = 10_000
 MAX_BINS = 1000
