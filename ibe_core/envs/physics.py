@@ -89,7 +89,7 @@ MAX_STATES = 1000
 #: Largest number of gymnasium steps one dense build may take (cells x actions x samples x 2).
 MAX_STEPS = 4_000_000
 #: Largest number of gymnasium steps one sparse build may take.  Pendulum and CartPole step about
-#: 4 million states a second (batched), Acrobot and MountainCar 10-50 thousand (one call each).
+#: 4 million states a second (batched), Acrobot and MountainCar 20-100 thousand (one call each).
 #: Each configuration reaches at most ``samples`` cells per pair, so a CSR kernel stores at most
 #: ``MAX_SPARSE_STEPS`` entries (plus one per action for the terminal state), well inside
 #: ``limits.MAX_NONZEROS``.
