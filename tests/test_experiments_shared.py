@@ -106,6 +106,39 @@ def test_problems_kept_are_bounded():
     assert len(shared._WORK) == shared.PROBLEMS and "digest 0" not in shared._WORK
 
 
+def test_shared_work_stays_within_its_byte_budget(monkeypatch):
+    lake, cliff = _ctx("frozen_lake"), _ctx("cliff_walking")
+    kernel = kernels.kernel_bytes(cliff.problem.target.P)
+    monkeypatch.setattr(shared, "WORK_BYTES", 2 * kernel)
+    lake.shared().oracle("density_local")
+    work = cliff.shared()
+    work.oracle("density_local")  # one kernel each: both fit
+    work.evaluator(0.0)  # the nominal evaluator holds no kernel of its own
+    assert len(shared._WORK) == 2 and work.nbytes() == kernel
+    work.evaluator(0.1)
+    assert work.nbytes() == 2 * kernel
+    lake.shared()  # over budget: the least recently used (cliff's) goes
+    assert list(shared._WORK) == [lake.digest]
+    big = shared.shared_work(cliff.digest, cliff.problem)
+    big.evaluator(0.3)
+    big.evaluator(0.2)
+    assert shared.shared_work(cliff.digest, cliff.problem) is big
+    assert list(shared._WORK) == [cliff.digest]  # the most recent is kept whatever its size
+    for radius in (0.4, 0.5, 0.6):
+        big.evaluator(radius)
+    assert len(big._evaluators) == shared.EVALUATORS and 0.3 not in big._evaluators
+
+
+def test_shared_evaluator_is_evaluate():
+    ctx = _ctx("cliff_walking")
+    prob = ctx.problem
+    pi = np.random.default_rng(0).integers(0, prob.n_actions, prob.n_states)
+    for radius in (0.0, 0.1):
+        np.testing.assert_array_equal(ctx.shared().evaluator(radius)(pi),
+                                      planning.evaluate(pi, prob.target.P, prob.R, prob.gamma, radius=radius))
+    assert ctx.shared().evaluator(0.1) is ctx.shared().evaluator(0.1)
+
+
 @settings(max_examples=40)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 3), st.booleans())
 def test_kernel_metrics_are_tv_errors_and_the_evaluation_bound(seed, S, A, plug_in):
