@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from ibe_core._planning import dense_tv_jit
 from ibe_core._planning.sparse_tv import SparseTVWorstCase, policy_rows, wide_indices
 from ibe_core.kernels import is_sparse, rows_of, shape_of
 
@@ -338,10 +339,16 @@ class TVWorstCase:
         rho_rows = self.rho[rows]
         if not (rho_rows > 0).any():
             return Q
+        order = np.argsort(-V, kind="stable")
+        k_start = min(self.S, max(self._k_hint, 1))
+        if dense_tv_jit.worst_rows(Q, order, rho_rows, k_start) is not None:
+            return Q  # the same rows, compiled
+        return self._worst_rows_numpy(Q, order, rho_rows, k_start)
+
+    def _worst_rows_numpy(self, Q: np.ndarray, order: np.ndarray, rho_rows: np.ndarray, K: int) -> np.ndarray:
+        """:meth:`worst_rows` in numpy from the depth ``K`` on (the twin of :mod:`.dense_tv_jit`), ``Q`` in place."""
         rho = rho_rows[:, None]
         S = self.S
-        order = np.argsort(-V, kind="stable")
-        K = min(S, max(self._k_hint, 1))
         while True:
             # For the few rows of one policy a gather plus cumsum over the top
             # K columns is cheapest; K starts at the last full sweep's depth.
