@@ -14,6 +14,7 @@ import pandas as pd
 
 from ibe_core import estimation, experiments, theory
 from ibe_core._ibe import moment_jit
+from ibe_core._planning import dense_tv_jit
 from ibe_core.checks import check_choice
 from ibe_core.experiments.figures import FIGURES, FIM_SECOND_MOMENT_BOUND
 from ibe_core.service.environment import state_labels
@@ -32,8 +33,10 @@ from ibe_core.service.params import (
 
 
 def warm_up() -> None:
-    """Load moment IBE's compiled code now (numba's first use in a process takes about a second)."""
+    """Load moment IBE's compiled code now (numba's first use in a process takes about a second), and the
+    dense TV worst case's (robust evaluations use it once loaded: ``ibe_core._planning.dense_tv_jit``)."""
     moment_jit.warm()
+    dense_tv_jit.warm()
 
 #: Fig. 11 (``experiments.FIGURES[11]``), drawn from :func:`fim_view`'s rows.
 FIM_FIGURE = FIGURES[11]

@@ -9,14 +9,12 @@ Streamlit; the app passes its per-server cache directory.
 """
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Sequence
 
 import pandas as pd
 
 from ibe_core import envs, experiments, side_info
-from ibe_core._planning import dense_tv_jit
 from ibe_core.checks import check_choice
 from ibe_core.experiments import FigureSpec, studies
 from ibe_core.experiments.figures import CONTROL, STUDIES
@@ -33,10 +31,6 @@ from ibe_core.service.params import (
     sweep_env,
 )
 from ibe_core.service.uploads import split_transitions
-
-# Robust evaluations (every sweep's robust_performance) run compiled once numba's code is loaded, about half a
-# second in a new process: a server loads it in the background when the page family is imported.
-threading.Thread(target=dense_tv_jit.warm, name="dense-tv-warm-up", daemon=True).start()
 
 #: The feature names of a problem without features of its own (``io.load_problem`` of a file without them).
 INDEX_FEATURES = ("state index",)
