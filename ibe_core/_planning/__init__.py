@@ -2,6 +2,8 @@
 
 - :mod:`.tv`        -- the TV worst case of every pair of a dense kernel (closed form, cached worst
   kernel), and :class:`TVModel`, the layout every loop works on (dense or sparse);
+- :mod:`.dense_tv_jit` -- the worst-case rows of a dense kernel's policy rows, compiled (bit for bit
+  the numpy path of :class:`TVWorstCase`), used once :func:`.dense_tv_jit.warm` has loaded them;
 - :mod:`.sparse_tv` -- the TV worst case of every row of a CSR kernel, ``O(nnz)`` per sweep;
 - :mod:`.solvers`   -- modified policy iteration, evaluation, value iteration, the certificate;
 - :mod:`.blas`      -- one BLAS thread for planning's small dense solves.
