@@ -16,6 +16,8 @@ so a method looks the same everywhere.
 """
 from __future__ import annotations
 
+import functools
+import json
 import math
 
 import numpy as np
@@ -55,6 +57,12 @@ def band_color(color: str, alpha: float = 0.18) -> str:
 
 
 def _band(x, low, high, color: str, group: str, log_y: bool = False) -> go.Scatter | None:
+    spec = _band_spec(x, low, high, color, group, log_y)
+    return None if spec is None else go.Scatter(spec)
+
+
+def _band_spec(x, low, high, color: str, group: str, log_y: bool = False) -> dict | None:
+    """The properties of :func:`_band`'s trace (``type`` included), unvalidated; ``None`` without finite bounds."""
     x, low, high = (np.asarray(v, dtype=float) for v in (x, low, high))
     ok = np.isfinite(low) & np.isfinite(high)
     if log_y:
@@ -65,8 +73,8 @@ def _band(x, low, high, color: str, group: str, log_y: bool = False) -> go.Scatt
     if log_y:
         # a band reaching below 0 cannot be drawn on a log axis: stop it a decade below its top
         low = np.maximum(low, high / 10.0)
-    return go.Scatter(
-        x=np.concatenate([x, x[::-1]]), y=np.concatenate([high, low[::-1]]),
+    return dict(
+        type="scatter", x=np.concatenate([x, x[::-1]]), y=np.concatenate([high, low[::-1]]),
         fill="toself", fillcolor=band_color(color), line={"width": 0}, mode="lines",
         hoverinfo="skip", showlegend=False, legendgroup=group,
     )
@@ -74,10 +82,16 @@ def _band(x, low, high, color: str, group: str, log_y: bool = False) -> go.Scatt
 
 def _mean_curve(x, mean, ci, method: str, show_legend: bool, name: str | None = None,
                 dash: str | None = None) -> go.Scatter:
+    return go.Scatter(_mean_curve_spec(x, mean, ci, method, show_legend, name, dash))
+
+
+def _mean_curve_spec(x, mean, ci, method: str, show_legend: bool, name: str | None = None,
+                     dash: str | None = None) -> dict:
+    """The properties of :func:`_mean_curve`'s trace (``type`` included), unvalidated."""
     info = method_info(method)
     label = name or info.label
-    return go.Scatter(
-        x=x, y=mean, mode="lines+markers", name=label, legendgroup=label, showlegend=show_legend,
+    return dict(
+        type="scatter", x=x, y=mean, mode="lines+markers", name=label, legendgroup=label, showlegend=show_legend,
         line={"color": info.color, "dash": dash or info.dash, "width": 2}, marker={"size": 5},
         customdata=np.nan_to_num(ci, nan=0.0),
         hovertemplate=f"{label}<br>n = %{{x}}<br>%{{y:.4g}} ± %{{customdata:.2g}}<extra></extra>",
@@ -85,9 +99,14 @@ def _mean_curve(x, mean, ci, method: str, show_legend: bool, name: str | None = 
 
 
 def _reference_line(x_range, value: float, method: str, show_legend: bool) -> go.Scatter:
+    return go.Scatter(_reference_line_spec(x_range, value, method, show_legend))
+
+
+def _reference_line_spec(x_range, value: float, method: str, show_legend: bool) -> dict:
+    """The properties of :func:`_reference_line`'s trace (``type`` included), unvalidated."""
     info = method_info(method)
-    return go.Scatter(
-        x=list(x_range), y=[value, value], mode="lines", name=info.label, legendgroup=info.label,
+    return dict(
+        type="scatter", x=list(x_range), y=[value, value], mode="lines", name=info.label, legendgroup=info.label,
         showlegend=show_legend, line={"color": info.color, "dash": "dash", "width": 1.5},
         hovertemplate=f"{info.label}: %{{y:.4g}}<extra></extra>",
     )
@@ -151,10 +170,12 @@ def curves_figure(
     if methods is None:
         methods = [m for m in dict.fromkeys(rows["method"]) if m not in references]
     table = summarize(rows, metrics=[metric], level=level)
-    fig = make_subplots(rows=1, cols=len(envs), subplot_titles=[title_of(e) for e in envs],
-                        horizontal_spacing=0.06 if len(envs) > 1 else 0.0)
-    shown: set[str] = set()
+    # The figure is built as plain properties and validated once (plotly validates every update it is
+    # given, which made most of the time); tests/test_curves_fast.py compares it with the update-built one.
+    layout = _panel_row_layout(tuple(title_of(e) for e in envs))
+    traces, shown = [], set()
     for col, env in enumerate(envs, start=1):
+        axes = {"xaxis": "x" if col == 1 else f"x{col}", "yaxis": "y" if col == 1 else f"y{col}"}
         env_table = table[table["env"] == env]
         sizes = np.sort(rows.loc[rows["env"] == env, "n"].unique())
         if sizes.size == 0:
@@ -163,30 +184,45 @@ def curves_figure(
             t = env_table[env_table["method"] == method].sort_values("n")
             if t.empty:
                 continue
-            band = _band(t["n"], t["ci_low"], t["ci_high"], method_info(method).color, method_info(method).label,
-                         log_y)
+            band = _band_spec(t["n"], t["ci_low"], t["ci_high"], method_info(method).color,
+                              method_info(method).label, log_y)
             if band is not None:
-                fig.add_trace(band, row=1, col=col)
-            fig.add_trace(_mean_curve(t["n"], t["mean"], t["ci_half"], method, method not in shown),
-                          row=1, col=col)
+                traces.append({**band, **axes})
+            traces.append({**_mean_curve_spec(t["n"], t["mean"], t["ci_half"], method, method not in shown), **axes})
             shown.add(method)
         for method in references:
             t = env_table[env_table["method"] == method]
             if t.empty or not math.isfinite(float(t["mean"].mean())):
                 continue
-            fig.add_trace(_reference_line((sizes[0], sizes[-1]), float(t["mean"].mean()), method,
-                                          method not in shown), row=1, col=col)
+            line = _reference_line_spec((sizes[0], sizes[-1]), float(t["mean"].mean()), method, method not in shown)
+            traces.append({**line, **axes})
             shown.add(method)
-    fig.update_xaxes(type="log", dtick=1, title_text=SAMPLE_AXIS)  # ticks at powers of 10 only
-    fig.update_yaxes(title_text=METRIC_TITLES.get(metric, metric), row=1, col=1)
-    if log_y:
-        fig.update_yaxes(type="log")
-    fig.update_layout(
-        title=title, height=480, width=max(520, 430 * len(envs)), template="plotly_white",
+    for name, axis in layout.items():
+        if name.startswith("xaxis"):  # ticks at powers of 10 only
+            axis.update(type="log", dtick=1, title={"text": SAMPLE_AXIS})
+        elif name.startswith("yaxis") and log_y:
+            axis["type"] = "log"
+    layout["yaxis"]["title"] = {"text": METRIC_TITLES.get(metric, metric)}
+    layout.update(
+        title={"text": title}, height=480, width=max(520, 430 * len(envs)), template="plotly_white",
         margin={"l": 70, "r": 20, "t": 80, "b": 150},
         legend={"orientation": "h", "y": -0.42, "x": 0.5, "xanchor": "center", "yanchor": "top"},
     )
-    return fig
+    return go.Figure(data=traces, layout=layout)
+
+
+@functools.lru_cache(maxsize=64)
+def _panel_row_json(titles: tuple[str, ...]) -> str:
+    spacing = 0.06 if len(titles) > 1 else 0.0
+    layout = make_subplots(rows=1, cols=len(titles), subplot_titles=list(titles),
+                           horizontal_spacing=spacing).layout.to_plotly_json()
+    layout.pop("template", None)  # the figure sets its own
+    return json.dumps(layout)
+
+
+def _panel_row_layout(titles: tuple[str, ...]) -> dict:
+    """The layout ``make_subplots`` gives one row of panels with these titles (axes, domains, titles), a fresh copy."""
+    return json.loads(_panel_row_json(titles))
 
 
 def bound_curves_figure(
