@@ -215,14 +215,18 @@ def test_the_lower_bound_on_a_sparse_estimate():
         theory.tv_per_pair(P_hat, kernels.to_sparse(Pt))
 
 
-def test_the_compiled_kernels_are_built_once_whatever_the_index_width():
+@pytest.mark.parametrize("read_only", [False, True])
+def test_the_compiled_kernels_are_built_once_whatever_the_index_width(read_only):
+    # every variant is compiled when the kernels are first built: no call compiles again
     compiled = sparse_tv._compiled()
     if compiled is None:
         pytest.skip("numba is not available here")
+    built = {name: len(kernel.signatures) for name, kernel in compiled.items()}
     _, P, R, V = problem(9, 6, 2, 3, False)
     Q = sp.csr_array(kernels.to_sparse(P))  # scipy's default: 32-bit indices
+    Q.data.flags.writeable = not read_only  # (the physics worlds' kernels are read-only)
     assert Q.indices.dtype == np.int32
     res = planning.solve(Q, R, 0.9, 0.2)
     planning.evaluate(res.policy, Q, R, 0.9, 0.2)
     planning.worst_case(Q, V, 0.2)
-    assert all(len(kernel.signatures) == 1 for kernel in compiled.values())
+    assert {name: len(kernel.signatures) for name, kernel in compiled.items()} == built

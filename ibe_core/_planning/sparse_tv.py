@@ -292,11 +292,14 @@ def _compile():
                "policy": jit(_policy_sweep)}
     try:  # compile now, on a one-state kernel: a failure means numpy from here on
         one, ptr, index = np.ones(1), np.array([0, 1]), np.zeros(1, dtype=np.int64)
-        kernels["walk"](one, index, ptr, one, one, 0.0, np.zeros(1))
-        kernels["sigma"](one, index, ptr, one, one, 0.0, np.zeros(1), np.zeros(1))
-        kernels["worst"](one, index, ptr, index, one, one, 0.0, 0, np.zeros(1), np.zeros(2, dtype=np.int64),
-                         np.zeros(2), np.zeros(2, dtype=np.int64))
-        kernels["policy"](one, index, ptr, one, 0.5, one, np.zeros(1))
+        frozen = np.ones(1)
+        frozen.flags.writeable = False  # (kernels are often read-only: numba types them apart)
+        for data in (one, frozen):
+            kernels["walk"](data, index, ptr, one, one, 0.0, np.zeros(1))
+            kernels["sigma"](data, index, ptr, one, one, 0.0, np.zeros(1), np.zeros(1))
+            kernels["worst"](data, index, ptr, index, one, one, 0.0, 0, np.zeros(1), np.zeros(2, dtype=np.int64),
+                             np.zeros(2), np.zeros(2, dtype=np.int64))
+            kernels["policy"](data, index, ptr, one, 0.5, one, np.zeros(1))
     except Exception:  # pragma: no cover - numba installed but unable to compile here
         return None
     return kernels
