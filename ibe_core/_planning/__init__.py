@@ -6,6 +6,8 @@
   the numpy path of :class:`TVWorstCase`), used once :func:`.dense_tv_jit.warm` has loaded them;
 - :mod:`.sparse_tv` -- the TV worst case of every row of a CSR kernel, ``O(nnz)`` per sweep;
 - :mod:`.solvers`   -- modified policy iteration, evaluation, value iteration, the certificate;
+- :mod:`.policy_solve` -- the exact evaluation's linear solve, a sparse LU where the policy kernel is
+  sparse enough (a physics world's), else the dense one;
 - :mod:`.blas`      -- one BLAS thread for planning's small dense solves.
 
 Inputs are trusted (the public functions of :mod:`ibe_core.planning` validate them).

@@ -67,6 +67,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ibe_core._planning import policy_solve
 from ibe_core._planning.sparse_tv import policy_sweep
 from ibe_core.checks import check_gamma, check_radius, check_rewards
 from ibe_core.kernels import check_kernel, is_sparse, shape_of
@@ -228,10 +229,9 @@ def evaluate_exact(model, pi: np.ndarray, V0: np.ndarray, eps: float):
     single exact solve is the answer.
     """
     r_pi = (pi * model.R).sum(axis=1)
-    eye = np.eye(model.S)
     Q = model.policy_kernel(V0, pi)
     for solves in range(1, MAX_ADVERSARY_STEPS + 1):
-        V = np.linalg.solve(eye - model.gamma * Q, r_pi)
+        V = policy_solve.solve(Q, model.gamma, r_pi)  # a sparse LU where the kernel is sparse enough
         if not model.robust:
             return V, 0.0, solves, True
         Q_next = model.policy_kernel(V, pi)
