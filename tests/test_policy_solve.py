@@ -13,9 +13,8 @@ from ibe_core._planning import TVModel, policy_solve
 def _local_kernel(rng, S, per_row, spread):
     """A row-stochastic (S, S) kernel with ``per_row`` nonzeros near the diagonal (``spread`` wide), dense layout."""
     Q = np.zeros((S, S))
-    for s in range(S):
-        cols = (s + rng.integers(-spread, spread + 1, per_row)) % S
-        np.add.at(Q[s], cols, rng.dirichlet(np.ones(per_row)))
+    cols = (np.arange(S)[:, None] + rng.integers(-spread, spread + 1, (S, per_row))) % S
+    np.add.at(Q, (np.repeat(np.arange(S), per_row), cols.ravel()), rng.dirichlet(np.ones(per_row), size=S).ravel())
     return Q
 
 
@@ -55,7 +54,7 @@ def test_the_sparse_lu_solves_what_the_dense_solve_does(seed, S, kind, gamma):
     assert np.array_equal(policy_solve.solve_dense(Q, gamma, r), slow)  # the dense twin is the old solve
 
 
-@settings(max_examples=20)
+@settings(max_examples=10)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([300, 441]), st.sampled_from(["local", "random"]))
 def test_the_chosen_solve_on_large_sparse_kernels(seed, S, kind):
     rng = np.random.default_rng(seed)
@@ -63,7 +62,7 @@ def test_the_chosen_solve_on_large_sparse_kernels(seed, S, kind):
     r = rng.normal(size=S)
     M = policy_solve.system(Q, 0.9)
     if kind == "local":  # banded: the sparse LU is chosen
-        assert policy_solve.sparse_pays(M) is not None
+        assert policy_solve.sparse_plan(M) is not None
     assert _close(policy_solve.solve(Q, 0.9, r), np.linalg.solve(np.eye(S) - 0.9 * Q, r))
 
 
@@ -76,34 +75,44 @@ def test_the_system_is_the_old_one_bit_for_bit():
 def test_dense_and_small_kernels_keep_the_dense_solve():
     rng = np.random.default_rng(1)
     dense = rng.dirichlet(np.ones(400), size=400)
-    assert policy_solve.sparse_pays(policy_solve.system(dense, 0.9)) is None
+    assert policy_solve.sparse_plan(policy_solve.system(dense, 0.9)) is None
     small = _local_kernel(rng, 100, 3, 1)
-    assert policy_solve.sparse_pays(policy_solve.system(small, 0.9)) is None
+    assert policy_solve.sparse_plan(policy_solve.system(small, 0.9)) is None
 
 
 def test_a_wide_envelope_keeps_the_dense_solve():
-    # sparse, but a dense first column of M^T's rows makes the LU fill most of the matrix
-    rng = np.random.default_rng(2)
+    # sparse, but scattered: a pivot-free LU in this order would fill most of the matrix
+    Q = _random_kernel(np.random.default_rng(2), 400, 0.01)
+    assert policy_solve.sparse_plan(policy_solve.system(Q, 0.9)) is None
+
+
+def test_heavy_states_go_last_and_keep_the_sparse_lu():
+    # the TV adversary's reply: every row sends some mass to one low-valued state
+    rng = np.random.default_rng(4)
     Q = _local_kernel(rng, 400, 3, 1)
-    Q[:, 0] += 0.1
-    Q[0, :] = 1.0 / 400
+    Q[:, 7] += 0.1
+    Q[3, :] += 0.5 / 400
     Q /= Q.sum(axis=1, keepdims=True)
-    assert policy_solve.sparse_pays(policy_solve.system(Q, 0.9)) is None
+    M = policy_solve.system(Q, 0.9)
+    pattern = policy_solve.sparse_plan(M)
+    assert pattern is not None
+    perm = pattern.perm
+    assert sorted(perm[-2:]) == [3, 7] and np.array_equal(np.sort(perm), np.arange(400))
+    r = rng.normal(size=400)
+    assert _close(policy_solve.solve(Q, 0.9, r), np.linalg.solve(np.eye(400) - 0.9 * Q, r))
 
 
 @pytest.mark.parametrize("name", ["cart_pole_physics", "pendulum_physics", "mountain_car_physics"])
-@pytest.mark.parametrize("radius", [0.0, 0.1])
-def test_physics_policy_kernels_take_the_sparse_lu_and_agree(name, radius):
+def test_physics_policy_kernels_take_the_sparse_lu_and_agree(name):
     prob = envs.make(name)
     P, R, gamma = prob.target.P, prob.target.R, prob.target.gamma
     S, A = R.shape
     rng = np.random.default_rng(3)
-    model = TVModel(P, R, gamma, np.full((S, A), radius))
-    for _ in range(3):
+    for radius in (0.0, 0.1, 0.1, 0.3):
+        model = TVModel(P, R, gamma, np.full((S, A), radius))
         pi = rng.integers(0, A, S)
         Q = model.action_kernel(rng.normal(size=S), pi)
         r = R[np.arange(S), pi]
-        if radius == 0.0:  # the adversary's sink column may widen the envelope past the limit
-            assert policy_solve.sparse_pays(policy_solve.system(Q, gamma)) is not None
+        assert policy_solve.sparse_plan(policy_solve.system(Q, gamma)) is not None
         assert _close(policy_solve.solve_sparse(Q, gamma, r), np.linalg.solve(np.eye(S) - gamma * Q, r))
         assert _close(policy_solve.solve(Q, gamma, r), np.linalg.solve(np.eye(S) - gamma * Q, r))

@@ -13,13 +13,18 @@ row-stochastic and ``gamma < 1`` is strictly diagonally dominant by rows:
 ``|M_ii| - sum_{j != i} |M_ij| = 1 - gamma > 0``.  SuperLU factorises
 ``M^T`` (the CSR arrays of ``M`` read as CSC, no copy), which is then
 strictly diagonally dominant by columns, and Gaussian elimination on such a
-matrix is stable with the diagonal pivots (partial pivoting would choose them, and
-the growth factor is at most 2: Higham 2002, Sec. 9.5), so they are kept
+matrix is stable with the diagonal pivots (partial pivoting would choose
+them, and the growth factor is at most 2: Higham 2002, Sec. 9.5), so they are kept
 (``diag_pivot_thresh = 0``) and the natural order is used: the order fixes
 the fill, and with no pivoting the fill lies inside the envelope of ``M^T``
 (the first nonzero of each row and column to the diagonal), which
-:func:`solve` measures before choosing.  The two solves agree to a few
-units of rounding (``tests/test_policy_solve.py``).
+:func:`solve` measures before choosing.  A state whose row or column is
+nearly full (the TV adversary's sink, the lowest-valued state, gets mass
+from every row) would widen the envelope to half the matrix: such states
+are ordered last, a symmetric permutation that keeps the diagonal
+dominance and confines their fill to the last rows and columns of the
+factors.  The two solves agree to a few units of rounding
+(``tests/test_policy_solve.py``).
 
 References
 ----------
@@ -38,6 +43,8 @@ SPARSE_MIN_STATES = 256
 SPARSE_MAX_DENSITY = 0.10
 #: ... and an envelope (the bound on the LU's fill) of at most this fraction of ``S^2``.
 SPARSE_MAX_ENVELOPE = 0.30
+#: A state whose row or column of ``I - gamma Q`` has more than this fraction of nonzeros is ordered last.
+HEAVY_FRACTION = 0.125
 #: Rows sampled to reject a dense kernel cheaply (an estimated kernel is dense).
 _SAMPLED_ROWS = 32
 
@@ -57,39 +64,83 @@ def solve_dense(Q: np.ndarray, gamma: float, r: np.ndarray) -> np.ndarray:
 def solve_sparse(Q: np.ndarray, gamma: float, r: np.ndarray) -> np.ndarray:
     """:func:`solve_dense` by a sparse LU of ``M^T`` (module docstring), whatever the density."""
     M = system(Q, gamma)
-    return _sparse_lu_solve(M, M != 0, r)
+    return _sparse_lu_solve(_Pattern(M, M != 0), r)
 
 
-def _sparse_lu_solve(M: np.ndarray, mask: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``M^{-1} r`` for ``M = I - gamma Q`` (S, S) by SuperLU on ``M^T``; ``mask`` is ``M != 0``."""
-    S = M.shape[0]
-    flat = np.flatnonzero(mask)  # row-major: the CSR arrays of M, i.e. the CSC arrays of M^T
-    indptr = np.zeros(S + 1, dtype=np.int64)
-    np.cumsum(np.count_nonzero(mask, axis=1), out=indptr[1:])
-    transposed = sp.csc_array((M.ravel()[flat], flat % S, indptr), shape=(S, S))
+class _Pattern:
+    """The nonzeros of ``M = I - gamma Q`` (S, S) in row-major order, heavy states last (:func:`heavy_last`).
+
+    ``data``, ``rows``, ``cols`` (nnz,) are the permuted matrix
+    ``M[perm][:, perm]`` by rows, ``perm`` (S,) or ``None`` for the identity.
+    """
+
+    def __init__(self, M: np.ndarray, mask: np.ndarray) -> None:
+        S = M.shape[0]
+        flat = np.flatnonzero(mask)
+        data, rows, cols = M.ravel()[flat], flat // S, flat % S
+        row_counts = np.bincount(rows, minlength=S)
+        self.perm = heavy_last(row_counts, np.bincount(cols, minlength=S))
+        if self.perm is not None:
+            new = np.empty(S, dtype=np.int64)
+            new[self.perm] = np.arange(S)
+            key = new[rows] * S + new[cols]
+            by_row = np.argsort(key, kind="stable")
+            key = key[by_row]
+            data, rows, cols = data[by_row], key // S, key % S
+            row_counts = row_counts[self.perm]
+        self.S, self.data, self.rows, self.cols = S, data, rows, cols
+        self.indptr = np.zeros(S + 1, dtype=np.int64)
+        np.cumsum(row_counts, out=self.indptr[1:])
+
+    def envelope(self) -> int:
+        """Entries from the first nonzero of every row and column to the diagonal (the diagonal is nonzero)."""
+        idx = np.arange(self.S)
+        first_col = self.cols[self.indptr[:-1]]  # each row's columns are increasing
+        first_row = idx.copy()
+        np.minimum.at(first_row, self.cols, self.rows)
+        return int((idx - first_col).sum() + (idx - first_row).sum()) + self.S
+
+
+def _sparse_lu_solve(pattern: _Pattern, r: np.ndarray) -> np.ndarray:
+    """``M^{-1} r`` by SuperLU on ``M^T`` in the pattern's order (module docstring), shape (S,)."""
+    S, perm = pattern.S, pattern.perm
+    # the CSR arrays of M are the CSC arrays of M^T
+    transposed = sp.csc_array((pattern.data, pattern.cols, pattern.indptr), shape=(S, S))
     lu = splu(transposed, permc_spec="NATURAL", diag_pivot_thresh=0.0)
-    return lu.solve(np.asarray(r, dtype=np.float64), trans="T")
+    r = np.asarray(r, dtype=np.float64)
+    if perm is None:
+        return lu.solve(r, trans="T")
+    V = np.empty(S)
+    V[perm] = lu.solve(r[perm], trans="T")
+    return V
 
 
-def envelope(mask: np.ndarray) -> int:
-    """Entries of the envelope of an (S, S) nonzero pattern with a full diagonal (bounds a pivot-free LU's fill)."""
-    idx = np.arange(mask.shape[0])
-    return int((idx - mask.argmax(axis=1)).sum() + (idx - mask.argmax(axis=0)).sum()) + mask.shape[0]
+def heavy_last(row_counts: np.ndarray, col_counts: np.ndarray) -> np.ndarray | None:
+    """The states in their order with the heavy ones last, or ``None`` if none is heavy.
+
+    ``row_counts``, ``col_counts`` (S,) count the nonzeros of each row and
+    column; a state is heavy when either is above ``S * HEAVY_FRACTION``.
+    """
+    most = HEAVY_FRACTION * len(row_counts)
+    heavy = (row_counts > most) | (col_counts > most)
+    if not heavy.any():
+        return None
+    return np.concatenate([np.flatnonzero(~heavy), np.flatnonzero(heavy)])
 
 
-def sparse_pays(M: np.ndarray) -> np.ndarray | None:
-    """The nonzero pattern of ``M = I - gamma Q`` when its sparse LU is the cheaper solve, else ``None``."""
+def sparse_plan(M: np.ndarray):
+    """The nonzeros of ``M = I - gamma Q`` (a ``_Pattern``) when its sparse LU is the cheaper solve, else ``None``."""
     S = M.shape[0]
     if S < SPARSE_MIN_STATES:
         return None
-    limit = SPARSE_MAX_DENSITY * S * S
     sample = M[:: max(1, S // _SAMPLED_ROWS)]
     if np.count_nonzero(sample) > 2.0 * SPARSE_MAX_DENSITY * sample.size:
         return None
     mask = M != 0
-    if np.count_nonzero(mask) > limit or envelope(mask) > SPARSE_MAX_ENVELOPE * S * S:
+    if np.count_nonzero(mask) > SPARSE_MAX_DENSITY * S * S:
         return None
-    return mask
+    pattern = _Pattern(M, mask)
+    return pattern if pattern.envelope() <= SPARSE_MAX_ENVELOPE * S * S else None
 
 
 def solve(Q: np.ndarray, gamma: float, r: np.ndarray) -> np.ndarray:
@@ -99,7 +150,7 @@ def solve(Q: np.ndarray, gamma: float, r: np.ndarray) -> np.ndarray:
     choice depends on ``Q`` only (never on earlier calls).
     """
     M = system(Q, gamma)
-    mask = sparse_pays(M)
-    if mask is None:
+    pattern = sparse_plan(M)
+    if pattern is None:
         return np.linalg.solve(M, r)
-    return _sparse_lu_solve(M, mask, r)
+    return _sparse_lu_solve(pattern, r)
