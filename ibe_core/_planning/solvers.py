@@ -219,10 +219,11 @@ def shifted_if_certified(V: np.ndarray, Tv: np.ndarray, d: np.ndarray, gamma: fl
 # --------------------------------------------------------------------------
 
 
-def evaluate_exact(model, pi: np.ndarray, V0: np.ndarray, eps: float):
+def evaluate_exact(model, pi: np.ndarray, V0: np.ndarray, eps: float, solve=policy_solve.solve):
     """Robust value of policy ``pi`` ((S, A) probabilities) by adversary policy iteration (dense kernels).
 
-    Starts from the adversary's best reply to ``V0``.  Returns
+    Starts from the adversary's best reply to ``V0``; ``solve(Q, gamma, r)``
+    is the linear solve (:mod:`.policy_solve`: a sparse LU where it pays).  Returns
     ``(V, residual, solves, settled)`` with ``residual = ||T_pi V - V||_inf``;
     ``settled`` says the residual met ``eps`` or the adversary's reply stopped
     changing (then ``V`` is exact up to rounding).  Without robustness a
@@ -231,7 +232,7 @@ def evaluate_exact(model, pi: np.ndarray, V0: np.ndarray, eps: float):
     r_pi = (pi * model.R).sum(axis=1)
     Q = model.policy_kernel(V0, pi)
     for solves in range(1, MAX_ADVERSARY_STEPS + 1):
-        V = policy_solve.solve(Q, model.gamma, r_pi)  # a sparse LU where the kernel is sparse enough
+        V = solve(Q, model.gamma, r_pi)
         if not model.robust:
             return V, 0.0, solves, True
         Q_next = model.policy_kernel(V, pi)
@@ -334,7 +335,9 @@ def _evaluate_partially(model, pi: np.ndarray, V: np.ndarray, target: float, exa
             if rate >= 1.0 or math.log(target / change) / math.log(rate) > solve_sweeps(model.S):
                 onehot = np.zeros((model.S, model.A))
                 onehot[np.arange(model.S), pi] = 1.0
-                V, _, solves, _ = evaluate_exact(model, onehot, V, eps / 4.0)
+                # the dense solve: a sparse one rounds differently, and the loop's path (so its
+                # certified answer, within tol) would follow that rounding
+                V, _, solves, _ = evaluate_exact(model, onehot, V, eps / 4.0, policy_solve.solve_dense)
                 return V, k, solves
         previous = change
     return V, MAX_PARTIAL_SWEEPS, 0
