@@ -21,7 +21,7 @@ from test_estimation import _compare
 from ibe_core import envs, sampling
 from ibe_core import estimation as est
 from ibe_core import side_info as si
-from ibe_core._ibe import moment
+from ibe_core._ibe import moment, moment_jit
 
 PHYSICS = [name for name in envs.names() if envs.is_physics(name)]
 
@@ -35,6 +35,7 @@ def world(request):
 def test_physics_worlds_are_solved_quickly_and_inside_the_box(world):
     prob, info = world
     counts = sampling.sample_counts(prob.target.P, 500, np.random.default_rng(0))
+    moment_jit.warm()  # (a first call may compile; that is not what is timed)
     start = time.perf_counter()
     P = est.estimate(counts, prob.source.P, info)
     elapsed = time.perf_counter() - start
@@ -84,9 +85,9 @@ def _pinned_instance(seed, S, M):
     return frame, closed[frame.keep], q
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.integers(1, 3))
-def test_support_lp_matches_one_lp_per_state(seed, S, M):
+def test_support_lp_and_face_rule_match_one_lp_per_state(seed, S, M):
     if (drawn := _pinned_instance(seed, S, M)) is None:
         return
     frame, closed, q = drawn
@@ -95,6 +96,11 @@ def test_support_lp_matches_one_lp_per_state(seed, S, M):
     np.testing.assert_array_equal(reachable, _reachable_one_lp_per_state(A, A @ q, q))
     assert (point[reachable] > 0).all() and (point[~reachable] == 0).all()
     np.testing.assert_allclose(A @ point, A @ q, atol=1e-9)
+    # the face rule (no LP) removes only states no feasible point uses, and all of them for one equality
+    face = moment._face_states(frame.phi, closed[None], q[None])[0]
+    assert not (reachable & ~face).any()
+    if closed.sum() == 1:
+        np.testing.assert_array_equal(face, reachable)
 
 
 def test_a_bound_below_a_moments_rounding_is_an_equality():
@@ -117,19 +123,6 @@ def test_rounding_width_boxes_of_an_absorbing_cell_are_solved():
     counts[rows[:, 0], rows[:, 1], fell] = 1.0
     P = est.estimate(counts, prob.source.P, info)
     assert si.violation(info, prob.source.P, P)[rows[:, 0], rows[:, 1]].max() <= 1e-9
-
-
-@settings(max_examples=80, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.integers(1, 3))
-def test_face_rule_removes_only_forced_states(seed, S, M):
-    if (drawn := _pinned_instance(seed, S, M)) is None:
-        return
-    frame, closed, q = drawn
-    face = moment._face_states(frame.phi, closed[None], q[None])[0]
-    reachable, _ = moment._reachable_states(frame, closed, q)
-    assert not (reachable & ~face).any()  # never a state some feasible point uses
-    if closed.sum() == 1:  # one pinned feature: a face is the only way to force a state to 0
-        np.testing.assert_array_equal(face, reachable)
 
 
 def test_few_physics_rows_leave_the_compiled_path(world, monkeypatch):

@@ -27,9 +27,9 @@ alone.
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
+
+from ibe_core._numba import disabled
 
 TOL_PRIMAL = 1e-12   # (the values of .moment; repeated here so the compiled code sees constants)
 TOL_DUAL = 1e-10
@@ -56,7 +56,7 @@ try:  # numba is a requirement, but the library must still work where it cannot 
 except ImportError:  # pragma: no cover - numba is installed with the requirements
     njit = None
 
-ENABLED = njit is not None and os.environ.get("IBE_LAB_NO_JIT", "") in ("", "0")
+ENABLED = njit is not None and not disabled()
 
 
 def _jit(fn=None, inline="never"):

@@ -25,9 +25,10 @@ numpy path always runs.
 from __future__ import annotations
 
 import functools
-import os
 
 import numpy as np
+
+from ibe_core._numba import numba_or_none
 
 
 def _depth(Q, order, rho):  # pragma: no cover - compiled
@@ -71,11 +72,8 @@ def _cap(Q, order, rho, W):  # pragma: no cover - compiled
 @functools.cache
 def compiled():
     """``(depth, cap)`` compiled (cached on disk), or ``None`` without numba or with ``IBE_LAB_NO_JIT=1``."""
-    if os.environ.get("IBE_LAB_NO_JIT", "") not in ("", "0"):
-        return None
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is installed with the requirements
+    numba = numba_or_none()
+    if numba is None:
         return None
     jit = numba.njit(cache=True, nogil=True)
     depth, cap = jit(_depth), jit(_cap)

@@ -46,10 +46,10 @@ Inputs are trusted: :mod:`ibe_core.planning` validates them.
 from __future__ import annotations
 
 import functools
-import os
 
 import numpy as np
 
+from ibe_core._numba import numba_or_none
 from ibe_core.kernels import row_ids, segment_cumsum
 
 #: Peeling depths before the rows still short of their radius are sorted.
@@ -274,11 +274,8 @@ def policy_sweep(Q, r: np.ndarray, gamma: float, V: np.ndarray) -> tuple[np.ndar
 
 def _compile():
     """The numba kernels (cached on disk), or None without numba or with ``IBE_LAB_NO_JIT=1``."""
-    if os.environ.get("IBE_LAB_NO_JIT", "") not in ("", "0"):
-        return None
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is installed with the requirements
+    numba = numba_or_none()
+    if numba is None:
         return None
     jit = numba.njit(cache=True, nogil=True)
     inline = numba.njit(inline="always")  # the per-row scan: a call per row would cost more than the row
