@@ -64,6 +64,7 @@ processes with uncertain transition matrices. *Oper. Res.* 53(5).
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -325,6 +326,10 @@ class PolicyEvaluator:
     the non-robust values of the same policy this typically takes one or two
     linear solves instead of three or four, and it ends at the same
     adversary (``tests/test_planning_evaluator.py`` compares the two).
+
+    One evaluator may be shared by threads (the dashboard's sessions share
+    them): calls take turns, because the model's worst case keeps scratch
+    buffers and a cached kernel between calls.
     """
 
     def __init__(self, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int = 100_000,
@@ -334,11 +339,12 @@ class PolicyEvaluator:
         self.S, self.A = shape_of(P)
         self.sparse = is_sparse(P)
         self._model = _model(P, R, gamma, rho, uncertainty)
+        self._turn = threading.Lock()
 
     def __call__(self, policy, start=None) -> np.ndarray:
         """The (robust) value of ``policy`` ((S,) int or (S, A) probabilities), shape (S,)."""
         pi = check_policy(policy, self.S, self.A)
         if start is not None:
             start = np.array(check_values(start, self.S, "start"), dtype=np.float64)
-        with single_threaded_blas(not self.sparse):
+        with self._turn, single_threaded_blas(not self.sparse):
             return evaluate_policy(self._model, pi, self.tol, self.max_iter, start)

@@ -67,3 +67,19 @@ def test_the_start_does_not_change_and_is_checked():
         evaluator(np.full(8, 5))
     with pytest.raises(ValueError, match="gamma"):
         planning.PolicyEvaluator(P, R, 1.5)
+
+
+def test_threads_sharing_an_evaluator_get_each_their_own_values():
+    # the dashboard's sessions share one evaluator per problem and radius; its worst case keeps state
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(11)
+    S, A = 300, 3
+    P, R = random_mdp(rng, S, A, ties=False)
+    evaluator = planning.PolicyEvaluator(P, R, 0.95, 0.2)
+    policies = [rng.integers(0, A, S) for _ in range(16)]
+    expected = [planning.evaluate(pi, P, R, 0.95, 0.2) for pi in policies]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(evaluator, policies * 3))
+    for k, V in enumerate(got):
+        assert np.array_equal(V, expected[k % len(policies)]), k

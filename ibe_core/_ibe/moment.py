@@ -260,11 +260,13 @@ def _setup(features: np.ndarray, _last: list = []) -> tuple[_Frame, _Coords, np.
     """The frame, the coordinates without equalities and the far sides of standardised ``features``.
 
     They depend on the features only, and estimation solves its rows in blocks
-    with the same features: the last answer is kept (one entry, compared by value).
+    with the same features: the last answer is kept (one entry, compared by
+    value, replaced whole so that threads never see a key with another's value).
     """
     key = (features.shape, features.tobytes())
-    if _last and _last[0][0] == key:
-        return _last[0][1]
+    last = _last[0] if _last else None  # (read once: another thread may replace it meanwhile)
+    if last is not None and last[0] == key:
+        return last[1]
     frame = _Frame.of(features)
     coords = _Coords.of(frame, np.zeros(frame.G.shape[0], dtype=bool)) if frame.rank else None
     value = (frame, coords, _far_sides(frame) if frame.rank else None)
