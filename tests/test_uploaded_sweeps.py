@@ -229,3 +229,9 @@ def test_a_problem_without_features_offers_what_works_and_says_why():
         assert any(c.startswith("Not offered for this problem — Density IBE") and "Pt[1, 0, 3]" in c for c in shown)
         assert any("no features of its own" in c for c in shown)
         assert curves(at, "est_curves" if page == "estimation" else "exp_curves")
+    # back on a built-in world, the methods set aside for the upload are chosen again
+    at.sidebar.selectbox(key="env").set_value("frozen_lake").run()
+    for page, widget in (("estimation", "est_methods"), ("experiments", "exp_methods")):
+        at.switch_page(f"pages/{page}.py").run()
+        assert not at.exception, at.exception
+        assert "density_local" in at.multiselect(key=widget).value

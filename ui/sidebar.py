@@ -417,8 +417,16 @@ def forget_stop() -> None:
 
 
 def keep_valid(key: str, options: list) -> None:
-    """Drop stored multiselect choices that are no longer among the options."""
-    st.session_state[key] = [v for v in st.session_state.get(key, []) if v in options]
+    """Set aside stored multiselect choices that are not among the options; they return when offered again.
+
+    (An uploaded problem may not offer density IBE: the visitor's choice of it comes back with a
+    built-in world.  A choice the visitor removes while it is offered is gone.)
+    """
+    aside_key = f"_{key}_set_aside"
+    chosen = list(st.session_state.get(key, []))
+    aside = [v for v in st.session_state.get(aside_key, []) if v not in chosen]
+    st.session_state[key] = [v for v in chosen if v in options] + [v for v in aside if v in options]
+    st.session_state[aside_key] = [v for v in chosen + aside if v not in options]
 
 
 def clamp(key: str, options: list) -> None:
