@@ -39,9 +39,11 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
+from timing import interleaved  # noqa: E402
 
 from ibe_core import planning  # noqa: E402
 from ibe_core._planning import TVModel, solvers  # noqa: E402
@@ -58,19 +60,6 @@ def _times(fn, repeats: int) -> tuple[float, float]:
         fn()
         ts.append(time.perf_counter() - t0)
     return float(np.median(ts)), float(np.min(ts))
-
-
-def _times_interleaved(fns: dict, repeats: int) -> dict[str, tuple[float, float]]:
-    """(median, min) wall time of each ``fn()``, the calls interleaved so load hits all alike."""
-    ts = {name: [] for name in fns}
-    for fn in fns.values():
-        fn()
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            ts[name].append(time.perf_counter() - t0)
-    return {name: (float(np.median(t)), float(np.min(t))) for name, t in ts.items()}
 
 
 def random_dense_mdp(rng: np.random.Generator, S: int = 240, A: int = 5):
@@ -154,12 +143,12 @@ def bench_case(name: str, P: np.ndarray, R: np.ndarray, gamma: float, repeats: i
     solvers.value_iteration(model, np.zeros(S), TOL * (1 - gamma), 10_000)
     vi = planning.value_iteration(P, R, gamma, RADIUS, tol=TOL)
     V_unc, _, _, unc_sweeps = uncached_value_iteration(P, R, gamma)
-    t = _times_interleaved({
+    t = interleaved({
         "solve": lambda: planning.solve(P, R, gamma, RADIUS, tol=TOL),
         "vi": lambda: planning.value_iteration(P, R, gamma, RADIUS, tol=TOL),
         "vi_uncached": lambda: uncached_value_iteration(P, R, gamma),
         "nominal": lambda: planning.solve(P, R, gamma, tol=TOL),
-    }, max(5, repeats // 2))
+    }, max(5, repeats // 2), warm_up=True)
     solve_t, vi_t, vi_uncached_t, nominal_t = t["solve"], t["vi"], t["vi_uncached"], t["nominal"]
     return {
         "case": name,

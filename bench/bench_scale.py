@@ -46,9 +46,11 @@ import tracemalloc
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
+from timing import interleaved  # noqa: E402
 
 from ibe_core import kernels, planning  # noqa: E402
 from ibe_core._planning import single_threaded_blas  # noqa: E402
@@ -136,17 +138,6 @@ def our_solves(P, R) -> dict:
             "robust": lambda: planning.solve(P, R, GAMMA, RADIUS, tol=TOL)}
 
 
-def timed(calls: dict, repeats: int) -> dict:
-    """Minimum and median seconds of each call, interleaved so that load hits all alike."""
-    times: dict = {k: [] for k in calls}
-    for _ in range(repeats):
-        for name, fn in calls.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    return {k: (float(np.min(v)), float(np.median(v))) for k, v in times.items()}
-
-
 def peak_memory(fn) -> tuple[float, float]:
     """``(seconds, peak bytes traced)`` of one call under tracemalloc."""
     tracemalloc.start()
@@ -187,13 +178,14 @@ def planning_sparse(sizes, repeats: int) -> None:
         if qe is not None:
             calls["qe"] = qe
             diff = f"{np.abs(qe() - plain.values).max():.1e}"
-        t = timed(calls, repeats if S < largest else max(1, repeats // 2))
-        qe_ms = fmt_ms(t["qe"][0]) if qe else "–"
-        ratio_qe = f"{t['plain'][0] / t['qe'][0]:.2f}" if qe else "–"
+        t = interleaved(calls, repeats if S < largest else max(1, repeats // 2))
+        qe_ms = fmt_ms(t["qe"].minimum) if qe else "–"
+        ratio_qe = f"{t['plain'].minimum / t['qe'].minimum:.2f}" if qe else "–"
         counts = (f"{plain.iterations}, {plain.sweeps}, {plain.policy_sweeps}; "
                   f"{robust.iterations}, {robust.sweeps}, {robust.policy_sweeps}")
-        print(f"| {S:,} | {P.nnz:,} | {fmt_ms(t['plain'][0])} | {qe_ms} | {ratio_qe} | {fmt_ms(t['robust'][0])} "
-              f"| {t['robust'][0] / t['plain'][0]:.2f} | {counts} | {diff} |")
+        plain_s, robust_s = t["plain"].minimum, t["robust"].minimum
+        print(f"| {S:,} | {P.nnz:,} | {fmt_ms(plain_s)} | {qe_ms} | {ratio_qe} | {fmt_ms(robust_s)} "
+              f"| {robust_s / plain_s:.2f} | {counts} | {diff} |")
     P, R = garnet(largest)
     kernel_mib = kernels.kernel_bytes(P) / 2**20
     print(f"\nMemory at S = {largest:,} (kernel: {kernel_mib:.0f} MiB of values and indices):\n")
@@ -219,7 +211,7 @@ def planning_dense(sizes, repeats: int, full_reference: int) -> None:
         if qe is not None:
             calls["qe"] = qe
             assert np.abs(qe() - plain.values).max() <= 2 * TOL
-        t = timed(calls, repeats)
+        t = interleaved(calls, repeats)
         if S <= full_reference:
             t0 = time.perf_counter()
             V_ref, _ = numpy_robust_vi(P, R)
@@ -230,10 +222,10 @@ def planning_dense(sizes, repeats: int, full_reference: int) -> None:
             t0 = time.perf_counter()
             numpy_robust_vi(P, R, sweeps=5)
             ref, how = (time.perf_counter() - t0) / 5 * sweeps, f" (5 of {sweeps} sweeps, scaled)"
-        qe_ms = fmt_ms(t["qe"][0]) if qe else "–"
-        ratio_qe = f"{t['plain'][0] / t['qe'][0]:.2f}" if qe else "–"
-        print(f"| {S:,} | {fmt_ms(t['plain'][0])} | {qe_ms} | {ratio_qe} | {fmt_ms(t['robust'][0])} "
-              f"| {fmt_ms(ref)}{how} | {ref / t['robust'][0]:.1f} | {plain.solves}; {robust.solves} |")
+        qe_ms = fmt_ms(t["qe"].minimum) if qe else "–"
+        ratio_qe = f"{t['plain'].minimum / t['qe'].minimum:.2f}" if qe else "–"
+        print(f"| {S:,} | {fmt_ms(t['plain'].minimum)} | {qe_ms} | {ratio_qe} | {fmt_ms(t['robust'].minimum)} "
+              f"| {fmt_ms(ref)}{how} | {ref / t['robust'].minimum:.1f} | {plain.solves}; {robust.solves} |")
 
 
 def section_planning(args) -> None:
