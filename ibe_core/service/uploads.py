@@ -20,7 +20,7 @@ holds the same bytes.
 """
 from __future__ import annotations
 
-import dataclasses
+import copy
 import hashlib
 import threading
 import weakref
@@ -166,7 +166,7 @@ def attach(prob: ShiftProblem, key: str) -> ShiftProblem:
     if counts.shape[:2] != (prob.n_states, prob.n_actions):
         raise ValueError(f"the uploaded transitions count {counts.shape[0]} states x {counts.shape[1]} actions; "
                          f"this problem has {prob.n_states} x {prob.n_actions}")
-    prob = dataclasses.replace(prob)
+    prob = copy.copy(prob)  # (no revalidation: the copy shares the validated arrays)
     with _lock:
         _attached[prob] = key
     return prob
