@@ -250,7 +250,9 @@ def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, r
 
     def owner_finishes():
         time.sleep(0.5)
-        victim.write_text(stored)
+        staged = victim.with_suffix(".staged")  # as CellCache.store does: whole file in one os.replace
+        staged.write_text(stored)
+        os.replace(staged, victim)
         owner.lock_path(victim.stem).unlink()
 
     t = threading.Thread(target=owner_finishes)
