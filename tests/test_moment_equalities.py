@@ -128,11 +128,15 @@ def test_rounding_width_boxes_of_an_absorbing_cell_are_solved():
 def test_few_physics_rows_leave_the_compiled_path(world, monkeypatch):
     # degenerate rows (one sample on the absorbing cell: the optimum ties over most states) need a
     # logarithmic number of working-set rounds, and forced zeros are removed first
+    # (0 of 3,500-6,000 rows per world now; 2-8 per world before the compiled repair had the numpy
+    # method's minimum-norm metrics and the full-program fallback)
     prob, info = world
-    counts = sampling.sample_counts(prob.target.P, 1000, np.random.default_rng(0))
-    left = []
+    left, sampled = [], 0
     solve_group = moment._solve_group
     monkeypatch.setattr(moment, "_solve_group", lambda grp, seeds: left.append(grp.q.shape[0]) or
                         solve_group(grp, seeds))
-    est.estimate(counts, prob.source.P, info)
-    assert sum(left) <= 0.01 * (counts.sum(axis=2) > 0).sum()
+    for seed in range(3):
+        counts = sampling.sample_counts(prob.target.P, 500, np.random.default_rng(seed))
+        est.estimate(counts, prob.source.P, info)
+        sampled += (counts.sum(axis=2) > 0).sum()
+    assert sum(left) <= 0.001 * sampled

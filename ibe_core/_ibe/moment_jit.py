@@ -11,7 +11,9 @@ has no slacks, and its multiplier is free; the start need not meet it (the
 method already starts off the box when the box is thinner than rounding).
 
 It is a fast path, not a second rule: same central path, same stopping test
-(the tolerances and the centrality test of :mod:`.moment`), so a row it
+(the tolerances and the centrality test of :mod:`.moment`), the same exact
+repair of the equations (the metrics ``x²``, ``x``, ``x + |residual|``) and
+the same fallback from the working set to the full program, so a row it
 accepts is a row the numpy method would accept.  A row it cannot certify
 (a Cholesky pivot that vanishes, no progress for a while, the iteration cap,
 a non-finite value) is reported, and :mod:`.moment` solves it again with the
@@ -417,12 +419,83 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L, fixed):
 
 
 @_jit
-def _repair_row(F, x, m, r, L, rhs, corr):
-    """Restore ``Σx = 1``, ``Fᵀx = m + r`` by the least change in the metric ``diag(x²)``; True if it holds after.
+def _repair_row(F, x, m, r, L, rhs, corr, saved, trial):
+    """Restore ``Σx = 1``, ``Fᵀx = m + r`` exactly (to ``REPAIR_TOL``), keeping ``x >= 0``; True if it holds after.
 
-    The compiled twin of the first metric of :func:`ibe_core._ibe.moment._repair`
-    (the one that keeps small entries small); a row it leaves goes to the numpy method.
+    The compiled twin of :func:`ibe_core._ibe.moment._repair`: the least change
+    in the metric ``diag(x²)`` (which keeps small entries small) by a Cholesky
+    solve; where that fails (a singular Gram matrix: mass on fewer columns than
+    equations) the metrics ``x²``, ``x`` and ``x + |residual|`` with the
+    minimum-norm solve, as the numpy method tries them.  ``saved`` and
+    ``trial`` (K,) are scratch space.  A row no metric repairs goes to the
+    numpy method.
     """
+    saved[:] = x
+    if _repair_cholesky(F, x, m, r, L, rhs, corr):
+        return True
+    x[:] = saved
+    return _repair_pseudo_inverse(F, x, m, r, L, rhs, trial)
+
+
+@_jit(inline="always")
+def _equation_residual(F, x, m, r, res):
+    """``res = (Σx − 1, Fᵀx − m − r)``; returns its largest magnitude."""
+    K, rho = F.shape
+    res[0] = -1.0
+    for i in range(rho):
+        res[1 + i] = -m[i] - r[i]
+    for j in range(K):
+        res[0] += x[j]
+        for a in range(rho):
+            res[1 + a] += F[j, a] * x[j]
+    worst = 0.0
+    for i in range(rho + 1):
+        worst = max(worst, abs(res[i]))
+    return worst
+
+
+@_jit
+def _repair_pseudo_inverse(F, x, m, r, G, res, trial):
+    """The repair in the metrics ``x²``, ``x``, ``x + |residual|`` in turn, by the minimum-norm solve.
+
+    ``x' = x − h ⊙ Ã G⁺ (Ãᵀx − b)`` with ``G = Ãᵀ diag(h) Ã`` and the
+    pseudo-inverse cut at ``1e-12`` of the largest singular value (equations
+    redundant on the columns with mass are simply met).  Writes the first
+    ``x'`` that is nonnegative and meets the equations into ``x``.
+    """
+    K, rho = F.shape
+    R1 = rho + 1
+    size = _equation_residual(F, x, m, r, res)
+    b = res.copy()
+    for metric in range(3):
+        G[:, :] = 0.0
+        for j in range(K):
+            h = x[j] * x[j] if metric == 0 else (x[j] if metric == 1 else x[j] + size)
+            G[0, 0] += h
+            for a in range(rho):
+                fa = F[j, a] * h
+                G[1 + a, 0] += fa
+                G[0, 1 + a] += fa
+                for c in range(rho):
+                    G[1 + a, 1 + c] += fa * F[j, c]
+        correction = np.linalg.pinv(G[:R1, :R1], 1e-12) @ b
+        good = True
+        for j in range(K):
+            h = x[j] * x[j] if metric == 0 else (x[j] if metric == 1 else x[j] + size)
+            d = correction[0]
+            for a in range(rho):
+                d += F[j, a] * correction[1 + a]
+            trial[j] = x[j] - h * d
+            good = good and trial[j] >= 0.0 and np.isfinite(trial[j])
+        if good and _equation_residual(F, trial, m, r, res) <= REPAIR_TOL:
+            x[:] = trial
+            return True
+    return False
+
+
+@_jit
+def _repair_cholesky(F, x, m, r, L, rhs, corr):
+    """The repair in the metric ``diag(x²)`` by a Cholesky solve; True if the equations hold after."""
     K, rho = F.shape
     R1 = rho + 1
     L[:, :] = 0.0
@@ -514,14 +587,19 @@ def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, 
         x0[j] = (1.0 - eps) * x0[j] + eps / k
     Fk, xk = F[:k], x[:k]
     good = _solve_row(Fk, w[:k], x0[:k], m, delta, xk, lam, r, wk[:, :k], wr, L, fixed)
-    good = good and _repair_row(Fk, xk, m, r, L, wr[0], wr[1])
+    good = good and _repair_row(Fk, xk, m, r, L, wr[0], wr[1], wk[0, :k], wk[1, :k])
     share = x[k - 1] / q_rest if has_virtual else 0.0
     return good, k - 1 if has_virtual else k, share
 
 
 @_jit
 def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_set, reduced, wk, wr, L, fixed):
-    """One row's working-set method over its candidates ``idx``; writes ``out`` (per candidate), True if solved."""
+    """One row's working-set method over its candidates ``idx``; writes ``out`` (per candidate), True if solved.
+
+    If a restricted program is not certified, or the set is still growing
+    after ``MAX_ROUNDS``, the full program (every candidate a column) is
+    solved instead, as the numpy method does.
+    """
     C = idx.size
     rho = basis.shape[1]
     w, x0, x = ws[0], ws[1], ws[2]
@@ -536,7 +614,7 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
         good, k, share = _restricted_row(n, q, idx, in_set[:C], basis, m, delta, F, w, x0, x, cols, lam, r, moves,
                                          virtual, wk, wr, L, fixed)
         if not good:
-            return False
+            break
         n_wanted = 0
         for c in range(C):
             if not in_set[c]:
@@ -548,20 +626,35 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
                     wanted[n_wanted] = c
                     n_wanted += 1
         if n_wanted == 0:
-            for c in range(C):
-                out[c] = 0.0 if in_set[c] else q[c] * share
-            for j in range(k):
-                out[cols[j]] = x[j]
-                if n[cols[j]] > 0.0 and x[j] < TINY_OBSERVED:
-                    return False  # (a tiny observed state needs the barrier's relative accuracy)
-            return True
+            return _write_row(n, q, in_set[:C], cols, x, k, share, out)
         order = np.argsort(reduced[:n_wanted], kind="mergesort")
         size = 0
         for c in range(C):
             size += in_set[c]
         for j in range(min(n_wanted, max(ADD_PER_ROUND, size))):  # (the set at most doubles: see .moment)
             in_set[wanted[order[j]]] = True
-    return False
+    full = True
+    for c in range(C):
+        full = full and in_set[c]
+    if full:  # (the program that failed was the full one already)
+        return False
+    in_set[:C] = True
+    good, k, share = _restricted_row(n, q, idx, in_set[:C], basis, m, delta, F, w, x0, x, cols, lam, r, moves,
+                                     virtual, wk, wr, L, fixed)
+    return good and _write_row(n, q, in_set[:C], cols, x, k, share, out)
+
+
+@_jit(inline="always")
+def _write_row(n, q, in_set, cols, x, k, share, out):
+    """The row per candidate: the set's masses, the virtual column's spread as the source; False if an observed
+    state got less than ``TINY_OBSERVED`` (its likelihood term then needs the barrier's relative accuracy)."""
+    for c in range(in_set.size):
+        out[c] = 0.0 if in_set[c] else q[c] * share
+    for j in range(k):
+        out[cols[j]] = x[j]
+        if n[cols[j]] > 0.0 and x[j] < TINY_OBSERVED:
+            return False
+    return True
 
 
 @_jit
