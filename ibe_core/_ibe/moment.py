@@ -240,6 +240,15 @@ def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.
     ndarray of shape (rows, C)
         Stochastic rows (0 on padding).
     """
+    out, done = _solve_local_compiled(n, q, idx, width, features, delta)
+    for b in np.flatnonzero(~done):
+        k = int(width[b])
+        out[b, :k] = solve_moment(n[b:b + 1, :k], q[b:b + 1, :k], features[idx[b, :k]], delta[b:b + 1])[0]
+    return out
+
+
+def _solve_local_compiled(n, q, idx, width, features, delta) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of :func:`solve_moment_local` the compiled loop solves: the rows (0 elsewhere) and which."""
     out = np.zeros(q.shape)
     done = np.zeros(q.shape[0], dtype=bool)
     std, scaled_delta = _standardised(features, delta)
@@ -250,10 +259,7 @@ def solve_moment_local(n: np.ndarray, q: np.ndarray, idx: np.ndarray, width: np.
         done = moment_jit.solve_local(_unit_counts(n), q, idx, width, np.arange(q.shape[1])[None, :] < width[:, None],
                                       coords.basis, coords.bounds(scaled), part)
         out[done] = part[done]
-    for b in np.flatnonzero(~done):
-        k = int(width[b])
-        out[b, :k] = solve_moment(n[b:b + 1, :k], q[b:b + 1, :k], features[idx[b, :k]], delta[b:b + 1])[0]
-    return out
+    return out, done
 
 
 def _setup(features: np.ndarray, _last: list = []) -> tuple[_Frame, _Coords, np.ndarray]:  # noqa: B006
@@ -287,35 +293,52 @@ def _solve_compiled(coords: _Coords, n, q, todo, seeds, scaled, out) -> np.ndarr
 
 
 def _solve_on_supports(n, q, todo, features, delta, frame: _Frame, closed, out) -> np.ndarray:
-    """Rows ``todo`` whose equalities force states to 0, solved on the states left; which are done.
+    """Rows ``todo`` with equalities over a source with zeros, solved on the states they leave; which are done.
 
-    The compiled loop cannot start such a row (its program has no interior):
+    Equalities may force states to 0; the program then has no interior, and
+    the compiled loop can neither start it nor fall back to the full program:
     with those states removed it can.  :func:`_face_states` finds the common
-    kind without an LP; for the other rows with equalities over a source with
-    zeros, the support LP decides (:func:`_reachable_states`).  The rows are
-    then solved together over their states by :func:`solve_moment_local`
-    (samples on forced states are left out, as on the numpy path).  A row with
-    no sample left is left to the numpy path.
+    kind without an LP; for the other rows the support LP decides
+    (:func:`_reachable_states`).  The rows are then solved together over their
+    states by :func:`solve_moment_local` (samples on forced states are left
+    out, as on the numpy path).  A row with no sample left is left to the
+    numpy path.
     """
     done = np.zeros(todo.size, dtype=bool)
+    degenerate = closed[todo].any(axis=1) & (q[todo] <= 0).any(axis=1)
     on_face = _face_states(frame.phi, closed[todo], q[todo])
-    for b in np.flatnonzero(on_face.all(axis=1) & closed[todo].any(axis=1) & (q[todo] <= 0).any(axis=1)):
+    for b in np.flatnonzero(on_face.all(axis=1) & degenerate):
         on_face[b] = _reachable_states(frame, closed[todo[b]], q[todo[b]])[0]
-    rows = np.flatnonzero(~on_face.all(axis=1) & ((n[todo] > 0) & on_face).any(axis=1))
-    if rows.size == 0:
-        return done
-    width = on_face[rows].sum(axis=1)
-    order = np.argsort(~on_face[rows], axis=1, kind="stable")[:, :width.max()]  # each row's face states first
+    sampled = ((n[todo] > 0) & on_face).any(axis=1)
+    shrunk = np.flatnonzero(~on_face.all(axis=1) & sampled)
+    if shrunk.size:
+        done[shrunk] = _solve_on_states(n, q, todo[shrunk], on_face[shrunk], features, delta, out, fallback=True)
+    whole = np.flatnonzero(on_face.all(axis=1) & degenerate & sampled)
+    if whole.size:  # nothing forced: the full program has an interior (the fallback would solve this row again)
+        done[whole] = _solve_on_states(n, q, todo[whole], on_face[whole], features, delta, out, fallback=False)
+    return done
+
+
+def _solve_on_states(n, q, rows, allowed, features, delta, out, fallback: bool) -> np.ndarray:
+    """Rows ``rows`` on their ``allowed`` states (rows, S) bool, written into ``out``; which are done.
+
+    By :func:`solve_moment_local` (every row done) with ``fallback``, by its
+    compiled loop alone without.
+    """
+    width = allowed.sum(axis=1)
+    order = np.argsort(~allowed, axis=1, kind="stable")[:, :width.max()]  # each row's allowed states first
     valid = np.arange(order.shape[1])[None, :] < width[:, None]
     idx = np.where(valid, order, 0)
     local = np.take_along_axis
-    n_face = np.where(valid, local(n[todo[rows]], idx, axis=1), 0.0)
-    q_face = np.where(valid, local(q[todo[rows]], idx, axis=1), 0.0)
-    x = solve_moment_local(n_face, q_face, idx, width, features, delta[todo[rows]])
+    args = (np.where(valid, local(n[rows], idx, axis=1), 0.0), np.where(valid, local(q[rows], idx, axis=1), 0.0),
+            idx, width, features, delta[rows])
+    if fallback:
+        x, done = solve_moment_local(*args), np.ones(rows.size, dtype=bool)
+    else:
+        x, done = _solve_local_compiled(*args)
     rows_out = np.zeros((rows.size, q.shape[1]))
     rows_out[np.nonzero(valid)[0], idx[valid]] = x[valid]
-    out[todo[rows]] = rows_out
-    done[rows] = True
+    out[rows[done]] = rows_out[done]
     return done
 
 

@@ -598,7 +598,10 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
 
     If a restricted program is not certified, or the set is still growing
     after ``MAX_ROUNDS``, the full program (every candidate a column) is
-    solved instead, as the numpy method does.
+    solved instead, as the numpy method does, when it has an interior: without
+    equalities, or with a source positive on every candidate.  (Otherwise an
+    equality may force a state to 0, which the interior point would only
+    approach; :mod:`.moment` removes such states first.)
     """
     C = idx.size
     rho = basis.shape[1]
@@ -633,10 +636,13 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
             size += in_set[c]
         for j in range(min(n_wanted, max(ADD_PER_ROUND, size))):  # (the set at most doubles: see .moment)
             in_set[wanted[order[j]]] = True
-    full = True
+    full, positive, open_box = True, True, True
     for c in range(C):
         full = full and in_set[c]
-    if full:  # (the program that failed was the full one already)
+        positive = positive and q[c] > 0.0
+    for i in range(rho):
+        open_box = open_box and delta[i] > 0.0
+    if full or not (positive or open_box):  # (the program that failed was the full one already; or it may have no interior)
         return False
     in_set[:C] = True
     good, k, share = _restricted_row(n, q, idx, in_set[:C], basis, m, delta, F, w, x0, x, cols, lam, r, moves,
@@ -646,14 +652,19 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
 
 @_jit(inline="always")
 def _write_row(n, q, in_set, cols, x, k, share, out):
-    """The row per candidate: the set's masses, the virtual column's spread as the source; False if an observed
-    state got less than ``TINY_OBSERVED`` (its likelihood term then needs the barrier's relative accuracy)."""
+    """The row per candidate: the set's masses, the virtual column's spread as the source.
+
+    Writes nothing and returns False if an observed state got less than
+    ``TINY_OBSERVED`` (its likelihood term then needs the barrier's relative
+    accuracy, and the numpy method may write only some of the row).
+    """
+    for j in range(k):
+        if n[cols[j]] > 0.0 and x[j] < TINY_OBSERVED:
+            return False
     for c in range(in_set.size):
         out[c] = 0.0 if in_set[c] else q[c] * share
     for j in range(k):
         out[cols[j]] = x[j]
-        if n[cols[j]] > 0.0 and x[j] < TINY_OBSERVED:
-            return False
     return True
 
 
