@@ -642,7 +642,7 @@ def _column_generation_row(n, q, idx, seeds, basis, delta, out, F, ws, wi, in_se
         positive = positive and q[c] > 0.0
     for i in range(rho):
         open_box = open_box and delta[i] > 0.0
-    if full or not (positive or open_box):  # (the program that failed was the full one already; or it may have no interior)
+    if full or not (positive or open_box):  # (the full program failed already, or it may have no interior)
         return False
     in_set[:C] = True
     good, k, share = _restricted_row(n, q, idx, in_set[:C], basis, m, delta, F, w, x0, x, cols, lam, r, moves,
