@@ -493,6 +493,35 @@ def test_a_scenario_resets_what_it_does_not_list():
     assert query_params(at)["scenario"] == "large_shift"
 
 
+def test_a_link_naming_only_a_scenario_opens_that_scenario():
+    at = from_link("robust", {"scenario": "robustness_pays"})
+    assert_fine(at)
+    for key, value in scenarios.SCENARIOS["robustness_pays"].values.items():
+        assert at.session_state[key] == value, key
+    assert "Settings changed since" not in [c.value for c in at.sidebar.caption][0]
+    chosen = start("robust")
+    chosen.sidebar.selectbox(key="scenario").set_value("robustness_pays").run()
+    assert shown(at) == shown(chosen)
+    assert query_params(at) == query_params(chosen) == {"scenario": "robustness_pays"}
+
+
+def test_a_link_under_a_scenario_keeps_a_setting_put_back_to_the_paper_default():
+    # the scenario sets R = 0.15; put back to the paper's 0.1 the link must say so, being read on top of it
+    at = start("robust")
+    at.sidebar.selectbox(key="scenario").set_value("robustness_pays").run()
+    at.slider(key="robust_eval_radius").set_value(0.1).run()
+    at.sidebar.number_input(key="seed").set_value(4).run()
+    assert_fine(at)
+    params = query_params(at)
+    assert params == {"scenario": "robustness_pays", "reval": "0.1", "seed": "4"}
+    again = from_link("robust", params)
+    assert_fine(again)
+    for key in ("env", "robust_train_radius", "robust_eval_radius", "policy_method", "seed", "scenario"):
+        assert again.session_state[key] == at.session_state[key], key
+    assert shown(again) == shown(at)
+    assert query_params(again) == params
+
+
 # --------------------------------------------------------------------------- steering long work
 from ui import cache as ui_cache  # noqa: E402
 

@@ -56,7 +56,7 @@ def page_fields(view: Mapping, maps: list[str], figure: int | None) -> list[quer
     """The shared budget and seed and every page's own controls, for one environment ``view``."""
     estimators = list(service.ESTIMATORS)
     fields = [
-        query.choice("scenario", "scenario", list(scenarios.SCENARIOS)),
+        scenario_field(),
         query.integer("seed", "seed", 0, MAX_SEED),
         query.integer("n", "n", 1, service.MAX_BUDGET),
         query.integer("s", "pair_state", 0, view["n_states"] - 1),
@@ -121,14 +121,27 @@ def _checked_params(env: str, values: dict, warnings: list[str]) -> dict:
     return kept
 
 
-def read(state) -> None:
-    """Fill ``state`` from the URL's query once per session; keep the warnings for ``show_warnings``."""
+def scenario_field() -> query.Field:
+    return query.choice("scenario", "scenario", list(scenarios.SCENARIOS))
+
+
+def read(state, scenario_settings=None) -> None:
+    """Fill ``state`` from the URL's query once per session; keep the warnings for ``show_warnings``.
+
+    A link is written relative to its scenario (:func:`current`): with
+    ``scenario_settings(name)`` (every setting of that scenario) the link's
+    scenario is applied first and its other entries on top.
+    """
     if state.get(READ_FLAG):
         return
     state[READ_FLAG] = True
     given = {key: st.query_params[key] for key in st.query_params}
     if not given:
         return
+    named, _ = query.decode(given, [scenario_field()], known=given.keys())  # (a bad name is reported below)
+    if scenario_settings is not None and named.get("scenario", scenarios.DEFAULT_SCENARIO) != \
+            scenarios.DEFAULT_SCENARIO:
+        state.update(scenario_settings(named["scenario"]))
     warnings: list[str] = []
     env_values, w = query.decode(given, [env_field()], known=given.keys() - {"env"})
     warnings += w
@@ -212,7 +225,12 @@ def state_params(state, env: str) -> service.Params:
 
 
 def current(state, defaults: Mapping[str, object]) -> dict[str, str]:
-    """The query for the settings now in ``state`` (only what differs from ``defaults``)."""
+    """The query for the settings now in ``state`` (only what differs from ``defaults``).
+
+    ``defaults`` are what a link is written relative to: the chosen
+    scenario's settings (with the default scenario's name, so that the link
+    names the scenario) make ``?scenario=<name>`` alone the scenario's view.
+    """
     env = state["env"]
     try:
         params = state_params(state, env)

@@ -209,7 +209,20 @@ def change_env() -> None:
 
 def apply_scenario() -> None:
     """Put every setting to the chosen scenario's values (one click sets parameters and page controls)."""
-    st.session_state.update(scenarios.settings(st.session_state["scenario"], DEFAULTS, _env_param_defaults))
+    st.session_state.update(_scenario_settings(st.session_state["scenario"]))
+
+
+def _scenario_settings(name: str) -> dict[str, object]:
+    return scenarios.settings(name, DEFAULTS, _env_param_defaults)
+
+
+def _link_base(state) -> dict[str, object]:
+    """What the link is written relative to: the chosen scenario's settings (the defaults, for the paper's)."""
+    base = _scenario_settings(state["scenario"])
+    if state["env"] != base["env"]:  # the scenario's world left: that world's own defaults
+        base.update(_env_param_defaults(state["env"]))
+    base["scenario"] = DEFAULTS["scenario"]  # (so that the link names the scenario)
+    return base
 
 
 def _scenario_picker() -> None:
@@ -271,14 +284,14 @@ def show(title: str) -> None:
     st.set_page_config(page_title=f"{title} · IBE Lab", page_icon="🧪", layout="wide")
     state = st.session_state
     state[uploads.PAGE] = title
-    links.read(state)
+    links.read(state, _scenario_settings)
     init_state()
     uploads.sync(state)
     _navigation()
     render()
     st.markdown(BASE_CSS + (PRESENT_CSS if state["present"] else ""), unsafe_allow_html=True)
     links.show_warnings(state)
-    wanted = links.write(state, {**DEFAULTS, **_env_param_defaults(state["env"])})
+    wanted = links.write(state, _link_base(state))
     with st.sidebar:
         links.link_box(wanted)
 
