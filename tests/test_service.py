@@ -313,6 +313,22 @@ def test_a_built_problem_is_shared_but_an_upload_marks_a_copy():
     assert service.target_counts(marked, 50, 0).sum() == 1 and service.target_counts(prob, 50, 0).sum() == 50
 
 
+def test_a_problem_the_environment_refuses_is_tried_once(monkeypatch):
+    # a TypeError from envs.make itself is its message, not a sign of keywords without a cache key
+    from ibe_core import envs
+
+    calls = []
+
+    def refuse(env, **kwargs):
+        calls.append(kwargs)
+        raise TypeError("frozen_lake() got an unexpected keyword")
+
+    monkeypatch.setattr(envs, "make", refuse)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        service.problem("frozen_lake", service.params_key({"r_s": 0.3141}))
+    assert len(calls) == 1
+
+
 def test_importing_the_service_layer_starts_no_thread():
     # headless users import the library without side effects; the dashboard's caching layer warms numba up
     import subprocess

@@ -205,8 +205,16 @@ def _built(env: str, params_json: str) -> ShiftProblem:
 
 
 def built_problem(env: str, env_params: Mapping) -> ShiftProblem:
-    """``envs.make(env, **env_params)``, built once per process (problems are read-only)."""
-    return _built(env, _params_key(env_params))
+    """``envs.make(env, **env_params)``, built once per process (problems are read-only).
+
+    Keywords that are not JSON have no cache key: :func:`envs.make` is then
+    called directly (and says what is wrong with them).
+    """
+    try:
+        key = _params_key(env_params)
+    except TypeError:
+        return envs.make(env, **env_params)
+    return _built(env, key)
 
 
 def _params_key(env_params: Mapping) -> str:

@@ -84,11 +84,8 @@ def problem(env: str, params: Params) -> ShiftProblem:
             raise ValueError("an uploaded problem is named by its parameter 'problem' alone (uploads.problem_params)")
         prob = uploads.uploaded_problem(key)
     else:
-        kwargs = make_kwargs(params)
-        try:  # built once per process: a page asks for it several times per visit, and problems are read-only
-            prob = built_problem(env, kwargs)
-        except TypeError:  # keywords that are not JSON, so no cache key: envs.make says what is wrong
-            prob = envs.make(env, **kwargs)
+        # built once per process: a page asks for it several times per visit, and problems are read-only
+        prob = built_problem(env, make_kwargs(params))
     return prob if sample is None else uploads.attach(prob, sample)
 
 
