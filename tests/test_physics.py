@@ -484,3 +484,25 @@ def test_a_sparse_world_is_not_written_as_a_pickle():
     prob = envs.make("pendulum_physics", sparse=True, **SMALL["pendulum_physics"])
     with pytest.raises(ValueError, match="prob holds sparse CSR kernels; a problem file stores dense"):
         io.problem_bytes(prob)
+
+
+def test_a_target_change_simulates_the_target_only_and_builds_the_same_kernels(monkeypatch):
+    """The process keeps recent simulations: a second build reuses the source's, bit for bit."""
+    name = "acrobot_physics"
+    simulated = []
+    real = physics.transition_keys
+    monkeypatch.setattr(physics, "transition_keys", lambda spec, cfg, constants, *rest: simulated.append(
+        dict(constants)) or real(spec, cfg, constants, *rest))
+    monkeypatch.setattr(physics, "_simulations", physics.OrderedDict())
+    first = envs.make(name, **SMALL[name])
+    assert len(simulated) == 2
+    changed = envs.make(name, **SMALL[name], target_link_mass_2=1.7)
+    assert len(simulated) == 3 and simulated[-1]["link_mass_2"] == 1.7  # the target alone
+    again = envs.make(name, **SMALL[name])
+    assert len(simulated) == 3  # both kept
+    monkeypatch.setattr(physics, "_simulations", physics.OrderedDict())
+    fresh = envs.make(name, **SMALL[name], target_link_mass_2=1.7)
+    for kept, rebuilt in ((again, first), (changed, fresh)):
+        np.testing.assert_array_equal(kept.source.P, rebuilt.source.P)
+        np.testing.assert_array_equal(kept.target.P, rebuilt.target.P)
+    assert not np.array_equal(changed.target.P, first.target.P)

@@ -313,6 +313,13 @@ def test_a_built_problem_is_shared_but_an_upload_marks_a_copy():
     assert service.target_counts(marked, 50, 0).sum() == 1 and service.target_counts(prob, 50, 0).sum() == 50
 
 
+def test_every_built_in_world_stays_built():
+    # switching worlds in a lecture must not simulate a physics world again (up to a second each)
+    from ibe_core.experiments import cells, shared
+
+    assert min(cells.BUILT_PROBLEMS, shared.PROBLEMS) >= len(service.env_names())
+
+
 def test_a_problem_the_environment_refuses_is_tried_once(monkeypatch):
     # a TypeError from envs.make itself is its message, not a sign of keywords without a cache key
     from ibe_core import envs

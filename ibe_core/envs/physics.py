@@ -71,6 +71,8 @@ from __future__ import annotations
 import inspect
 import math
 import numbers
+import threading
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -381,13 +383,47 @@ def count_transitions(spec: PhysicsSpec, cfg: Config, constants: Mapping[str, fl
         Counts; rows of live cells sum to ``samples``; the terminal row (if
         any) is left empty.
     """
+    return _counts_of_keys(spec, cfg, transition_keys(spec, cfg, constants, starts, actions))
+
+
+def _counts_of_keys(spec: PhysicsSpec, cfg: Config, keys: np.ndarray) -> np.ndarray:
+    """:func:`transition_keys`' keys counted into an ``(S, A, S)`` array (the terminal row empty)."""
     n_cells, A = cfg.n_cells, len(spec.action_names)
     S = n_cells + int(spec.terminal)
-    keys = transition_keys(spec, cfg, constants, starts, actions)
     counts = np.bincount(keys, minlength=n_cells * A * S).astype(np.float64)
     out = np.zeros((S, A, S))
     out[:n_cells] = counts.reshape(n_cells, A, S)
     return out
+
+
+#: Simulations a process keeps (their transition keys, 8 bytes a step): a build whose source or target constants
+#: were simulated before on the same grid, samples and seed reuses them, so changing a target constant
+#: simulates the target only.
+SIMULATIONS_KEPT = 8
+_simulations: OrderedDict = OrderedDict()
+_simulations_lock = threading.Lock()
+
+
+def _simulation(spec: PhysicsSpec, cfg: Config, constants: Mapping[str, float], starts: np.ndarray,
+                actions: np.ndarray) -> np.ndarray:
+    """:func:`count_transitions`, the simulation kept for the last :data:`SIMULATIONS_KEPT` ones.
+
+    ``starts`` and ``actions`` are :func:`draw_starts`' for ``cfg`` (determined
+    by the grid, the samples and the seed), so they need no place in the key.
+    """
+    key = (spec.env, cfg.dims, cfg.samples, cfg.seed, tuple(sorted(constants.items())))
+    with _simulations_lock:
+        keys = _simulations.get(key)
+        if keys is not None:
+            _simulations.move_to_end(key)
+    if keys is None:
+        keys = transition_keys(spec, cfg, constants, starts, actions)
+        keys.flags.writeable = False
+        with _simulations_lock:
+            _simulations[key] = keys
+            while len(_simulations) > SIMULATIONS_KEPT:
+                _simulations.popitem(last=False)
+    return _counts_of_keys(spec, cfg, keys)
 
 
 def smoothed_kernels(Cs: np.ndarray, Ct: np.ndarray, pseudo_count: float) -> tuple[np.ndarray, np.ndarray]:
@@ -523,8 +559,8 @@ def physics_kernels(spec: PhysicsSpec, cfg: Config):
         source, target = sparse_counts(spec, cfg, rng)
         return sparse_kernels(source, target, cfg.n_cells + int(spec.terminal), A, cfg.pseudo_count)
     starts, actions = draw_starts(cfg.dims, A, cfg.samples, rng)
-    Cs = count_transitions(spec, cfg, cfg.source, starts, actions)
-    Ct = count_transitions(spec, cfg, cfg.target, starts, actions)
+    Cs = _simulation(spec, cfg, cfg.source, starts, actions)
+    Ct = _simulation(spec, cfg, cfg.target, starts, actions)
     if spec.terminal:
         Cs[-1, :, -1] = Ct[-1, :, -1] = 1.0       # absorbing
     return smoothed_kernels(Cs, Ct, cfg.pseudo_count)

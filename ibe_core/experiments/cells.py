@@ -195,8 +195,9 @@ def tv_errors(P, Q) -> tuple[float, float]:
     return float(tv.mean()), float(tv.max())
 
 
-#: Problems a process keeps built (one per environment and parameters), so a worker builds each once.
-BUILT_PROBLEMS = 4
+#: Problems a process keeps built (one per environment and parameters), so a worker builds each once and
+#: the dashboard keeps every built-in world at its defaults (a physics world takes up to a second to simulate).
+BUILT_PROBLEMS = 10
 
 
 @functools.lru_cache(maxsize=BUILT_PROBLEMS)

@@ -35,7 +35,7 @@ from ibe_core import side_info as si
 from ibe_core.mdp import ShiftProblem
 
 #: Problems whose shared work is kept (as many as ``cells.BUILT_PROBLEMS``).
-PROBLEMS = 4
+PROBLEMS = 10
 #: Bytes of shared work (side information, evaluators) kept over all problems.
 WORK_BYTES = 256 * 2**20
 #: Robust evaluators (one per radius) kept per problem; a sweep uses one radius.
