@@ -30,6 +30,7 @@ import streamlit as st  # noqa: E402
 from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from ibe_core import service  # noqa: E402
+from ibe_core.envs import physics  # noqa: E402
 from ibe_core.experiments import cells, shared  # noqa: E402
 from ui import cache  # noqa: E402
 
@@ -45,6 +46,7 @@ def _fresh() -> None:
     shared.clear()  # the work sweeps share in a process (oracle side information, samples): a new server has none
     cells._built.cache_clear()  # (the process's built problems: a physics world is simulated again)
     cells._built_digest.cache_clear()
+    physics._simulations.clear()  # (and the process's kept simulations)
     st.cache_data.clear()
     st.cache_resource.clear()
     shutil.rmtree(cache.cell_dir(), ignore_errors=True)
