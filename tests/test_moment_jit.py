@@ -151,7 +151,7 @@ def test_repair_restores_the_equations_when_the_gram_matrix_is_singular():
     # mass on fewer columns than equations (the others at rounding size): the x² Cholesky solve
     # mostly fails, and the minimum-norm solves in the metrics x², x, x + |residual| take over, as in numpy
     K, rho = 12, 4
-    L, rhs, corr = np.empty((rho + 1, rho + 1)), np.empty(rho + 1), np.empty(rho + 1)
+    L, rhs, corr, after = np.empty((rho + 1, rho + 1)), np.empty(rho + 1), np.empty(rho + 1), np.empty(rho + 1)
     cholesky_failed = 0
     for seed in range(20):
         rng = np.random.default_rng(seed)
@@ -160,9 +160,9 @@ def test_repair_restores_the_equations_when_the_gram_matrix_is_singular():
         exact[:2] = rng.dirichlet(np.ones(2)) * (1.0 - exact[2:].sum())
         m, r = F.T @ exact - 1e-3, np.full(rho, 1e-3)
         x = exact * (1.0 + 1e-9 * rng.normal(size=K))  # the interior point's last digits
-        cholesky_failed += not moment_jit._repair_cholesky(F, x.copy(), m, r, L, rhs, corr)
+        cholesky_failed += not moment_jit._repair_once(F, x.copy(), m, r, 0, True, L, rhs, corr, after, np.empty(K))
         repaired = x.copy()
-        assert moment_jit._repair_row(F, repaired, m, r, L, rhs, corr, np.empty(K), np.empty(K)), seed
+        assert moment_jit._repair_row(F, repaired, m, r, L, rhs, corr, after, np.empty(K)), seed
         assert (repaired >= 0).all() and abs(repaired.sum() - 1.0) <= 1e-10
         np.testing.assert_allclose(F.T @ repaired, m + r, rtol=0, atol=1e-10)
         np.testing.assert_allclose(repaired, x, rtol=0, atol=1e-8)  # a correction of the residual's size

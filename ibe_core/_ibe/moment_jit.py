@@ -419,22 +419,71 @@ def _solve_row(F, w, x0, m, delta, x, lam, r, wk, wr, L, fixed):
 
 
 @_jit
-def _repair_row(F, x, m, r, L, rhs, corr, saved, trial):
+def _repair_row(F, x, m, r, G, res, corr, after, trial):
     """Restore ``Σx = 1``, ``Fᵀx = m + r`` exactly (to ``REPAIR_TOL``), keeping ``x >= 0``; True if it holds after.
 
     The compiled twin of :func:`ibe_core._ibe.moment._repair`: the least change
     in the metric ``diag(x²)`` (which keeps small entries small) by a Cholesky
     solve; where that fails (a singular Gram matrix: mass on fewer columns than
     equations) the metrics ``x²``, ``x`` and ``x + |residual|`` with the
-    minimum-norm solve, as the numpy method tries them.  ``saved`` and
-    ``trial`` (K,) are scratch space.  A row no metric repairs goes to the
-    numpy method.
+    minimum-norm solve, as the numpy method tries them.  ``G`` (ρ + 1, ρ + 1),
+    ``res``, ``corr``, ``after`` (ρ + 1,) and ``trial`` (K,) are scratch space.
+    A row no metric repairs goes to the numpy method.
     """
-    saved[:] = x
-    if _repair_cholesky(F, x, m, r, L, rhs, corr):
+    for attempt in range(4):
+        if _repair_once(F, x, m, r, max(attempt - 1, 0), attempt == 0, G, res, corr, after, trial):
+            return True
+    return False
+
+
+@_jit(inline="always")
+def _metric(xj, metric, size):
+    """Entry ``h_j`` of the repair's metric: ``x²`` (0), ``x`` (1) or ``x + |residual|`` (2)."""
+    if metric == 0:
+        return xj * xj
+    return xj if metric == 1 else xj + size
+
+
+@_jit
+def _repair_once(F, x, m, r, metric, cholesky, G, res, corr, after, trial):
+    """One repair: ``x' = x − h ⊙ Ã G⁻¹ (Ãᵀx − b)`` with ``G = Ãᵀ diag(h) Ã``; writes ``x'`` into ``x`` if good.
+
+    ``G⁻¹`` by a Cholesky solve with ``cholesky`` (a singular ``G`` then
+    accepts ``x`` only if it meets the equations already), else the
+    pseudo-inverse cut at ``1e-12`` of the largest singular value (equations
+    redundant on the columns with mass are simply met).  ``x'`` is good if
+    it is nonnegative and meets the equations.
+    """
+    K, rho = F.shape
+    R1 = rho + 1
+    size = _equation_residual(F, x, m, r, res)
+    G[:, :] = 0.0
+    for j in range(K):
+        h = _metric(x[j], metric, size)
+        G[0, 0] += h
+        for a in range(rho):
+            fa = F[j, a] * h
+            G[1 + a, 0] += fa
+            G[0, 1 + a] += fa
+            for c in range(rho):
+                G[1 + a, 1 + c] += fa * F[j, c]
+    if cholesky:
+        if not _cholesky(G, R1):  # mass on fewer columns than equations: met already, or another metric
+            return size <= REPAIR_TOL
+        _cho_solve(G, res, corr, R1)
+    else:
+        corr[:] = np.linalg.pinv(G, 1e-12) @ res
+    good = True
+    for j in range(K):
+        d = corr[0]
+        for a in range(rho):
+            d += F[j, a] * corr[1 + a]
+        trial[j] = x[j] - _metric(x[j], metric, size) * d
+        good = good and trial[j] >= 0.0 and np.isfinite(trial[j])
+    if good and _equation_residual(F, trial, m, r, after) <= REPAIR_TOL:
+        x[:] = trial
         return True
-    x[:] = saved
-    return _repair_pseudo_inverse(F, x, m, r, L, rhs, trial)
+    return False
 
 
 @_jit(inline="always")
@@ -452,89 +501,6 @@ def _equation_residual(F, x, m, r, res):
     for i in range(rho + 1):
         worst = max(worst, abs(res[i]))
     return worst
-
-
-@_jit
-def _repair_pseudo_inverse(F, x, m, r, G, res, trial):
-    """The repair in the metrics ``x²``, ``x``, ``x + |residual|`` in turn, by the minimum-norm solve.
-
-    ``x' = x − h ⊙ Ã G⁺ (Ãᵀx − b)`` with ``G = Ãᵀ diag(h) Ã`` and the
-    pseudo-inverse cut at ``1e-12`` of the largest singular value (equations
-    redundant on the columns with mass are simply met).  Writes the first
-    ``x'`` that is nonnegative and meets the equations into ``x``.
-    """
-    K, rho = F.shape
-    R1 = rho + 1
-    size = _equation_residual(F, x, m, r, res)
-    b = res.copy()
-    for metric in range(3):
-        G[:, :] = 0.0
-        for j in range(K):
-            h = x[j] * x[j] if metric == 0 else (x[j] if metric == 1 else x[j] + size)
-            G[0, 0] += h
-            for a in range(rho):
-                fa = F[j, a] * h
-                G[1 + a, 0] += fa
-                G[0, 1 + a] += fa
-                for c in range(rho):
-                    G[1 + a, 1 + c] += fa * F[j, c]
-        correction = np.linalg.pinv(G[:R1, :R1], 1e-12) @ b
-        good = True
-        for j in range(K):
-            h = x[j] * x[j] if metric == 0 else (x[j] if metric == 1 else x[j] + size)
-            d = correction[0]
-            for a in range(rho):
-                d += F[j, a] * correction[1 + a]
-            trial[j] = x[j] - h * d
-            good = good and trial[j] >= 0.0 and np.isfinite(trial[j])
-        if good and _equation_residual(F, trial, m, r, res) <= REPAIR_TOL:
-            x[:] = trial
-            return True
-    return False
-
-
-@_jit
-def _repair_cholesky(F, x, m, r, L, rhs, corr):
-    """The repair in the metric ``diag(x²)`` by a Cholesky solve; True if the equations hold after."""
-    K, rho = F.shape
-    R1 = rho + 1
-    L[:, :] = 0.0
-    for i in range(R1):
-        rhs[i] = 0.0
-    rhs[0] = -1.0
-    for i in range(rho):
-        rhs[1 + i] = -m[i] - r[i]
-    for j in range(K):
-        h = x[j] * x[j]
-        rhs[0] += x[j]
-        L[0, 0] += h
-        for a in range(rho):
-            rhs[1 + a] += F[j, a] * x[j]
-            fa = F[j, a] * h
-            L[1 + a, 0] += fa
-            for b in range(a + 1):
-                L[1 + a, 1 + b] += fa * F[j, b]
-    if not _cholesky(L, R1):  # mass on fewer columns than equations: met already, or left to numpy
-        worst = 0.0
-        for i in range(R1):
-            worst = max(worst, abs(rhs[i]))
-        return worst <= REPAIR_TOL
-    _cho_solve(L, rhs, corr, R1)
-    for j in range(K):
-        d = corr[0]
-        for a in range(rho):
-            d += F[j, a] * corr[1 + a]
-        x[j] -= x[j] * x[j] * d
-        if not x[j] >= 0.0:
-            return False
-    # the equations after the correction
-    worst = abs(-1.0 + np.sum(x))
-    for a in range(rho):
-        s = -m[a] - r[a]
-        for j in range(K):
-            s += F[j, a] * x[j]
-        worst = max(worst, abs(s))
-    return worst <= REPAIR_TOL
 
 
 @_jit
@@ -587,7 +553,7 @@ def _restricted_row(n, q, idx, in_set, basis, m, delta, F, w, x0, x, cols, lam, 
         x0[j] = (1.0 - eps) * x0[j] + eps / k
     Fk, xk = F[:k], x[:k]
     good = _solve_row(Fk, w[:k], x0[:k], m, delta, xk, lam, r, wk[:, :k], wr, L, fixed)
-    good = good and _repair_row(Fk, xk, m, r, L, wr[0], wr[1], wk[0, :k], wk[1, :k])
+    good = good and _repair_row(Fk, xk, m, r, L, wr[0], wr[1], wr[2], wk[0, :k])
     share = x[k - 1] / q_rest if has_virtual else 0.0
     return good, k - 1 if has_virtual else k, share
 
