@@ -125,12 +125,12 @@ def scenario_field() -> query.Field:
     return query.choice("scenario", "scenario", list(scenarios.SCENARIOS))
 
 
-def read(state, scenario_settings=None) -> None:
+def read(state, scenario_settings) -> None:
     """Fill ``state`` from the URL's query once per session; keep the warnings for ``show_warnings``.
 
-    A link is written relative to its scenario (:func:`current`): with
-    ``scenario_settings(name)`` (every setting of that scenario) the link's
-    scenario is applied first and its other entries on top.
+    A link is written relative to its scenario (:func:`current`), so the
+    link's scenario is applied first (``scenario_settings(name)``: every
+    setting of that scenario) and its other entries on top.
     """
     if state.get(READ_FLAG):
         return
@@ -139,8 +139,7 @@ def read(state, scenario_settings=None) -> None:
     if not given:
         return
     named, _ = query.decode(given, [scenario_field()], known=given.keys())  # (a bad name is reported below)
-    if scenario_settings is not None and named.get("scenario", scenarios.DEFAULT_SCENARIO) != \
-            scenarios.DEFAULT_SCENARIO:
+    if named.get("scenario", scenarios.DEFAULT_SCENARIO) != scenarios.DEFAULT_SCENARIO:
         state.update(scenario_settings(named["scenario"]))
     warnings: list[str] = []
     env_values, w = query.decode(given, [env_field()], known=given.keys() - {"env"})

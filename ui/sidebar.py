@@ -230,7 +230,7 @@ def _scenario_picker() -> None:
                  format_func=lambda name: scenarios.SCENARIOS[name].label,
                  help="Sets the environment, its parameters and the pages' controls in one click.")
     name = st.session_state["scenario"]
-    chosen = scenarios.settings(name, DEFAULTS, _env_param_defaults)
+    chosen = _scenario_settings(name)
     changed = any(st.session_state.get(key) != value for key, value in chosen.items()
                   if key in scenarios.SCENARIOS[name].values or key == "env")
     st.caption(scenarios.SCENARIOS[name].explanation + (" *(Settings changed since.)*" if changed else ""))
