@@ -17,7 +17,7 @@ Modelling choices (the paper is silent)
 - ``cos(theta1 + theta2)`` needs the sines, which the discretised state does
   not hold; we take ``theta_i = arccos(cos theta_i) in [0, pi]``, i.e. both
   sines nonnegative.
-- At a shared boundary the higher tier wins; ``phi < 0`` earns ``0``.
+- At a shared boundary the higher tier wins (within ``TIER_TOL``); ``phi < 0`` earns ``0``.
 - ``R[s, a]`` is the reward of the current state for every action.
 - Drawn as cos theta1 (rows) x cos theta2 (columns).
 - Discount ``gamma = 0.9`` (the paper gives none).
@@ -32,11 +32,24 @@ NAME = "acrobot"
 TITLE = "Acrobot"
 
 
+#: Tolerance of the tier boundaries: a height within it of a boundary is on it (and earns the higher tier).
+TIER_TOL = 1e-9
+
+
 def reward(centres: np.ndarray) -> np.ndarray:
-    """State rewards from bin centres of shape ``(S, 4)``; returns ``(S,)``."""
-    theta1, theta2 = np.arccos(centres[:, 0]), np.arccos(centres[:, 1])
-    phi = -np.cos(theta1) - np.cos(theta1 + theta2)
-    return np.select([phi >= 1.0, phi >= 0.5, phi >= 0.25, phi >= 0.0], [20.0, 15.0, 10.0, 5.0], 0.0)
+    """State rewards from bin centres of shape ``(S, 4)``; returns ``(S,)``.
+
+    ``phi = -c1 - (c1 c2 - s1 s2)`` with ``s_i = sqrt(1 - c_i^2)`` uses only
+    correctly rounded operations, and the tiers are compared within
+    :data:`TIER_TOL`: twelve bin centres lie exactly on a boundary
+    (``phi = 1, 0.5, 0``), where a last-digit difference (trigonometric
+    kernels differ between CPUs) would otherwise decide the tier.
+    """
+    c1, c2 = centres[:, 0], centres[:, 1]
+    s1, s2 = np.sqrt(np.maximum(1.0 - c1 * c1, 0.0)), np.sqrt(np.maximum(1.0 - c2 * c2, 0.0))
+    phi = -c1 - (c1 * c2 - s1 * s2)
+    tiers = [phi >= edge - TIER_TOL for edge in (1.0, 0.5, 0.25, 0.0)]
+    return np.select(tiers, [20.0, 15.0, 10.0, 5.0], 0.0)
 
 
 SPEC = ControlSpec(
