@@ -281,8 +281,8 @@ def uncertainty_note(uncertainty: str, r_train: float, r_eval: float) -> None:
     """What the chosen set is, and how the TV guarantees carry over to it (``theory.tv_radius``)."""
     if uncertainty == "tv":
         return
-    ball = {"kl": r"\mathrm{KL}(q\,\|\,p)=\sum_j q_j\lograc{q_j}{p_j}\le r",
-            "chi2": r"\chi^2(q\,\|\,p)=\sum_jrac{(q_j-p_j)^2}{p_j}\le r"}[uncertainty]
+    ball = {"kl": r"\mathrm{KL}(q\,\|\,p)=\sum_j q_j\log\frac{q_j}{p_j}\le r",
+            "chi2": r"\chi^2(q\,\|\,p)=\sum_j\frac{(q_j-p_j)^2}{p_j}\le r"}[uncertainty]
     st.latex(r"\mathcal P_r(p)=\{\,q\in\Delta:\ " + ball + r",\ q\ll p\,\}")
     # theory.TV_CONTAINMENT in the page's notation; the radii below are theory.tv_radius's.
     rule = {"kl": "Pinsker's inequality, TV(q, p) ≤ √(KL(q ‖ p) / 2)",
