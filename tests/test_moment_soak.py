@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_estimation import COORD_TOL, FEASIBLE_TOL, _compare
+from test_estimation import COORD_TOL, FEASIBLE_TOL, OBJECTIVE_RTOL, _allowed, _compare, _objective, _project
 
 from ibe_core import estimation as est
 from ibe_core import side_info as si
@@ -72,13 +72,50 @@ def test_soak_slice_matches_reference():
 
 
 def _check_against_reference(counts, Ps, info, tag, fast):
-    """The comparison of ``test_estimation``; for sliver boxes (widths near the rounding of the
-    moments, where a rounding-level violation buys likelihood) the observed coordinates only."""
+    """The comparison of ``test_estimation``; for sliver boxes the row-wise check below."""
     if "sliver" not in tag:
         _compare(counts, Ps, info)
         return
+    _check_sliver(counts, Ps, info, fast, est.estimate(counts, Ps, info, backend="cvxpy"))
+
+
+def _check_sliver(counts, Ps, info, fast, ref):
+    """Sliver boxes: box widths near the rounding of the moments (δ ~ 1e-11 beside features ~ 1e2).
+
+    A conic solver meets constraints to its own feasibility tolerance (~1e-8 relative to the data),
+    which on a sliver is many box widths: such a reference answers a looser program, and its
+    likelihood is higher because of the violation.  Its coordinates are compared only on rows where
+    it is inside the box to the fast answer's own tolerance; on the other rows the fast answer must
+    be at least as likely as the reference made feasible (moved towards the fast row until it is
+    no less feasible), which is the reference's claim stripped of its violation.
+    """
+    tol = FEASIBLE_TOL * max(1.0, float(np.abs(info.features).max()))
+    sampled = counts.sum(axis=2) > 0
+    ref_inside = (si.violation(info, Ps, ref) <= tol) & sampled
+    gap = np.abs(fast - ref).max(axis=2, where=counts > 0, initial=0.0)
+    assert (gap[ref_inside] <= COORD_TOL).all(), gap[ref_inside].max()
+    allowed = _allowed(info, Ps, sampled)
+    f_obj = _objective(counts, fast, allowed)
+    p_obj = _objective(counts, _project(info, Ps, ref, fast), allowed)
+    scale = np.maximum(1.0, np.abs(p_obj))
+    assert (f_obj[sampled] >= (p_obj - OBJECTIVE_RTOL * scale)[sampled]).all(), (f_obj - p_obj).min()
+
+
+def test_a_sliver_reference_outside_its_box_is_not_the_answer():
+    # Instance 1054, pair (0, 0): counts (10, 52, 138), box widths 4.5e-11 and 6.1e-16.  The fast row
+    # is inside the box (to 4e-14) with log-likelihood -753.3; the cvxpy row has -613.1 but leaves the
+    # box by 3.8e-5 on the first moment (8e5 box widths).  The more likely row is the infeasible one.
+    counts, Ps, info, tag = instance(1054)
+    assert "sliver" in tag
+    fast = est.estimate(counts, Ps, info)
     ref = est.estimate(counts, Ps, info, backend="cvxpy")
-    assert np.abs(fast - ref).max(where=counts > 0, initial=0.0) <= COORD_TOL
+    tol = FEASIBLE_TOL * float(np.abs(info.features).max())
+    assert si.violation(info, Ps, fast)[0, 0] <= tol
+    n = counts[0, 0]
+    loglik = {name: float(n @ np.log(P[0, 0])) for name, P in (("fast", fast), ("ref", ref))}
+    if si.violation(info, Ps, ref)[0, 0] > tol:  # (a reference inside the box must agree with the fast row)
+        assert loglik["ref"] > loglik["fast"]
+    _check_sliver(counts, Ps, info, fast, ref)
 
 
 @pytest.mark.parametrize("seed", range(30_000, 30_020))
