@@ -142,10 +142,33 @@ def text_color(background: str) -> str:
     return "black" if (lum + 0.05) / 0.05 >= 1.05 / (lum + 0.05) else "white"
 
 
+def value_range(values: np.ndarray) -> tuple[float, float]:
+    """The ``(cmin, cmax)`` a value map is drawn with: the finite values' range, never empty.
+
+    When every value is equal (a plan's first sweep, ``V_0 = 0``) the range is widened by ½ on each
+    side (by ½ of the value's size if that is larger), so the map is drawn at the scale's middle and
+    :func:`value_colors` picks the glyph colour for that same middle colour.  The figure sets these
+    limits itself rather than leaving plotly to choose them.
+    """
+    v = np.asarray(values, dtype=float)
+    finite = v[np.isfinite(v)]
+    if not finite.size:
+        return 0.0, 1.0
+    low, high = float(finite.min()), float(finite.max())
+    if high > low:
+        return low, high
+    pad = max(0.5, 0.5 * abs(low))
+    return low - pad, high + pad
+
+
 def value_colors(values: np.ndarray, low: float, high: float, colorscale: str = VALUE_COLORSCALE) -> list[str]:
-    """The colour scale's colour at each (finite) value, as ``rgb(...)`` strings."""
-    span = high - low if high > low else 1.0
-    t = np.clip((np.asarray(values, dtype=float) - low) / span, 0.0, 1.0)
+    """The colour scale's colour at each (finite) value, as ``rgb(...)`` strings.
+
+    ``low`` and ``high`` must be the ``cmin`` and ``cmax`` the map is drawn with (:func:`value_range`).
+    """
+    if not high > low:
+        raise ValueError(f"value_colors needs low < high (see value_range), got {low}, {high}")
+    t = np.clip((np.asarray(values, dtype=float) - low) / (high - low), 0.0, 1.0)
     return pcolors.sample_colorscale(colorscale, list(t))
 
 
@@ -456,8 +479,7 @@ def policy_figure(
     # Special cells (holes, goal, pick-up ...) get their letter in a corner, so arrows stay readable.
     marked = [(r, c) for r in range(rows) for c in range(cols) if labels[r, c] not in ("", "F", ".")]
     all_values = np.concatenate([np.asarray(p["values"], dtype=float)[states] for p in panels])
-    finite = all_values[np.isfinite(all_values)]
-    low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    low, high = value_range(all_values)
     glyph_font = font_size(cell) if not show_values else max(MIN_FONT, int(0.8 * font_size(cell)))
     for i, panel in enumerate(panels, start=1):
         where = {"row": i, "col": 1} if stacked else {"row": 1, "col": i}
@@ -508,7 +530,7 @@ def policy_figure(
             fig.update_yaxes(title_text="", **where)
     fig.update_annotations(font={"size": max(MIN_FONT + 2, min(18, int(0.35 * cell) + 8))})
     fig.update_layout(
-        coloraxis={"colorscale": VALUE_COLORSCALE, "colorbar": _under(value_label)},
+        coloraxis={"colorscale": VALUE_COLORSCALE, "cmin": low, "cmax": high, "colorbar": _under(value_label)},
         plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell, count if stacked else 1),
         # The only legend entry a policy map may have (the tied mark): top right, clear of the colour bar.
         legend={"orientation": "h", "yref": "container", "y": 0.995, "yanchor": "top", "x": 1, "xanchor": "right",
