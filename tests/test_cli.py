@@ -20,7 +20,7 @@ def run(argv, capsys):
     return code, out, err
 
 
-def test_reproduce_figure_writes_csv_summary_and_html(tmp_path, capsys):
+def test_reproduce_figure_writes_csv_summary_and_html(tmp_path, capsys, figure_in_html):
     code, out, err = run(["reproduce", "--figure", "3", "--env", "frozen_lake", "--out", str(tmp_path),
                           "--no-cache", *TINY], capsys)
     assert code == 0, err
@@ -31,8 +31,9 @@ def test_reproduce_figure_writes_csv_summary_and_html(tmp_path, capsys):
     assert len(rows) == len(cli.FIGURES[3].methods) * 2 * 2
     summary = pd.read_csv(tmp_path / "fig3_summary.csv")
     assert list(summary.columns) == list(experiments.SUMMARY_COLUMNS)
-    html = (tmp_path / "fig3.html").read_text()
-    assert "plotly" in html.lower() and "Density IBE (local)" in html and "Frozen Lake" in html
+    figure = figure_in_html((tmp_path / "fig3.html").read_text())
+    assert "Density IBE (local)" in {trace.get("name") for trace in figure["data"]}
+    assert "Frozen Lake" in {note["text"] for note in figure["layout"]["annotations"]}  # the panel's title
     assert str(tmp_path / "fig3.csv") in out
 
 

@@ -157,7 +157,7 @@ def test_study_summary_keeps_the_study_axis():
 
 @pytest.mark.parametrize("study, grid", [("misspec", "0.5,1"), ("iwfqi-source", "1,3"), ("ties", "first,random"),
                                          ("uncertainty", "0,0.1")])
-def test_reproduce_writes_a_study_as_csv_and_html(study, grid, tmp_path, capsys):
+def test_reproduce_writes_a_study_as_csv_and_html(study, grid, tmp_path, capsys, figure_in_html):
     argv = ["reproduce", "--figure", study, "--env", ENV, "--grid", grid, "--sizes", "5,50", "--runs", "2",
             "--jobs", "1", "--quiet", "--no-cache", "--out", str(tmp_path)]
     code = cli.main(argv)
@@ -169,26 +169,12 @@ def test_reproduce_writes_a_study_as_csv_and_html(study, grid, tmp_path, capsys)
         assert col in rows.columns
     summary = pd.read_csv(tmp_path / f"{study}_summary.csv")
     assert set(studies.STUDY_KEYS[study]) <= set(summary.columns)
-    layout = _figure_in_html((tmp_path / f"{study}.html").read_text())["layout"]
+    layout = figure_in_html((tmp_path / f"{study}.html").read_text())["layout"]
     assert experiments.STUDIES[study].title in layout["title"]["text"]
     assert str(tmp_path / f"{study}.html") in out
     if study == "ties":
         conclusions = pd.read_csv(tmp_path / "ties_conclusions.csv")
         assert set(conclusions["ties"]) == {"first", "random"} and set(conclusions["n"]) == {5, 50}
-
-
-def _figure_in_html(html: str) -> dict:
-    """The figure a plotly HTML page draws, read back from its ``Plotly.newPlot`` call.
-
-    The page's JSON is decoded, not searched as text: how plotly escapes non-ASCII text
-    (``χ²`` or ``\\u03c7\\u00b2``) is its own business.
-    """
-    call = re.search(r"Plotly\.newPlot\(\s*\"[^\"]+\",\s*", html)
-    assert call, "no Plotly.newPlot call in the page"
-    decoder = json.JSONDecoder()
-    data, end = decoder.raw_decode(html, call.end())
-    layout, _ = decoder.raw_decode(html, re.match(r"\s*,\s*", html[end:]).end() + end)
-    return {"data": data, "layout": layout}
 
 
 def test_reproduce_selection_writes_hit_rates(tmp_path, capsys):
