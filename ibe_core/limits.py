@@ -26,6 +26,9 @@ MAX_ARRAY_ENTRIES = MAX_ARRAY_BYTES // 8
 #: States and actions of a kernel (each axis; the product is capped by :data:`MAX_ARRAY_ENTRIES`).
 MAX_STATES = 5000
 MAX_ACTIONS = 100
+#: Features ``M`` of moment side information (columns of ``phi``): the exact solver's dual has ``M + 1``
+#: variables and builds ``M x M`` systems per pair.
+MAX_FEATURES = 256
 #: Stored entries of a sparse kernel or count matrix (CSR ``(S*A, S)``): a value and a 64-bit column
 #: index each, 16 bytes, so at most 1 GiB -- the same budget as one dense array.
 MAX_NONZEROS = MAX_ARRAY_BYTES // 16
@@ -38,6 +41,8 @@ MAX_SAMPLES = 10**7
 MAX_SWEEP_SIZES = 100
 #: Cells (method x setting x sample size x run) in one sweep.
 MAX_SWEEP_CELLS = 200_000
+#: Bytes of one sweep-cache cell file read back (a row is about 2 kB; anything larger is not a cell).
+MAX_CACHE_FILE_BYTES = 2**20
 #: Seeds must fit a signed 64-bit integer (they are stored in int64 columns).
 MAX_SEED = 2**63 - 1
 

@@ -67,19 +67,41 @@ def test_cache_under_proc_is_refused_in_one_line():
     assert "\n" not in str(info.value)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
-def test_read_only_partial_cache_is_refused(tmp_path, reference):
+def _count_computed(monkeypatch) -> list:
+    computed = []
+    real = engine.task_rows
+    monkeypatch.setattr(engine, "task_rows", lambda ctx, n, run, wanted: computed.extend(wanted) or
+                        real(ctx, n, run, wanted))
+    return computed
+
+
+def test_read_only_partial_cache_serves_its_cells_and_computes_the_rest_in_memory(tmp_path, monkeypatch,
+                                                                                    reference):
     experiments.sweep(ENV, cache_dir=tmp_path, **{**KW, "runs": 1})
-    os.chmod(tmp_path, 0o555)
-    for d in tmp_path.iterdir():
+    cached = len(_files(tmp_path))
+    _fail_writes(monkeypatch, errno.EROFS)  # as root a chmod would not stop the writes: simulate them
+    computed = _count_computed(monkeypatch)
+    with pytest.warns(RuntimeWarning, match="stopped taking writes .*Read-only file system.*kept in memory") as w:
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    assert len([x for x in w if "stopped taking writes" in str(x.message)]) == 1
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert len(computed) == len(reference) - cached  # the cached cells were served, not recomputed
+    assert len(_files(tmp_path)) == cached and not list(tmp_path.glob("*/*.lock"))
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_chmod_read_only_partial_cache_serves_its_cells(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **{**KW, "runs": 1})
+    dirs = [tmp_path, *tmp_path.iterdir()]
+    for d in dirs:
         os.chmod(d, 0o555)
     try:
-        with pytest.raises(ValueError, match="cannot be written"):
-            experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+        with pytest.warns(RuntimeWarning, match="kept in memory"):
+            rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
     finally:
-        for d in tmp_path.iterdir():
+        for d in dirs:
             os.chmod(d, 0o755)
-        os.chmod(tmp_path, 0o755)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
 
 
 def test_complete_read_only_cache_still_serves(tmp_path, monkeypatch, reference):
@@ -138,6 +160,53 @@ def test_non_numeric_value_with_a_valid_checksum_is_recomputed(tmp_path, referen
     assert isinstance(json.loads(victim.read_text())["row"]["performance"], float)
 
 
+def _sweep_with_alarm(seconds: int, **kwargs):
+    """A sweep that fails instead of hanging the test run if something blocks."""
+    def timeout(*_):
+        raise TimeoutError(f"the sweep blocked for {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, timeout)
+    signal.alarm(seconds)
+    try:
+        return experiments.sweep(ENV, **kwargs)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_fifo_at_a_cell_path_is_recomputed_without_blocking(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    victim.unlink()
+    os.mkfifo(victim)
+    with pytest.warns(RuntimeWarning, match=f"cache file {victim} is corrupt .*not a regular file"):
+        rows = _sweep_with_alarm(60, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert victim.is_file() and json.loads(victim.read_text())["row"]
+
+
+@pytest.mark.parametrize("text", ["[" * 100_000 + "]" * 100_000, '{"row": ' + "[" * 50_000 + "]" * 50_000 + "}"])
+def test_deeply_nested_json_cell_file_is_recomputed(tmp_path, reference, text):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    victim.write_text(text)
+    with pytest.warns(RuntimeWarning, match=f"cache file {victim} is corrupt .*not a cache entry"):
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert json.loads(victim.read_text())["row"]
+
+
+def test_cell_file_past_the_size_cap_is_recomputed_unread(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    with open(victim, "r+b") as fh:  # sparse: huge, costs nothing
+        fh.truncate(cache_mod.MAX_CACHE_FILE_BYTES * 1024)
+    with pytest.warns(RuntimeWarning, match=f"cache file {victim} is corrupt .*more than the"):
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert victim.stat().st_size < cache_mod.MAX_CACHE_FILE_BYTES
+
+
 def test_empty_cache_dir_is_refused():
     with pytest.raises(ValueError, match="empty string"):
         experiments.sweep(ENV, cache_dir="", **KW)
@@ -188,31 +257,20 @@ def test_stale_claim_of_a_dead_process_is_taken_over(tmp_path, reference):
 
 TAKEOVER_SCRIPT = textwrap.dedent("""
     import json, os, sys, time
-    from ibe_core.experiments import cache as cache_mod
     from ibe_core.experiments.cache import CellCache
     from pathlib import Path
     directory, keys = Path(sys.argv[1]), sys.argv[2:]
-    real = cache_mod._pid_alive
-    judged = {}
-
-    def in_step(pid):
-        # A barrier: the two takers judge the n-th dead claim both before either acts on it.
-        alive = real(pid)
-        if not alive:
-            n = judged[pid] = judged.get(pid, 0) + 1
-            (directory / f"judged-{n}-{os.getpid()}").touch()
-            deadline = time.monotonic() + 20
-            while len(list(directory.glob(f"judged-{n}-*"))) < 2 and time.monotonic() < deadline:
-                time.sleep(0.001)
-        return alive
-
-    cache_mod._pid_alive = in_step
+    (directory / f"ready-{os.getpid()}").touch()  # start together, so the two claim the same files at once
+    deadline = time.monotonic() + 20
+    while len(list(directory.glob("ready-*"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.001)
     cache = CellCache(directory)
-    print(json.dumps([k for k in keys if cache.claim(k)]))
+    print(json.dumps([k for k in keys if cache.claim(k)]), flush=True)
+    sys.stdin.read()  # hold the claims until told to exit
 """)
 
 
-def test_two_processes_taking_over_one_stale_claim_leave_exactly_one_owner(tmp_path):
+def test_two_processes_claiming_left_over_lock_files_leave_exactly_one_owner(tmp_path):
     dead = _dead_pid()
     keys = [f"{i:02x}" * 32 for i in range(12)]
     cache = CellCache(tmp_path)
@@ -220,17 +278,37 @@ def test_two_processes_taking_over_one_stale_claim_leave_exactly_one_owner(tmp_p
         cache.lock_path(key).parent.mkdir(parents=True, exist_ok=True)
         cache.lock_path(key).write_text(json.dumps({"host": os.uname().nodename, "pid": dead}))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    procs = [subprocess.Popen([sys.executable, "-c", TAKEOVER_SCRIPT, str(tmp_path), *keys],
-                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs = [subprocess.Popen([sys.executable, "-c", TAKEOVER_SCRIPT, str(tmp_path), *keys], cwd=ROOT, env=env,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for _ in range(2)]
-    outs = [p.communicate(timeout=120) for p in procs]
+    try:
+        won = [set(json.loads(p.stdout.readline())) for p in procs]
+        assert not won[0] & won[1]  # never two owners
+        assert won[0] | won[1] == set(keys)  # and every left-over file has one
+        owners = {json.loads(cache.lock_path(k).read_text())["pid"] for k in keys}
+        assert owners == {p.pid for p, w in zip(procs, won) if w}
+        assert all(cache.claimed_elsewhere(k) and not cache.claim(k) for k in keys)
+    finally:
+        outs = [p.communicate("", timeout=60) for p in procs]
     assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
-    won = [set(json.loads(o[0])) for o in outs]
-    assert not won[0] & won[1]  # never two owners
-    assert won[0] | won[1] == set(keys)  # and every stale claim has one
-    owners = {json.loads(cache.lock_path(k).read_text())["pid"] for k in keys}
-    assert owners == {p.pid for p, w in zip(procs, won) if w}
-    assert not list(tmp_path.glob("*/*.takeover-*"))  # the tokens are gone
+    assert all(cache.claim(k) for k in keys)  # their exit released every claim
+    cache.release_all()
+    assert not list(tmp_path.glob("*/*.lock"))
+
+
+def test_a_claim_file_naming_a_live_unrelated_pid_does_not_block(tmp_path, monkeypatch, reference):
+    """What a lock file says is only a note: a reused pid (here: our parent's) holds nothing."""
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    victim = _files(tmp_path)[0]
+    victim.unlink()
+    CellCache(tmp_path).lock_path(victim.stem).write_text(
+        json.dumps({"host": os.uname().nodename, "pid": os.getppid()}))
+    computed = _count_computed(monkeypatch)
+    start = time.perf_counter()
+    rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    assert time.perf_counter() - start < 30
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert len(computed) == 1 and victim.exists() and not list(tmp_path.glob("*/*.lock"))
 
 
 def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, reference):
@@ -239,13 +317,9 @@ def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, r
     victim = _files(tmp_path)[0]
     stored = victim.read_text()
     victim.unlink()
-    owner = CellCache(tmp_path)
-    monkeypatch.setattr(CellCache, "_stale", lambda self, path, key: False)  # pretend: the owner is alive
-    owner.lock_path(victim.stem).write_text(json.dumps({"host": "elsewhere", "pid": 1}))
-    computed = []
-    real = engine.task_rows
-    monkeypatch.setattr(engine, "task_rows", lambda ctx, n, run, wanted: computed.append(wanted) or
-                        real(ctx, n, run, wanted))
+    owner = CellCache(tmp_path)  # another open claim: flock excludes it as it would another process
+    assert owner.claim(victim.stem)
+    computed = _count_computed(monkeypatch)
     monkeypatch.setattr(engine, "CLAIM_POLL_SECONDS", 0.01)
 
     def owner_finishes():
@@ -253,7 +327,7 @@ def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, r
         staged = victim.with_suffix(".staged")  # as CellCache.store does: whole file in one os.replace
         staged.write_text(stored)
         os.replace(staged, victim)
-        owner.lock_path(victim.stem).unlink()
+        owner.release(victim.stem)
 
     t = threading.Thread(target=owner_finishes)
     t.start()
@@ -264,22 +338,89 @@ def test_second_sweep_waits_for_cells_the_first_claimed(tmp_path, monkeypatch, r
     assert computed == []  # the claimed cell was awaited, every other one came from the cache
 
 
-def test_a_claim_whose_owner_dies_while_awaited_is_taken_over(tmp_path, monkeypatch, reference):
+HOLD_SCRIPT = textwrap.dedent("""
+    import sys, time
+    from ibe_core.experiments.cache import CellCache
+    cache = CellCache(sys.argv[1])
+    assert all(cache.claim(k) for k in sys.argv[2:])
+    print("held", flush=True)
+    time.sleep(300)
+""")
+
+
+def _holder(directory, keys) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_SCRIPT, str(directory), *keys], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_claim_whose_owner_is_killed_while_awaited_is_taken_over(tmp_path, monkeypatch, reference):
     experiments.sweep(ENV, cache_dir=tmp_path, **KW)
     victim = _files(tmp_path)[0]
     victim.unlink()
-    CellCache(tmp_path).lock_path(victim.stem).write_text(json.dumps({"host": "elsewhere", "pid": 1}))
-    dies_at = time.monotonic() + 0.3
-    monkeypatch.setattr(CellCache, "_stale", lambda self, path, key: time.monotonic() > dies_at)
+    holder = _holder(tmp_path, [victim.stem])
     monkeypatch.setattr(engine, "CLAIM_POLL_SECONDS", 0.01)
-    computed = []
-    real = engine.task_rows
-    monkeypatch.setattr(engine, "task_rows", lambda ctx, n, run, wanted: computed.extend(wanted) or
-                        real(ctx, n, run, wanted))
-    rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    computed = _count_computed(monkeypatch)
+    killer = threading.Timer(0.3, lambda: os.kill(holder.pid, signal.SIGKILL))
+    killer.start()
+    try:
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    finally:
+        killer.join()
+        holder.wait(timeout=30)
     pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
     assert len(computed) == 1 and victim.exists()  # taken over and stored, not computed without the cache
     assert not list(tmp_path.glob("*/*.lock"))
+
+
+def test_lock_files_left_by_a_killed_owner_do_not_accumulate(tmp_path, reference):
+    experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    files = _files(tmp_path)
+    missing = files[0]
+    missing.unlink()
+    holder = _holder(tmp_path, [f.stem for f in files])  # a sweep killed between its stores and releases
+    os.kill(holder.pid, signal.SIGKILL)
+    holder.wait(timeout=30)
+    assert len(list(tmp_path.glob("*/*.lock"))) == len(files)
+    rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert missing.exists() and not list(tmp_path.glob("*/*.lock"))
+
+
+def test_claims_on_a_full_disk_keep_the_rows_in_memory(tmp_path, monkeypatch, reference):
+    real = os.open
+
+    def full(path, flags, *args, **kwargs):  # the probe passes; creating a lock file finds no space
+        if str(path).endswith(".lock") and flags & os.O_CREAT:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real(path, flags, *args, **kwargs)
+
+    monkeypatch.setattr(cache_mod.os, "open", full)
+    with pytest.warns(RuntimeWarning, match="stopped taking writes .*No space left.*kept in memory") as w:
+        rows = experiments.sweep(ENV, cache_dir=tmp_path, **KW)
+    assert len([x for x in w if "stopped taking writes" in str(x.message)]) == 1
+    pd.testing.assert_frame_equal(rows[NOT_SECONDS], reference[NOT_SECONDS])
+    assert not list(tmp_path.glob("*/*.lock"))
+
+
+def test_cli_full_disk_on_claims_still_writes_the_csv(tmp_path, monkeypatch, capsys):
+    from ibe_core import cli
+
+    real = os.open
+    monkeypatch.setattr(cache_mod.os, "open", lambda path, flags, *a, **k: (
+        _raise(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))) if str(path).endswith(".lock")
+        else real(path, flags, *a, **k)))
+    with pytest.warns(RuntimeWarning, match="kept in memory"):
+        code = cli.main(["sweep", "--env", ENV, "--methods", "vanilla", "--runs", "3", "--sizes", "10",
+                         "--jobs", "1", "--quiet", "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c")])
+    assert code == 0, capsys.readouterr().err
+    assert len(pd.read_csv(tmp_path / "o" / "sweep.csv")) == 3
+
+
+def _raise(exc):
+    raise exc
 
 
 SWEEP_SCRIPT = textwrap.dedent("""

@@ -10,21 +10,28 @@ hex digest names the file ``<dir>/<digest[:2]>/<digest>.json``.
 Writes are atomic (a temporary file in the same directory, then
 ``os.replace``), so an interrupted sweep leaves only whole files and resumes
 from them.  Each file carries the SHA-256 of its row; a file that does not
-parse, names another key or fails its checksum is deleted and the cell is
-recomputed, with a warning naming the file (so does a row whose numeric
-columns hold something other than a number, and a directory sitting where a
-cell's file belongs).
+parse (nested too deep included), names another key or fails its checksum is
+deleted and the cell is recomputed, with a warning naming the file (so does a
+row whose numeric columns hold something other than a number, and anything
+but a regular file of at most :data:`~ibe_core.limits.MAX_CACHE_FILE_BYTES`
+sitting where a cell's file belongs: a directory, a FIFO -- opened without
+blocking --, a symlink, a huge file).
 
 :meth:`CellCache.check_writable` probes the directory before a sweep
-computes anything; a write that fails later (a full disk) is reported by
-:meth:`CellCache.store` as ``OSError`` and the engine keeps the remaining
-rows in memory.  Claims (:meth:`CellCache.claim`) let two sweeps share one
-directory without both computing a cell: a claim is a ``<key>.lock`` file
-holding the owner's host and pid; a claim whose owner has died is stale and
-is taken over, atomically, by exactly one of the processes that find it so.
+computes anything; a write or claim that fails later (a full disk) raises
+``OSError`` and the engine keeps the remaining rows in memory, with one
+warning; a read-only directory that already holds some of a sweep's cells
+serves them and the rest is computed in memory.  Claims
+(:meth:`CellCache.claim`) let two sweeps share one directory without both
+computing a cell: a claim is an exclusive ``fcntl.flock`` on ``<key>.lock``,
+which the kernel releases when its owner exits or is killed, so a dead owner
+(or a pid reused by an unrelated process) never holds a cell.  Lock files are
+deleted on release; one left by a killed sweep is reused by the next claim,
+or deleted when its cell is read from the cache.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import math
@@ -32,12 +39,14 @@ import numbers
 import os
 import shutil
 import socket
+import stat
 import tempfile
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+from ibe_core.limits import MAX_CACHE_FILE_BYTES
 
 #: Bump when a change in the computations makes old cached rows wrong.
 CODE_VERSION = "experiments-1"
@@ -95,14 +104,6 @@ def cell_key(descriptor: dict, fingerprint: str = "") -> str:
     return hashlib.sha256(_dumps(payload).encode()).hexdigest()
 
 
-#: A claim written on another host cannot be checked for a live owner; it is stale after this long.
-FOREIGN_CLAIM_SECONDS = 24 * 3600.0
-#: An unreadable claim file younger than this may still be being written by its owner.
-UNREADABLE_CLAIM_SECONDS = 10.0
-#: Nesting of takeover tokens (a token whose creator died is taken over by a token of its own).
-MAX_TAKEOVER_DEPTH = 3
-
-
 def _row_checksum(row: dict) -> str:
     return hashlib.sha256(_dumps(row).encode()).hexdigest()
 
@@ -122,13 +123,22 @@ class CellCache:
         self.directory = Path(directory)
         if self.directory.exists() and not self.directory.is_dir():
             raise ValueError(f"cache directory {str(self.directory)!r} exists and is not a directory")
-        self._held: set[str] = set()
+        self._held: dict[str, int] = {}  # key -> descriptor holding its lock
 
     def path(self, key: str) -> Path:
         return self.directory / key[:2] / f"{key}.json"
 
     def check_writable(self) -> None:
         """Create the directory and write a probe file there; ``ValueError`` if that fails."""
+        problem = self.write_problem()
+        if problem:
+            raise ValueError(
+                f"cache directory {str(self.directory)!r} cannot be written ({problem}); "
+                "give a writable directory, or no cache"
+            )
+
+    def write_problem(self) -> str:
+        """Why the directory cannot take a file (the OS's reason), or ``""`` if a probe file was written."""
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".probe-", dir=self.directory)
@@ -138,10 +148,8 @@ class CellCache:
                 os.close(fd)
                 os.unlink(tmp)
         except OSError as exc:
-            raise ValueError(
-                f"cache directory {str(self.directory)!r} cannot be written ({exc.strerror or exc}); "
-                "give a writable directory, or no cache"
-            ) from None
+            return exc.strerror or str(exc)
+        return ""
 
     def load(self, key: str, columns, numeric=()) -> dict | None:
         """The cached row of ``key``, or ``None`` if absent or corrupted (then deleted, with a warning).
@@ -156,18 +164,19 @@ class CellCache:
         """
         path = self.path(key)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = _read_regular(path, MAX_CACHE_FILE_BYTES)
         except FileNotFoundError:
             return None
-        except (OSError, UnicodeDecodeError) as exc:
-            self._corrupt(path, f"unreadable: {exc.__class__.__name__}")
+        except (OSError, UnicodeDecodeError, _NotACellFile) as exc:
+            self._corrupt(path, f"unreadable: {exc}" if isinstance(exc, _NotACellFile)
+                          else f"unreadable: {exc.__class__.__name__}")
             return None
-        problem = _payload_problem(text, key, columns, numeric)
+        payload, problem = _payload_problem(text, key, columns, numeric)
         if problem:
             self._corrupt(path, problem)
             return None
-        row = json.loads(text)["row"]
-        return {k: (math.nan if v is None else v) for k, v in row.items()}
+        self._sweep_lock(key)
+        return {k: (math.nan if v is None else v) for k, v in payload["row"].items()}
 
     def store(self, key: str, row: dict, descriptor: dict | None = None) -> None:
         """Write ``row`` for ``key`` atomically (``OSError`` if the directory cannot take it)."""
@@ -193,88 +202,66 @@ class CellCache:
         return self.directory / key[:2] / f"{key}.lock"
 
     def claim(self, key: str) -> bool:
-        """Take the claim on ``key`` for this process; ``False`` if a live owner holds it.
+        """Take the claim on ``key`` for this process; ``False`` if another open claim holds it.
 
-        A stale claim (its owner died) is taken over by at most one of the
-        processes that find it stale at once (:meth:`_acquire`).
+        A claim is an exclusive ``fcntl.flock`` on ``<key>.lock``, held as long as
+        this cache keeps the file open.  The kernel drops the lock when its owner
+        dies, however it dies, so there is nothing to judge stale: a lock file
+        left behind is taken (and reused) by the next claimer.  ``OSError`` if
+        the lock file cannot be created (a full or read-only disk).
         """
+        if key in self._held:
+            return True
         path = self.lock_path(key)
         path.parent.mkdir(parents=True, exist_ok=True)
-        if self._acquire(path, key):
-            self._held.add(key)
-            return True
-        return False
-
-    def _acquire(self, path: Path, key: str | None, depth: int = 0) -> bool:
-        """Create ``path`` holding this process's owner record, or replace a stale one; ``True`` if we own it.
-
-        Deleting a stale file and creating a new one would let two takers both
-        win (the second deletes the first's fresh claim).  So the stale file is
-        never deleted: it is *replaced* in one ``os.replace``, and only by the
-        process that created, with ``O_EXCL``, the takeover token named after
-        that very file (its inode and mtime).  A token whose creator died is
-        itself taken over the same way, one level down.
-        """
-        owner = json.dumps({"host": socket.gethostname(), "pid": os.getpid()}).encode()
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            pass
-        else:
-            try:
-                os.write(fd, owner)
-            finally:
-                os.close(fd)
-            return True
-        seen = _identity(path)
-        if seen is None:  # released just now: try again from the start, once
-            return depth < MAX_TAKEOVER_DEPTH and self._acquire(path, key, depth + 1)
-        if depth >= MAX_TAKEOVER_DEPTH or not self._stale(path, key):
+        fd = _lock(path, create=True)
+        if fd is None:
             return False
-        token = path.with_name(f"{path.name}.takeover-{seen[0]}-{seen[1]}")
-        if not self._acquire(token, None, depth + 1):
-            return False  # another process is taking this stale file over
-        try:
-            if _identity(path) != seen:  # replaced or released meanwhile: not ours to replace
-                return False
-            fd, tmp = tempfile.mkstemp(prefix=".claim-", dir=path.parent)
-            try:
-                os.write(fd, owner)
-            finally:
-                os.close(fd)
-            os.replace(tmp, path)
-            return True
-        finally:
-            self._discard(token)
+        self._held[key] = fd
+        try:  # who holds it, for a person looking at the directory; the lock itself is the claim
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps({"host": socket.gethostname(), "pid": os.getpid()}).encode())
+        except OSError:
+            pass
+        return True
 
     def claimed_elsewhere(self, key: str) -> bool:
-        """Whether a live process other than this one holds the claim on ``key``."""
-        path = self.lock_path(key)
-        return key not in self._held and path.exists() and not self._stale(path, key)
+        """Whether an open claim other than this cache's holds ``key`` (a live process computes it)."""
+        if key in self._held:
+            return False
+        try:
+            fd = os.open(self.lock_path(key), os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+        except OSError:
+            return False  # no lock file (or none we can open): nobody can be waited for
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        finally:
+            os.close(fd)
+        return False
 
     def release(self, key: str) -> None:
-        if key in self._held:
-            self._held.discard(key)
-            self._discard(self.lock_path(key))
+        """Give up the claim on ``key`` and delete its lock file (deleted while still locked, see :func:`_lock`)."""
+        fd = self._held.pop(key, None)
+        if fd is not None:
+            _unlink_locked(self.lock_path(key), fd)
 
     def release_all(self) -> None:
         for key in list(self._held):
             self.release(key)
 
-    def _stale(self, path: Path, key: str | None) -> bool:
-        """Whether the owner of the claim (or takeover token, ``key=None``) at ``path`` is gone."""
+    def _sweep_lock(self, key: str) -> None:
+        """Delete the lock file of a finished cell if nobody holds it (left by a killed sweep)."""
+        path = self.lock_path(key)
+        if key in self._held or not os.path.lexists(path):
+            return
         try:
-            owner = json.loads(path.read_text(encoding="utf-8"))
-            host, pid = owner["host"], int(owner["pid"])
-        except FileNotFoundError:
-            return True
-        except (OSError, ValueError, KeyError, TypeError):
-            return _age(path) > UNREADABLE_CLAIM_SECONDS
-        if host != socket.gethostname():
-            return _age(path) > FOREIGN_CLAIM_SECONDS
-        if pid == os.getpid():
-            return key not in self._held  # left by an earlier process that had this pid
-        return not _pid_alive(pid)
+            fd = _lock(path, create=False)
+        except OSError:
+            return
+        if fd is not None:
+            _unlink_locked(path, fd)
 
     def _corrupt(self, path: Path, why: str) -> None:
         warnings.warn(f"cache file {path} is corrupt ({why}); deleted, the cell is recomputed",
@@ -294,48 +281,98 @@ class CellCache:
             pass  # a read-only directory: the entry stays, and is ignored again next time
 
 
-def _payload_problem(text: str, key: str, columns, numeric) -> str:
-    """Why ``text`` is not a valid cache file for ``key`` (empty string if it is)."""
+class _NotACellFile(Exception):
+    """What sits at a cell's path is not a regular file of at most the size cap."""
+
+
+def _read_regular(path: Path, cap: int) -> str:
+    """The text of the regular file at ``path``, refusing anything else before reading it.
+
+    Opened without following a symlink and without blocking (a FIFO would
+    otherwise wait for a writer forever); a directory, device, FIFO or a file
+    larger than ``cap`` bytes raises :class:`_NotACellFile`.
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise _NotACellFile("not a regular file")
+        if info.st_size > cap:
+            raise _NotACellFile(f"{info.st_size} bytes, more than the {cap} a cell file may have")
+        data = os.read(fd, cap + 1)
+    finally:
+        os.close(fd)
+    if len(data) > cap:  # grew after the fstat
+        raise _NotACellFile(f"more than the {cap} bytes a cell file may have")
+    return data.decode("utf-8")
+
+
+def _payload_problem(text: str, key: str, columns, numeric) -> tuple[dict | None, str]:
+    """The parsed ``text`` and why it is not a valid cache file for ``key`` (empty string if it is)."""
     try:
         payload = json.loads(text)
         row = payload["row"]
         if payload["key"] != key:
-            return "it names another key"
+            return None, "it names another key"
         if payload["checksum"] != _row_checksum(row):
-            return "checksum mismatch"
-    except (ValueError, KeyError, TypeError):
-        return "not a cache entry"
+            return None, "checksum mismatch"
+    except (ValueError, KeyError, TypeError, RecursionError):  # RecursionError: nested too deep
+        return None, "not a cache entry"
+    if not isinstance(row, dict):
+        return None, "not a cache entry"
     missing = [c for c in columns if c not in row]
     if missing:
-        return f"missing column {missing[0]!r}"
+        return None, f"missing column {missing[0]!r}"
     for c in numeric:
         v = row.get(c)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
-            return f"column {c!r} holds {v!r}, not a number"
-    return ""
+            return None, f"column {c!r} holds {v!r}, not a number"
+    return payload, ""
 
 
-def _identity(path: Path) -> tuple[int, int] | None:
-    """``(inode, mtime in ns)`` of the file at ``path`` (``None`` if absent): which file instance is there."""
+def _lock(path: Path, create: bool) -> int | None:
+    """An open descriptor of ``path`` holding its exclusive ``flock``, or ``None`` if another holds it.
+
+    Lock files are deleted by their holder while still locked, so a descriptor
+    may end up locking a file that is no longer at ``path`` (opened just before
+    the delete, locked just after).  Such a lock guards nothing: it is dropped
+    and the file at ``path`` is tried again, so the lock taken is always on the
+    file other claimers will open.
+    """
+    flags = os.O_RDWR | os.O_NOFOLLOW | (os.O_CREAT if create else 0)
+    for _ in range(100):
+        try:
+            fd = os.open(path, flags, 0o644)
+        except FileNotFoundError:
+            if not create:
+                return None
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            here = os.stat(path, follow_symlinks=False)
+        except FileNotFoundError:
+            here = None
+        mine = os.fstat(fd)
+        if here is not None and (here.st_ino, here.st_dev) == (mine.st_ino, mine.st_dev):
+            return fd
+        os.close(fd)  # locked a deleted file: try the one there now
+        if not create and here is None:
+            return None
+    return None  # pragma: no cover -- a hundred deletes in a row between open and lock
+
+
+def _unlink_locked(path: Path, fd: int) -> None:
+    """Delete the lock file ``fd`` locks, then unlock it (the order :func:`_lock` relies on)."""
     try:
-        st = path.stat()
+        os.unlink(path)
     except OSError:
-        return None
-    return st.st_ino, st.st_mtime_ns
-
-
-def _age(path: Path) -> float:
-    try:
-        return time.time() - path.stat().st_mtime
-    except OSError:
-        return math.inf
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # exists, owned by someone else
-    return True
+        pass  # gone already, or a read-only directory: the unlocked file is reused next time
+    finally:
+        os.close(fd)

@@ -218,8 +218,11 @@ class _CellStore:
         """Yield a row for every cell not in ``rows``: computed (``compute(cells)``) or awaited."""
         pending = [c for c in cells if c not in rows]
         if pending and self.cache is not None:
-            self.cache.check_writable()  # before computing anything: a clear error, no lost work
-        claiming, idle = self.cache is not None, 0
+            if not rows:
+                self.cache.check_writable()  # before computing anything: a clear error, no lost work
+            elif problem := self.cache.write_problem():
+                self._stop_writing(problem)  # a read-only cache holding part of the grid serves that part
+        claiming, idle = self.writable, 0
         while pending:
             mine = self._claim(pending) if claiming else pending
             if mine:
@@ -238,14 +241,19 @@ class _CellStore:
             # A round without progress is normal once (an owner died: its claims are taken over
             # next round); twice means claims that can be neither taken nor awaited: ignore them.
             idle = 0 if done else idle + 1
-            claiming = claiming and idle < 2
+            claiming = claiming and idle < 2 and self.writable
             pending = [c for c in pending if c not in done]
 
     def _claim(self, pending) -> list:
         """Claim what nobody computes; a cell finished elsewhere in the meantime is read instead."""
         mine = []
         for c in pending:
-            if self.cache.claim(self.keys[c]):
+            try:
+                claimed = self.cache.claim(self.keys[c])
+            except OSError as exc:  # a full or read-only disk: like a failed store, compute in memory
+                self._stop_writing(exc.strerror or str(exc))
+                return list(pending)
+            if claimed:
                 if self.cache.load(self.keys[c], ROW_COLUMNS, _NUMERIC_COLUMNS) is None:
                     mine.append(c)
                 else:  # stored and released just before our claim: _wait_for reads it
@@ -274,11 +282,16 @@ class _CellStore:
         try:
             self.cache.store(self.keys[c], row, self.descriptors[c])
         except OSError as exc:
+            self._stop_writing(exc.strerror or str(exc))
+        self.cache.release(self.keys[c])
+
+    def _stop_writing(self, why: str) -> None:
+        """Keep the remaining rows in memory from now on, with one warning saying why."""
+        if self.writable:
             self.writable = False
             warnings.warn(f"cache directory {str(self.cache.directory)!r} stopped taking writes "
-                          f"({exc.strerror or exc}); the remaining cells are kept in memory only",
-                          RuntimeWarning, stacklevel=2)
-        self.cache.release(self.keys[c])
+                          f"({why}); the remaining cells are kept in memory only",
+                          RuntimeWarning, stacklevel=3)
 
     def release(self) -> None:
         if self.cache is not None:
