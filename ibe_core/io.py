@@ -20,68 +20,124 @@ key                shape / dtype               meaning
 ``name``           () str, optional
 =================  ==========================  =========================================
 
-Files are read with ``allow_pickle=False`` (an object array is refused, never
-unpickled), at most :data:`MAX_BYTES` compressed *and* uncompressed (the zip
-directory is checked before anything is decompressed), and every array is
-validated by the library's own checks, whose messages name the key
-(``P_target[2, 1] sums to 0.9997; each row must sum to 1``).  Without
-``features`` the state index scaled to [0, 1] is used.
+Files are read at most :data:`MAX_BYTES` compressed *and* uncompressed, and
+checked from the outside in before any array is built: the zip directory
+(at most :data:`MAX_MEMBERS` members, each a ``<key>.npy`` of the table above,
+stored or deflated, not encrypted), then every member's ``.npy`` header (a
+numeric or text dtype -- never a pickle or Python objects -- and a declared
+shape that the member's bytes can hold).  Every array is then validated by the
+library's own checks, whose messages name the key (``P_target[2, 1] sums to
+0.9997; each row must sum to 1``).  Without ``features`` the state index
+scaled to [0, 1] is used; with them, at most :data:`~ibe_core.limits.MAX_FEATURES`
+columns.
 
 Transitions (CSV)
 -----------------
 A header line naming the columns ``s,a,s_next`` (others are ignored), then one
 integer transition per line.  :func:`load_transitions` turns them into the
-``(S, A, S)`` count tensor of :mod:`ibe_core.sampling`.
+``(S, A, S)`` count tensor of :mod:`ibe_core.sampling`.  The number of lines
+(``max_lines``) and the length of every line (:data:`MAX_LINE_BYTES`) are
+checked on the raw bytes before any row is parsed, and rows are parsed one at
+a time into integer columns, so a file costs about its own size in memory.
 """
 from __future__ import annotations
 
+import array
 import csv
 import io
+import math
 import os
+import re
+import stat
+import struct
 import zipfile
 from collections.abc import Sequence
 
 import numpy as np
 
-from ibe_core.checks import MAX_ACTIONS, MAX_STATES, as_float_array, check_gamma, check_kernel, check_rewards
+from ibe_core.checks import (
+    MAX_ACTIONS,
+    MAX_STATES,
+    as_float_array,
+    check_counts,
+    check_gamma,
+    check_kernel,
+    check_rewards,
+)
+from ibe_core.limits import MAX_FEATURES
 from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
 from ibe_core.sampling import Transitions, counts_from_transitions
 
 MAX_BYTES = 64 * 2**20
 MAX_TRANSITIONS = 10**7
+#: Longest line of a transitions CSV (bytes): ``s,a,s_next`` and a few more columns fit many times over.
+MAX_LINE_BYTES = 1024
 REQUIRED = ("P_source", "P_target", "R", "gamma")
 LAYOUT_KEYS = ("layout_shape", "layout_cells", "layout_labels", "action_names", "layout_arrows", "layout_axes")
 OPTIONAL = ("features", "feature_names", "name", *LAYOUT_KEYS)
+#: Members of a problem file: one per key, so a directory with more is refused before it is parsed.
+MAX_MEMBERS = len(REQUIRED) + len(OPTIONAL)
+#: Bytes of a problem file's zip directory (a member's entry is under 150 bytes; this is ample).
+MAX_DIRECTORY_BYTES = 64 * 2**10
+#: Characters of one name or label in a problem file (a map cell, an action, a feature, the problem).
+MAX_TEXT = 200
+#: dtype kinds a problem array may have: bool, integers, floats and text (never objects or records).
+ARRAY_KINDS = "biufUS"
 TRANSITION_COLUMNS = ("s", "a", "s_next")
 
 __all__ = ["save_problem", "problem_bytes", "load_problem", "load_transitions", "read_transitions",
-           "transitions_csv", "estimate_bytes", "policy_csv", "MAX_BYTES"]
+           "transitions_csv", "estimate_bytes", "policy_csv", "csv_cell", "MAX_BYTES", "MAX_LINE_BYTES",
+           "MAX_MEMBERS"]
 
 
 # --------------------------------------------------------------------------- reading raw bytes
 
 
+def _read_path(path, what: str, max_bytes: int) -> bytes:
+    """At most ``max_bytes`` of a regular file (a device, FIFO or directory is refused before reading).
+
+    The size is what is read, not what ``stat`` says: ``/dev/zero`` or a file
+    that grows while it is read cannot make this read more than ``max_bytes + 1``.
+    """
+    name = os.fspath(path)
+    try:
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused just below.
+        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise ValueError(f"cannot read the {what} {name!r}: {exc.strerror}") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ValueError(f"the {what} {name!r} is not a regular file; only regular files are read")
+        chunks, left = [], max_bytes + 1
+        while left > 0:  # (a regular file gives all it has; a short read only at its end)
+            chunk = os.read(fd, min(left, 2**24))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+    except OSError as exc:
+        raise ValueError(f"cannot read the {what} {name!r}: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+
+
 def _read_bytes(source, what: str, max_bytes: int) -> bytes:
     """All bytes of a path or a binary/text buffer, refusing more than ``max_bytes``."""
     if isinstance(source, (str, os.PathLike)):
-        try:
-            size = os.path.getsize(source)
-        except OSError as exc:
-            raise ValueError(f"cannot read the {what} {os.fspath(source)!r}: {exc.strerror}") from None
-        if size > max_bytes:
-            raise ValueError(f"the {what} is {size / 2**20:.1f} MB; at most {max_bytes / 2**20:.0f} MB are allowed")
-        with open(source, "rb") as fh:
-            return fh.read()
-    if isinstance(source, (bytes, bytearray)):
+        data = _read_path(source, what, max_bytes)
+    elif isinstance(source, (bytes, bytearray, memoryview)):
         data = bytes(source)
     elif hasattr(source, "read"):
         data = source.read(max_bytes + 1)
         if isinstance(data, str):
             data = data.encode()
+        if not isinstance(data, (bytes, bytearray)):
+            raise ValueError(f"the {what} must give bytes or text when read, got {type(data).__name__}")
     else:
         raise ValueError(f"the {what} must be a path or a file-like object, got {type(source).__name__}")
     if len(data) > max_bytes:
-        raise ValueError(f"the {what} is larger than {max_bytes / 2**20:.0f} MB, the largest allowed")
+        raise ValueError(f"the {what} is larger than {_megabytes(max_bytes)}, the largest allowed")
     return data
 
 
@@ -121,28 +177,130 @@ def problem_bytes(prob: ShiftProblem) -> bytes:
     return buf.getvalue()
 
 
-def _open_npz(data: bytes, max_bytes: int):
-    if not zipfile.is_zipfile(io.BytesIO(data)):
-        raise ValueError("the problem file is not an .npz archive (numpy.savez); upload a file written by "
-                         "numpy.savez, numpy.savez_compressed or ibe_core.io.save_problem")
-    with zipfile.ZipFile(io.BytesIO(data)) as zf:
-        total = sum(info.file_size for info in zf.infolist())
+def _megabytes(n: float) -> str:
+    """A byte count for a message: "180 B", "7.3 MB", "7.3 TB" (powers of 1024, as Streamlit's MB)."""
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if n < 1024 or unit == "TB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} TB"  # pragma: no cover
+
+
+def _not_npz() -> ValueError:
+    return ValueError("the problem file is not an .npz archive (numpy.savez); upload a file written by "
+                      "numpy.savez, numpy.savez_compressed or ibe_core.io.save_problem")
+
+
+def _too_many_members(count: int) -> ValueError:
+    many = f"{count:,}" if count < 0xFFFF else "65,535 or more"  # (a Zip64 archive says 0xFFFF)
+    return ValueError(f"the problem file holds {many} arrays; a problem file holds at most {MAX_MEMBERS}, "
+                      "one per key (see ibe_core.io)")
+
+
+def _check_end_record(data: bytes) -> None:
+    """Refuse, from the zip's end record alone, an archive with too many members or too large a directory.
+
+    Parsing a directory of 200 000 entries takes seconds, so its declared size
+    is checked first; the directory itself is counted again once parsed.
+    """
+    tail = data[-(22 + 0xFFFF):]  # the end record (22 bytes) and a comment of at most 64 KiB
+    at = tail.rfind(b"PK\x05\x06")
+    if at < 0 or len(tail) - at < 22:
+        raise _not_npz()
+    _, _, _, _, members, directory, _, _ = struct.unpack("<4s4H2LH", tail[at:at + 22])
+    if members > MAX_MEMBERS:  # (0xFFFF, a Zip64 archive, is far past it too)
+        raise _too_many_members(members)
+    if directory > MAX_DIRECTORY_BYTES:
+        raise ValueError(f"the problem file's zip directory is {_megabytes(directory)}; a problem file's "
+                         f"is at most {MAX_DIRECTORY_BYTES // 2**10} KiB")
+
+
+def _short(text: str, limit: int = 40) -> str:
+    return repr(text if len(text) <= limit else text[: limit - 1] + "…")
+
+
+def _members(zf: zipfile.ZipFile, max_bytes: int) -> dict[str, zipfile.ZipInfo]:
+    """The archive's members by key, each checked: a known key, not encrypted, stored or deflated."""
+    infos = zf.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise _too_many_members(len(infos))
+    allowed = REQUIRED + OPTIONAL
+    unknown = [i.filename for i in infos if not (i.filename.endswith(".npy") and i.filename[:-4] in allowed)]
+    if unknown:
+        names = ", ".join(_short(n.removesuffix(".npy"))[1:-1] for n in unknown[:5]) + (", …" if unknown[5:] else "")
+        raise ValueError(f"the problem file has unknown keys {names}; allowed: {', '.join(allowed)} "
+                         "(each stored as <key>.npy)")
+    members: dict[str, zipfile.ZipInfo] = {}
+    for info in infos:
+        key = info.filename[:-4]
+        if key in members:
+            raise ValueError(f"the problem file holds {key!r} twice; each key is stored once")
+        if info.flag_bits & 0x1:
+            raise ValueError(f"array {key!r} is encrypted; a problem file is a plain numpy .npz archive")
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            raise ValueError(f"array {key!r} uses zip compression method {info.compress_type}; only stored or "
+                             "deflated members (numpy.savez, numpy.savez_compressed) are read")
+        members[key] = info
+    total = sum(info.file_size for info in infos)
     if total > max_bytes:
-        raise ValueError(f"the problem file holds {total / 2**20:.1f} MB of arrays once decompressed; "
-                         f"at most {max_bytes / 2**20:.0f} MB are allowed")
-    return np.load(io.BytesIO(data), allow_pickle=False)
+        raise ValueError(f"the problem file holds {_megabytes(total)} of arrays once decompressed; "
+                         f"at most {_megabytes(max_bytes)} are allowed")
+    return members
 
 
-def _array(npz, key: str) -> np.ndarray:
+def _check_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> None:
+    """Refuse, from its ``.npy`` header alone, a member that is not a numeric or text array its bytes can hold."""
+    fmt = np.lib.format
+    with zf.open(info) as fh:
+        try:
+            version = fmt.read_magic(fh)
+        except ValueError:
+            raise ValueError(f"array {key!r} is not a numpy .npy array (a pickle or other data); only numeric "
+                             "and text arrays are accepted") from None
+        if version not in ((1, 0), (2, 0)):
+            raise ValueError(f"array {key!r} is in .npy format version {version}; versions 1.0 and 2.0 are read")
+        reader = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        shape, _fortran, dtype = reader(fh)
+    if dtype.hasobject:
+        raise ValueError(f"array {key!r} holds Python objects (a pickle); only numeric and text arrays are accepted")
+    if dtype.kind not in ARRAY_KINDS or dtype.fields is not None or dtype.subdtype is not None:
+        raise ValueError(f"array {key!r} has dtype {dtype}; only numbers and text are accepted")
+    if any(d < 0 for d in shape):
+        raise ValueError(f"array {key!r} declares the shape {shape}; dimensions must be nonnegative")
+    declared = math.prod(shape) * dtype.itemsize
+    if declared > info.file_size:
+        raise ValueError(f"array {key!r} declares shape {shape} ({_megabytes(declared)}) but holds only "
+                         f"{_megabytes(info.file_size)}")
+
+
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> np.ndarray:
     try:
-        return npz[key]
+        _check_header(zf, info, key)
+        with zf.open(info) as fh:
+            return np.lib.format.read_array(fh, allow_pickle=False)
     except ValueError as exc:
-        if "allow_pickle" in str(exc):
-            raise ValueError(f"array {key!r} holds Python objects (a pickle); only numeric and text arrays "
-                             "are accepted") from None
-        raise ValueError(f"array {key!r} cannot be read: {exc}") from None
-    except (OSError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"array {key!r} cannot be read: {exc}") from None
+        if str(exc).startswith(f"array {key!r}"):
+            raise
+        raise ValueError(f"array {key!r} cannot be read: {_first_line(exc)}") from None
+    except Exception as exc:  # noqa: BLE001 -- a damaged member (bad CRC, truncated stream, ...) in one line
+        raise ValueError(f"array {key!r} cannot be read ({type(exc).__name__}: {_first_line(exc)})") from None
+
+
+def _first_line(exc: BaseException, limit: int = 160) -> str:
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _open_npz(data: bytes, max_bytes: int) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz``, each member checked (module docstring) before it is decompressed."""
+    _check_end_record(data)
+    try:
+        zf = zipfile.ZipFile(io.BytesIO(data))
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, struct.error):
+        raise _not_npz() from None
+    with zf:
+        members = _members(zf, max_bytes)
+        return {key: _read_member(zf, info, key) for key, info in members.items()}
 
 
 def _text(arr: np.ndarray, key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -150,6 +308,9 @@ def _text(arr: np.ndarray, key: str, shape: tuple[int, ...] | None = None) -> np
         raise ValueError(f"{key} must be an array of text, got dtype {arr.dtype}")
     if shape is not None and arr.shape != shape:
         raise ValueError(f"{key} has shape {arr.shape}; expected {shape}")
+    if arr.dtype.itemsize > MAX_TEXT * (4 if arr.dtype.kind == "U" else 1):
+        raise ValueError(f"{key} holds texts of up to {arr.dtype.itemsize:,} bytes; a name or label has at most "
+                         f"{MAX_TEXT} characters")
     return np.array(arr.astype(str).tolist(), dtype=object)  # plain Python str, not numpy.str_
 
 
@@ -159,6 +320,17 @@ def _numeric(arr: np.ndarray, key: str, ndim: int) -> np.ndarray:
     return as_float_array(arr, key, ndim=ndim)
 
 
+def _features(raw: np.ndarray, S: int) -> np.ndarray:
+    """Uploaded features ``(S, M)``: ``M`` in ``[1, MAX_FEATURES]`` (moment side information costs grow with M)."""
+    if raw.ndim == 2 and raw.shape[1] > MAX_FEATURES:
+        raise ValueError(f"features has {raw.shape[1]:,} columns; moment side information uses at most "
+                         f"{MAX_FEATURES:,} features (M)")
+    phi = _numeric(raw, "features", ndim=2)
+    if phi.shape[0] != S or phi.shape[1] == 0:
+        raise ValueError(f"features has shape {phi.shape}; expected (S, M) with S = {S} and M >= 1")
+    return phi
+
+
 def _layout(npz, keys: set[str], S: int, A: int) -> Layout | None:
     present = [k for k in LAYOUT_KEYS if k in keys]
     if not present:
@@ -166,20 +338,20 @@ def _layout(npz, keys: set[str], S: int, A: int) -> Layout | None:
     missing = [k for k in LAYOUT_KEYS if k not in keys]
     if missing:
         raise ValueError(f"a layout needs all of {', '.join(LAYOUT_KEYS)}; missing: {', '.join(missing)}")
-    shape = _numeric(_array(npz, "layout_shape"), "layout_shape", ndim=1)
+    shape = _numeric(npz["layout_shape"], "layout_shape", ndim=1)
     if shape.shape != (2,) or (shape < 1).any() or (shape != np.round(shape)).any() or shape.prod() > 10**6:
         raise ValueError(f"layout_shape must be two positive integers (rows, cols), got {shape.tolist()}")
     rows, cols = (int(v) for v in shape)
-    cells = _numeric(_array(npz, "layout_cells"), "layout_cells", ndim=2)
+    cells = _numeric(npz["layout_cells"], "layout_cells", ndim=2)
     if cells.shape != (S, 2) or (cells != np.round(cells)).any():
         raise ValueError(f"layout_cells must hold integer (row, col) pairs of shape ({S}, 2), got {cells.shape}")
     return Layout(
         shape=(rows, cols),
         cells=cells.astype(np.int64),
-        labels=_text(_array(npz, "layout_labels"), "layout_labels", (rows, cols)).astype(object),
-        action_names=tuple(_text(_array(npz, "action_names"), "action_names", (A,))),
-        action_arrows=_numeric(_array(npz, "layout_arrows"), "layout_arrows", ndim=2),
-        axis_names=tuple(_text(_array(npz, "layout_axes"), "layout_axes", (2,))),
+        labels=_text(npz["layout_labels"], "layout_labels", (rows, cols)).astype(object),
+        action_names=tuple(_text(npz["action_names"], "action_names", (A,))),
+        action_arrows=_numeric(npz["layout_arrows"], "layout_arrows", ndim=2),
+        axis_names=tuple(_text(npz["layout_axes"], "layout_axes", (2,))),
     )
 
 
@@ -205,38 +377,31 @@ def load_problem(source, max_bytes: int = MAX_BYTES) -> ShiftProblem:
         probability vectors, a discount outside [0, 1) -- each named.
     """
     npz = _open_npz(_read_bytes(source, "problem file", max_bytes), max_bytes)
-    with npz:
-        keys = set(npz.files)
-        missing = [k for k in REQUIRED if k not in keys]
-        if missing:
-            raise ValueError(f"the problem file lacks {', '.join(missing)}; it must hold "
-                             f"{', '.join(REQUIRED)} (optional: {', '.join(OPTIONAL)})")
-        unknown = sorted(keys - set(REQUIRED) - set(OPTIONAL))
-        if unknown:
-            raise ValueError(f"the problem file has unknown keys {', '.join(unknown)}; allowed: "
-                             f"{', '.join(REQUIRED + OPTIONAL)}")
-        Ps = check_kernel(_numeric(_array(npz, "P_source"), "P_source", ndim=3), "P_source")
-        S, A, _ = Ps.shape
-        Pt = _numeric(_array(npz, "P_target"), "P_target", ndim=3)
-        if Pt.shape != Ps.shape:
-            raise ValueError(f"P_target has shape {Pt.shape} but P_source has {Ps.shape}; they must match")
-        Pt = check_kernel(Pt, "P_target")
-        R = check_rewards(_numeric(_array(npz, "R"), "R", ndim=2), S, A, "R")
-        gamma_arr = _numeric(_array(npz, "gamma"), "gamma", ndim=0)
-        gamma = check_gamma(float(gamma_arr))
-        if "features" in keys:
-            phi = _numeric(_array(npz, "features"), "features", ndim=2)
-            if phi.shape[0] != S or phi.shape[1] == 0:
-                raise ValueError(f"features has shape {phi.shape}; expected (S, M) with S = {S} and M >= 1")
-        else:
-            phi = (np.arange(S, dtype=float) / max(S - 1, 1))[:, None]
-        names = ()
-        if "feature_names" in keys:
-            names = tuple(_text(_array(npz, "feature_names"), "feature_names", (phi.shape[1],)))
-        elif "features" not in keys:
-            names = ("state index",)
-        name = str(_text(_array(npz, "name"), "name", ())) if "name" in keys else "uploaded"
-        lay = _layout(npz, keys, S, A)
+    keys = set(npz)
+    missing = [k for k in REQUIRED if k not in keys]
+    if missing:
+        raise ValueError(f"the problem file lacks {', '.join(missing)}; it must hold "
+                         f"{', '.join(REQUIRED)} (optional: {', '.join(OPTIONAL)})")
+    Ps = check_kernel(_numeric(npz["P_source"], "P_source", ndim=3), "P_source")
+    S, A, _ = Ps.shape
+    Pt = _numeric(npz["P_target"], "P_target", ndim=3)
+    if Pt.shape != Ps.shape:
+        raise ValueError(f"P_target has shape {Pt.shape} but P_source has {Ps.shape}; they must match")
+    Pt = check_kernel(Pt, "P_target")
+    R = check_rewards(_numeric(npz["R"], "R", ndim=2), S, A, "R")
+    gamma_arr = _numeric(npz["gamma"], "gamma", ndim=0)
+    gamma = check_gamma(float(gamma_arr))
+    if "features" in keys:
+        phi = _features(npz["features"], S)
+    else:
+        phi = (np.arange(S, dtype=float) / max(S - 1, 1))[:, None]
+    names = ()
+    if "feature_names" in keys:
+        names = tuple(_text(npz["feature_names"], "feature_names", (phi.shape[1],)))
+    elif "features" not in keys:
+        names = ("state index",)
+    name = str(_text(npz["name"], "name", ())) if "name" in keys else "uploaded"
+    lay = _layout(npz, keys, S, A)
     return ShiftProblem(
         source=TabularMDP(Ps, R, gamma, f"{name} source"),
         target=TabularMDP(Pt, R, gamma, f"{name} target"),
@@ -247,67 +412,124 @@ def load_problem(source, max_bytes: int = MAX_BYTES) -> ShiftProblem:
 # --------------------------------------------------------------------------- transitions
 
 
-def _integer_column(values: list[str], column: str, first_line: int) -> np.ndarray:
-    out = np.empty(len(values), dtype=np.int64)
-    for i, text in enumerate(values):
-        try:
-            out[i] = int(text.strip())
-        except ValueError:
-            raise ValueError(f"line {first_line + i}, column {column!r}: {text.strip()!r} is not an integer; "
-                             "states and actions are whole numbers counted from 0") from None
-    return out
+def _check_lines(data: bytes, max_lines: int) -> None:
+    """Refuse, on the raw bytes, more than ``max_lines`` transitions or a line past :data:`MAX_LINE_BYTES`.
+
+    Counting newlines and measuring the gaps between them runs at memory
+    speed; building a row per line is what costs (a 64 MB file of short lines
+    would be 10 million rows), so it happens only after these checks.
+    """
+    lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
+    if lines > max_lines + 1:  # (+ 1: the header)
+        raise ValueError(f"the transitions file has {lines:,} lines; at most {max_lines:,} transitions "
+                         "(one per line, after the header) are allowed")
+    ends = np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == ord("\n"))
+    lengths = np.diff(np.concatenate(([-1], ends, [len(data)]))) - 1
+    if lengths.size and lengths.max() > MAX_LINE_BYTES:
+        line = int(np.argmax(lengths > MAX_LINE_BYTES)) + 1
+        raise ValueError(f"line {line} of the transitions file is {int(lengths[line - 1]):,} bytes long; a line "
+                         f"has at most {MAX_LINE_BYTES:,}")
 
 
-def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX_BYTES) -> Transitions:
+def _header(reader) -> list[str]:
+    for row in reader:
+        if any(cell.strip() for cell in row):
+            return [h.strip() for h in row]
+    raise ValueError("the transitions file is empty; it needs a header line s,a,s_next and one "
+                     "transition per line")
+
+
+def _whole_number(text: str, line: int, column: str) -> int:
+    text = text.strip()
+    # int() alone would also take "1_000" and non-ASCII digits.
+    if not (text.isascii() and (text.isdigit() or (text[:1] in "+-" and text[1:].isdigit()))):
+        raise ValueError(f"line {line}, column {column!r}: {_short(text)} is not an integer; "
+                         "states and actions are whole numbers counted from 0")
+    return int(text)
+
+
+def _parse_rows(reader, header: list[str], uppers: tuple[int, int, int]) -> tuple[array.array, ...]:
+    """The columns ``s, a, s_next`` as int64 arrays, one CSV row at a time (located messages)."""
+    index = [header.index(c) for c in TRANSITION_COLUMNS]
+    need = max(index) + 1
+    columns = tuple(array.array("q") for _ in TRANSITION_COLUMNS)
+    for row in reader:
+        if not any(cell.strip() for cell in row):
+            continue
+        line = reader.line_num
+        if len(row) < need:
+            missing = next(c for c, k in zip(TRANSITION_COLUMNS, index) if k >= len(row))
+            raise ValueError(f"line {line} has {len(row)} fields; column {missing!r} is missing there")
+        for out, column, k, upper in zip(columns, TRANSITION_COLUMNS, index, uppers):
+            value = _whole_number(row[k], line, column)
+            if not 0 <= value < upper:
+                what = "action" if column == "a" else "state"
+                raise ValueError(f"line {line}, column {column!r}: {what} {value} is outside the "
+                                 f"{what} space 0..{upper - 1}")
+            out.append(value)
+    return columns
+
+
+def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX_BYTES,
+                     max_lines: int = MAX_TRANSITIONS) -> Transitions:
     """Parse a CSV of transitions ``s,a,s_next`` (header required) and check them against ``(S, A)``.
+
+    Parameters
+    ----------
+    source : path, file-like or bytes
+    n_states, n_actions : int
+        ``S`` and ``A``: states are in ``0..S-1``, actions in ``0..A-1``.
+    max_bytes : int
+        Largest file.
+    max_lines : int
+        Most transitions (lines after the header), checked before parsing.
 
     Raises
     ------
     ValueError
         Empty file, a missing column, a non-integer, a state or action out of range,
-        more than :data:`MAX_TRANSITIONS` lines -- naming the line and column.
+        too many or too long lines -- naming the line and column.
     """
+    n_states, n_actions = _whole_count(n_states, "n_states"), _whole_count(n_actions, "n_actions")
+    max_lines = _whole_count(max_lines, "max_lines")
     data = _read_bytes(source, "transitions file", max_bytes)
+    _check_lines(data, max_lines)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise ValueError("the transitions file is not a text (UTF-8) CSV file") from None
-    rows = [r for r in csv.reader(io.StringIO(text)) if any(cell.strip() for cell in r)]
-    if not rows:
-        raise ValueError("the transitions file is empty; it needs a header line s,a,s_next and one "
-                         "transition per line")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in TRANSITION_COLUMNS if c not in header]
-    if missing:
-        raise ValueError(f"the transitions file lacks the column(s) {', '.join(missing)}; its first line must "
-                         f"be a header naming s, a and s_next (got {','.join(header)!r})")
-    body = rows[1:]
-    if not body:
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = _header(reader)
+        missing = [c for c in TRANSITION_COLUMNS if c not in header]
+        if missing:
+            got = _short(",".join(header), 80)
+            raise ValueError(f"the transitions file lacks the column(s) {', '.join(missing)}; its first line must "
+                             f"be a header naming s, a and s_next (got {got})")
+        s, a, t = _parse_rows(reader, header, (n_states, n_actions, n_states))
+    except csv.Error as exc:
+        raise ValueError(f"line {reader.line_num} of the transitions file is not valid CSV ({exc})") from None
+    if not s:
         raise ValueError("the transitions file has a header but no transitions")
-    if len(body) > MAX_TRANSITIONS:
-        raise ValueError(f"the transitions file has {len(body)} lines; at most {MAX_TRANSITIONS} are allowed")
-    columns = {}
-    for column, upper in zip(TRANSITION_COLUMNS, (n_states, n_actions, n_states)):
-        k = header.index(column)
-        short = next((i for i, r in enumerate(body) if len(r) <= k), None)
-        if short is not None:
-            raise ValueError(f"line {short + 2} has {len(body[short])} fields; column {column!r} is missing there")
-        values = _integer_column([r[k] for r in body], column, first_line=2)
-        bad = (values < 0) | (values >= upper)
-        if bad.any():
-            i = int(np.argmax(bad))
-            what = "action" if column == "a" else "state"
-            raise ValueError(f"line {i + 2}, column {column!r}: {what} {values[i]} is outside the "
-                             f"{what} space 0..{upper - 1}")
-        columns[column] = values
-    return Transitions(columns["s"], columns["a"], columns["s_next"])
+    as_int = lambda col: np.frombuffer(col, dtype=np.int64).copy()  # noqa: E731
+    return Transitions(as_int(s), as_int(a), as_int(t))
 
 
-def load_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX_BYTES) -> np.ndarray:
+def _whole_count(value, name: str) -> int:
+    """A positive whole number given as an int (a float, bool or NaN would make every range check lie)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def load_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX_BYTES,
+                     max_lines: int = MAX_TRANSITIONS) -> np.ndarray:
     """Counts ``(S, A, S)`` of the transitions in a CSV file (see :func:`read_transitions`)."""
-    if not (1 <= n_states <= MAX_STATES and 1 <= n_actions <= MAX_ACTIONS):
+    n_states, n_actions = _whole_count(n_states, "n_states"), _whole_count(n_actions, "n_actions")
+    if not (n_states <= MAX_STATES and n_actions <= MAX_ACTIONS):
         raise ValueError(f"n_states and n_actions must lie in [1, {MAX_STATES}] and [1, {MAX_ACTIONS}]")
-    return counts_from_transitions(read_transitions(source, n_states, n_actions, max_bytes), n_states, n_actions)
+    transitions = read_transitions(source, n_states, n_actions, max_bytes, max_lines)
+    return counts_from_transitions(transitions, n_states, n_actions)
 
 
 def transitions_csv(tr: Transitions) -> str:
@@ -323,18 +545,57 @@ def transitions_csv(tr: Transitions) -> str:
 
 
 def estimate_bytes(P_hat, method: str, counts=None) -> bytes:
-    """An estimated kernel as ``.npz`` bytes: ``P_hat`` (S, A, S), ``method`` and, if given, ``counts``."""
+    """An estimated kernel as ``.npz`` bytes: ``P_hat`` (S, A, S), ``method`` and, if given, ``counts``.
+
+    Parameters
+    ----------
+    P_hat : ndarray of shape (S, A, S)
+        A kernel (every row a probability vector), within the library's size limits.
+    method : str
+        The estimator's name.
+    counts : ndarray of shape (S, A, S), optional
+        Whole numbers in ``[0, 2**53]`` (:func:`ibe_core.checks.check_counts`), the shape of ``P_hat``;
+        checked before anything is allocated for them.
+    """
     P_hat = check_kernel(P_hat, "P_hat")
-    arrays = {"P_hat": P_hat, "method": np.array(str(method))}
+    if not isinstance(method, str):
+        raise ValueError(f"method must be a method name (text), got {type(method).__name__}")
+    arrays = {"P_hat": P_hat, "method": np.array(method)}
     if counts is not None:
-        arrays["counts"] = np.asarray(counts, dtype=np.int64)
+        shape = np.shape(counts)
+        if tuple(shape) != P_hat.shape:  # (before any copy: a broadcast view can be petabytes once copied)
+            raise ValueError(f"counts has shape {tuple(shape)}; expected {P_hat.shape} to match P_hat")
+        arrays["counts"] = check_counts(counts, P_hat.shape).astype(np.int64)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return buf.getvalue()
 
 
+#: First characters that make a spreadsheet read a cell as a formula (``=HYPERLINK(...)``, ``@SUM(...)``, ...).
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+_PLAIN_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def csv_cell(value):
+    """``value`` safe to open in a spreadsheet: text that would start a formula gets a leading ``'``.
+
+    Numbers, and text that is just a number (``"-2.5"``), are returned as they are.
+    """
+    if not isinstance(value, str) or not value.startswith(FORMULA_STARTS):
+        return value
+    return value if _PLAIN_NUMBER.fullmatch(value) else "'" + value
+
+
+def _text_cell(value) -> str:
+    # One line per row whatever the text holds (csv.writer leaves a lone "\r" unquoted), then no formula.
+    return csv_cell(re.sub(r"[\r\n]+", " ", str(value)))
+
+
 def policy_csv(policy, state_labels: Sequence[str] | None = None, action_names: Sequence[str] | None = None) -> str:
-    """A deterministic policy as CSV: ``state,action`` plus ``state_label`` / ``action_name`` when given."""
+    """A deterministic policy as CSV: ``state,action`` plus ``state_label`` / ``action_name`` when given.
+
+    Labels and names go through :func:`csv_cell` (an uploaded action name may be a formula).
+    """
     pi = np.asarray(policy)
     if pi.ndim != 1 or not np.issubdtype(pi.dtype, np.integer) or (pi < 0).any():
         raise ValueError("policy must be a one-dimensional array of nonnegative integer actions")
@@ -350,7 +611,7 @@ def policy_csv(policy, state_labels: Sequence[str] | None = None, action_names: 
     writer.writerow(header)
     for s, a in enumerate(pi.tolist()):
         row = [s, a]
-        row += [state_labels[s]] if state_labels is not None else []
-        row += [action_names[a]] if action_names is not None else []
+        row += [_text_cell(state_labels[s])] if state_labels is not None else []
+        row += [_text_cell(action_names[a])] if action_names is not None else []
         writer.writerow(row)
     return buf.getvalue()

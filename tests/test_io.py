@@ -2,13 +2,17 @@
 from __future__ import annotations
 
 import io as stdio
+import os
 import pickle
+import struct
+import time
 import zipfile
 
 import numpy as np
 import pytest
 
 from ibe_core import envs, io, sampling
+from ibe_core.limits import MAX_FEATURES
 
 
 @pytest.fixture(scope="module")
@@ -119,10 +123,10 @@ def test_bad_problem_files(data, match):
         io.load_problem(stdio.BytesIO(data))
 
 
-def test_oversize_files_are_refused_before_reading(tmp_path):
+def test_oversize_files_are_refused_after_reading_at_most_the_limit(tmp_path):
     path = tmp_path / "big.npz"
     path.write_bytes(b"\0" * 2048)
-    with pytest.raises(ValueError, match="at most 0 MB"):
+    with pytest.raises(ValueError, match="larger than 1 KB"):
         io.load_problem(path, max_bytes=1024)
     with pytest.raises(ValueError, match="larger than"):
         io.load_problem(stdio.BytesIO(b"\0" * 2048), max_bytes=1024)
@@ -169,3 +173,166 @@ def test_binary_is_not_a_transitions_file():
         io.load_transitions(stdio.BytesIO(b"\xff\xfe\x00\x81"), 3, 2)
     with pytest.raises(ValueError, match="larger than"):
         io.load_transitions(stdio.BytesIO(b"s,a,s_next\n" + b"0,0,0\n" * 300), 3, 2, max_bytes=1000)
+
+
+# ---------------------------------------------------------------- hostile files: refused fast, in one line
+
+
+def members(arrays: dict[str, bytes], compression=zipfile.ZIP_STORED) -> bytes:
+    """A zip of raw members ``<key>.npy`` (bytes as given, so they may be anything)."""
+    buf = stdio.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=compression) as zf:
+        for key, raw in arrays.items():
+            zf.writestr(f"{key}.npy", raw)
+    return buf.getvalue()
+
+
+def npy(arr: np.ndarray) -> bytes:
+    buf = stdio.BytesIO()
+    np.save(buf, arr)
+    return buf.getvalue()
+
+
+def raw_members(**changes) -> dict[str, bytes]:
+    raw = {k: npy(v) for k, v in valid_arrays().items()}
+    raw.update(changes)
+    return raw
+
+
+def patch_headers(data: bytes, offsets: dict[bytes, tuple[int, bytes]]) -> bytes:
+    """``data`` with bytes written at an offset after every local / central header signature."""
+    out = bytearray(data)
+    for signature, (offset, value) in offsets.items():
+        at = out.find(signature)
+        while at >= 0:
+            out[at + offset:at + offset + len(value)] = value
+            at = out.find(signature, at + 4)
+    return bytes(out)
+
+
+def huge_shape_member() -> bytes:
+    header = np.lib.format.header_data_from_array_1_0(np.zeros((3, 2)))
+    header["shape"] = (10**6, 10**6)
+    buf = stdio.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, header)
+    return buf.getvalue() + np.zeros(6).tobytes()
+
+
+def encrypted() -> bytes:
+    # The "encrypted" flag (bit 0) in every local and central header: zipfile would ask for a password.
+    return patch_headers(members(raw_members()), {b"PK\x03\x04": (6, b"\x01"), b"PK\x01\x02": (8, b"\x01")})
+
+
+def aes() -> bytes:
+    # Compression method 99 (WinZip AES), which zipfile cannot read.
+    method = struct.pack("<H", 99)
+    return patch_headers(members(raw_members()), {b"PK\x03\x04": (8, method), b"PK\x01\x02": (10, method)})
+
+
+def many_members(count: int) -> bytes:
+    buf = stdio.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for i in range(count):
+            zf.writestr(f"x{i}.npy", b"")
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("make, match", [
+    (encrypted, "'P_source' is encrypted"),
+    (aes, "compression method 99"),
+    (lambda: members(raw_members(R=pickle.dumps([[0, 0]] * 3))), "'R' is not a numpy .npy array"),
+    (lambda: members(raw_members(R=npy(np.array([[None, 1]] * 3, dtype=object)))), "'R' holds Python objects"),
+    (lambda: members(raw_members(R=huge_shape_member())), r"'R' declares shape \(1000000, 1000000\) \(7.28 TB\)"),
+    (lambda: members(raw_members(R=npy(np.zeros(3, dtype=[("x", float)])))), "'R' has dtype"),
+    (lambda: members(raw_members(R=npy(np.zeros((3, 2)))[:-8])), "'R' cannot be read"),
+    (lambda: members(raw_members(R=b"\x93NUMPY\x01\x00\xff\xffgarbage")), "'R'"),
+    (lambda: many_members(200), "holds 200 arrays; a problem file holds at most 13"),
+    (lambda: members({"P_source": b"", "P_source\x00": b""}), "unknown keys"),
+    (lambda: members(raw_members(name=npy(np.array("x" * 5000)))), "at most 200 characters"),
+    (lambda: members(raw_members(features=npy(np.zeros((3, MAX_FEATURES + 1))))),
+     f"features has {MAX_FEATURES + 1:,} columns; moment side information uses at most {MAX_FEATURES}"),
+])
+def test_hostile_problem_files_are_one_line_value_errors(make, match):
+    with pytest.raises(ValueError, match=match) as info:
+        io.load_problem(make())
+    assert "\n" not in str(info.value) and len(str(info.value)) < 400
+
+
+def test_a_wide_feature_upload_is_refused_quickly():
+    # 2 500 and 20 000 feature columns (75 KiB and 591 KiB compressed): the moment program's cost grows with M.
+    for m in (2_500, 20_000):
+        buf = stdio.BytesIO()
+        np.savez_compressed(buf, **valid_arrays(), features=np.random.default_rng(0).random((3, m)))
+        t0 = time.perf_counter()
+        with pytest.raises(ValueError, match=f"features has {m:,} columns"):
+            io.load_problem(buf.getvalue())
+        assert time.perf_counter() - t0 < 1.0
+
+
+def test_200_000_members_are_refused_from_the_end_record_with_a_short_message():
+    data = many_members(200_000)
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="65,535 or more arrays") as info:
+        io.load_problem(data)
+    assert time.perf_counter() - t0 < 0.5 and len(str(info.value)) < 200
+
+
+def test_a_device_or_a_fifo_is_not_read(tmp_path):
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="'/dev/zero' is not a regular file"):
+        io.load_problem("/dev/zero")
+    fifo = tmp_path / "pipe.npz"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match="is not a regular file"):
+        io.load_problem(fifo)  # (opened without waiting for a writer)
+    with pytest.raises(ValueError, match="not a regular file"):
+        io.load_transitions(tmp_path, 3, 2)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_estimate_bytes_checks_counts_before_allocating(taxi):
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"counts has shape \(100000, 100000, 100000\)"):
+        io.estimate_bytes(taxi.target.P, "m", counts=np.broadcast_to(0.0, (10**5,) * 3))
+    assert time.perf_counter() - t0 < 1.0
+    bad = np.zeros(taxi.target.P.shape)
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match=r"counts\[0, 0, 0\] is nan"):
+        io.estimate_bytes(taxi.target.P, "m", counts=bad)
+    bad[0, 0, 0] = 0.5
+    with pytest.raises(ValueError, match="whole numbers"):
+        io.estimate_bytes(taxi.target.P, "m", counts=bad)
+    with pytest.raises(ValueError, match="method must be"):
+        io.estimate_bytes(taxi.target.P, None)
+
+
+def test_a_csv_past_the_line_cap_is_refused_before_parsing():
+    data = b"s,a,s_next\n" + b"0,0,0\n" * 2_000_000  # 12 MB of the shortest lines
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="2,000,001 lines; at most 1,000,000 transitions"):
+        io.load_transitions(data, 3, 2, max_lines=1_000_000)
+    assert time.perf_counter() - t0 < 0.5
+    with pytest.raises(ValueError, match="line 2 of the transitions file is 5,000 bytes long"):
+        io.load_transitions(b"s,a,s_next\n" + b"," * 5000 + b"\n", 3, 2)
+    with pytest.raises(ValueError, match="not an integer"):
+        io.load_transitions(b"s,a,s_next\n0,1_0,0\n", 3, 2)
+    with pytest.raises(ValueError, match="not valid CSV"):  # a quoted field of 70 000 short lines
+        io.load_transitions(b's,a,s_next\n"' + b"0\n" * 70_000, 3, 2)
+
+
+@pytest.mark.parametrize("n_states", [float("nan"), 2.5, True, 0, "3"])
+def test_transition_sizes_must_be_positive_integers(n_states):
+    with pytest.raises(ValueError, match="n_states must be a positive integer"):
+        io.read_transitions(b"s,a,s_next\n0,0,0\n", n_states, 2)
+
+
+def test_policy_csv_neutralises_formulas_but_not_numbers():
+    import csv
+
+    names = ['=HYPERLINK("http://x","y")', "+1+1", "-2", "@SUM(A1)", "\tx", "up"]
+    labels = ["\r0", "-1", "-x", "3", "=4", "5\n5"]
+    rows = list(csv.reader(stdio.StringIO(io.policy_csv(np.arange(6), labels, names), newline="")))[1:]
+    assert [r[:2] for r in rows] == [[str(i), str(i)] for i in range(6)]
+    assert [r[2] for r in rows] == [" 0", "-1", "'-x", "3", "'=4", "5 5"]  # one line per state
+    assert [r[3] for r in rows] == ["'" + names[0], "'+1+1", "-2", "'@SUM(A1)", "'\tx", "up"]
+    assert io.csv_cell(-3) == -3 and io.csv_cell("-1e-3") == "-1e-3" and io.csv_cell("+.5") == "+.5"
