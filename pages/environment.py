@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, clicks, downloads, sidebar, uploads
+from ui import cache, charts, clicks, downloads, sidebar, snippets, uploads
 from ui.figures import grid, kernels
 
 # Gaps within this share of the largest count as "the same" (one colour on a heat map).
@@ -49,6 +49,7 @@ cols[1].metric("actions |A|", view["n_actions"])
 cols[2].metric("discount γ", f"{view['gamma']:.3g}")
 cols[3].metric("mean TV(Ps, Pt)", f"{view['mean_tv']:.3f}")
 cols[4].metric("rewards", f"{view['reward_min']:g} … {view['reward_max']:g}")
+snippets.reproduce("environment", cfg)
 if view["changes"]:
     st.markdown("**What changed physically** (source → target): " + "; ".join(view["changes"]) + ".")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, links, sidebar, uploads
+from ui import cache, charts, links, query, sidebar, snippets, uploads
 from ui.figures import figure_for
 
 SIZE_CHOICES = list(links.EXP_SIZES)
@@ -36,7 +36,7 @@ if spec.is_study:
     st.caption(f"Beyond the paper: {spec.beyond}")
 elif figure not in own:
     drawn = ", ".join(sidebar.pretty(e) for e in spec.envs)
-    here = sidebar.pretty(cfg.env, uploads.problem_name(st.session_state))
+    here = query.markdown(sidebar.pretty(cfg.env, uploads.problem_name(st.session_state)))  # (a file name)
     st.caption(f"Fig. {figure} shows {drawn}; this is the same study on {here}.")
 options = sidebar.offered_methods(cfg, service.figure_methods(figure)[0])
 sidebar.keep_valid("exp_methods", options)
@@ -85,3 +85,5 @@ st.download_button("Download the tidy results (CSV)", rows.to_csv(index=False),
                    file_name=f"{figure if spec.is_study else f'fig{figure}'}_{cfg.env}.csv", mime="text/csv",
                    key="exp_csv")
 st.caption(f"{len(rows)} rows, one per cell; seed {cfg.seed}. Columns: {', '.join(rows.columns)}.")
+snippets.reproduce("experiments", cfg, figure=figure, methods=list(methods), sizes=sorted(sizes), runs=runs,
+                   radius=radius)

@@ -6,7 +6,7 @@ import time
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, maths, sidebar
+from ui import cache, charts, maths, sidebar, snippets
 from ui.figures import planning as planning_figures
 
 sidebar.show("Planning")
@@ -80,6 +80,7 @@ if play and K > 1:
         time.sleep(0.15)
 else:
     draw(k)
+snippets.reproduce("planning", cfg, kernel=kernel, radius=radius, algorithm=method, k=k)
 if not res["converged"]:
     st.warning("The iteration budget ran out before the certificate; the last values are approximate.")
 st.caption(

@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, clicks, downloads, maths, sidebar
+from ui import cache, charts, clicks, downloads, maths, query, sidebar, snippets
 from ui.figures import grid
 
 sidebar.show("Policy")
@@ -46,6 +46,7 @@ cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
                 help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")
 
 downloads.estimate_and_policy(cfg, method)
+snippets.reproduce("policy", cfg, method=method)
 
 stalled = [label for label in labels if not panels[label]["converged"]]
 if stalled:
@@ -82,8 +83,10 @@ else:
                 selection_mode="points", columns=view["layout"].shape[1])
     picked = st.session_state["pair_state"]
     glyphs = grid.action_glyphs(view["layout"])
-    st.markdown(f"**Selected: {view['state_labels'][picked]}** (click a cell to choose another) — " + "; ".join(
-        f"{label}: {view['action_names'][int(panels[label]['policy'][picked])]} "
+    # (state labels and action names may come from an uploaded file: shown literally)
+    chosen = query.markdown(view["state_labels"][picked])
+    st.markdown(f"**Selected: {chosen}** (click a cell to choose another) — " + "; ".join(
+        f"{label}: {query.markdown(view['action_names'][int(panels[label]['policy'][picked])])} "
         f"{glyphs[int(panels[label]['policy'][picked])]}, value {float(panels[label]['values'][picked]):.3f}"
         for label in labels))
     notes = [f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value."]

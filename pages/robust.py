@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core.service import policy as plans
-from ui import cache, charts, maths, pins, sidebar
+from ui import cache, charts, maths, pins, sidebar, snippets
 from ui.figures import kernels
 
 # Where the training radius R′ comes from.
@@ -71,6 +71,7 @@ checked = ours.dropna(subset=["within_bound"])
 m[2].metric("evaluation error within bound",
             f"{int(checked['within_bound'].sum())} of {len(checked)}" if len(checked) else "—",
             help=None if len(checked) else "No bound applies to this set or to data-driven radii (see below).")
+snippets.reproduce("robust", cfg, train_radius=r_train, eval_radius=r_eval, uncertainty=uncertainty, delta=delta)
 
 trained_at = "data-driven R′" if data_driven else f"R′ = {r_train:.2f}"
 set_name = "" if uncertainty == "tv" else f" ({plans.UNCERTAINTY_LABELS[uncertainty]} balls)"

@@ -4,7 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, charts, maths, sidebar
+from ui import cache, charts, maths, sidebar, snippets
 from ui.figures import kernels
 
 sidebar.show("Side information")
@@ -56,6 +56,7 @@ m[1].metric("samples of this pair", res["pair_samples"], help=f"out of n = {cfg.
 m[2].metric("TV to target, vanilla", f"{res['tv_vanilla']:.3f}")
 m[3].metric("TV to target, constrained", f"{res['tv_constrained']:.3f}",
             delta=f"{res['tv_constrained'] - res['tv_vanilla']:+.3f}", delta_color="inverse")
+snippets.reproduce("side_information", cfg, kind=kind, feature_map=feature_map, mode=mode, amount=amount, s=s, a=a)
 
 charts.show(
     kernels.distribution_bars(res["rows"], view["state_labels"],

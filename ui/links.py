@@ -14,7 +14,8 @@ from urllib.parse import urlencode
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, pins, query, scenarios, uploads
+from ibe_core.service import policy as plans
+from ui import cache, maths, pins, query, scenarios, uploads
 
 READ_FLAG = "_link_read"
 WARNINGS = "_link_warnings"
@@ -27,6 +28,10 @@ CRB_SIZES = (1, 10, 100, 1000, 10000)
 EST_SIZES = (1, 5, 10, 50, 100, 500, 1000, 5000, 10000)
 EXP_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
 MAX_PARAM_INT = 2**31 - 1
+#: The largest iteration k a Planning link may name (the page shows at most the last one it computed).
+MAX_PLAN_ITER = 1_000_000
+#: Settings keys of the Side-information page's three corner pickers (their defaults depend on the pair).
+CORNERS = tuple(f"si_corner_{i}" for i in range(3))
 # The link's flag for uploaded data (kept on the server, in the session that uploaded them).
 DATA_URL = "data"
 DATA_KINDS = ("problem", "transitions")
@@ -82,6 +87,21 @@ def page_fields(view: Mapping, maps: list[str], figure: int | None) -> list[quer
         query.choice("set", "robust_uncertainty", ["tv", "kl", "chi2"]),
         query.choice("rmode", "robust_radius_mode", ["slider", "data"]),
         query.choice("delta", "robust_delta", list(pins.DELTAS)),
+        query.choice("rmethod", "robust_method", estimators),
+        query.choice("advk", "adv_kernel", list(maths.KERNEL_LABELS)),
+        query.integer("advs", "adv_state", 0, view["n_states"] - 1),
+        query.integer("adva", "adv_action", 0, view["n_actions"] - 1),
+        query.flag("price", "price_show"),
+        query.choices("pmethods", "price_methods", estimators),
+        query.choices("psets", "price_sets", list(plans.UNCERTAINTY_LABELS)),
+        query.choice("pvalue", "price_column", ["robust", "nominal"]),
+        query.choice("world", "si_world", list(maths.WORLD_LABELS)),
+        *(query.integer(f"c{i + 1}", key, 0, view["n_states"] - 1) for i, key in enumerate(CORNERS)),
+        query.choice("pk", "plan_kernel", list(maths.KERNEL_LABELS)),
+        query.choice("alg", "plan_method", ["vi", "pi"]),
+        query.number("rplan", "plan_radius", *RADIUS),
+        query.integer("k", "plan_iter", 0, MAX_PLAN_ITER),
+        query.flag("teacher", "teacher"),
         *pins.fields(),
         query.choice("fig", "exp_figure", list(service.sweep_figures())),
         query.choices("xsizes", "exp_sizes", EXP_SIZES),
@@ -167,7 +187,36 @@ def read(state, scenario_settings) -> None:
         state["env"] = env
     state.update(params)
     state.update(values)
+    if any(k in values for k in CORNERS):
+        _keep_corners(state, env)
     state[WARNINGS] = warnings
+
+
+def _owner_params(state, env: str) -> service.Params:
+    """The environment parameters ``state`` holds, the defaults for those it does not hold yet."""
+    values = dict(cache.default_params(env))
+    for name in values:
+        if f"param_{name}" in state:
+            value = state[f"param_{name}"]
+            values[name] = service.parse_map(value) if name == "desc" else value
+    return service.params_key(values)
+
+
+def _corner_defaults(env: str, params: service.Params, s: int, a: int) -> dict[str, int]:
+    try:
+        corners = maths.default_states(env, params, s, a, "pair")
+    except ValueError:
+        return {}
+    return dict(zip(CORNERS, corners))
+
+
+def _keep_corners(state, env: str) -> None:
+    """A link's corners stay: the Side-information page keeps corners made for the pair shown."""
+    params = _owner_params(state, env)
+    s, a = int(state.get("pair_state", 0)), int(state.get("pair_action", 0))
+    for key, value in _corner_defaults(env, params, s, a).items():
+        state.setdefault(key, value)
+    state["si_corners_for"] = (env, params, s, a)
 
 
 def data_field() -> query.Field:
@@ -204,9 +253,9 @@ def show_warnings(state) -> None:
     """The link's refused values, once, at the top of the page that opened it."""
     page = unknown_page()
     if page is not None:
-        st.warning(f"Link: there is no page {query.safe(page)!s}; this is the lesson page.", icon="🔗")
-    for text in state.pop(WARNINGS, []):
-        st.warning(f"Link: {text}.", icon="🔗")
+        st.warning(f"Link: there is no page {query.markdown(query.safe(page))}; this is the lesson page.", icon="🔗")
+    for text in state.pop(WARNINGS, []):  # (the link's own words: literal, never markdown)
+        st.warning(f"Link: {query.markdown(text)}.", icon="🔗")
 
 
 def state_params(state, env: str) -> service.Params:
@@ -245,7 +294,16 @@ def current(state, defaults: Mapping[str, object]) -> dict[str, str]:
               *page_fields(view, maps, state.get("exp_figure")), data_field()]
     values = {f.key: state[f.key] for f in fields if f.key in state}
     values[DATA_URL] = uploads.in_use(state, env, view["n_states"], view["n_actions"])
-    return query.encode(values, {**defaults, DATA_URL: []}, fields)
+    corners = {}
+    if any(k in values for k in CORNERS):
+        # The corners' defaults are the pair's likeliest next states (what the page starts from); corners
+        # made for another pair are stale (the page puts them back to the defaults in this run).
+        owner = (env, _owner_params(state, env), int(state.get("pair_state", 0)), int(state.get("pair_action", 0)))
+        if env == uploads.UPLOADED or state.get("si_corners_for") != owner:
+            values = {k: v for k, v in values.items() if k not in CORNERS}
+        else:
+            corners = _corner_defaults(*owner)
+    return query.encode(values, {**defaults, **corners, DATA_URL: []}, fields)
 
 
 def write(state, defaults: Mapping[str, object]) -> dict[str, str]:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import streamlit as st
 
 from ibe_core import service
-from ui import cache, links, scenarios, uploads
+from ui import cache, links, maths, scenarios, uploads
 
 # The pages in lesson order: (script relative to app.py, label, icon).  The
 # default navigation is hidden (``client.showSidebarNavigation``) because
@@ -78,6 +78,11 @@ DEFAULTS: dict[str, object] = {
     "exp_runs": 3,
     "exp_sizes": [10, 100, 1000],
     "exp_radius": 0.1,
+    # The lesson's instructor view (notes and expected answers), opened by ``?teacher=1``.
+    "teacher": False,
+    # The pages' own sections (ui.maths) and the Planning page: kept alive and in the link like the rest.
+    **maths.DEFAULTS,
+    **maths.PLANNING_DEFAULTS,
 }
 
 # Always: a wide formula scrolls sideways on a phone instead of being cut.
