@@ -22,6 +22,10 @@ known reward table ``R[s, a]``:
   regression on target *and* source transitions, each source transition
   weighted by the true density ratio ``Pt[s, a, s'] / Ps[s, a, s']`` (the
   paper uses the true weights, the best case for the method).
+- :func:`iwfqi_select` -- the paper's description of IWFQI (Sec. 5): the
+  weights *select* source transitions (:func:`select_source`: weight at
+  least a threshold, default 1, an interpretation), which then enter the
+  regression with weight 1 beside the target transitions.
 
 Why the regression runs on one row per observed pair
 ----------------------------------------------------
@@ -94,6 +98,7 @@ from ibe_core.checks import (
     check_kernel_pair,
     check_positive_int,
     check_radius,
+    check_real,
     check_rng,
 )
 from ibe_core.limits import MAX_ACTIONS, MAX_BASELINE_STEPS, MAX_SAMPLES
@@ -512,6 +517,74 @@ def iwfqi(
     """Greedy policy of :func:`iwfqi_values` -> (S,) int64 (ties as in :func:`greedy_policy`, from ``tie_rng``)."""
     check_ties(ties, tie_rng)
     Q = iwfqi_values(target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config)
+    return greedy_policy(Q, ties, tie_rng)
+
+
+#: Default importance-weight threshold of :func:`select_source` (an interpretation; the paper gives none).
+SELECT_THRESHOLD = 1.0
+
+
+def select_source(source_transitions, Ps, Pt, threshold: float = SELECT_THRESHOLD) -> np.ndarray:
+    """Which source transitions IWFQI-select keeps: importance weight ``Pt / Ps >= threshold``.
+
+    The paper (Sec. 5) uses the weights "to select the most important source
+    domain samples" and names no rule; the rule here is an interpretation:
+    keep a source transition ``(s, a, s')`` when the target makes it at
+    least ``threshold`` times as likely as the source does (default 1: the
+    next states the target favours).  Selection is exact and deterministic:
+    no draw, ties (weight equal to the threshold) are kept.
+
+    Parameters
+    ----------
+    source_transitions : sampling.Transitions
+        Transitions drawn from ``Ps``.
+    Ps, Pt : ndarray of shape (S, A, S)
+    threshold : float >= 0
+
+    Returns
+    -------
+    ndarray of shape (n,), bool
+    """
+    threshold = check_real(threshold, "threshold", 0.0, 1e12)
+    return importance_weights(source_transitions, Ps, Pt) >= threshold
+
+
+def iwfqi_select_values(
+    target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config: FQIConfig = FQIConfig(),
+    threshold: float = SELECT_THRESHOLD,
+) -> np.ndarray:
+    """FQI on the target transitions and the *selected* source transitions, all weight 1 -> ``Q`` (S, A).
+
+    :func:`select_source` keeps the source transitions whose true importance
+    weight is at least ``threshold``; the regression then treats them like
+    target transitions.  :func:`iwfqi_values` is the weighted variant (every
+    source transition, weighted by its importance weight).
+
+    Parameters
+    ----------
+    As :func:`iwfqi_values`, and
+    threshold : float >= 0
+    """
+    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng)
+    keep = select_source(source_transitions, Ps, Pt, threshold)
+    if Ps.shape[:2] != R.shape:
+        raise ValueError(f"Ps has shape {np.shape(Ps)} but R has {R.shape}; expected (S, A, S) with (S, A) = R.shape")
+    st, at, tt = check_transitions(target_transitions, *R.shape)
+    ss, as_, ts = check_transitions(source_transitions, *R.shape, "source transitions")
+    s = np.concatenate([st, ss[keep]])
+    a = np.concatenate([at, as_[keep]])
+    s_next = np.concatenate([tt, ts[keep]])
+    return fitted_q_values(s, a, s_next, np.ones(s.size), R, gamma, phi, rng, config)
+
+
+def iwfqi_select(
+    target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config: FQIConfig = FQIConfig(),
+    threshold: float = SELECT_THRESHOLD, ties: str = "first", tie_rng=None,
+) -> np.ndarray:
+    """Greedy policy of :func:`iwfqi_select_values` -> (S,) int64 (ties as in :func:`greedy_policy`)."""
+    check_ties(ties, tie_rng)
+    Q = iwfqi_select_values(target_transitions, source_transitions, Ps, Pt, R, gamma, features, rng, config,
+                            threshold)
     return greedy_policy(Q, ties, tie_rng)
 
 

@@ -18,6 +18,10 @@ Commands
     (``sweep.csv``, ``sweep_summary.csv``, and ``sweep.html`` if ``--metric``).
 ``methods``
     Lists the method names with their display names.
+``fidelity [--quick]``
+    Runs the sweeps behind every claim of the paper and writes the claims
+    doc (``docs/fidelity.md``; ``--quick``: ``docs/fidelity_quick.md``,
+    :mod:`ibe_core.experiments.fidelity`).
 
 Finished cells are cached (``--cache``, default ``.ibe_cache``), so a
 repeated command reloads at once and an interrupted one resumes.  Bad
@@ -257,6 +261,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(sw)
 
     sub.add_parser("methods", help="list the method names and what they are")
+    warm = sub.add_parser("warm", help="compile the numeric kernels now (numba), so no first call waits",
+                          description="Compile (or load) every numba kernel of the library now and keep the "
+                                      "machine code in numba's disk cache; later processes load it in about "
+                                      "a second.  NUMBA_CACHE_DIR chooses where the cache goes.")
+    warm.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    fid = sub.add_parser("fidelity", help="run the sweeps behind every claim of the paper and write the fidelity doc",
+                         description="Run the sweeps the claims table needs (cached), evaluate each claim of "
+                                     "the paper as code and write DIR/fidelity.md (--quick: the small grid, "
+                                     "DIR/fidelity_quick.md).")
+    fid.add_argument("--quick", action="store_true", help="reduced sizes and runs (a few minutes of one core)")
+    fid.add_argument("--out", default="docs", metavar="DIR", help="directory of the doc (default docs/)")
+    fid.add_argument("--jobs", type=int, default=1, metavar="N",
+                     help="worker processes (default 1; the rows do not depend on it)")
+    fid.add_argument("--cache", default=DEFAULT_CACHE, metavar="DIR",
+                     help=f"per-cell cache directory (default {DEFAULT_CACHE})")
+    fid.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    fid.add_argument("--quiet", action="store_true", help="no progress lines")
     app = sub.add_parser("app", help="start the dashboard (streamlit run app.py)",
                          description="Start the Streamlit dashboard of the source checkout.")
     app.add_argument("--port", type=int, default=8501, help="port to serve on (default 8501)")
@@ -473,6 +494,36 @@ def _sweep(args) -> list[Path]:
     return _write(Path(args.out), args.name, rows, figs)
 
 
+def _fidelity(args) -> int:
+    from ibe_core.experiments import fidelity
+
+    if not args.no_cache and not args.cache.strip():
+        raise CLIError("--cache is empty; give a directory, or --no-cache")
+    out = _check_writable_dir(args.out, "--out")
+    say = None if args.quiet else (lambda text: print(f"fidelity: {text}", file=sys.stderr, flush=True))
+    path = fidelity.generate(quick=args.quick, out_dir=out, n_jobs=args.jobs,
+                             cache_dir=None if args.no_cache else args.cache, progress=say)
+    print(os.fspath(path))
+    return 0
+
+
+def _warm(args) -> int:
+    from ibe_core import _numba
+
+    if _numba.disabled():
+        print("warm: IBE_LAB_NO_JIT is set: the compiled paths are off, nothing to compile", file=sys.stderr)
+        return 0
+    where = _numba.cache_location()
+    if where is None:
+        print(f"warm: no writable place for numba's cache ({_numba.cache_advice()}); the kernels compile, but "
+              "only for this process", file=sys.stderr)
+    say = None if args.quiet else (lambda name, sec: print(f"warm: {name} ready in {sec:.1f} s", file=sys.stderr))
+    _numba.warm_all(report=say)
+    if where is not None and not args.quiet:
+        print(f"warm: compiled code cached in {where}", file=sys.stderr)
+    return 0 if where is not None else 1
+
+
 def _methods() -> None:
     for name, info in REGISTRY.items():
         print(f"{name:<18} {info.label:<26} {info.kind}")
@@ -486,8 +537,12 @@ def main(argv=None) -> int:
         if args.command == "methods":
             _methods()
             return 0
+        if args.command == "warm":
+            return _warm(args)
         if args.command == "app":
             return _app(args)
+        if args.command == "fidelity":
+            return _fidelity(args)
         _check_paths(args)
         if args.scheduler is not None and args.jobs != -1:
             print("note: --jobs is ignored with --scheduler", file=sys.stderr)

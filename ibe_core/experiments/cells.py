@@ -55,9 +55,12 @@ drives the learner, and with ``SweepConfig.ties == "random"`` one stream
 per (method, setting) breaks the ties of its greedy policy (planner rows:
 ``n = run = 0``).  Nothing depends on the worker that runs the cell.
 
-IWFQI gets ``iwfqi_source_per_pair * S * A`` source transitions per cell (10
-per pair by default), drawn from ``Ps`` with pairs uniform like the target
-sample.
+IWFQI and IWFQI-select get ``iwfqi_source_per_pair * S * A`` source
+transitions per cell (10 per pair by default), drawn from ``Ps`` with pairs
+uniform like the target sample, each from its own method stream.  IWFQI
+weights every source transition by ``Pt / Ps``; IWFQI-select keeps those
+whose weight is at least ``iwfqi_select_threshold`` (default 1) with
+weight 1 (``baselines.select_source``).
 """
 from __future__ import annotations
 
@@ -93,7 +96,7 @@ METRICS = ("tv_error", "max_tv", "performance", "robust_performance", "eval_erro
 #: The metrics of a kernel alone: a sweep asking only for these plans nothing.
 KERNEL_METRICS = ("tv_error", "max_tv", "eval_bound")
 
-_MODEL_FREE = ("q_learning", "fqi", "iwfqi")
+_MODEL_FREE = ("q_learning", "fqi", "iwfqi", "iwfqi_select")
 _PLANNERS = ("dro", "dro_conservative", "source_optimal", "target_optimal")
 
 
@@ -107,7 +110,10 @@ class SweepConfig:
     fqi : baselines.FQIConfig
         Used by FQI and IWFQI.
     iwfqi_source_per_pair : int
-        IWFQI's source sample size per state-action pair.
+        IWFQI's (and IWFQI-select's) source sample size per state-action pair.
+    iwfqi_select_threshold : float
+        IWFQI-select keeps the source transitions with importance weight at
+        least this (``baselines.select_source``).
     estimation_backend : str
         Passed to ``estimation.estimate_method``.
     ties : {"first", "random"}
@@ -123,6 +129,7 @@ class SweepConfig:
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
     fqi: FQIConfig = field(default_factory=FQIConfig)
     iwfqi_source_per_pair: int = 10
+    iwfqi_select_threshold: float = baselines.SELECT_THRESHOLD
     estimation_backend: str = "fast"
     ties: str = "first"
     sampling: str = "total"
@@ -133,6 +140,7 @@ class SweepConfig:
         if not isinstance(self.fqi, FQIConfig):
             raise ValueError("fqi must be a baselines.FQIConfig")
         check_int(self.iwfqi_source_per_pair, "iwfqi_source_per_pair", 0, MAX_SAMPLES)
+        checks.check_real(self.iwfqi_select_threshold, "iwfqi_select_threshold", 0.0, 1e12)
         check_choice(self.estimation_backend, estimation.BACKENDS, "estimation backend")
         check_choice(self.ties, TIES, "ties")
         check_choice(self.sampling, SAMPLING, "sampling")
@@ -146,12 +154,14 @@ class SweepConfig:
     def _own_params(self, method: str) -> dict:
         if method == "q_learning":
             return {"passes": self.q_learning.passes, "step_size": "(H+1)/(H+k)"}
-        if method in ("fqi", "iwfqi"):
+        if method in ("fqi", "iwfqi", "iwfqi_select"):
             f = self.fqi
             out = {"n_estimators": f.n_estimators, "iterations": f.iterations,
                    "min_samples_leaf": f.min_samples_leaf, "backend": f.backend}
-            if method == "iwfqi":
+            if method != "fqi":
                 out["source_per_pair"] = self.iwfqi_source_per_pair
+            if method == "iwfqi_select":
+                out["threshold"] = float(self.iwfqi_select_threshold)
             return out
         if method in estimation.METHODS:
             return {"backend": self.estimation_backend}
@@ -471,6 +481,9 @@ def _learn_model_free(ctx: EnvContext, method: str, tr, rng, tie_rng=None) -> np
         return baselines.fqi(tr, prob.R, prob.gamma, prob.features, rng, cfg.fqi, **ties)
     n_source = cfg.iwfqi_source_per_pair * prob.n_states * prob.n_actions
     source_tr = sampling.sample_transitions(prob.source.P, n_source, rng)
+    if method == "iwfqi_select":
+        return baselines.iwfqi_select(tr, source_tr, prob.source.P, prob.target.P, prob.R, prob.gamma,
+                                      prob.features, rng, cfg.fqi, cfg.iwfqi_select_threshold, **ties)
     return baselines.iwfqi(tr, source_tr, prob.source.P, prob.target.P, prob.R, prob.gamma,
                            prob.features, rng, cfg.fqi, **ties)
 

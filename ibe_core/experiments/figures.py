@@ -152,8 +152,9 @@ STUDIES: Mapping[str, FigureSpec] = MappingProxyType({
         beyond="When does side information start to hurt? Factor > 1 loosens the oracle bounds (slack = "
                "factor − 1), factor < 1 mis-specifies them (the target may fall outside)."),
     "iwfqi-source": FigureSpec(
-        "iwfqi-source", "IWFQI vs IBE for 1, 3 and 10 source transitions per pair", (), "nonrobust",
-        "performance", ("vanilla", "distance", "density_local", "iwfqi", *REFERENCE_METHODS), panels=TOY_TEXT,
+        "iwfqi-source", "IWFQI (weighted and select) vs IBE for 1, 3 and 10 source transitions per pair", (),
+        "nonrobust", "performance",
+        ("vanilla", "distance", "density_local", "iwfqi", "iwfqi_select", *REFERENCE_METHODS), panels=TOY_TEXT,
         beyond="The paper gives IWFQI no source sample size; how much does its comparison with IBE depend on it?"),
     "ties": FigureSpec(
         "ties", "Fig. 3 and 4 under first and random tie-breaking", (), "both", "performance", _TIES_METHODS,

@@ -66,6 +66,7 @@ BASELINES = (
     MethodInfo("q_learning", "Q-learning", "#9467bd", "model_free", "dashdot"),
     MethodInfo("fqi", "FQI", "#e377c2", "model_free", "dashdot"),
     MethodInfo("iwfqi", "IWFQI", "#bcbd22", "model_free", "dashdot"),
+    MethodInfo("iwfqi_select", "IWFQI (select)", "#6b6ecf", "model_free", "dashdot"),
     MethodInfo("dro", "DRO (source)", "#17becf", "planner", "dash"),
     MethodInfo("dro_conservative", "Over-conservative DRO", "#393b79", "planner", "dash"),
     MethodInfo("source_optimal", "Source", "#000000", "planner", "dot"),

@@ -11,8 +11,10 @@ stopped run finished.
     ``SweepConfig(ties="first")`` and once with ``ties="random"``; column
     ``ties``.  Sweep cells, so a first-ties cell is the very cell of Fig. 3/4.
 ``"iwfqi-source"``
-    IWFQI swept with ``SweepConfig(iwfqi_source_per_pair=k)`` for every ``k``
-    of the grid (default 1, 3, 10), and the IBE methods once; column
+    IWFQI and IWFQI-select (the methods that take source data,
+    :data:`SOURCE_METHODS`) swept with ``SweepConfig(iwfqi_source_per_pair=k)``
+    for every ``k`` of the grid (default 1, 3, 10): the two variants at
+    matched source sample sizes; the IBE methods once; column
     ``source_per_pair`` (NaN for the methods that take no source data).
 ``"misspec"``
     For every IBE method and side-information factor ``f`` of the grid: the
@@ -86,6 +88,8 @@ STUDY_COLUMNS = {
     "uncertainty": ("uncertainty", "tv_radius", "solved"),
 }
 #: The columns that tell a study's curves apart, besides the sweep's (env, method, setting, n).
+#: The methods that take source transitions (swept once per ``source_per_pair`` in ``iwfqi-source``).
+SOURCE_METHODS = ("iwfqi", "iwfqi_select")
 STUDY_KEYS = {"misspec": ("factor",), "iwfqi-source": ("source_per_pair",), "ties": ("ties",),
               "uncertainty": ("uncertainty", "radius")}
 Progress = Callable[[int, int], object]
@@ -153,8 +157,8 @@ def study_total(study: str, methods=None, sample_sizes=DEFAULT_SIZES, runs: int 
     if study == "ties":
         return len(methods) * 2 * len(grid) * cells
     if study == "iwfqi-source":
-        others = [m for m in methods if m != "iwfqi"]
-        return (len(others) + len(grid) * ("iwfqi" in methods)) * cells
+        others = [m for m in methods if m not in SOURCE_METHODS]
+        return (len(others) + len(grid) * (len(methods) - len(others))) * cells
     if study == "misspec":
         scaled, plain = _misspec_methods(methods)
         return (len(scaled) * len(grid) + len(plain)) * cells
@@ -320,10 +324,11 @@ def _parts(study: str, env: str, methods, grid, common: dict, config: SweepConfi
     if study == "ties":
         return [sweep_part(methods, replace(config, ties=t), setting=["nonrobust", "robust"], ties=t) for t in grid]
     if study == "iwfqi-source":
-        others = [m for m in methods if m != "iwfqi"]
+        others = [m for m in methods if m not in SOURCE_METHODS]
+        sourced = [m for m in methods if m in SOURCE_METHODS]
         parts = [sweep_part(others, config)] if others else []
-        if "iwfqi" in methods:
-            parts += [sweep_part(["iwfqi"], replace(config, iwfqi_source_per_pair=int(k)), source_per_pair=float(k))
+        if sourced:
+            parts += [sweep_part(sourced, replace(config, iwfqi_source_per_pair=int(k)), source_per_pair=float(k))
                       for k in grid]
         return parts
     if study == "misspec":
