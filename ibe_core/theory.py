@@ -35,10 +35,12 @@ Training error ``| max_pi V^pi_hat - max_pi V^pi |`` is at most that bound
 policy, ``V^*_P - V^{pi_hat}_P <= (V^{pi*}_P - V^{pi*}_hat) + (V^{pi_hat}_hat -
 V^{pi_hat}_P)``, is at most twice it.
 
-How this differs from the paper.  Thm 4/5 and Cor. 7 assume rewards in
-``[0, 1]`` and write ``max TV / (1 - gamma)^2``.  We (i) make the reward range
-explicit, ``span(R)`` (the paper's environments pay -100..+50, so the unit
-bound does not apply to them), and (ii) keep the factor ``gamma``: the
+How this differs from the paper.  Thm 4/5 and Cor. 7 write ``max TV /
+(1 - gamma)^2`` with no reward scale (the paper states no reward range), so
+the printed form holds only when ``gamma span(R) <= 1``, i.e. ``span(R) <=
+1 / gamma``.  We (i) make the reward range explicit, ``span(R)`` (the
+paper's environments pay -100..+50, where the printed form fails), and
+(ii) keep the factor ``gamma``: the
 paper's own recursion (eq. 37) sums ``gamma^t / (1 - gamma)`` from ``t = 1``,
 which is ``gamma / (1 - gamma)^2``, and the last equality there drops the
 ``gamma``.  With ``span(R) = 1`` our bound is ``gamma`` times the paper's,

@@ -38,6 +38,12 @@ elif figure not in own:
     drawn = ", ".join(sidebar.pretty(e) for e in spec.envs)
     here = query.markdown(sidebar.pretty(cfg.env, uploads.problem_name(st.session_state)))  # (a file name)
     st.caption(f"Fig. {figure} shows {drawn}; this is the same study on {here}.")
+if not spec.is_study and spec.metric == "bound":
+    st.caption("The bound drawn is γ·span(R)·max TV/(1 − γ)² (twice that for the evaluation error): γ·span(R) "
+               "times the paper's formula, which has no reward scale.")
+elif not spec.is_study and spec.metric != "tv_error":
+    st.caption("Q-learning, FQI and IWFQI learn non-robust policies (judged robustly in the robust figures); FQI "
+               "with fully grown trees is value iteration on the empirical kernel wherever pairs are observed.")
 options = sidebar.offered_methods(cfg, service.figure_methods(figure)[0])
 sidebar.keep_valid("exp_methods", options)
 methods = c2.multiselect("methods", options, key="exp_methods", format_func=service.method_label,

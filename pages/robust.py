@@ -24,7 +24,8 @@ st.latex(
     r"\big\|V^{\pi_n}_{\mathcal P_R}-V^{*}_{\mathcal P_R}\big\|_\infty\le"
     r"\frac{2\gamma\,\max_{s,a}\mathrm{TV}(\hat P^{s,a},P_t^{s,a})\,\mathrm{span}(R)}{(1-\gamma)^2}"
 )
-st.caption("The paper states it for rewards in [0, 1]; here it is scaled by the reward span, and it covers R′ = R.")
+st.caption("The paper's bound has no reward scale (it holds as printed only when span(R) ≤ 1/γ); here it is "
+           "scaled by the reward span, and it covers R′ = R.")
 
 cfg, view = sidebar.page_context()
 
