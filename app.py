@@ -28,6 +28,7 @@ for path, label, icon in sidebar.PAGES[1:]:
     st.page_link(path, label=label, icon=icon)
 st.caption(
     "Environment: the two worlds and their gap. Side information: what a constraint does to one estimate. "
-    "Estimation: error against the number of samples. Policy: the plans that result. Robust: planning "
-    "against the worst kernel near the estimate. Experiments: the paper's sweeps."
+    "Estimation: error against the number of samples. Policy: the plans that result. Planning: how value and "
+    "policy iteration reach a plan, step by step. Robust: planning against the worst kernel near the estimate. "
+    "Experiments: the paper's sweeps."
 )

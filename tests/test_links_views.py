@@ -31,7 +31,7 @@ NOT_VIEWS = {
     "exp_stop": "a button: a stopped sweep is the same request, continued on demand",
     "exp_continue": "a button",
     "lesson_answer_": "the student's guess in the lesson: a link opens the question unanswered",
-    "lesson_open_": "a button that opens a page",
+    **{f"lesson_{i}": "a button that opens a page" for i in range(1, 7)},
 }
 #: Charts with a key carry a click selection, which becomes ``pair_state`` (carried).
 CHART = "UnknownElement"

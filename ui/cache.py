@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import tempfile
-import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -19,12 +18,14 @@ import pandas as pd
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.service import lesson as service_lesson
+from ui import query
 
 _data = st.cache_data(show_spinner=False, max_entries=256)
 
-# numba's first use in a process (loading moment IBE's compiled code) takes about a second: the server
-# does it in the background when the pages first import this layer, not during a visitor's first visit
-threading.Thread(target=service.warm_up, name="moment-ibe-warm-up", daemon=True).start()
+# numba compiles for minutes on a fresh install and loads in a second after: the server builds it in
+# another process and loads it in the background; pages take the numpy twins until then
+service.warm_up()
 
 #: The most state-action pairs a page estimates, plans or sweeps on: a little above the largest
 #: built-in problem (Pendulum from gymnasium's physics, 441 states x 5 actions = 2205 pairs).  One
@@ -197,10 +198,17 @@ def user_errors() -> Iterator[None]:
     try:
         yield
     except ValueError as exc:
-        st.error(str(exc))
+        st.error(query.markdown(str(exc)))  # (it may quote an uploaded name: shown literally)
         st.stop()
     except (ArithmeticError, LookupError, RuntimeError, TypeError) as exc:
         # Not the visitor's fault: say so plainly, still without a traceback.
-        st.error(f"IBE Lab could not compute this ({type(exc).__name__}: {exc}). "
+        st.error(f"IBE Lab could not compute this ({type(exc).__name__}: {query.markdown(str(exc))}). "
                  "Please report it with the settings in the sidebar.")
         st.stop()
+
+
+@_budgeted
+@_data
+def lesson_answer(env, params, step, n, seed, eval_radius) -> dict:
+    """The lesson's question ``step``, answered by the library for these settings."""
+    return service_lesson.answer(step, env, params, n, seed, eval_radius)
