@@ -43,7 +43,8 @@ from ibe_core.experiments.worlds import World, resolve_world
 from ibe_core.experiments.worlds import resolved_env_params as resolved_env_params  # importable from here too
 from ibe_core.limits import MAX_SAMPLES, MAX_SWEEP_CELLS, MAX_SWEEP_SIZES
 
-#: The paper's grid {1, 5, 10, 50, 100, 150, ..., 10^4}, filled in with 500, 1000 and 5000.
+#: The sizes the paper lists ({1, 5, 10, 50, 100, 150, ..., 10^4}) and 500, 1000, 5000 between them: not every
+#: step the ellipsis may mean (the paper's grid is not given in full).
 DEFAULT_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
 DEFAULT_RUNS = 20
 DEFAULT_RADIUS = 0.1
