@@ -85,9 +85,12 @@ class Plan:
         return "fidelity.md" if self.name == "full" else "fidelity_quick.md"
 
 
+#: The classic-control sizes of the full run: the toy-text grid without 1, 5, 150 and 10^4 (the control
+#: sweeps are most of the run's time).
+CONTROL_SIZES = (10, 50, 100, 500, 1000, 5000)
 #: The paper's grid {1, 5, 10, 50, 100, 150, ..., 10^4} at the sizes the project runs, 20 runs (Sec. 5).
 FULL = Plan("full", sizes=(1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000), runs=20,
-            control_sizes=(1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000), control_runs=20,
+            control_sizes=CONTROL_SIZES, control_runs=20,
             per_pair_envs=("frozen_lake", "cliff_walking"),
             per_pair_sizes=(1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000),
             iwfqi_grid=(1, 3, 10), iwfqi_sizes=(10, 100, 1000, 5000), streams=20, table_sizes=(100, 1000))
@@ -543,7 +546,7 @@ def claim_iwfqi(d: Data) -> Claim:
         sel, wei, dl = row[f"iwfqi_select {k_max}"], row[f"iwfqi {k_max}"], row["density_local"]
         wins.append(dl > max(sel, wei))
         parts.append(f"{title(env)} n = {n}: select {f2(sel)}, weighted {f2(wei)}, density-local {f2(dl)}")
-    return Claim("Sec. 5", "IWFQI uses the true weights to select the most relevant source samples",
+    return Claim("Sec. 5", "IBE beats IWFQI, which uses the true weights to select the most relevant source samples",
                  f"at {max(d.plan.iwfqi_grid)} source transitions per pair: " + "; ".join(parts)
                  + f"; density-local above both in {sum(wins)} of {len(wins)}",
                  verdict(wins),
@@ -764,7 +767,9 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
         "- **The sample grid.** The paper's grid is written {1, 5, 10, 50, 100, 150, …, 10⁴}; the project runs "
         f"n = {', '.join(map(str, FULL.sizes))} (the paper's listed sizes and 500, 1000, 5000 between them, not "
         "every step of 50 the ellipsis may mean)" + (f"; this quick run uses n = {sizes} only." if p.name == "quick"
-                                                   else "."),
+                                                   else f"; the classic-control worlds run n = "
+                                                   f"{', '.join(map(str, p.control_sizes))} (a smaller grid "
+                                                   "bounds the run's time: they are most of it)."),
         "- **IWFQI's source data.** The paper gives no source sample size and no selection rule; `iwfqi` weights "
         "every source transition by `Pt/Ps`, `iwfqi_select` keeps those with weight ≥ "
         f"{baselines.SELECT_THRESHOLD:g} (an interpretation: the next states the target favours over the "
@@ -777,7 +782,7 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
     lines += ["", "## Figures 3 and 4", "", "Target performance, non-robust setting (Fig. 3), first ties:", "",
               performance_table(d, "nonrobust"), "", "Robust target performance (R = 0.1, Fig. 4):", "",
               performance_table(d, "robust")]
-    lines += ["", "## Over-conservative DRO and tie order", "",
+    lines += ["", "## Over-conservative DRO, corrected", "",
               "Its per-pair balls are so large that every move's worst-case continuation is nearly the same, so "
               "its plan is greedy on reward and the tie rule picks the action. Robust target value under first "
               f"ties and over {p.streams} random tie streams (mean ± sd), against the source policy:", ""]
@@ -801,6 +806,12 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
     lines += ["", "## Fig. 11: the information a moment prior adds", "",
               "Minimum of trace J(p) = n Σ 1/p_j over the simplex on 10 support points in [0, 1] (App. E.3):", "",
               fim_markdown(d)]
+    lines += ["", "## Studies beyond the paper", "",
+              "The sensitivity studies the paper does not run (mis-specified side information, other uncertainty "
+              "sets, both tie rules, IWFQI's source size, choosing the side information from the data) are "
+              "described in [beyond.md](beyond.md); each writes its rows and summary with "
+              "`python -m ibe_core reproduce --figure STUDY` (`misspec`, `uncertainty`, `ties`, `iwfqi-source`, "
+              "`selection`). This file holds the claims of the paper itself."]
     lines += ["", "## The same rows on every machine", "",
               "Acrobot's reward tiers compare the height φ = −cos θ₁ − cos(θ₁ + θ₂) at the bin centres with 1, "
               f"0.5, 0.25 and 0. {acrobot_boundary_states()} states lie exactly on a boundary, where "
