@@ -4,6 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.figures import marks
 from ui import cache, charts, links, query, sidebar, snippets, uploads
 from ui.figures import figure_for
 
@@ -84,7 +85,17 @@ if rows.empty:
 shown = methods[: sidebar.PRESENT_CURVES] if charts.presenting() else methods
 with cache.user_errors():
     fig = figure_for(spec, rows, methods=shown, title=titles[figure])
+    unfinished = service.unfinished_sizes(rows, figure, methods, sizes, runs)
+if unfinished:  # a stopped sweep: the sizes it has not finished are marked, not silently left out
+    fig = marks.mark_missing_sizes(fig, unfinished)
 charts.show(fig, key="exp_curves")
+if unfinished:
+    none = [f"{n:,}" for n, share in unfinished.items() if share == 0]
+    part = [f"{n:,} ({share:.0%} of its cells)" for n, share in unfinished.items() if share > 0]
+    st.caption("Not finished, marked by dotted lines: " + "; ".join(
+        ([f"n = {', '.join(none)} not computed (no point drawn)"] if none else [])
+        + ([f"n = {', '.join(part)} drawn from the finished runs only"] if part else []))
+        + ". Continue computes the missing cells.")
 if len(shown) < len(methods):
     st.caption(f"Presentation mode draws the first {len(shown)} of the {len(methods)} chosen methods.")
 st.download_button("Download the tidy results (CSV)", rows.to_csv(index=False),

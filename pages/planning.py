@@ -39,7 +39,17 @@ if st.session_state.get("plan_iter", 0) > K - 1:
 s1, s2 = st.columns([5, 1])
 k = s1.slider("iteration k", 0, max(K - 1, 1), key="plan_iter", disabled=K == 1)
 k = min(k, K - 1)
-play = s2.button("▶ play", key="plan_play", help="Step through the iterations from the one shown.")
+
+
+def _play(last: int) -> None:
+    # Before the next run draws the slider: it ends where the animation ends (the last iteration).
+    st.session_state["_plan_play_from"] = st.session_state.get("plan_iter", 0)
+    st.session_state["plan_iter"] = last
+
+
+s2.button("▶ play", key="plan_play", help="Step through the iterations from the one shown.", on_click=_play,
+          args=(K - 1,))
+start = st.session_state.pop("_plan_play_from", None)
 slice_index = 0
 if view["layout"] is not None and len(view["slices"]) > 1:
     sidebar.clamp("policy_slice", list(range(len(view["slices"]))))
@@ -72,10 +82,11 @@ def draw(step: int, tag: str = "") -> None:
                                                      tolerance, method), key=f"plan_curve{tag}")
 
 
-if play and K > 1:
-    # A short animation: at most 25 frames from the iteration shown to the last one.
-    stride = max(1, (K - 1 - k) // 25)
-    for step in [*range(k, K - 1, stride), K - 1]:
+if start is not None and K > 1:
+    # A short animation: at most 25 frames from the iteration shown to the last one (where the slider is).
+    start = min(int(start), K - 1)
+    stride = max(1, (K - 1 - start) // 25)
+    for step in [*range(start, K - 1, stride), K - 1]:
         draw(step, tag=f"_{step}")
         time.sleep(0.15)
 else:

@@ -85,6 +85,7 @@ from ibe_core.service.experiments import (
     sweep_rows,
     sweep_size,
     sweep_total,
+    unfinished_sizes,
 )
 from ibe_core.service.params import (
     ESTIMATORS,
@@ -208,6 +209,8 @@ __all__ = [
     "transitions_file",
     "transitions_from_counts",
     "tv_error_runs",
-    "tv_error_size", "warm_up",
+    "tv_error_size",
+    "unfinished_sizes",
+    "warm_up",
     "with_transitions",
 ]

@@ -198,6 +198,25 @@ def cell_count(rows: pd.DataFrame) -> int:
     return len(rows)
 
 
+def unfinished_sizes(rows: pd.DataFrame, figure: int | str, methods, sizes, runs: int) -> dict[int, float]:
+    """Each sample size of a sweep over n whose cells are not all in ``rows``: n -> share finished (0: none).
+
+    A stopped sweep draws only the sizes it finished; the page marks the others with this.
+    Empty for a figure whose x axis is not n.
+    """
+    spec = figure_spec(figure)
+    if spec.x != "n" or spec.is_study:
+        return {}
+    done = rows["n"].value_counts() if len(rows) and "n" in rows else pd.Series(dtype=int)
+    out = {}
+    for n in check_sizes(sizes):
+        total = sweep_total(figure, methods, [n], runs)
+        finished = int(done.get(n, 0))
+        if finished < total:
+            out[int(n)] = finished / total
+    return out
+
+
 def sweep_cells(env: str, params: Params, figure: int | str, methods: Sequence[str], sizes: Sequence[int],
                 runs: int, seed: int, radius: float = 0.1, cache_dir=None, progress=None,
                 only_cached: bool = False) -> pd.DataFrame:
