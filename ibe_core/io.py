@@ -42,7 +42,6 @@ a time into integer columns, so a file costs about its own size in memory.
 """
 from __future__ import annotations
 
-import array
 import csv
 import io
 import math
@@ -50,6 +49,7 @@ import os
 import re
 import stat
 import struct
+import warnings
 import zipfile
 from collections.abc import Sequence
 
@@ -412,23 +412,38 @@ def load_problem(source, max_bytes: int = MAX_BYTES) -> ShiftProblem:
 # --------------------------------------------------------------------------- transitions
 
 
-def _check_lines(data: bytes, max_lines: int) -> None:
+def _check_lines(data: bytes, max_lines: int) -> np.ndarray:
     """Refuse, on the raw bytes, more than ``max_lines`` transitions or a line past :data:`MAX_LINE_BYTES`.
 
     Counting newlines and measuring the gaps between them runs at memory
     speed; building a row per line is what costs (a 64 MB file of short lines
     would be 10 million rows), so it happens only after these checks.
+
+    Returns
+    -------
+    ndarray of shape (L + 1,), int
+        Byte offset where every line starts, and ``len(data)`` last.
     """
     lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
     if lines > max_lines + 1:  # (+ 1: the header)
         raise ValueError(f"the transitions file has {lines:,} lines; at most {max_lines:,} transitions "
                          "(one per line, after the header) are allowed")
     ends = np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == ord("\n"))
-    lengths = np.diff(np.concatenate(([-1], ends, [len(data)]))) - 1
+    starts = np.concatenate(([0], ends + 1))
+    if starts[-1] == len(data) and len(starts) > 1:
+        starts = starts[:-1]  # (a final newline ends the last line; it does not start one)
+    bounds = np.concatenate((starts, [len(data)]))
+    lengths = np.diff(bounds) - 1
     if lengths.size and lengths.max() > MAX_LINE_BYTES:
         line = int(np.argmax(lengths > MAX_LINE_BYTES)) + 1
         raise ValueError(f"line {line} of the transitions file is {int(lengths[line - 1]):,} bytes long; a line "
                          f"has at most {MAX_LINE_BYTES:,}")
+    return bounds
+
+
+def _text_rows(data: bytes):
+    """A CSV reader over ``data``, decoded as it is read (no str of the whole file is built)."""
+    return csv.reader(io.TextIOWrapper(io.BytesIO(data), encoding="utf-8-sig", newline=""))
 
 
 def _header(reader) -> list[str]:
@@ -448,15 +463,18 @@ def _whole_number(text: str, line: int, column: str) -> int:
     return int(text)
 
 
-def _parse_rows(reader, header: list[str], uppers: tuple[int, int, int]) -> tuple[array.array, ...]:
-    """The columns ``s, a, s_next`` as int64 arrays, one CSV row at a time (located messages)."""
-    index = [header.index(c) for c in TRANSITION_COLUMNS]
+def _parse_rows(reader, index: list[int], uppers: tuple[int, ...], first_line: int) -> list[list[int]]:
+    """The columns ``s, a, s_next`` of the rows of ``reader``, one row at a time, with located messages.
+
+    ``first_line`` is the file's line number of the reader's first line.
+    """
     need = max(index) + 1
-    columns = tuple(array.array("q") for _ in TRANSITION_COLUMNS)
+    columns: list[list[int]] = [[] for _ in TRANSITION_COLUMNS]
+    start = first_line  # where the next row starts (a quoted field may span lines)
     for row in reader:
+        line, start = start, first_line + reader.line_num
         if not any(cell.strip() for cell in row):
             continue
-        line = reader.line_num
         if len(row) < need:
             missing = next(c for c, k in zip(TRANSITION_COLUMNS, index) if k >= len(row))
             raise ValueError(f"line {line} has {len(row)} fields; column {missing!r} is missing there")
@@ -468,6 +486,25 @@ def _parse_rows(reader, header: list[str], uppers: tuple[int, int, int]) -> tupl
                                  f"{what} space 0..{upper - 1}")
             out.append(value)
     return columns
+
+
+#: Lines parsed by numpy at a time; a chunk that numpy refuses is read again row by row for the message.
+CHUNK_LINES = 2**15
+
+
+def _chunk_columns(data: bytes, index: list[int], uppers: tuple[int, ...], first_line: int) -> np.ndarray:
+    """``(n, 3)`` int64 ``s, a, s_next`` of the lines in ``data`` (numpy's C parser; row by row on a refusal)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # (an all-blank chunk is "empty input": zero rows)
+            rows = np.loadtxt(io.BytesIO(data), delimiter=",", dtype=np.int64, usecols=index, ndmin=2,
+                              comments=None, quotechar='"', encoding="utf-8")
+        if ((rows >= 0) & (rows < np.asarray(uppers))).all():
+            return rows
+    except Exception:  # noqa: BLE001 -- numpy refused a line: the row-by-row reader says which and why
+        pass
+    columns = _parse_rows(_text_rows(data), index, uppers, first_line)
+    return np.array(columns, dtype=np.int64).T.reshape(-1, len(TRANSITION_COLUMNS))
 
 
 def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX_BYTES,
@@ -493,12 +530,9 @@ def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX
     n_states, n_actions = _whole_count(n_states, "n_states"), _whole_count(n_actions, "n_actions")
     max_lines = _whole_count(max_lines, "max_lines")
     data = _read_bytes(source, "transitions file", max_bytes)
-    _check_lines(data, max_lines)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise ValueError("the transitions file is not a text (UTF-8) CSV file") from None
-    reader = csv.reader(io.StringIO(text))
+    bounds = _check_lines(data, max_lines)
+    uppers = (n_states, n_actions, n_states)
+    reader = _text_rows(data)
     try:
         header = _header(reader)
         missing = [c for c in TRANSITION_COLUMNS if c not in header]
@@ -506,13 +540,18 @@ def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX
             got = _short(",".join(header), 80)
             raise ValueError(f"the transitions file lacks the column(s) {', '.join(missing)}; its first line must "
                              f"be a header naming s, a and s_next (got {got})")
-        s, a, t = _parse_rows(reader, header, (n_states, n_actions, n_states))
+        index = [header.index(c) for c in TRANSITION_COLUMNS]
+        first = reader.line_num  # the lines after the header, in chunks
+        chunks = [_chunk_columns(data[bounds[a]:bounds[min(a + CHUNK_LINES, len(bounds) - 1)]], index, uppers, a + 1)
+                  for a in range(first, len(bounds) - 1, CHUNK_LINES)]
     except csv.Error as exc:
         raise ValueError(f"line {reader.line_num} of the transitions file is not valid CSV ({exc})") from None
-    if not s:
+    except UnicodeDecodeError:
+        raise ValueError("the transitions file is not a text (UTF-8) CSV file") from None
+    rows = np.concatenate(chunks) if chunks else np.empty((0, 3), dtype=np.int64)
+    if not len(rows):
         raise ValueError("the transitions file has a header but no transitions")
-    as_int = lambda col: np.frombuffer(col, dtype=np.int64).copy()  # noqa: E731
-    return Transitions(as_int(s), as_int(a), as_int(t))
+    return Transitions(*(np.ascontiguousarray(rows[:, j]) for j in range(3)))
 
 
 def _whole_count(value, name: str) -> int:

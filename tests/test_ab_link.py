@@ -1,6 +1,8 @@
 """A pinned A setting travels in the shareable link: round trips on both pages, hostile pin values refused."""
 from __future__ import annotations
 
+import re
+
 import pytest
 import streamlit as st
 from test_app import assert_fine, from_link, query_params, start
@@ -86,7 +88,8 @@ def test_hostile_pins_are_warned_and_dropped(key, value, why):
     page = "policy" if key == "pa" else "robust"
     at = from_link(page, {key: value, "n": "300"})
     assert not at.exception
-    warned = [w.value for w in at.warning if w.value.startswith(f"Link: {key}=")]
+    # (the warning shows the link's text literally, markdown-escaped: compare what a visitor reads)
+    warned = [re.sub(r"\\(.)", r"\1", w.value) for w in at.warning if w.value.startswith(f"Link: {key}=")]
     assert len(warned) == 1 and why in warned[0], [w.value for w in at.warning]
     assert at.session_state["n"] == 300  # the rest of the link still applies
     assert f"ab_{page}" not in at.session_state

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io as pyio
 import math
+import re
 import zipfile
 from pathlib import Path
 
@@ -63,7 +64,7 @@ def _not_npz_zip() -> bytes:
 BAD_PROBLEMS = {
     "text file": (b"P_source,P_target\n1,2\n", "not an .npz archive"),
     "empty file": (b"", "not an .npz archive"),
-    "zip without arrays": (_not_npz_zip(), "lacks P_source"),
+    "zip without arrays": (_not_npz_zip(), "unknown keys hello.txt"),
     "pickled objects": (_pickled(), "Python objects"),
     "wrong key": (npz(**_ARRAYS, rewards=LAKE.R), "unknown keys rewards"),
     "missing key": (npz(P_source=LAKE.source.P, R=LAKE.R, gamma=np.array(0.9)), "lacks P_target"),
@@ -107,7 +108,8 @@ def upload_transitions(at: AppTest, name: str, data: bytes) -> AppTest:
 
 
 def errors(at: AppTest) -> list[str]:
-    return [e.value for e in at.error]
+    # The page shows the message literally (markdown-escaped); compare the text a visitor reads.
+    return [re.sub(r"\\(.)", r"\1", e.value) for e in at.error]
 
 
 def metric(at: AppTest, label: str) -> str:

@@ -316,8 +316,20 @@ def test_a_csv_past_the_line_cap_is_refused_before_parsing():
         io.load_transitions(b"s,a,s_next\n" + b"," * 5000 + b"\n", 3, 2)
     with pytest.raises(ValueError, match="not an integer"):
         io.load_transitions(b"s,a,s_next\n0,1_0,0\n", 3, 2)
-    with pytest.raises(ValueError, match="not valid CSV"):  # a quoted field of 70 000 short lines
+    with pytest.raises(ValueError, match="line 2"):  # a quoted field of 70 000 short lines
         io.load_transitions(b's,a,s_next\n"' + b"0\n" * 70_000, 3, 2)
+
+
+def test_a_large_csv_is_read_in_chunks_and_an_error_deep_inside_is_located():
+    body = b"1,0,2\n" * 100_000
+    counts = io.load_transitions(b"s,a,s_next\n\n" + body + b"\n" + body, 3, 2)
+    assert counts[1, 0, 2] == 200_000 and counts.sum() == 200_000
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"line 150,003, column 's_next': state 3 is outside|line 150003, column"):
+        io.load_transitions(b"s,a,s_next\n\n" + body + b"\n" + body[:6 * 49_999] + b"1,0,3\n" + body, 3, 2)
+    with pytest.raises(ValueError, match=r"line 3, column 'a': 'x' is not an integer"):
+        io.load_transitions(b"s,a,s_next\n0,0,0\n0,x,0\n" + body, 3, 2)
+    assert time.perf_counter() - t0 < 5.0
 
 
 @pytest.mark.parametrize("n_states", [float("nan"), 2.5, True, 0, "3"])

@@ -1,6 +1,7 @@
 """The query-string codec (``ui.query``): round trips, compactness, and hostile input that never raises."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -87,8 +88,21 @@ def test_unknown_keys_are_named_but_known_ones_of_another_step_are_not():
 def test_hostile_text_is_shortened_and_cannot_format_the_warning():
     _, warnings = query.decode({"**[x](javascript:alert(1))**" * 5: "1", "env": "<b>" + "x" * 5000}, FIELDS)
     assert len(warnings) == 2
-    assert all("**" not in w and "[x](" not in w and "<b>" not in w for w in warnings)
-    assert all(len(w) < 400 for w in warnings)
+    shown = [query.markdown(w) for w in warnings]
+    assert all("**" not in w and "[x](" not in w and "<b>" not in w for w in shown)
+    assert all(len(w) < 400 and "\n" not in w for w in warnings)
+
+
+@pytest.mark.parametrize("text", ["![x](http://attacker/p.png)", "[Log in again](http://attacker)",
+                                  "http://attacker", "www.attacker.example", "me@attacker.example",
+                                  "<img src=x>", ":red[x] :material/home: $x$", "- a\n# b", "1. c", "&lt;"])
+def test_markdown_leaves_no_live_markup(text):
+    shown = query.markdown(text)
+    bare = re.sub(r"\\.", "", shown)  # what is left once every backslash escape is taken out
+    assert not set(bare) & set("\\`*_{}[]()<>#+!|~$:@&"), shown
+    assert not re.search(r"(?i)www\.", shown) and not re.match(r"[-=]|\d+\.", shown) and "\n" not in shown
+    # Escapes only: the text reads the same once they are undone.
+    assert re.sub(r"\\(.)", r"\1", shown) == " ".join(text.split())
 
 
 @given(st.dictionaries(st.text(max_size=20), st.text(max_size=60), max_size=8))

@@ -4,7 +4,8 @@ A link carries only the settings that differ from their defaults, one URL
 key per setting (``?env=taxi&alpha=0.5&reval=0.2``).  Reading a link never
 raises: every value that cannot be used (unknown key, malformed, out of
 range) is left out and reported in one line that names the parameter, so
-the caller can show it and keep that setting's default.
+the caller can show it and keep that setting's default.  The link is
+untrusted text: :func:`markdown` makes any of it literal on a page.
 
 The fields are data (``Field``): a URL key, the settings key it fills, and
 a parser/formatter pair built by one of the small constructors below.
@@ -103,7 +104,7 @@ def choices(url: str, key: str, options: Sequence) -> Field:
         items = [t for t in text.split(",") if t] if text else []
         unknown = [t for t in items if t not in by_text]
         if unknown:
-            raise ValueError(f"unknown choice {unknown[0]!r}")
+            raise ValueError(f"unknown choice '{safe(unknown[0])}'")
         if len(set(items)) != len(items):
             raise ValueError("a choice is repeated")
         return [by_text[t] for t in items]
@@ -172,7 +173,9 @@ def decode(query: Mapping[str, str], fields: Iterable[Field], known: Iterable[st
     -------
     values : dict of settings key -> parsed value, for the accepted entries
     warnings : list of str, one sentence each, naming the URL key, e.g.
-        ``"n=abc: not an integer (allowed: an integer from 1 to 1000000); n keeps its default"``
+        ``"n=abc: not an integer (allowed: an integer from 1 to 1000000); n keeps its default"``.
+        Plain text with every hostile part shortened to one line (:func:`safe`); show
+        them through :func:`markdown`, which makes the whole sentence literal.
     """
     by_url = {f.url: f for f in fields}
     skip = set(known)
@@ -191,15 +194,38 @@ def decode(query: Mapping[str, str], fields: Iterable[Field], known: Iterable[st
         try:
             values[field.key] = field.parse(text)
         except ValueError as exc:
-            warnings.append(f"{field.url}={safe(text)}: {exc} (allowed: {field.allowed}); "
+            warnings.append(f"{field.url}={safe(text)}: {safe(str(exc), 200)} (allowed: {safe(field.allowed, 300)}); "
                             f"{field.url} keeps its default")
     return values, warnings
 
 
-_MARKUP = re.compile(r"([\\`*_{}\[\]()<>#+!|~$:])")
-
-
 def safe(text: str, limit: int = 40) -> str:
-    """A hostile key or value as safe text: shortened, non-printables escaped, markdown characters escaped."""
+    """A hostile key or value as one short line of plain text: shortened, non-printables written as escapes.
+
+    Plain text, not markdown: a page shows it through :func:`markdown`.
+    """
+    text = str(text)
     text = text if len(text) <= limit else text[: limit - 1] + "…"
-    return _MARKUP.sub(r"\\\1", repr(text)[1:-1])
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+
+
+# Every character that starts markdown, HTML, an entity, LaTeX or a Streamlit directive (":red[...]",
+# ":material/...:"), and "@", the middle of an e-mail autolink.
+_MARKUP = re.compile(r"([\\`*_{}\[\]()<>#+!|~$:@&])")
+_WWW = re.compile(r"(?i)\b(www)\.")
+
+
+def markdown(text: str) -> str:
+    """``text`` as markdown that shows it literally: no link, image, HTML, emphasis or heading from it.
+
+    Every markdown character is backslash-escaped, which also keeps
+    ``http://...``, ``www....`` and ``a@b.c`` from being linkified; line breaks and
+    other non-printables become spaces (one line).  For any untrusted text
+    (a URL token, a file name, an uploaded name or label) put in ``st.markdown``,
+    ``st.caption``, ``st.warning``, ``st.error``, a widget label, ....
+    """
+    text = " ".join("".join(c if c.isprintable() else " " for c in str(text)).split())
+    text = _MARKUP.sub(r"\\\1", text)
+    text = _WWW.sub(r"\1\\.", text)
+    text = re.sub(r"^(\d+)\.", r"\1\\.", text)  # "1. x" would start an ordered list
+    return re.sub(r"^([-=])", r"\\\1", text)  # "- x" a bullet list

@@ -4,8 +4,10 @@ The bytes of an accepted upload are kept in this session's ``st.session_state``
 (on the server, never in the link); ``ibe_core.service.uploads`` keeps the
 validated arrays by digest, and :func:`sync` registers them again if the
 server dropped them.  A refused upload keeps nothing: its message is shown
-under the uploader (the library's own words), and the page goes on with
-what it had.
+under the uploader (the library's own words, in one line), and the page goes
+on with what it had.  No failure of a crafted file escapes as a traceback, and
+every name a visitor chose (the file's, the problem's) is shown literally
+(:func:`ui.query.markdown`), never as markdown.
 
 An uploaded problem is the environment ``service.uploads.UPLOADED``; uploaded
 transitions belong to the environment (and its state and action counts) they
@@ -20,6 +22,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.service import uploads
+from ui.query import markdown
 
 UPLOADED = uploads.UPLOADED
 PROBLEM = "_upload_problem"          # dict: name, key, data, n_states, n_actions
@@ -43,7 +46,7 @@ def sync(state) -> None:
                 uploads.register_problem(held["data"])
             else:
                 uploads.register_transitions(held["data"], held["n_states"], held["n_actions"])
-        except ValueError:  # cannot happen for bytes accepted before; drop rather than fail every page
+        except ValueError:  # (the service refuses everything with ValueError) drop rather than fail every page
             state.pop(slot)
     if state.get("env") == UPLOADED and state.get(PROBLEM) is None:
         state["env"] = "frozen_lake"
@@ -87,12 +90,20 @@ def sweep_note(state, env: str, n_states: int, n_actions: int) -> None:
     """On a sweep page: one line saying that the uploaded transitions of ``env``, if any, are not used here."""
     held = transitions_for(state, env, n_states, n_actions)
     if held is not None:
-        st.info(f"The uploaded target transitions ({held['name']}) are not used here: a sweep over n draws its "
-                "own samples of every size n from the target kernel. The other pages use them.", icon="📂")
+        st.info(f"The uploaded target transitions ({markdown(held['name'])}) are not used here: a sweep over n "
+                "draws its own samples of every size n from the target kernel. The other pages use them.", icon="📂")
 
 
-def _refuse(state, widget: str, file, exc: ValueError) -> None:
-    state.setdefault(ERRORS, {})[widget] = (file.file_id, f"{file.name}: {exc}")
+def _refuse(state, widget: str, file, exc: Exception) -> None:
+    state.setdefault(ERRORS, {})[widget] = (file.file_id, f"{file.name}: {uploads.one_line(exc)}")
+
+
+def _register(register, *args) -> tuple[object, Exception | None]:
+    """``register(*args)`` and no error, or ``None`` and the refusal (every failure: this is a widget callback)."""
+    try:
+        return register(*args), None
+    except Exception as exc:  # noqa: BLE001 -- the service refuses with ValueError; anything else is refused too
+        return None, exc
 
 
 def _accept_problem() -> None:
@@ -102,12 +113,11 @@ def _accept_problem() -> None:
     if file is None:
         return
     data = file.getvalue()
-    try:
-        key = uploads.register_problem(data)
-        prob = uploads.uploaded_problem(key)
-    except ValueError as exc:
+    key, exc = _register(uploads.register_problem, data)
+    if exc is not None:
         _refuse(state, PROBLEM_WIDGET, file, exc)
         return
+    prob = uploads.uploaded_problem(key)
     state[PROBLEM] = {"name": file.name, "key": key, "data": data,
                       "n_states": prob.n_states, "n_actions": prob.n_actions}
     state["env"] = UPLOADED
@@ -125,9 +135,8 @@ def _accept_transitions(env: str, n_states: int | None, n_actions: int | None, w
         _refuse(state, TRANSITIONS_WIDGET, file, ValueError(why))
         return
     data = file.getvalue()
-    try:
-        key = uploads.register_transitions(data, n_states, n_actions)
-    except ValueError as exc:
+    key, exc = _register(uploads.register_transitions, data, n_states, n_actions)
+    if exc is not None:
         _refuse(state, TRANSITIONS_WIDGET, file, exc)
         return
     state[TRANSITIONS] = {"name": file.name, "key": key, "data": data, "env": env, "n_states": n_states,
@@ -149,7 +158,7 @@ def _show_refusal(widget: str) -> None:
     refused = state.get(ERRORS, {}).get(widget)
     file = state.get(widget)
     if refused is not None and file is not None and file.file_id == refused[0]:
-        st.error(f"Not used — {refused[1]}")
+        st.error(f"Not used — {markdown(refused[1])}")
 
 
 def problem_uploader() -> None:
@@ -163,8 +172,8 @@ def problem_uploader() -> None:
     held = st.session_state.get(PROBLEM)
     if held is not None:
         c1, c2 = st.columns([3, 1])
-        c1.caption(f"Uploaded problem **{held['name']}**: {held['n_states']} states x {held['n_actions']} actions "
-                   "(choose it as the environment in the sidebar).")
+        c1.caption(f"Uploaded problem **{markdown(held['name'])}**: {held['n_states']} states x "
+                   f"{held['n_actions']} actions (choose it as the environment in the sidebar).")
         c2.button("Forget it", key="forget_problem", on_click=forget_problem)
 
 
@@ -184,8 +193,9 @@ def transitions_uploader(env: str, sizes: tuple[int, int] | None, why: str, use_
     if sizes is not None and transitions_for(st.session_state, env, n_states, n_actions) is not None:
         where = ("not on this page, which draws fresh samples of every size" if not use_here
                  else "as the target sample: the budget n and the seed do not apply")
-        st.caption(f"In use: **{held['name']}**, {held['count']:,} transitions, {where}.")
+        st.caption(f"In use: **{markdown(held['name'])}**, {held['count']:,} transitions, {where}.")
     else:
-        st.caption(f"**{held['name']}** belongs to {service.env_title(held['env'])} ({held['n_states']} states x "
+        st.caption(f"**{markdown(held['name'])}** belongs to {service.env_title(held['env'])} "
+                   f"({held['n_states']} states x "
                    f"{held['n_actions']} actions); it is used again when that environment is chosen.")
     st.button("Forget the transitions", key="forget_transitions", on_click=forget_transitions)

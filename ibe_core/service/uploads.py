@@ -38,6 +38,8 @@ PROBLEM_KEY = "problem"
 TRANSITIONS_KEY = "transitions"
 #: Largest uploaded file (bytes), problem or transitions.
 MAX_UPLOAD_BYTES = io.MAX_BYTES
+#: The same in MB (2**20 bytes), the unit of Streamlit's ``server.maxUploadSize``, which is set to it.
+MAX_UPLOAD_MB = MAX_UPLOAD_BYTES // 2**20
 #: Largest number of uploaded transitions: the pages' sample budget.
 MAX_UPLOAD_TRANSITIONS = 1_000_000
 #: Uploads kept in this process (least recently used dropped first; the caller registers them again).
@@ -82,6 +84,31 @@ def _check_size(data: bytes, what: str) -> bytes:
     return bytes(data)
 
 
+#: Characters of a refusal message (the library's are one short line; this bounds any other).
+MAX_MESSAGE = 300
+
+
+def one_line(exc: BaseException, limit: int = MAX_MESSAGE) -> str:
+    """An exception's message as one line of at most ``limit`` characters."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _read(what: str, read, *args):
+    """``read(*args)``, with every failure turned into a one-line ``ValueError`` (the upload boundary).
+
+    The library refuses bad files with ``ValueError``; anything else that a
+    crafted file might still raise (``MemoryError``, ``RecursionError``, a zip
+    or numpy internal error) is refused the same way instead of reaching the page.
+    """
+    try:
+        return read(*args)
+    except ValueError as exc:
+        raise ValueError(one_line(exc)) from None
+    except Exception as exc:  # noqa: BLE001 -- the boundary: no traceback reaches a visitor
+        raise ValueError(f"the {what} cannot be read ({type(exc).__name__}: {one_line(exc, 120)})") from None
+
+
 def has(key: str) -> bool:
     """Whether an upload (problem digest or transitions key) is still kept here."""
     with _lock:
@@ -94,13 +121,15 @@ def register_problem(data: bytes) -> str:
     Raises
     ------
     ValueError
-        The library's message: not an ``.npz``, too large, pickled arrays, wrong
-        keys or shapes, rows that are not probability vectors, NaN, ...
+        The library's message, in one line: not an ``.npz``, too large, too many
+        members, encrypted or pickled members, a declared shape its bytes cannot
+        hold, wrong keys or shapes, more than ``MAX_FEATURES`` features, rows
+        that are not probability vectors, NaN, ...; any other failure too.
     """
     data = _check_size(data, "problem file")
     key = digest(data)
     if key not in _problems:
-        _keep(_problems, key, io.load_problem(data, max_bytes=MAX_UPLOAD_BYTES))
+        _keep(_problems, key, _read("problem file", io.load_problem, data, MAX_UPLOAD_BYTES))
     return key
 
 
@@ -114,17 +143,15 @@ def register_transitions(data: bytes, n_states: int, n_actions: int) -> str:
     ------
     ValueError
         The library's message (a missing column, a non-integer, a state or action
-        outside the problem, an empty file), or more than
-        :data:`MAX_UPLOAD_TRANSITIONS` transitions.
+        outside the problem, an empty file, more than :data:`MAX_UPLOAD_TRANSITIONS`
+        lines), in one line; any other failure too.
     """
     data = _check_size(data, "transitions file")
     key = f"{digest(data)}-{int(n_states)}x{int(n_actions)}"
     if key not in _counts:
-        counts = io.load_transitions(data, n_states, n_actions, max_bytes=MAX_UPLOAD_BYTES)
-        total = int(counts.sum())
-        if total > MAX_UPLOAD_TRANSITIONS:
-            raise ValueError(f"the transitions file holds {total:,} transitions; the pages use at most "
-                             f"{MAX_UPLOAD_TRANSITIONS:,}")
+        # The line cap is checked on the raw bytes, before a single row is parsed.
+        counts = _read("transitions file", io.load_transitions, data, n_states, n_actions, MAX_UPLOAD_BYTES,
+                       MAX_UPLOAD_TRANSITIONS)
         counts.setflags(write=False)
         _keep(_counts, key, counts)
     return key
