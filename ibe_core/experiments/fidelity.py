@@ -34,7 +34,14 @@ import pandas as pd
 from ibe_core import baselines, envs, estimation, planning, theory
 from ibe_core.experiments.cells import SweepConfig
 from ibe_core.experiments.engine import DEFAULT_RADIUS, cell_counts, sweep
-from ibe_core.experiments.figures import CONTROL, TOY_TEXT, fim_priors, fim_rows
+from ibe_core.experiments.figures import (
+    CONTROL,
+    FIM_MEAN_BOUND,
+    FIM_SECOND_MOMENT_BOUND,
+    TOY_TEXT,
+    fim_priors,
+    fim_rows,
+)
 from ibe_core.experiments.registry import REGISTRY
 from ibe_core.experiments.studies import study_rows
 
@@ -47,6 +54,8 @@ SWEEP_METHODS = (*ESTIMATORS, *LEARNERS, *PLANNERS)
 TRAINING_ENVS = ("frozen_lake", "cliff_walking")
 #: Fig. 11's second prior: a bound on the mean alone, just below the uniform law's 0.5.
 FIM_LOOSE_MEAN = 0.45
+#: Fig. 11's "significantly": the prior multiplies the least information by at least this.
+FIM_SIGNIFICANT = 1.5
 
 
 @dataclass(frozen=True)
@@ -513,10 +522,18 @@ def claim_control(d: Data) -> Claim:
                  "radius-0.1 evaluation, whatever the tie rule)")
 
 
+LOOSE_NAME = f"mean ≤ {FIM_LOOSE_MEAN:g} only"
+
+
+def _support_text() -> str:
+    x = theory.DEFAULT_SUPPORT
+    return f"{x.size} support points evenly in [{x.min():g}, {x.max():g}]"
+
+
 def fim_second_priors() -> tuple[tuple[str, dict], ...]:
     """Fig. 11's two priors: the default (:func:`fim_priors`) and a bound on the mean alone."""
     default = fim_priors()
-    loose = ("mean ≤ 0.45 only", {"moments_bound": (FIM_LOOSE_MEAN,)})
+    loose = (LOOSE_NAME, {"moments_bound": (FIM_LOOSE_MEAN,)})
     return (*default, loose)
 
 
@@ -526,12 +543,13 @@ def claim_fim(d: Data) -> Claim:
     by = rows.pivot(index="n", columns="prior", values="trace")
     base = by["without prior"]
     ratio_a = float((by["with prior"] / base).mean())
-    ratio_b = float((by["mean ≤ 0.45 only"] / base).mean())
-    measured = (f"min trace J over the simplex on 10 support points in [0, 1]: with E[x] ≤ 0.4 and E[x²] ≤ 0.25 "
-                f"the trace is {ratio_a:.2f}× the unconstrained n·k² at every n; with E[x] ≤ 0.45 alone "
-                f"{ratio_b:.2f}×; verdict: \"significant\" read as at least 1.5×")
+    ratio_b = float((by[LOOSE_NAME] / base).mean())
+    measured = (f"min trace J over the simplex on {_support_text()}: with E[x] ≤ {FIM_MEAN_BOUND:g} and E[x²] ≤ "
+                f"{FIM_SECOND_MOMENT_BOUND:g} the trace is {ratio_a:.2f}× the unconstrained n·k² at every n; with "
+                f"E[x] ≤ {FIM_LOOSE_MEAN:g} alone {ratio_b:.2f}×; verdict: \"significant\" read as at least "
+                f"{FIM_SIGNIFICANT:g}×")
     return Claim("App. E.3, Fig. 11", "the moment prior significantly increases the information (FIM trace)",
-                 measured, "agrees" if ratio_a > 1.5 else "partly",
+                 measured, "agrees" if ratio_a >= FIM_SIGNIFICANT else "partly",
                  "**interpretation**: the paper gives no support and no moment bounds; the size of the increase "
                  "is the prior's choice (the trace is linear in n, so the ratio is the same at every n)",
                  {"ratio_default": ratio_a, "ratio_loose": ratio_b})
@@ -668,6 +686,12 @@ def deviation_radii(d: Data) -> dict[str, tuple[float, float]]:
     return radii
 
 
+def _tier_tol() -> float:
+    from ibe_core.envs import acrobot
+
+    return acrobot.TIER_TOL
+
+
 def acrobot_boundary_states() -> int:
     """Acrobot states whose height lies within ``acrobot.TIER_TOL`` of a reward-tier boundary."""
     from ibe_core.envs import acrobot, control
@@ -684,6 +708,8 @@ def deviation_facts(d: Data) -> dict:
     fl = envs.make("frozen_lake")
     out["fl_scale"] = fl.gamma * theory.reward_span(fl.R)
     out["radii"] = deviation_radii(d)
+    x = theory.DEFAULT_SUPPORT
+    out["uniform"] = (float(x.mean()), float((x**2).mean()))
     out["spans"] = {e: theory.reward_span(envs.make(e).R) for e in (*d.plan.toy_envs, *d.plan.control_envs)}
     toy = d.toy[(d.toy["env"] == "frozen_lake") & (d.toy["setting"] == "nonrobust")]
     n = max(d.plan.table_sizes)
@@ -701,8 +727,8 @@ def deviation_facts(d: Data) -> dict:
 # --------------------------------------------------------------------------- the doc
 
 
-def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
-    """The markdown of the fidelity doc (``seconds``: the measured time, written only for the full run)."""
+def render(d: Data, claims: list[Claim], seconds: float | None = None, cpu_seconds: float | None = None) -> str:
+    """The markdown of the fidelity doc (``seconds``, ``cpu_seconds``: the measured times, full run only)."""
     p = d.plan
     dev = deviation_facts(d)
     sizes = ", ".join(map(str, p.sizes))
@@ -734,8 +760,9 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
                   "`tests/test_fidelity.py` (`slow` tier) against this file, so a change that moves one fails "
                   "until the file is regenerated. The full run is [fidelity.md](fidelity.md)."]
     elif seconds is not None:
-        lines += ["", f"The full run took {seconds / 60:.0f} minutes of wall time on one core of a shared "
-                  "two-core machine (`--jobs 1`, empty cache)."]
+        cpu = "" if cpu_seconds is None else f" and {cpu_seconds / 60:.0f} minutes of CPU"
+        lines += ["", f"The full run took {seconds / 60:.0f} minutes of wall time{cpu} (`--jobs 1`, empty cache, "
+                  "at low priority on a shared two-core machine)."]
     lines += ["", "## The claims", "",
               _md(["#", "claim (paper)", "the paper says", "measured here", "verdict", "root cause"],
                   [[str(i + 1), c.key, c.paper, c.measured, c.verdict, c.cause] for i, c in enumerate(claims)])]
@@ -749,7 +776,7 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
         "it by its robust value on the TV ball of radius R around the target.",
         f"- **FQI with one sample per leaf is value iteration on the empirical kernel** wherever pairs are "
         f"observed: a fully grown tree returns each training target at its own input, so every fitted backup "
-        f"there is the empirical Bellman backup (20 backups). On frozen lake at n = {dev['fqi_n']} every pair "
+        f"there is the empirical Bellman backup ({baselines.FQIConfig().iterations} backups). On frozen lake at n = {dev['fqi_n']} every pair "
         f"is observed in {dev['fl_all_observed']} of {p.runs} runs, and FQI's target value equals vanilla's "
         f"in {dev['fqi_equal']} of {dev['fqi_runs']} runs (means {dev['fqi_mean']:.6f} and "
         f"{dev['vanilla_mean']:.6f}).",
@@ -774,10 +801,11 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
         "every source transition by `Pt/Ps`, `iwfqi_select` keeps those with weight ≥ "
         f"{baselines.SELECT_THRESHOLD:g} (an interpretation: the next states the target favours over the "
         f"source) with weight 1. Select keeps this share of the source mass: {selection_facts(d)}.",
-        "- **Fig. 11's prior** is the project's choice (the paper gives none): support 10 points evenly in "
-        "[0, 1], E[x] ≤ 0.4 and E[x²] ≤ 0.25 — bounds below the unconstrained minimiser's (the uniform law: "
-        "0.5 and 0.35), so both bind. The second prior, E[x] ≤ 0.45 alone, shows how much the increase depends "
-        "on that choice.",
+        f"- **Fig. 11's prior** is the project's choice (the paper gives none): {_support_text()}, "
+        f"E[x] ≤ {FIM_MEAN_BOUND:g} and E[x²] ≤ {FIM_SECOND_MOMENT_BOUND:g} — bounds below the unconstrained "
+        f"minimiser's (the uniform law on that support: {dev['uniform'][0]:.2f} and {dev['uniform'][1]:.2f}), "
+        f"so both bind and the least information the data can carry rises. The second prior, "
+        f"E[x] ≤ {FIM_LOOSE_MEAN:g} alone, shows how much the increase depends on that choice.",
     ]
     lines += ["", "## Figures 3 and 4", "", "Target performance, non-robust setting (Fig. 3), first ties:", "",
               performance_table(d, "nonrobust"), "", "Robust target performance (R = 0.1, Fig. 4):", "",
@@ -804,7 +832,7 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
               "n and keep their prior (uniform for vanilla, the source for IBE); with n for every pair (Thm 1's "
               "setting) every estimator falls:", "", per_pair_table(d)]
     lines += ["", "## Fig. 11: the information a moment prior adds", "",
-              "Minimum of trace J(p) = n Σ 1/p_j over the simplex on 10 support points in [0, 1] (App. E.3):", "",
+              f"Minimum of trace J(p) = n Σ 1/p_j over the simplex on {_support_text()} (App. E.3):", "",
               fim_markdown(d)]
     lines += ["", "## Studies beyond the paper", "",
               "The sensitivity studies the paper does not run (mis-specified side information, other uncertainty "
@@ -819,7 +847,7 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None) -> str:
               "differently on different CPUs (its AVX-512 kernels and its generic ones give different last "
               "digits there), so those states' rewards, and with them every Acrobot row, depended on the "
               "machine. The reward uses only correctly rounded operations (the sines are square roots) and "
-              "compares within 1e-9, so the higher tier wins on a boundary on every machine "
+              f"compares within {_tier_tol():g}, so the higher tier wins on a boundary on every machine "
               "(`tests/test_fidelity_machine.py` builds the problem with numpy's SIMD kernels switched off and "
               "compares). No other world evaluates a transcendental function near a threshold: their kernels "
               "and rewards are sums and ratios of the shift parameters.",
@@ -837,14 +865,15 @@ def generate(quick: bool = False, out_dir="docs", n_jobs: int = 1, cache_dir=Non
              progress: Callable[[str], object] | None = None) -> Path:
     """Run the plan (:data:`QUICK` or :data:`FULL`), evaluate the claims and write the doc; returns its path."""
     plan = QUICK if quick else FULL
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     data = gather(plan, cache_dir=cache_dir, n_jobs=n_jobs, progress=progress)
     claims = evaluate_claims(data)
     seconds = None if quick else time.perf_counter() - t0
+    cpu = None if quick else time.process_time() - c0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / plan.doc_name
-    path.write_text(render(data, claims, seconds), encoding="utf-8")
+    path.write_text(render(data, claims, seconds, cpu), encoding="utf-8")
     return path
 
 
