@@ -48,7 +48,7 @@ if sizes and max(sizes) < 5 * pairs:
                f"{max(sizes) / pairs:.2g} samples per pair: most pairs have none (the estimate is the source or "
                "uniform prior there) or one. A single sample pulls a constrained estimate away from the source, "
                "so with this few samples per pair the average error can rise with n before it falls.")
-st.download_button("Download these runs (CSV)", rows.to_csv(index=False), file_name=f"tv_error_{cfg.env}.csv",
+st.download_button("Download these runs (CSV)", service.table_csv(rows), file_name=f"tv_error_{cfg.env}.csv",
                    mime="text/csv", key="est_csv")
 
 st.header("How much can side information help? (Cramér–Rao)")

@@ -98,7 +98,7 @@ if unfinished:
         + ". Continue computes the missing cells.")
 if len(shown) < len(methods):
     st.caption(f"Presentation mode draws the first {len(shown)} of the {len(methods)} chosen methods.")
-st.download_button("Download the tidy results (CSV)", rows.to_csv(index=False),
+st.download_button("Download the tidy results (CSV)", service.table_csv(rows),
                    file_name=f"{figure if spec.is_study else f'fig{figure}'}_{cfg.env}.csv", mime="text/csv",
                    key="exp_csv")
 st.caption(f"{len(rows)} rows, one per cell; seed {cfg.seed}. Columns: {', '.join(rows.columns)}.")

@@ -180,3 +180,35 @@ def test_an_accepted_file_with_a_markdown_name_is_named_literally():
     assert not at.exception and not at.error
     (caption,) = [c.value for c in at.caption if c.value.startswith("Uploaded problem")]
     assert "\\*\\*bold\\*\\*" in caption and "\\<b\\>" in caption and "\\[a\\]\\(http\\:" in caption
+
+
+# --------------------------------------------------------------------------- downloads: no formula from user text
+
+
+def test_the_policy_csv_of_an_uploaded_problem_neutralises_formula_action_names():
+    import csv
+
+    from ibe_core import service
+
+    arrays = dict(np.load(pyio.BytesIO(GOOD), allow_pickle=False))
+    arrays["action_names"] = np.array(['=HYPERLINK("http://attacker.example","x")', "+1", "-1", "@SUM(A1)"])
+    buf = pyio.BytesIO()
+    np.savez(buf, **arrays)
+    key = service_uploads.register_problem(buf.getvalue())
+    text = service.policy_file(service.UPLOADED, service_uploads.problem_params(key), 50, 0, "vanilla")
+    rows = list(csv.DictReader(pyio.StringIO(text, newline="")))
+    names = {r["action_name"] for r in rows}
+    assert names <= {"'" + arrays["action_names"][0], "+1", "-1", "'@SUM(A1)"}, names  # (numbers stay)
+    assert all(not r["action_name"].startswith(("=", "@")) for r in rows)
+
+
+def test_a_results_table_keeps_numbers_and_neutralises_text():
+    import pandas as pd
+
+    from ibe_core import service
+
+    table = pd.DataFrame({"method": ["=cmd|' /C calc'!A0", "vanilla", "-x"], "value": [-1.5, 2.0, 3.0],
+                          "n": [1, 2, 3], "label": ["\t1", "@x", "1e-3"]})
+    text = service.table_csv(table)
+    assert text.splitlines() == ["method,value,n,label", "'=cmd|' /C calc'!A0,-1.5,1,'\t1",
+                                 "vanilla,2.0,2,'@x", "'-x,3.0,3,1e-3"]

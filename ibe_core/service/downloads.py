@@ -4,11 +4,18 @@
 - :func:`transitions_file`: the pages' target sample as ``s,a,s_next`` CSV
   (:func:`ibe_core.io.load_transitions` gives back :func:`~ibe_core.service.params.target_counts`);
 - :func:`estimate_file`: one estimator's kernel with the counts it saw, ``.npz``;
-- :func:`policy_file`: the plan on that estimate, ``state,action`` CSV with names.
+- :func:`policy_file`: the plan on that estimate, ``state,action`` CSV with names;
+- :func:`table_csv`: a page's table of results (Estimation, Experiments) as CSV.
+
+Every CSV is safe to open in a spreadsheet: a text cell that would start a
+formula (``=``, ``+``, ``-``, ``@``, a tab or carriage return; an uploaded action
+name may be ``=HYPERLINK(...)``) gets a leading ``'`` (:func:`ibe_core.io.csv_cell`);
+numbers, negative ones included, stay numbers.
 """
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from ibe_core import checks, io, planning, sampling
 from ibe_core.sampling import Transitions
@@ -67,3 +74,18 @@ def policy_file(env: str, params: Params, n: int, seed: int, method: str) -> str
     prob = problem(env, params)
     policy = planning.solve(estimate(env, params, n, seed, method), prob.R, prob.gamma).policy
     return io.policy_csv(np.asarray(policy), state_labels(prob), action_names(prob))
+
+
+def table_csv(table: pd.DataFrame) -> str:
+    """``table`` as CSV text (no index), every text cell through :func:`ibe_core.io.csv_cell`.
+
+    Numeric columns are written as they are; only object / string columns are looked at.
+    """
+    if not isinstance(table, pd.DataFrame):
+        raise ValueError(f"table must be a pandas DataFrame, got {type(table).__name__}")
+    safe = table.copy(deep=False)
+    for column in safe.columns:
+        if not (pd.api.types.is_numeric_dtype(safe[column]) or pd.api.types.is_bool_dtype(safe[column])):
+            safe[column] = safe[column].map(io.csv_cell)
+    safe.columns = [io.csv_cell(str(c)) for c in safe.columns]
+    return safe.to_csv(index=False)
