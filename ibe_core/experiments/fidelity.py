@@ -182,12 +182,6 @@ def gather(plan: Plan, cache_dir=None, n_jobs: int = 1, progress: Callable[[str]
                              setting=["nonrobust", "robust"]))
     toy = pd.concat(frames, ignore_index=True)
     frames = []
-    for env in plan.control_envs:
-        say(f"classic control {env}")
-        frames.append(_sweep(env, SWEEP_METHODS, plan.control_sizes, plan.control_runs, plan, common,
-                             setting=["nonrobust", "robust"]))
-    control = pd.concat(frames, ignore_index=True)
-    frames = []
     for env in plan.per_pair_envs:
         say(f"per-pair sampling {env}")
         frames.append(_sweep(env, ("vanilla", *IBE), plan.per_pair_sizes, plan.runs, plan, common,
@@ -214,6 +208,12 @@ def gather(plan: Plan, cache_dir=None, n_jobs: int = 1, progress: Callable[[str]
         say(f"training errors {env}")
         frames.append(training_errors(env, plan.sizes, plan.runs, plan.radius, plan.seed))
     training = pd.concat(frames, ignore_index=True)
+    frames = []
+    for env in plan.control_envs:
+        say(f"classic control {env}")
+        frames.append(_sweep(env, SWEEP_METHODS, plan.control_sizes, plan.control_runs, plan, common,
+                             setting=["nonrobust", "robust"]))
+    control = pd.concat(frames, ignore_index=True)
     return Data(plan, toy, control, per_pair, iwfqi, streams, training)
 
 
