@@ -23,14 +23,39 @@ def presenting() -> bool:
     return bool(st.session_state.get(PRESENT_KEY, False))
 
 
+PRESENT_MARKER = 1.6  # marker size factor of a data curve's points in presentation mode
+
+
+def is_band(trace) -> bool:
+    """A filled area (a confidence band, a feasible region): not a curve, so presentation mode leaves it alone."""
+    return getattr(trace, "fill", None) not in (None, "none")
+
+
+def is_data_line(trace) -> bool:
+    """A drawn curve: a scatter-family trace whose mode has lines, not a band, and not an invisible (width 0) line."""
+    if not trace.type.startswith("scatter") or is_band(trace) or "lines" not in (trace.mode or "lines"):
+        return False
+    width = trace.line.width if trace.line is not None else None
+    return width is None or width > 0
+
+
 def present_style(fig: go.Figure) -> go.Figure:
-    """Larger fonts and thicker lines, in place (returns ``fig``); never on a shared figure."""
+    """Larger fonts, thicker data curves and larger curve markers, in place (returns ``fig``).
+
+    Bands and filled regions (:func:`is_band`), bars, heat maps and shapes keep their style, so a
+    band never gains an outline that reads as another curve.  Never on a shared figure.
+    """
     fig.update_layout(font={"size": PRESENT_FONT}, title_font={"size": PRESENT_FONT + 4},
                       legend_font={"size": PRESENT_FONT - 2})
     fig.update_annotations(font_size=PRESENT_FONT)
-    fig.update_traces(line_width=PRESENT_LINE, selector={"type": "scatter", "mode": "lines"})
-    fig.update_traces(line_width=PRESENT_LINE, selector={"type": "scatter", "mode": "lines+markers"})
-    fig.update_traces(marker_size=12, selector={"type": "scatter", "mode": "lines+markers"})
+    for trace in fig.data:
+        if not is_data_line(trace):
+            continue
+        width = trace.line.width if trace.line.width is not None else 2
+        trace.line.width = max(PRESENT_LINE, 2 * width)
+        if "markers" in (trace.mode or "") and trace.marker is not None:
+            size = trace.marker.size if isinstance(trace.marker.size, (int, float)) else 6
+            trace.marker.size = PRESENT_MARKER * size
     return fig
 
 

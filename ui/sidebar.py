@@ -85,17 +85,23 @@ DEFAULTS: dict[str, object] = {
     **maths.PLANNING_DEFAULTS,
 }
 
-# Always: a wide formula scrolls sideways on a phone instead of being cut.
+# Always: a wide formula scrolls sideways on a phone instead of being cut.  A page may draw a figure
+# twice, for a wide screen (container key ``wide_only_*``) and for a phone (``phone_only_*``): the browser
+# shows the one that fits, at the width where Streamlit stacks its columns.
+PHONE_WIDTH = 360  # px a phone's figure is drawn for (a 390-px screen less the page's margins)
 BASE_CSS = """<style>
 .katex-display { overflow-x: auto; overflow-y: hidden; padding-bottom: 4px; }
 @media (max-width: 700px) { [class*="st-key-wide_grid"] .textpoint { display: none; } }
+@media (max-width: 640px) { [class*="st-key-wide_only"] { display: none; } }
+@media (min-width: 641px) { [class*="st-key-phone_only"] { display: none; } }
 </style>"""
 
 # Presentation mode: metrics and body text readable from the back of a room.
+# The metric rules name the value's own paragraph and outrank the body-text rule (which would shrink it).
 PRESENT_CSS = """<style>
-[data-testid="stMetricValue"] { font-size: 3rem; }
-[data-testid="stMetricLabel"] p { font-size: 1.3rem; }
 .stMainBlockContainer p, .stMainBlockContainer li { font-size: 1.25rem; }
+.stMainBlockContainer [data-testid="stMetricValue"], .stMainBlockContainer [data-testid="stMetricValue"] p { font-size: 3rem; }
+.stMainBlockContainer [data-testid="stMetricLabel"] p { font-size: 1.3rem; }
 </style>"""
 
 # Curves of a sweep figure: a readable default, fewer in presentation mode.
