@@ -38,6 +38,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ibe_core._numba import Kernels
+
 #: A feature is constant over a node if its range there is at most this (scikit-learn's FEATURE_THRESHOLD).
 FEATURE_THRESHOLD = 1e-7
 _GOLDEN = 0x9E3779B97F4A7C15
@@ -261,7 +263,25 @@ def forest_predict(X, y, w, Xq, n_trees: int, seed: int, min_leaf: int = 1) -> n
     X, y, w, Xq, n_trees, seed, min_leaf = _check_forest_inputs(X, y, w, Xq, n_trees, seed, min_leaf)
     if Xq.shape[0] == 0:
         return np.zeros(0)
+    if _KERNELS.get() is None:  # compiling in the background: the twin's forest is the same to the last bit
+        return reference_predict(X, y, w, Xq, n_trees, seed, min_leaf)
     return _forest(np.ascontiguousarray(X.T), y, w, np.ascontiguousarray(Xq.T), n_trees, np.uint64(seed), min_leaf)
+
+
+def _build() -> bool:
+    """Compile (or load) the forest on a two-row problem."""
+    X = np.array([[0.0], [1.0]])
+    _forest(np.ascontiguousarray(X.T), np.array([0.0, 1.0]), np.ones(2), np.ascontiguousarray(X.T), 1,
+            np.uint64(0), 1)
+    return True
+
+
+_KERNELS = Kernels(_build)
+
+
+def warm() -> None:
+    """Load (or compile) the compiled forest now."""
+    _KERNELS.warm()
 
 
 # --------------------------------------------------------------------------- reference twin

@@ -18,6 +18,19 @@ settings.register_profile("explore", deadline=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
+def pytest_sessionstart(session):
+    """Load (on a fresh clone: compile) every compiled kernel before the first test.
+
+    A server defers compiled code until it is loaded, taking the numpy twins
+    meanwhile; in the test process it is loaded first, so a page and the
+    library call that checks it take the same path.  ``test_compile_ahead``
+    tests the deferral itself.
+    """
+    from ibe_core import _numba
+
+    _numba.warm_all()
+
+
 def _figure_in_html(html: str) -> dict:
     """The figure a plotly HTML page draws, read back from its ``Plotly.newPlot`` call.
 

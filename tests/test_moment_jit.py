@@ -24,6 +24,8 @@ UNOBSERVED_TOL = 1e-2  # unobserved ones, where tied, are split to the precision
 ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.skipif(not moment_jit.ENABLED, reason="numba is not available")
+if moment_jit.ENABLED:
+    moment_jit.warm()  # (some tests call the compiled routines directly)
 
 
 def _both(counts, Ps, info, monkeypatch):
@@ -101,8 +103,10 @@ def test_without_a_cache_location_it_compiles_in_memory(monkeypatch):
             raise RuntimeError("cannot cache function: no locator available")
         return lambda fn: fn
 
-    monkeypatch.setattr(moment_jit, "njit", fake_njit)
-    double = moment_jit._jit(lambda x: 2 * x)
+    import numba
+
+    monkeypatch.setattr(numba, "njit", fake_njit)
+    double = moment_jit._compiled(lambda x: 2 * x)
     assert double(3) == 6 and calls == [True, False]
 
 

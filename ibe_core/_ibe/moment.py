@@ -108,7 +108,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.optimize import linprog
 
 from ibe_core._ibe import moment_jit
 from ibe_core._ibe.barrier import central_point
@@ -183,7 +182,7 @@ def solve_moment(n: np.ndarray, q: np.ndarray, features: np.ndarray, delta: np.n
     if todo.size == 0:
         return p
     seeds = _extreme_candidates(far, excess[todo], np.where(closed[todo], 0.0, scaled[todo]))
-    if moment_jit.ENABLED:  # most rows, compiled; the others (and any it leaves) below
+    if moment_jit.ready():  # most rows, compiled; the others (and any it leaves) below
         done = _solve_compiled(open_coords, n, q, todo, seeds, scaled, p)
         todo, seeds = todo[~done], seeds[~done]
         if todo.size:  # equalities that force states to 0: the rows on the states they leave
@@ -253,7 +252,7 @@ def _solve_local_compiled(n, q, idx, width, features, delta) -> tuple[np.ndarray
     done = np.zeros(q.shape[0], dtype=bool)
     std, scaled_delta = _standardised(features, delta)
     frame, coords, _ = _setup(std)
-    if moment_jit.ENABLED and frame.rank and coords.G is None:
+    if moment_jit.ready() and frame.rank and coords.G is None:
         scaled = scaled_delta[:, frame.keep] / frame.norms
         part = np.zeros(q.shape)
         done = moment_jit.solve_local(_unit_counts(n), q, idx, width, np.arange(q.shape[1])[None, :] < width[:, None],
@@ -636,6 +635,8 @@ def _reachable_states(frame: _Frame, closed: np.ndarray, q: np.ndarray) -> tuple
     A_ub[np.arange(E), S + 1 + np.arange(E)] = 1.0
     cost = np.concatenate([np.zeros(S + 1), -np.ones(E)])
     bounds = [(0, None)] * S + [(1, None)] + [(0, 1)] * E
+    from scipy.optimize import linprog  # (a support LP is rare; scipy.optimize is slow to import)
+
     for method, options in (("highs", {}), ("highs-ds", {"presolve": False}), ("highs-ipm", {"presolve": False})):
         res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(E), A_eq=A_eq, b_eq=np.zeros(A.shape[0]), bounds=bounds,
                       method=method, options=options)

@@ -21,17 +21,21 @@ numpy method and all its safeguards (stall handling, careful steps, the
 barrier fallback).  The numpy method stays the reference twin: the tests
 compare both on many random instances.
 
-numba compiles on first use (about 15 s of CPU; with ``cache=True`` later
-processes load the machine code from the cache in a fraction of a second).
+numba is imported and compiles on first use (:func:`ready`; about two minutes
+of CPU on a fresh install, with ``cache=True`` later processes load the
+machine code from disk in about half a second); ``python -m ibe_core warm``
+does it ahead, and a server defers it (see :mod:`ibe_core._numba`).
 Without numba, with ``IBE_LAB_NO_JIT=1`` in the environment, or if the
 compilation fails, :data:`ENABLED` is false and :mod:`.moment` uses numpy
 alone.
 """
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 
-from ibe_core._numba import disabled
+from ibe_core._numba import Kernels, disabled
 
 TOL_PRIMAL = 1e-12   # (the values of .moment; repeated here so the compiled code sees constants)
 TOL_DUAL = 1e-10
@@ -53,25 +57,35 @@ TINY_OBSERVED = 1e-7
 MAX_ROUNDS = 8
 ADD_PER_ROUND = 32
 
-try:  # numba is a requirement, but the library must still work where it cannot compile
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is installed with the requirements
-    njit = None
-
-ENABLED = njit is not None and not disabled()
+ENABLED = importlib.util.find_spec("numba") is not None and not disabled()
+_OPTIONS = {"nogil": True, "error_model": "numpy",
+            "fastmath": {"contract", "arcp", "reassoc", "nsz"}}  # (not nnan/ninf: the checks need them)
+#: The functions to compile, in definition order: numba is imported by :func:`_build`, not with the module.
+_PENDING: list[tuple[object, str]] = []
 
 
 def _jit(fn=None, inline="never"):
+    """Mark ``fn`` for compilation by :func:`_build` (until then it is the plain Python function)."""
     if fn is None:
         return lambda f: _jit(f, inline)
-    if njit is None:
-        return fn
-    options = {"nogil": True, "error_model": "numpy", "inline": inline,
-               "fastmath": {"contract", "arcp", "reassoc", "nsz"}}  # (not nnan/ninf: the checks need them)
+    _PENDING.append((fn, inline))
+    return fn
+
+
+def _compiled(fn, inline="never"):
+    """``fn`` compiled with the module's options, its machine code cached on disk where numba can."""
+    from numba import njit
+
     try:
-        return njit(cache=True, **options)(fn)
+        return njit(cache=True, inline=inline, **_OPTIONS)(fn)
     except RuntimeError:  # no writable cache location: compile in memory, once per process
-        return njit(**options)(fn)
+        return njit(inline=inline, **_OPTIONS)(fn)
+
+
+def _compile_all() -> None:
+    # every marked name is rebound before the first call compiles, so numba resolves callees to dispatchers
+    for fn, inline in _PENDING:
+        globals()[fn.__name__] = _compiled(fn, inline)
 
 
 @_jit(inline="always")
@@ -723,9 +737,29 @@ def _c(a, dtype=np.float64):
     return np.ascontiguousarray(a, dtype=dtype)
 
 
+def _build() -> bool:
+    """Compile (or load) both entry points on a three-state row; False if the compiler fails here."""
+    if not ENABLED:
+        return False
+    basis, delta = np.array([[-1.0], [0.0], [1.0]]), np.full((1, 1), 0.1)
+    n, q, seeds = np.array([[0.0, 0.0, 1.0]]), np.full((1, 3), 1.0 / 3.0), np.zeros((1, 3), dtype=bool)
+    try:
+        _compile_all()
+        solve_open(n, q, np.zeros(1, dtype=np.int64), seeds, basis, delta, np.zeros((1, 3)))
+        solve_local(n, q, np.arange(3)[None, :], np.array([3]), seeds, basis, delta, np.zeros((1, 3)))
+    except Exception:  # pragma: no cover - numba installed but unable to compile here
+        return False
+    return True
+
+
+_KERNELS = Kernels(_build)
+
+
+def ready() -> bool:
+    """Whether the compiled rows run now (compiling on first use unless the process defers; see ``_numba``)."""
+    return ENABLED and bool(_KERNELS.get())
+
+
 def warm() -> None:
     """Load (or compile) the compiled code now: numba's first use in a process costs about a second."""
-    if ENABLED:
-        basis = np.array([[-1.0], [0.0], [1.0]])
-        solve_open(np.array([[0.0, 0.0, 1.0]]), np.full((1, 3), 1.0 / 3.0), np.zeros(1, dtype=np.int64),
-                   np.zeros((1, 3), dtype=bool), basis, np.full((1, 1), 0.1), np.zeros((1, 3)))
+    _KERNELS.warm()

@@ -45,11 +45,9 @@ Inputs are trusted: :mod:`ibe_core.planning` validates them.
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
-from ibe_core._numba import numba_or_none
+from ibe_core._numba import Kernels, numba_or_none
 from ibe_core.kernels import row_ids, segment_cumsum
 
 #: Peeling depths before the rows still short of their radius are sorted.
@@ -457,7 +455,14 @@ def _worst_rows_numpy(P2, rho_all, V: np.ndarray, rows: np.ndarray):
     return Q
 
 
-@functools.cache
+_KERNELS = Kernels(_compile)
+
+
 def _compiled():
     """The compiled kernels, built on first use (numba loads only when a sparse robust sweep needs it)."""
-    return _compile()
+    return _KERNELS.get()
+
+
+def warm() -> bool:
+    """Load (or compile) the kernels now; whether they run here."""
+    return _KERNELS.warm() is not None

@@ -43,21 +43,26 @@ Modelling choices
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
-from gymnasium.envs.classic_control.acrobot import AcrobotEnv
-from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
-from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
-from gymnasium.envs.classic_control.pendulum import PendulumEnv, angle_normalize
 
 from ibe_core.envs import physics
 from ibe_core.envs.physics import Axis, Constant, PhysicsSpec
+
+if TYPE_CHECKING:  # (gymnasium is imported where a world is simulated, not with the library)
+    from gymnasium.envs.classic_control.acrobot import AcrobotEnv
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+    from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
+    from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
 # --------------------------------------------------------------------------- gymnasium calls
 
 
 def cart_pole_env(constants: Mapping[str, float], num_envs: int) -> CartPoleVectorEnv:
     """Gymnasium's vector CartPole with the given constants (derived ones recomputed)."""
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv  # (gymnasium: only when simulating)
+
     env = CartPoleVectorEnv(num_envs=num_envs)
     env.reset(seed=0)
     for name, value in constants.items():
@@ -76,6 +81,8 @@ def simulate_cart_pole(constants, states, actions):
 
 
 def pendulum_env(constants: Mapping[str, float]) -> PendulumEnv:
+    from gymnasium.envs.classic_control.pendulum import PendulumEnv
+
     env = PendulumEnv(g=float(constants["g"]))
     env.m, env.l, env.max_torque = (float(constants[k]) for k in ("m", "l", "max_torque"))
     env.reset(seed=0)
@@ -101,11 +108,15 @@ def simulate_pendulum(constants, states, actions):
         _, r, _, _, _ = env.step(np.array([PENDULUM_FRACTIONS[a] * env.max_torque]))
         nxt[rows] = np.asarray(env.state).T
         reward[rows] = r
+    from gymnasium.envs.classic_control.pendulum import angle_normalize
+
     nxt[:, 0] = angle_normalize(nxt[:, 0])
     return nxt, reward, np.zeros(len(states), dtype=bool)
 
 
 def acrobot_env(constants: Mapping[str, float]) -> AcrobotEnv:
+    from gymnasium.envs.classic_control.acrobot import AcrobotEnv
+
     env = AcrobotEnv()
     env.reset(seed=0)
     env.LINK_LENGTH_1, env.LINK_LENGTH_2 = float(constants["link_length_1"]), float(constants["link_length_2"])
@@ -116,6 +127,8 @@ def acrobot_env(constants: Mapping[str, float]) -> AcrobotEnv:
 
 
 def mountain_car_env(constants: Mapping[str, float]) -> MountainCarEnv:
+    from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
+
     env = MountainCarEnv()
     env.reset(seed=0)
     env.force, env.gravity = float(constants["force"]), float(constants["gravity"])

@@ -5,7 +5,6 @@ import numbers
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from ibe_core.experiments.cells import METRICS
 
@@ -28,6 +27,8 @@ def t_half_width(std: np.ndarray, count: np.ndarray, level: float = 0.95) -> np.
     count = np.asarray(count, dtype=np.float64)
     out = np.full(np.broadcast(std, count).shape, np.nan)
     ok = count >= 2
+    from scipy import stats  # (scipy.stats costs most of a second to import: only when a summary is made)
+
     q = stats.t.ppf(0.5 + level / 2.0, np.where(ok, count - 1, 1.0))
     out[ok] = (q * std / np.sqrt(np.maximum(count, 1.0)))[ok]
     return out

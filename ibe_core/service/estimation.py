@@ -12,9 +12,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from ibe_core import estimation, experiments, theory
-from ibe_core._ibe import moment_jit
-from ibe_core._planning import dense_tv_jit
+from ibe_core import _numba, estimation, experiments, theory
 from ibe_core.checks import check_choice
 from ibe_core.experiments.figures import FIGURES, FIM_SECOND_MOMENT_BOUND
 from ibe_core.service.environment import state_labels
@@ -33,10 +31,13 @@ from ibe_core.service.params import (
 
 
 def warm_up() -> None:
-    """Load moment IBE's compiled code now (numba's first use in a process takes about a second), and the
-    dense TV worst case's (robust evaluations use it once loaded: ``ibe_core._planning.dense_tv_jit``)."""
-    moment_jit.warm()
-    dense_tv_jit.warm()
+    """Build the compiled code without making a visitor wait (:func:`ibe_core._numba.warm_in_background`).
+
+    Until it is loaded every page takes the numpy twins, which give the same answers
+    within their tested tolerance; a server started after ``python -m ibe_core warm``
+    loads it in about a second.
+    """
+    _numba.warm_in_background()
 
 #: Fig. 11 (``experiments.FIGURES[11]``), drawn from :func:`fim_view`'s rows.
 FIM_FIGURE = FIGURES[11]
