@@ -94,6 +94,7 @@ from ibe_core.checks import (
     as_index_array,
     as_reward_table,
     check_choice,
+    check_entries,
     check_gamma,
     check_kernel_pair,
     check_positive_int,
@@ -101,7 +102,7 @@ from ibe_core.checks import (
     check_real,
     check_rng,
 )
-from ibe_core.limits import MAX_ACTIONS, MAX_BASELINE_STEPS, MAX_SAMPLES
+from ibe_core.limits import MAX_ACTIONS, MAX_BASELINE_STEPS, MAX_SAMPLES, MAX_STATES
 from ibe_core.theory import tv_per_pair
 
 FQI_BACKENDS = ("fast", "pairs", "rows")
@@ -169,6 +170,8 @@ def check_transitions(transitions, n_states: int, n_actions: int, name: str = "t
     -------
     (s, a, s_next) : three int64 arrays of shape (n,)
     """
+    n_states = check_positive_int(n_states, "n_states")
+    n_actions = check_positive_int(n_actions, "n_actions")
     try:
         arrays = [np.asarray(getattr(transitions, f)) for f in ("s", "a", "s_next")]
     except AttributeError:
@@ -227,6 +230,7 @@ def q_learning_values(transitions, R, gamma, rng, config: QLearningConfig = QLea
     S, A = R.shape
     gamma = check_gamma(gamma)
     rng = check_rng(rng)
+    _check_config(config, QLearningConfig)
     s, a, s_next = check_transitions(transitions, S, A)
     # Plain Python lists: a sequential update loop on scalars is several times
     # faster on lists than on numpy element access.
@@ -274,6 +278,9 @@ def pair_inputs(features, n_actions: int) -> np.ndarray:
     S = phi.shape[0]
     if S == 0:
         raise ValueError(f"features has shape {phi.shape}; it needs one row per state")
+    if S > MAX_STATES:
+        raise ValueError(f"features has {S:,} rows (states); at most {MAX_STATES:,} are supported")
+    check_entries((S * n_actions, phi.shape[1] + 1 + n_actions), "the regression inputs (S * A, M + 1 + A)")
     if np.unique(phi, axis=0).shape[0] < S:
         phi = np.hstack([phi, np.arange(S, dtype=np.float64)[:, None]])
     onehot = np.eye(n_actions)
@@ -443,7 +450,13 @@ def _interpolating_backups(P_hat: np.ndarray, R: np.ndarray, gamma: float, itera
     return Q
 
 
-def _check_learning_inputs(R, gamma, features, rng):
+def _check_config(config, kind: type) -> None:
+    if not isinstance(config, kind):
+        raise ValueError(f"config must be a baselines.{kind.__name__}, got {type(config).__name__}")
+
+
+def _check_learning_inputs(R, gamma, features, rng, config=FQIConfig()):
+    _check_config(config, FQIConfig)
     R = as_reward_table(R)
     gamma = check_gamma(gamma)
     rng = check_rng(rng)
@@ -465,7 +478,7 @@ def fqi_values(transitions, R, gamma, features, rng, config: FQIConfig = FQIConf
     rng : numpy.random.Generator
     config : FQIConfig
     """
-    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng)
+    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng, config)
     s, a, s_next = check_transitions(transitions, *R.shape)
     return fitted_q_values(s, a, s_next, np.ones(s.size), R, gamma, phi, rng, config)
 
@@ -497,7 +510,7 @@ def iwfqi_values(
     rng : numpy.random.Generator
     config : FQIConfig
     """
-    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng)
+    R, gamma, phi, rng = _check_learning_inputs(R, gamma, features, rng, config)
     w_source = importance_weights(source_transitions, Ps, Pt)
     if Ps.shape[:2] != R.shape:
         raise ValueError(f"Ps has shape {np.shape(Ps)} but R has {R.shape}; expected (S, A, S) with (S, A) = R.shape")

@@ -20,6 +20,7 @@ import numpy as np
 from ibe_core.limits import (
     MAX_ACTIONS,
     MAX_ARRAY_ENTRIES,
+    MAX_FEATURES,
     MAX_ITERATIONS,
     MAX_MAGNITUDE,
     MAX_SAMPLES,
@@ -31,7 +32,7 @@ from ibe_core.limits import (
 
 ROW_SUM_TOL = 1e-9
 _REPR_DIGITS = 24
-_NUMERIC_KINDS = "biuf"
+_NUMERIC_KINDS = "iuf"
 
 __all__ = [
     "MAX_ACTIONS", "MAX_STATES", "ROW_SUM_TOL",
@@ -40,7 +41,7 @@ __all__ = [
     "check_entries", "check_gamma", "check_int", "check_kernel", "check_kernel_pair", "check_magnitude",
     "check_path", "check_policy", "check_positive_int", "check_probability", "check_radius", "check_real",
     "check_rewards", "check_rng", "check_scalar_radius", "check_seed", "check_sizes", "check_stopping",
-    "check_finite", "check_values", "show",
+    "check_finite", "check_moment_size", "check_values", "show",
 ]
 
 
@@ -68,6 +69,13 @@ def _is_real(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
+def _scalar(value):
+    """A 0-d array as the numpy scalar it holds (``np.array(0.9)`` is the number 0.9); anything else as is."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return value[()]
+    return value
+
+
 def _interval(low, high, low_open: bool = False, high_open: bool = False, integer: bool = False) -> str:
     """``"≥ 0"``, ``"in [0, 1)"``, ``"≤ 10"`` or ``""`` for the message of a range rule."""
     fmt = (lambda v: f"{int(v):,}") if integer else (lambda v: f"{v:g}")
@@ -86,6 +94,7 @@ def check_int(value, name: str, low: int | None = None, high: int | None = None)
 
     Message: ``"<name> must be a whole number ≥ 0, got -1"``.
     """
+    value = _scalar(value)
     rule = " ".join(filter(None, ("a whole number", _interval(low, high, integer=True))))
     if not _is_int(value):
         raise ValueError(f"{name} must be {rule}, got {show(value)}")
@@ -120,6 +129,7 @@ def check_real(
 
     A huge Python integer is compared exactly, never converted to ``inf``.
     """
+    value = _scalar(value)
     kind = "a number" if low > -math.inf and high < math.inf else "a finite number"
     rule = " ".join(filter(None, (kind, _interval(low, high, low_open, high_open))))
     if not _is_real(value):
@@ -239,6 +249,25 @@ def check_rng(rng) -> np.random.Generator:
 # --------------------------------------------------------------------------- sizes and arrays
 
 
+def check_moment_size(S: int, A: int, M: int, name: str = "features") -> None:
+    """Refuse moment side information whose solve would be too large, before anything is built.
+
+    ``M`` (features) is at most :data:`~ibe_core.limits.MAX_FEATURES`, and the
+    per-pair ``M x M`` systems of the exact solver, ``S * A * M * M`` numbers
+    in all, at most :data:`~ibe_core.limits.MAX_ARRAY_ENTRIES`.
+    """
+    if M > MAX_FEATURES:
+        raise ValueError(f"{name} has {M:,} columns (features M); at most {MAX_FEATURES:,} are supported "
+                         "(see ibe_core.limits)")
+    work = int(S) * int(A) * int(M) * int(M)
+    if work > MAX_ARRAY_ENTRIES:
+        raise ValueError(
+            f"moment side information with S = {S:,}, A = {A:,} and M = {M:,} {name} needs S x A x M x M = "
+            f"{work:,} numbers ({array_bytes(work)}); at most {MAX_ARRAY_ENTRIES:,} ({array_bytes(MAX_ARRAY_ENTRIES)}) "
+            "are supported (see ibe_core.limits)"
+        )
+
+
 def check_entries(shape, name: str, limit: int = MAX_ARRAY_ENTRIES) -> None:
     """Refuse, before allocating, an array of ``shape`` with more than ``limit`` entries."""
     entries = math.prod(int(d) for d in shape)
@@ -262,9 +291,12 @@ def _refuse_non_numeric(arr: np.ndarray, x, name: str) -> None:
             raise ValueError(f"{name}{list(where)} is {arr[where]}; entries must be real (no imaginary part)")
     elif kind == "O":
         for item in arr.flat:
-            if not _is_real(item) and not isinstance(item, (bool, np.bool_)):
+            if not _is_real(item):
                 what = type(item).__name__
                 raise ValueError(f"{name} must be a numeric array, got an entry {show(item)} of type {what}")
+    elif kind == "b":  # True is not the number 1 here: a flag passed where a number is meant is a mistake
+        got = f"the boolean {show(x)}" if arr.ndim == 0 else "booleans (dtype bool)"
+        raise ValueError(f"{name} must be numeric, got {got}; give numbers")
     elif kind not in _NUMERIC_KINDS:
         raise ValueError(f"{name} must be a numeric array, got dtype {arr.dtype}")
 

@@ -48,11 +48,17 @@ MAX_SEED = 2**63 - 1
 
 #: Iterations of one planning solve or evaluation.
 MAX_ITERATIONS = 10**7
+#: Seconds one planning solve or iterative evaluation may run; past it the loop stops and its result
+#: says ``converged=False`` (with a warning), as when ``max_iter`` runs out.
+MAX_SOLVE_SECONDS = 30.0
 #: Passes, trees and fitted backups of a model-free baseline (the work is their product with the sample size).
 MAX_BASELINE_STEPS = 10_000
 
 #: Support points of the FIM-trace program (its dual solve and feasibility LP take well under a second here).
 MAX_FIM_SUPPORT = 20_000
+#: Support points of the FIM-trace program with ``backend="cvxpy"`` (the conic solver took 58 s at 3,000
+#: points and returned a negative trace at 2,000).
+MAX_FIM_CVXPY_SUPPORT = 500
 #: Moment bounds of the FIM-trace program (powers ``x**m`` up to this order).
 MAX_FIM_MOMENTS = 10
 

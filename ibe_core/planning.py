@@ -74,6 +74,7 @@ from ibe_core._planning import TVModel, single_threaded_blas
 from ibe_core._planning.solvers import (
     PlanResult,
     check_mdp,
+    deadline,
     evaluate_policy,
     exact_solves_fit,
     finish,
@@ -278,9 +279,10 @@ def value_iteration(P, R, gamma, radius=0.0, tol: float = 1e-8, max_iter: int = 
     tol, max_iter = check_stopping(tol, max_iter)
     model = TVModel(P, R, gamma, rho)
     eps = tol * (1.0 - gamma)
+    end = deadline()
     with single_threaded_blas(not is_sparse(P)):
-        V, q, residual, sweeps = _value_iteration(model, np.zeros(model.S), eps, max_iter)
-    return finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter)
+        V, q, residual, sweeps = _value_iteration(model, np.zeros(model.S), eps, max_iter, end)
+    return finish(V, q.argmax(axis=1), residual, sweeps, sweeps, 0, eps, tol, gamma, max_iter, end=end)
 
 
 def evaluate(policy, P, R, gamma, radius=0.0, tol: float = 1e-10, max_iter: int = 100_000,

@@ -57,6 +57,7 @@ from ibe_core.checks import (
     as_float_array,
     check_choice,
     check_magnitude,
+    check_moment_size,
     check_real,
 )
 from ibe_core.kernels import check_kernel, check_kernel_pair, is_sparse, shape_of
@@ -167,6 +168,7 @@ class Moment(_Bounds):
 
     def __post_init__(self) -> None:
         phi = as_float_array(self.features, "features", ndim=2)
+        check_moment_size(phi.shape[0], 1, phi.shape[1])
         delta = _check_bound(self.delta, "delta", 3)
         if phi.shape[1] == 0:
             raise ValueError(f"features has shape {phi.shape}; it needs at least one feature (M >= 1)")
@@ -175,6 +177,7 @@ class Moment(_Bounds):
                 f"delta has shape {delta.shape} but features has shape {phi.shape}; "
                 f"delta must have shape (S, A, M) = ({phi.shape[0]}, A, {phi.shape[1]})"
             )
+        check_moment_size(*delta.shape)
         object.__setattr__(self, "features", _freeze(phi))
         object.__setattr__(self, "delta", _freeze(delta))
 
@@ -279,6 +282,8 @@ def check_side_info(info, shape: tuple[int, ...]) -> SideInfo:
             f"{info.kind} side information is for (S, A) = {tuple(info.shape)} but the kernel has "
             f"shape {tuple(shape)}; they must match"
         )
+    if isinstance(info, Moment):  # a Moment whose arrays were swapped after construction
+        check_moment_size(*info.delta.shape)
     return info
 
 
@@ -376,6 +381,7 @@ def _check_features(features, S: int) -> np.ndarray:
     phi = as_float_array(features, "features", ndim=2)
     if phi.shape[0] != S:
         raise ValueError(f"features has shape {phi.shape}; expected (S, M) with S = {S}")
+    check_moment_size(S, 1, phi.shape[1])  # before the (S, A, M) moments are computed
     return phi
 
 

@@ -103,7 +103,15 @@ from ibe_core.checks import (
     check_rewards,
 )
 from ibe_core.kernels import check_kernel, check_kernel_pair, is_sparse, row_sums, shape_of
-from ibe_core.limits import MAX_ARRAY_ENTRIES, MAX_DRAWS, MAX_FIM_MOMENTS, MAX_FIM_SUPPORT, MAX_MAGNITUDE, MIN_DRAWS
+from ibe_core.limits import (
+    MAX_ARRAY_ENTRIES,
+    MAX_DRAWS,
+    MAX_FIM_CVXPY_SUPPORT,
+    MAX_FIM_MOMENTS,
+    MAX_FIM_SUPPORT,
+    MAX_MAGNITUDE,
+    MIN_DRAWS,
+)
 
 #: Default support of the App. E.3 program (the paper does not give one).
 DEFAULT_SUPPORT = np.linspace(0.0, 1.0, 10)
@@ -319,8 +327,6 @@ def fim_trace_unconstrained(n, k: int) -> float:
 
 #: A bound set whose most even member has an entry below this is refused (the minimum is past ``n / FIM_MIN_ENTRY``).
 FIM_MIN_ENTRY = 1e-9
-#: Largest support on which the conic reference is tried when the dual solver's certificate fails.
-_FIM_CVXPY_SUPPORT = 500
 #: Certificate of the exact dual solver: bound excess and relative duality gap.
 _FIM_DUAL_TOL = 1e-10
 #: Relative agreement required between the solver's objective and the trace recomputed from its ``p``.
@@ -340,7 +346,7 @@ def fim_trace(n, moments_bound=None, support=None, backend: str = "fast") -> flo
     moments_bound : None or sequence of M floats, M <= limits.MAX_FIM_MOMENTS
         ``c_1..c_M``, bounds on the first ``M`` raw moments; None means no
         prior (the value is then ``n k^2``).
-    support : None or array_like of shape (k,), k <= limits.MAX_FIM_SUPPORT
+    support : None or array_like of shape (k,), k <= limits.MAX_FIM_SUPPORT (MAX_FIM_CVXPY_SUPPORT with cvxpy)
         The outcomes ``x_j``; default :data:`DEFAULT_SUPPORT`, 10 equally
         spaced points on ``[0, 1]`` (the paper does not say).  Every power
         ``x_j^M`` must be finite and at most ``limits.MAX_MAGNITUDE``.
@@ -368,9 +374,11 @@ def fim_trace(n, moments_bound=None, support=None, backend: str = "fast") -> flo
     x = DEFAULT_SUPPORT if support is None else as_float_array(support, "support", ndim=1)
     if x.size == 0:
         raise ValueError("support is empty; it needs at least one point")
-    if x.size > MAX_FIM_SUPPORT:
+    limit = MAX_FIM_CVXPY_SUPPORT if backend == "cvxpy" else MAX_FIM_SUPPORT
+    if x.size > limit:
         raise ValueError(
-            f"support has {x.size:,} points; at most {MAX_FIM_SUPPORT:,} are supported (see ibe_core.limits)"
+            f"support has {x.size:,} points; at most {limit:,} are supported with backend={backend!r} "
+            "(see ibe_core.limits)"
         )
     c = _check_moments(moments_bound)
     k = x.size
@@ -393,7 +401,7 @@ def fim_trace(n, moments_bound=None, support=None, backend: str = "fast") -> flo
     try:
         value, _ = _fim_dual(X, c)
     except RuntimeError:
-        if k > _FIM_CVXPY_SUPPORT:
+        if k > MAX_FIM_CVXPY_SUPPORT:
             raise
         return _fim_program(n, X, c)  # the conic reference, checked, where the dual's certificate failed
     return n * value

@@ -58,3 +58,34 @@ def test_docstring_examples_run(name):
     for test in _examples(name):
         runner.run(test)
     assert runner.failures == 0, f"{runner.failures} docstring example(s) of {name} failed (output above)"
+
+
+_SUPERSCRIPTS = str.maketrans("⁰¹²³⁴⁵⁶⁷⁸⁹", "0123456789")
+
+
+def _table_value(text: str) -> float:
+    """The number a limits-table cell states: ``2²⁷ = 134,217,728 (1 GiB of float64)``, ``10⁷``, ``2⁶³ − 1``."""
+    text = re.sub(r"\(.*?\)", "", text).split("=")[-1]
+    text = re.sub(r"\s*(bytes|[KMG]iB)\s*$", "", text.strip()).replace(",", "").replace("−", "-")
+    text = re.sub(r"(\d+)([⁰¹²³⁴⁵⁶⁷⁸⁹]+)", lambda m: f"{m[1]}**{m[2].translate(_SUPERSCRIPTS)}", text)
+    if not re.fullmatch(r"[\d.e+\-* ]+", text):
+        raise ValueError(f"not a number: {text!r}")
+    return float(eval(text))  # (digits, powers and signs only: checked just above)
+
+
+def test_the_limits_doc_states_every_limit_with_its_value():
+    from ibe_core import limits
+
+    rows = re.findall(r"^\| `([A-Z_]+)`(?:, `([A-Z_]+)`)? \| ([^|]+) \|", (ROOT / "docs/limits.md").read_text(
+        encoding="utf-8"), flags=re.M)
+    stated = {}
+    for first, second, value in rows:
+        if second:  # "5,000 and 100", "1e-150, 1e150"
+            values = re.split(r" and |, (?=\d)", value.strip())
+            stated[first], stated[second] = (_table_value(v) for v in values)
+        else:
+            stated[first] = _table_value(value)
+    names = {n for n in dir(limits) if n.isupper() and n not in ("MEMORY_BYTES", "MAX_ARRAY_BYTES")}
+    assert names <= set(stated), f"docs/limits.md does not list {sorted(names - set(stated))}"
+    for name in names:
+        assert stated[name] == pytest.approx(float(getattr(limits, name))), (name, stated[name])

@@ -570,7 +570,7 @@ ROWS = [
      r"5,000 x 100 x 5,000 = 2,500,000,000 entries \(18.6 GiB\); at most 134,217,728 \(1 GiB\)"),
     (lambda: theory.constrained_crb(np.full(40_000, 1 / 40_000), 10, np.ones(40_000)), ValueError,
      r"Cramér–Rao matrix would have 40,000 x 40,000 = 1,600,000,000 entries"),
-    (lambda: experiments.sweep("frozen_lake", runs=10**8), ValueError, r"= 13000000000 cells; at most 200,000"),
+    (lambda: experiments.sweep("frozen_lake", runs=10**8), ValueError, r"x 100000000 runs = \d+ cells; at most 200,000"),
     (lambda: TabularMDP(_big((5000, 100, 5000)), np.zeros((5000, 100)), 0.9), ValueError,
      r"P would have 5,000 x 100 x 5,000 = 2,500,000,000 entries"),
     (lambda: kernels.check_kernel(sp.csr_array((np.ones(3), [0, 1, 2], [0, 1, 2, 3]), shape=(3, 10**8))), ValueError,
@@ -584,9 +584,21 @@ ROWS = [
      r"source kernel is a dense .* but target is a scipy.sparse CSR"),
     (lambda: sampling.sample_counts(sp.csr_array(_rows(PT) * np.array([[1.0]] * 5 + [[0.98]])), 5, RNG), ValueError,
      r"^P row 5 \(s=2, a=1\) sums to 0.98; each row must sum to 1$"),
+    # moment side information: the feature count sizes the exact solver's work (refused before any moment)
+    (lambda: side_info.Moment(np.ones((4, 20_000)), np.full((4, 3, 20_000), 0.01)), ValueError,
+     r"features has 20,000 columns \(features M\); at most 256 are supported"),
+    (lambda: side_info.Moment(np.broadcast_to(1.0, (5000, 200)), np.broadcast_to(0.01, (5000, 2, 200))), ValueError,
+     r"needs S x A x M x M = 200,000,000 numbers"),
+    (lambda: side_info.oracle("moment", PS, PT, features=np.ones((S, 300))), ValueError,
+     r"features has 300 columns \(features M\); at most 256"),
+    (lambda: baselines.fqi(TR, R, 0.9, PHI, RNG, config=QLearningConfig()), ValueError,
+     r"config must be a baselines.FQIConfig, got QLearningConfig"),
+    (lambda: baselines.check_transitions(TR, 0, A), ValueError, r"n_states must be a whole number"),
     # hangs: capped (and the FIM program solved through its dual, fast up to the cap)
     (lambda: theory.fim_trace(10, [0.2], support=np.linspace(0, 1, 30_000)), ValueError,
      r"support has 30,000 points; at most 20,000"),
+    (lambda: theory.fim_trace(10, [0.2], support=np.linspace(0, 1, 600), backend="cvxpy"), ValueError,
+     r"support has 600 points; at most 500 are supported with backend='cvxpy'"),
     (lambda: _sweep(sample_sizes=range(1, 10**6 + 1)), ValueError, r"sample_sizes must hold at most 100 sizes, got 1,000,000"),
     # overflow from finite input
     (lambda: planning.solve(PT, np.full((S, A), 5e307), 0.9), ValueError, r"R\[0, 0\] is 5e\+307; entries must lie in"),
@@ -656,3 +668,27 @@ def test_accepted_extremes_give_finite_results():
         assert np.isfinite(theory.cramer_rao_diagonal([0.5, 0.5, 0.0], 1e-150, np.array([[1e150], [-1e150], [0]]))).all()
         assert np.isfinite(theory.constrained_crb([0.5, 0.5], 1e150, np.array([[1e150], [1.0]]))).all()
         assert np.isfinite(theory.fim_trace(1e150, [0.4], support=[0.0, 0.5, 1.0]))
+
+
+def test_a_zero_dimensional_array_is_the_number_it_holds():
+    V, pi = planning.solve(PT, R, np.array(0.9), radius=np.array(0.1))
+    V_ref, pi_ref = planning.solve(PT, R, 0.9, radius=0.1)
+    np.testing.assert_array_equal(V, V_ref)
+    with pytest.raises(ValueError, match=r"gamma must be a number in \[0, 1\)"):
+        planning.solve(PT, R, np.array(True))
+
+
+# (policy iteration on a small dense problem solves each policy exactly and is certified in a few steps)
+@pytest.mark.parametrize("solver", ["value_iteration", "evaluate"])
+def test_a_solve_stops_at_its_time_budget_and_says_so(monkeypatch, solver):
+    from ibe_core._planning import solvers
+
+    monkeypatch.setattr(solvers, "MAX_SOLVE_SECONDS", 0.0)
+    P = np.full((50, 2, 50), 1 / 50)  # (50 states: above the exact-solve shortcut of a tiny problem)
+    rewards = np.linspace(0, 1, 100).reshape(50, 2)
+    with pytest.warns(RuntimeWarning, match=r"time budget of 0 s \(ibe_core.limits.MAX_SOLVE_SECONDS\)"):
+        if solver == "evaluate":
+            planning.evaluate(np.zeros(50, int), P, rewards, 0.999999, radius=0.3, tol=1e-14, max_iter=10**6)
+        else:
+            result = getattr(planning, solver)(P, rewards, 0.999999, radius=0.3, tol=1e-14, max_iter=10**6)
+            assert not result.converged

@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -71,6 +72,7 @@ from ibe_core._planning import policy_solve
 from ibe_core._planning.sparse_tv import policy_sweep
 from ibe_core.checks import check_gamma, check_radius, check_rewards
 from ibe_core.kernels import check_kernel, is_sparse, shape_of
+from ibe_core.limits import MAX_SOLVE_SECONDS
 
 #: Dense policy evaluation by linear solves only up to this many states (an S x S factorisation).
 MAX_STATES_FOR_SOLVES = 2000
@@ -286,6 +288,7 @@ def evaluate_policy(model, pi: np.ndarray, tol: float, max_iter: int, start: np.
             return V
     apply, _ = _policy_operator(model, pi)
     best, since_best = math.inf, 0
+    end = deadline()
     for sweep in range(1, max_iter + 1):  # noqa: B007 - read after the loop
         Tv = apply(V)
         d = Tv - V
@@ -299,9 +302,10 @@ def evaluate_policy(model, pi: np.ndarray, tol: float, max_iter: int, start: np.
         V = Tv + gamma * shift
         since_best = 0 if spread < best else since_best + 1
         best = min(best, spread)
-        if since_best > STALL_STEPS:
+        if since_best > STALL_STEPS or time.monotonic() >= end:
             break
-    warn_not_converged(residual, tol, gamma, max_iter, exhausted=sweep >= max_iter)
+    warn_not_converged(residual, tol, gamma, max_iter, exhausted=sweep >= max_iter,
+                       timed_out=time.monotonic() >= end)
     return V
 
 
@@ -348,16 +352,22 @@ def _evaluate_partially(model, pi: np.ndarray, V: np.ndarray, target: float, exa
 # --------------------------------------------------------------------------
 
 
-def value_iteration(model, V: np.ndarray, eps: float, budget: int):
-    """Algorithm 1 from ``V``: sweep until ``||T V - V|| <= eps``, ``budget`` sweeps, or a stall.
+def deadline() -> float:
+    """The ``time.monotonic()`` by which a loop started now stops (:data:`~ibe_core.limits.MAX_SOLVE_SECONDS`)."""
+    return time.monotonic() + MAX_SOLVE_SECONDS
+
+
+def value_iteration(model, V: np.ndarray, eps: float, budget: int, end: float | None = None):
+    """Algorithm 1 from ``V``: sweep until ``||T V - V|| <= eps``, ``budget`` sweeps, a stall or time ``end``.
 
     Returns ``(V, q(V), residual, sweeps)``.
     """
+    end = deadline() if end is None else end
     q = model.q(V)
     Tv = best_value(q)  # T applied to V
     residual = best = float(np.abs(Tv - V).max())
     sweeps = since_best = 1
-    while residual > eps and sweeps < budget and since_best <= STALL_STEPS:
+    while residual > eps and sweeps < budget and since_best <= STALL_STEPS and time.monotonic() < end:
         V = Tv
         q = model.q(V)
         Tv = best_value(q)
@@ -380,6 +390,7 @@ def modified_policy_iteration(model, eps: float, tol: float, max_iter: int, exac
     iterations = solves = policy_sweeps = 0
     sweeps = 1
     best, since_best = math.inf, 0
+    end = deadline()
     while True:
         Tv, arg = greedy(q)
         d = Tv - V
@@ -387,11 +398,11 @@ def modified_policy_iteration(model, eps: float, tol: float, max_iter: int, exac
         certified = (V, residual) if residual <= eps else shifted_if_certified(V, Tv, d, gamma, eps)
         if certified is not None:
             return finish(certified[0], improve(q, pi, margin, (Tv, arg)), certified[1], iterations, sweeps, solves,
-                          eps, tol, gamma, max_iter, policy_sweeps)
+                          eps, tol, gamma, max_iter, policy_sweeps, end)
         shift, spread = macqueen_shift(d, gamma)
         since_best = 0 if spread < best else since_best + 1
         best = min(best, spread)
-        if since_best > STALL_STEPS or iterations >= max_iter:
+        if since_best > STALL_STEPS or iterations >= max_iter or time.monotonic() >= end:
             break
         iterations += 1
         previous, pi = pi, improve(q, pi, margin, (Tv, arg))
@@ -405,18 +416,20 @@ def modified_policy_iteration(model, eps: float, tol: float, max_iter: int, exac
         sweeps += 1
     budget = max_iter - iterations
     if budget > 0:
-        V, q, residual, n = value_iteration(model, V, eps, budget)
+        V, q, residual, n = value_iteration(model, V, eps, budget, end)
         iterations += n
         sweeps += n
         pi = q.argmax(axis=1)
-    return finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter, policy_sweeps)
+    return finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter, policy_sweeps, end)
 
 
-def finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter, policy_sweeps=0) -> PlanResult:
-    """The :class:`PlanResult` of a loop, warning if it is not certified."""
+def finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_iter, policy_sweeps=0,
+           end: float | None = None) -> PlanResult:
+    """The :class:`PlanResult` of a loop, warning if it is not certified (``end``: the loop's deadline)."""
     converged = residual <= eps
     if not converged:
-        warn_not_converged(residual, tol, gamma, max_iter, exhausted=iterations >= max_iter)
+        warn_not_converged(residual, tol, gamma, max_iter, exhausted=iterations >= max_iter,
+                           timed_out=end is not None and time.monotonic() >= end)
     return PlanResult(np.array(V, dtype=np.float64), np.asarray(pi, dtype=np.int64), int(iterations),
                       bool(converged), float(residual), int(sweeps), int(solves), int(policy_sweeps))
 
@@ -426,10 +439,14 @@ def finish(V, pi, residual, iterations, sweeps, solves, eps, tol, gamma, max_ite
 # --------------------------------------------------------------------------
 
 
-def warn_not_converged(residual: float, tol: float, gamma: float, max_iter: int, exhausted: bool = True) -> None:
-    """``RuntimeWarning`` for an uncertified answer: out of budget, or stalled at rounding."""
+def warn_not_converged(residual: float, tol: float, gamma: float, max_iter: int, exhausted: bool = True,
+                       timed_out: bool = False) -> None:
+    """``RuntimeWarning`` for an uncertified answer: out of iterations or time, or stalled at rounding."""
     bound = residual / (1 - gamma)
-    if exhausted:
+    if timed_out and not exhausted:
+        why = f"stopped at its time budget of {MAX_SOLVE_SECONDS:g} s (ibe_core.limits.MAX_SOLVE_SECONDS)"
+        hint = "raise tol, or lower gamma"
+    elif exhausted:
         why = f"stopped after max_iter = {max_iter} iterations"
         hint = "increase max_iter (or tol)"
     else:
