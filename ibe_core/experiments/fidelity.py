@@ -776,7 +776,8 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None, cpu_secon
         "it by its robust value on the TV ball of radius R around the target.",
         f"- **FQI with one sample per leaf is value iteration on the empirical kernel** wherever pairs are "
         f"observed: a fully grown tree returns each training target at its own input, so every fitted backup "
-        f"there is the empirical Bellman backup ({baselines.FQIConfig().iterations} backups). On frozen lake at n = {dev['fqi_n']} every pair "
+        f"there is the empirical Bellman backup ({baselines.FQIConfig().iterations} backups). "
+        f"On frozen lake at n = {dev['fqi_n']} every pair "
         f"is observed in {dev['fl_all_observed']} of {p.runs} runs, and FQI's target value equals vanilla's "
         f"in {dev['fqi_equal']} of {dev['fqi_runs']} runs (means {dev['fqi_mean']:.6f} and "
         f"{dev['vanilla_mean']:.6f}).",
