@@ -120,10 +120,11 @@ def warm_in_background() -> threading.Thread | None:
     filled numba's disk cache, a thread loads the code here (about a second)
     and the deferral ends.  Calls in between take the numpy twins, which the
     tests hold to the compiled paths' answers.  Returns the thread, or
-    ``None`` if there is nothing to compile or it has started already.
+    ``None`` if there is nothing to compile, everything is loaded already, or
+    it has started already.
     """
     global _deferring
-    if disabled() or importlib.util.find_spec("numba") is None:  # (without importing numba: half a second)
+    if _warmed or disabled() or importlib.util.find_spec("numba") is None:  # (find_spec: numba not imported)
         return None
     with _lock:
         if _deferring:

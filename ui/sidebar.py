@@ -100,7 +100,8 @@ BASE_CSS = """<style>
 # The metric rules name the value's own paragraph and outrank the body-text rule (which would shrink it).
 PRESENT_CSS = """<style>
 .stMainBlockContainer p, .stMainBlockContainer li { font-size: 1.25rem; }
-.stMainBlockContainer [data-testid="stMetricValue"], .stMainBlockContainer [data-testid="stMetricValue"] p { font-size: 3rem; }
+.stMainBlockContainer [data-testid="stMetricValue"],
+.stMainBlockContainer [data-testid="stMetricValue"] p { font-size: 3rem; }
 .stMainBlockContainer [data-testid="stMetricLabel"] p { font-size: 1.3rem; }
 </style>"""
 

@@ -15,10 +15,10 @@ import math
 from dataclasses import dataclass
 
 from ibe_core.service import maths
+from ibe_core.service.environment import environment_view
 from ibe_core.service.params import Params, method_label
 from ibe_core.service.policy import policy_view, robust_evaluation, robust_training
 from ibe_core.service.side_information import ALL_FEATURES, side_info_view
-from ibe_core.service.environment import environment_view
 
 #: The gap the first question asks about: a quarter of the probability moved, on average.
 GAP = 0.25
