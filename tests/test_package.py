@@ -9,6 +9,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
+from packaging.version import Version
 
 from ibe_core import cli
 
@@ -29,13 +32,28 @@ def test_console_script_points_at_the_cli():
     assert getattr(importlib.import_module(module), func) is cli.main
 
 
-def test_dependencies_match_the_requirements():
-    declared = {d.split(">")[0].split("<")[0].split("[")[0] for d in pyproject()["project"]["dependencies"]}
-    runtime = (ROOT / "requirements.txt").read_text().split("# Tests")[0]
-    required = {line.split(">")[0].split("[")[0] for line in runtime.splitlines()
-                if line and not line.startswith("#")}
-    assert declared == required
-    assert "gymnasium>=1.0,<2" in (ROOT / "requirements.txt").read_text()
+def _ranges(lines) -> dict[str, Requirement]:
+    reqs = [Requirement(line) for line in lines if line.strip() and not line.lstrip().startswith("#")]
+    return {canonicalize_name(r.name): r for r in reqs}
+
+
+def test_the_ranges_are_the_same_in_pyproject_and_requirements_in():
+    project = pyproject()["project"]
+    declared = _ranges(project["dependencies"] + project["optional-dependencies"]["test"])
+    listed = _ranges((ROOT / "requirements.in").read_text().splitlines())
+    assert {k: str(r) for k, r in declared.items()} == {k: str(r) for k, r in listed.items()}
+
+
+def test_the_lock_pins_every_requirement_within_its_range():
+    pins = {}
+    for line in (ROOT / "requirements.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            assert version and ";" not in version, f"requirements.txt line {line!r} is not an exact pin"
+            pins[canonicalize_name(name)] = Version(version)
+    for name, requirement in _ranges((ROOT / "requirements.in").read_text().splitlines()).items():
+        assert name in pins, f"{name} is required but not locked"
+        assert requirement.specifier.contains(pins[name]), f"{name}=={pins[name]} is outside {requirement}"
 
 
 def test_methods_through_python_m_and_the_console_script():
