@@ -37,6 +37,9 @@ MAX_SPARSE_STATES = 10**7
 
 #: Transitions in one sample.
 MAX_SAMPLES = 10**7
+#: Steps of one episode drawn by ``sampling.rollout`` (a Python loop of one row search per step: about
+#: 15 ms per 1,000 steps on a 442-state kernel, so one episode stays under 0.2 s).
+MAX_ROLLOUT_STEPS = 10_000
 #: Distinct sample sizes in one sweep.
 MAX_SWEEP_SIZES = 100
 #: Cells (method x setting x sample size x run) in one sweep.

@@ -19,6 +19,13 @@ changes nothing in floating point), so a seed gives *the same transitions*
 for a kernel and its sparse twin.  Counts of a sparse kernel are a sparse
 CSR ``(S*A, S)`` integer matrix holding only the observed transitions: a
 dense ``(S, A, S)`` count tensor of ``10**5`` states would not fit in memory.
+
+:func:`rollout` draws one episode of a policy by the same inversion, one
+step at a time, with *common random numbers*: step ``t`` uses the uniforms
+``u[t]`` drawn up front, whatever the kernel, so two kernels rolled out
+from the same start with generators of the same seed give episodes that
+differ only where the kernels' row CDFs place ``u[t]`` differently (with
+equal kernels, identical episodes).
 """
 from __future__ import annotations
 
@@ -27,9 +34,18 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ibe_core.checks import as_index_array, check_budget, check_entries, check_positive_int, check_rng
+from ibe_core.checks import (
+    as_index_array,
+    check_budget,
+    check_entries,
+    check_int,
+    check_policy,
+    check_positive_int,
+    check_rewards,
+    check_rng,
+)
 from ibe_core.kernels import check_kernel, is_sparse, segment_cumsum, shape_of
-from ibe_core.limits import MAX_ACTIONS, MAX_SAMPLES, MAX_SPARSE_STATES, MAX_STATES
+from ibe_core.limits import MAX_ACTIONS, MAX_ROLLOUT_STEPS, MAX_SAMPLES, MAX_SPARSE_STATES, MAX_STATES
 
 _CHUNK = 2**20
 
@@ -265,3 +281,96 @@ def sample_counts(P, n, rng, per_pair: bool = False):
     tr = sample_transitions(P, n, rng, per_pair)
     S, A = shape_of(P)
     return counts_from_transitions(tr, S, A, sparse=is_sparse(P))
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """One episode of ``T`` steps: ``states[t]`` --``actions[t]``--> ``states[t + 1]``, paying ``rewards[t]``.
+
+    Parameters
+    ----------
+    states : ndarray of shape (T + 1,), int64
+        ``states[0]`` is the start.
+    actions : ndarray of shape (T,), int64
+    rewards : ndarray of shape (T,), float64
+        ``R[states[t], actions[t]]``.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+
+    def __len__(self) -> int:
+        return self.actions.shape[0]
+
+
+def _next_state(P, row: int, u: float) -> int:
+    """Inversion of one row: the smallest ``j`` whose CDF exceeds ``u`` (never a state of probability 0).
+
+    The CDF is summed left to right and divided by its last entry, as :func:`cumulative_rows`
+    (dense) and :func:`cumulative_entries` (CSR, over the stored entries) do.
+    """
+    if is_sparse(P):
+        lo, hi = int(P.indptr[row]), int(P.indptr[row + 1])
+        F = np.cumsum(P.data[lo:hi])
+        return int(P.indices[lo + int(np.searchsorted(F / F[-1], u, side="right"))])
+    # (the last entry of F / F[-1] is exactly 1 > u: the search always lands inside the row)
+    F = np.cumsum(P[row // P.shape[1], row % P.shape[1]])
+    return int(np.searchsorted(F / F[-1], u, side="right"))
+
+
+def rollout(P, R, policy, start, steps, rng) -> Episode:
+    """One episode of ``policy`` on the kernel ``P`` from ``start``, ``steps`` steps long.
+
+    Step ``t`` draws the uniforms ``u[t] = (u_action, u_next)`` (all of them are drawn first,
+    ``rng.random((steps, 2))``): the action is the inversion of the policy's row at ``u_action``
+    (a deterministic policy's action whatever ``u_action``), the next state the inversion of
+    ``P[s, a]``'s CDF at ``u_next``.  Rolling two kernels out with generators of the same seed
+    therefore uses common random numbers: the episodes part only where the two CDFs place the same
+    ``u_next`` in different states.  No state ends an episode: an absorbing state (a physics
+    world's terminal state) repeats itself, and the toy-text worlds' holes and goals move on like
+    any other cell.
+
+    Parameters
+    ----------
+    P : array_like of shape (S, A, S), or CSR of shape (S * A, S)
+    R : array_like of shape (S, A)
+    policy : array_like of shape (S,), int, or (S, A) action probabilities
+    start : int in [0, S)
+    steps : int in [1, MAX_ROLLOUT_STEPS]
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    Episode
+        ``states`` (steps + 1,), ``actions`` (steps,), ``rewards`` (steps,).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ibe_core import envs, planning, sampling
+    >>> prob = envs.make("frozen_lake")
+    >>> _, pi = planning.solve(prob.target.P, prob.R, prob.gamma)
+    >>> ep = sampling.rollout(prob.target.P, prob.R, pi, 0, 20, np.random.default_rng(0))
+    >>> ep.states.shape, ep.actions.shape, ep.rewards.shape
+    ((21,), (20,), (20,))
+    >>> again = sampling.rollout(prob.target.P, prob.R, pi, 0, 20, np.random.default_rng(0))
+    >>> bool((ep.states == again.states).all())
+    True
+    """
+    P = check_kernel(P, "P")
+    S, A = shape_of(P)
+    R = check_rewards(R, S, A)
+    pi_cdf = np.cumsum(check_policy(policy, S, A), axis=1)
+    start = check_int(start, "start", 0, S - 1)
+    steps = check_positive_int(steps, "steps", MAX_ROLLOUT_STEPS)
+    u = check_rng(rng).random((steps, 2))
+    states = np.empty(steps + 1, dtype=np.int64)
+    actions = np.empty(steps, dtype=np.int64)
+    states[0] = start
+    for t in range(steps):
+        s = int(states[t])
+        cdf = pi_cdf[s]
+        actions[t] = int(np.searchsorted(cdf / cdf[-1], u[t, 0], side="right"))
+        states[t + 1] = _next_state(P, s * A + int(actions[t]), u[t, 1])
+    return Episode(states, actions, R[states[:-1], actions].astype(np.float64))

@@ -292,6 +292,8 @@ SPECS = [
     Spec(sampling.check_sample_size, {"n": 5}, {"n": "budget"}),
     Spec(sampling.sample_transitions, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng"}),
     Spec(sampling.sample_counts, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng"}),
+    Spec(sampling.rollout, {"P": PT, "R": R, "policy": np.zeros(S, dtype=int), "start": 0, "steps": 3, "rng": RNG},
+         {"P": "kernel", "R": "rewards", "policy": "policy", "start": "whole", "steps": "positive int", "rng": "rng"}),
     Spec(sampling.counts_from_transitions, {"tr": TR, "n_states": S, "n_actions": A},
          {"tr": "transitions", "n_states": "positive int", "n_actions": "positive int"}),
     # side information
@@ -454,6 +456,7 @@ EXEMPT = {
     "kernels.row_max": "inner helper on checked matrices (documented)",
     "kernels.check_sparse_bounds": "the sparse branch of side_info.Density (its messages: tests/test_sparse_kernels.py)",
     "sampling.inverse_cdf": "inner kernel on checked arrays (documented)",
+    "sampling.Episode": "a result record built by rollout",
     "side_info.excess": "documented as the unchecked twin of violation()",
     "side_info.InfeasibleSideInformation": "an exception type",
     "planning.PlanResult": "a result record built by the solvers",
