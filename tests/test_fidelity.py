@@ -112,3 +112,14 @@ def test_quick_doc_is_regenerated_identically(tmp_path):
 def test_quick_doc_same_on_threads_jobs_and_without_jit(tmp_path, extra_env, jobs):
     text = _generate(tmp_path, extra_env, jobs)
     assert text == QUICK_DOC.read_text(encoding="utf-8")
+
+
+def test_the_timing_sentence_states_only_what_was_measured(tmp_path):
+    one = fidelity.timing_sentence(600.0, 540.0, 1, 0)
+    assert "10.0 minutes of wall time and 9.0 minutes of CPU" in one and "`--jobs 1`, an empty cache" in one
+    two = fidelity.timing_sentence(300.0, 20.0, 2, None)
+    assert "of CPU" not in two and "`--jobs 2`, no cache" in two  # (the workers' CPU is not this process's)
+    (tmp_path / "ab").mkdir()
+    (tmp_path / "ab" / "cell.json").write_text("{}")
+    assert fidelity._cells_in(tmp_path) == 1 and fidelity._cells_in(None) is None
+    assert fidelity._cells_in(tmp_path / "missing") == 0

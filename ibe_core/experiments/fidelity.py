@@ -23,6 +23,7 @@ compiled kernels (``IBE_LAB_NO_JIT=1``) and for any ``--jobs``
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -727,8 +728,8 @@ def deviation_facts(d: Data) -> dict:
 # --------------------------------------------------------------------------- the doc
 
 
-def render(d: Data, claims: list[Claim], seconds: float | None = None, cpu_seconds: float | None = None) -> str:
-    """The markdown of the fidelity doc (``seconds``, ``cpu_seconds``: the measured times, full run only)."""
+def render(d: Data, claims: list[Claim], timing: str | None = None) -> str:
+    """The markdown of the fidelity doc (``timing``: the sentence on the run's measured time, full run only)."""
     p = d.plan
     dev = deviation_facts(d)
     sizes = ", ".join(map(str, p.sizes))
@@ -759,10 +760,8 @@ def render(d: Data, claims: list[Claim], seconds: float | None = None, cpu_secon
         lines += ["", "The quick run has small grids (few runs, three sizes): its numbers are checked by "
                   "`tests/test_fidelity.py` (`slow` tier) against this file, so a change that moves one fails "
                   "until the file is regenerated. The full run is [fidelity.md](fidelity.md)."]
-    elif seconds is not None:
-        cpu = "" if cpu_seconds is None else f" and {cpu_seconds / 60:.0f} minutes of CPU"
-        lines += ["", f"The full run took {seconds / 60:.0f} minutes of wall time{cpu} (`--jobs 1`, empty cache, "
-                  "at low priority on a shared two-core machine)."]
+    elif timing is not None:
+        lines += ["", timing]
     lines += ["", "## The claims", "",
               _md(["#", "claim (paper)", "the paper says", "measured here", "verdict", "root cause"],
                   [[str(i + 1), c.key, c.paper, c.measured, c.verdict, c.cause] for i, c in enumerate(claims)])]
@@ -866,16 +865,37 @@ def generate(quick: bool = False, out_dir="docs", n_jobs: int = 1, cache_dir=Non
              progress: Callable[[str], object] | None = None) -> Path:
     """Run the plan (:data:`QUICK` or :data:`FULL`), evaluate the claims and write the doc; returns its path."""
     plan = QUICK if quick else FULL
+    cached = _cells_in(cache_dir)
     t0, c0 = time.perf_counter(), time.process_time()
     data = gather(plan, cache_dir=cache_dir, n_jobs=n_jobs, progress=progress)
     claims = evaluate_claims(data)
-    seconds = None if quick else time.perf_counter() - t0
-    cpu = None if quick else time.process_time() - c0
+    timing = None if quick else timing_sentence(time.perf_counter() - t0, time.process_time() - c0, n_jobs, cached)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / plan.doc_name
-    path.write_text(render(data, claims, seconds, cpu), encoding="utf-8")
+    path.write_text(render(data, claims, timing), encoding="utf-8")
     return path
+
+
+def _cells_in(cache_dir) -> int | None:
+    """Cell files in the sweep cache before a run (``None``: no cache)."""
+    if cache_dir is None:
+        return None
+    folder = Path(cache_dir)
+    return sum(1 for _ in folder.rglob("*.json")) if folder.is_dir() else 0
+
+
+def timing_sentence(wall: float, cpu: float, n_jobs: int, cached: int | None) -> str:
+    """What the doc says about the run's time: wall time; CPU time where it was all in this process.
+
+    With worker processes (``n_jobs != 1``) the CPU spent in them is not this
+    process's, so only the wall time is stated.
+    """
+    cache = ("no cache" if cached is None else "an empty cache" if cached == 0
+             else f"a cache already holding {cached:,} cells")
+    cpu_part = f" and {cpu / 60:.1f} minutes of CPU" if n_jobs == 1 else ""
+    return (f"The full run took {wall / 60:.1f} minutes of wall time{cpu_part} (`--jobs {n_jobs}`, {cache}, "
+            f"on a {os.cpu_count()}-core machine).")
 
 
 __all__ = ["CLAIMS", "FULL", "QUICK", "Claim", "Data", "Plan", "evaluate_claims", "gather", "generate", "render",
