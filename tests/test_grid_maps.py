@@ -102,7 +102,8 @@ def test_grid_worlds_keep_row_and_column_numbers():
 def test_letters_contrast_with_their_cell():
     assert grid.text_color("#3b3b3b") == "white"  # a hole
     assert grid.text_color("#eef5fb") == "black"  # frozen
-    assert grid.text_color("rgb(0, 104, 55)") == "white"  # the dark green end of the value scale
+    assert grid.text_color("rgb(68, 1, 84)") == "white"  # the dark end of the value scale (viridis)
+    assert grid.text_color("rgb(253, 231, 37)") == "black"  # its light end
     fig = grid.map_figure(lake(4, 4))
     layer = glyph_layers(fig)[0]
     colors = dict(zip(layer.text, layer.textfont.color))
@@ -110,8 +111,7 @@ def test_letters_contrast_with_their_cell():
     values = np.linspace(0, 1, 16)
     fig = grid.policy_figure(lake(4, 4), [{"title": "x", "values": values, "policy": np.zeros(16, int)}])
     colors = glyph_layers(fig)[0].textfont.color
-    assert colors[0] == "white" and colors[-1] == "white"  # both dark ends of RdYlGn
-    assert "black" in colors  # the light middle
+    assert colors[0] == "white" and colors[-1] == "black"  # viridis runs from dark to light
 
 
 def test_taxi_marks_are_legible():

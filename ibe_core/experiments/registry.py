@@ -3,8 +3,9 @@
 IBE methods are the estimators of :data:`ibe_core.estimation.METHODS` (an
 estimate of the target kernel, then (robust) planning on it).  Baselines are
 the learners and planners of :mod:`ibe_core.baselines`.  The figures take
-names, colours and dash styles from here so a method looks the same in every
-figure, page and the CLI.
+names, colours, dash styles and markers from here (the styles themselves are
+written once, in :mod:`ibe_core.figures.palette`) so a method looks the same
+in every figure, page and the CLI.
 
 Kinds
 -----
@@ -25,6 +26,7 @@ from types import MappingProxyType
 
 from ibe_core import estimation
 from ibe_core.checks import check_choice, check_choices
+from ibe_core.figures.palette import method_style
 
 KINDS = ("estimator", "model_free", "planner")
 
@@ -39,38 +41,49 @@ class MethodInfo:
         Identifier used in data frames, the CLI and the cache key.
     label : str
         Display name.
-    color : str
-        CSS colour.
     kind : {"estimator", "model_free", "planner"}
-    dash : str
-        Plotly line dash (``"solid"``, ``"dash"``, ``"dot"``, ``"dashdot"``).
+
+    The colour, dash and marker are the palette's (:func:`ibe_core.figures.palette.method_style`).
     """
 
     name: str
     label: str
-    color: str
     kind: str
-    dash: str = "solid"
+
+    @property
+    def color(self) -> str:
+        """``#rrggbb``."""
+        return method_style(self.name).color
+
+    @property
+    def dash(self) -> str:
+        """Plotly line dash (``"solid"``, ``"dash"``, ``"dot"``, ``"dashdot"``): the method's kind."""
+        return method_style(self.name).dash
+
+    @property
+    def symbol(self) -> str:
+        """Plotly marker symbol, the second channel beside colour."""
+        return method_style(self.name).symbol
 
 
-_ESTIMATOR_STYLE = {
-    "vanilla": ("Vanilla IBE", "#7f7f7f", "solid"),
-    "vanilla_source": ("Vanilla + source prior", "#8c564b", "solid"),
-    "distance": ("Distance IBE", "#1f77b4", "solid"),
-    "moment": ("Moment IBE", "#ff7f0e", "solid"),
-    "density_global": ("Density IBE (global)", "#2ca02c", "solid"),
-    "density_local": ("Density IBE (local)", "#d62728", "solid"),
+_ESTIMATOR_LABELS = {
+    "vanilla": "Vanilla IBE",
+    "vanilla_source": "Vanilla + source prior",
+    "distance": "Distance IBE",
+    "moment": "Moment IBE",
+    "density_global": "Density IBE (global)",
+    "density_local": "Density IBE (local)",
 }
 
 BASELINES = (
-    MethodInfo("q_learning", "Q-learning", "#9467bd", "model_free", "dashdot"),
-    MethodInfo("fqi", "FQI", "#e377c2", "model_free", "dashdot"),
-    MethodInfo("iwfqi", "IWFQI", "#bcbd22", "model_free", "dashdot"),
-    MethodInfo("iwfqi_select", "IWFQI (select)", "#6b6ecf", "model_free", "dashdot"),
-    MethodInfo("dro", "DRO (source)", "#17becf", "planner", "dash"),
-    MethodInfo("dro_conservative", "Over-conservative DRO", "#393b79", "planner", "dash"),
-    MethodInfo("source_optimal", "Source", "#000000", "planner", "dot"),
-    MethodInfo("target_optimal", "Target", "#b8860b", "planner", "dot"),
+    MethodInfo("q_learning", "Q-learning", "model_free"),
+    MethodInfo("fqi", "FQI", "model_free"),
+    MethodInfo("iwfqi", "IWFQI", "model_free"),
+    MethodInfo("iwfqi_select", "IWFQI (select)", "model_free"),
+    MethodInfo("dro", "DRO (source)", "planner"),
+    MethodInfo("dro_conservative", "Over-conservative DRO", "planner"),
+    MethodInfo("source_optimal", "Source", "planner"),
+    MethodInfo("target_optimal", "Target", "planner"),
 )
 
 #: Reference lines drawn in every performance figure.
@@ -78,11 +91,8 @@ REFERENCE_METHODS = ("source_optimal", "target_optimal")
 
 
 def _estimators() -> tuple[MethodInfo, ...]:
-    out = []
-    for name in estimation.METHODS:
-        label, color, dash = _ESTIMATOR_STYLE.get(name, (name.replace("_", " ").title(), "#444444", "solid"))
-        out.append(MethodInfo(name, label, color, "estimator", dash))
-    return tuple(out)
+    return tuple(MethodInfo(name, _ESTIMATOR_LABELS.get(name, name.replace("_", " ").title()), "estimator")
+                 for name in estimation.METHODS)
 
 
 REGISTRY: Mapping[str, MethodInfo] = MappingProxyType({m.name: m for m in (*_estimators(), *BASELINES)})

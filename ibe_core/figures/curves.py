@@ -11,8 +11,8 @@ Pure plotly builders (no Streamlit) over the tidy rows of
 - :func:`panel_curves_figure` -- a metric against any column, panels by
   one or two columns, several curves per method (the studies).
 
-Names, colours and dash styles come from :mod:`ibe_core.experiments.registry`,
-so a method looks the same everywhere.
+Names come from :mod:`ibe_core.experiments.registry`, colours, dash styles and
+markers from :mod:`ibe_core.figures.palette`, so a method looks the same everywhere.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from plotly.subplots import make_subplots
 from ibe_core import envs as _envs
 from ibe_core.experiments.registry import REFERENCE_METHODS, method_info
 from ibe_core.experiments.summary import summarize, t_half_width
+from ibe_core.figures import palette
 
 
 def title_of(env: str) -> str:
@@ -49,11 +50,7 @@ SAMPLE_AXIS = "number of target samples n"
 
 def band_color(color: str, alpha: float = 0.18) -> str:
     """``"#rrggbb"`` -> ``"rgba(r, g, b, alpha)"`` for a translucent band."""
-    h = color.lstrip("#")
-    if len(h) != 6:
-        raise ValueError(f"colour {color!r} must be of the form '#rrggbb'")
-    r, g, b = (int(h[i:i + 2], 16) for i in (0, 2, 4))
-    return f"rgba({r}, {g}, {b}, {alpha})"
+    return palette.translucent(color, alpha)
 
 
 def _band(x, low, high, color: str, group: str, log_y: bool = False) -> go.Scatter | None:
@@ -92,7 +89,8 @@ def _mean_curve_spec(x, mean, ci, method: str, show_legend: bool, name: str | No
     label = name or info.label
     return dict(
         type="scatter", x=x, y=mean, mode="lines+markers", name=label, legendgroup=label, showlegend=show_legend,
-        line={"color": info.color, "dash": dash or info.dash, "width": 2}, marker={"size": 5},
+        line={"color": info.color, "dash": dash or info.dash, "width": 2},
+        marker={"size": 7, "symbol": info.symbol},
         customdata=np.nan_to_num(ci, nan=0.0),
         hovertemplate=f"{label}<br>n = %{{x}}<br>%{{y:.4g}} ± %{{customdata:.2g}}<extra></extra>",
     )
@@ -427,10 +425,9 @@ def selection_figure(summary: pd.DataFrame, title: str = "") -> go.Figure:
         ``experiments.selection.hit_rates`` rows (``env, n, hit_rate, ci_low, ci_high``).
     """
     fig = go.Figure()
-    palette = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
     for i, (env, t) in enumerate(summary.groupby("env", sort=False)):
         t = t.sort_values("n")
-        color = palette[i % len(palette)]
+        color = palette.categorical(i)
         band = _band(t["n"], t["ci_low"], t["ci_high"], color, env)
         if band is not None:
             fig.add_trace(band)

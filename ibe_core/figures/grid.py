@@ -19,29 +19,23 @@ import plotly.colors as pcolors
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from ibe_core.figures import palette
 from ibe_core.mdp import Layout
 
-# What each map character means to a visitor, and how it is painted.
+# What each map character means to a visitor, and how it is painted (palette.CELL_COLORS).
 # An environment may give its own meanings (e.g. Taxi's P is the pick-up);
 # the colour stays with the character.
-CELL_KINDS: dict[str, tuple[str, str]] = {
-    "S": ("start", "#6baed6"),
-    "F": ("free", "#eef5fb"),
-    ".": ("open cell", "#f4f4f4"),
-    "H": ("hole", "#3b3b3b"),
-    "P": ("prize", "#f2c94c"),
-    "G": ("goal", "#4caf50"),
-    "C": ("cliff", "#c0392b"),
-    "D": ("drop-off", "#4caf50"),
-    "W": ("wall", "#9e9e9e"),
-}
-_UNKNOWN_COLOR = "#d9c8e8"
+_MEANINGS = {"S": "start", "F": "free", ".": "open cell", "H": "hole", "P": "prize", "G": "goal", "C": "cliff",
+             "D": "drop-off", "W": "wall"}
+CELL_KINDS: dict[str, tuple[str, str]] = {k: (meaning, palette.CELL_COLORS[k]) for k, meaning in _MEANINGS.items()}
+_UNKNOWN_COLOR = palette.UNKNOWN_CELL
+_CLEAR = palette.translucent(palette.NEUTRAL["paper"], 0)  # invisible fill: hover and click targets only
 _EMPTY = ""
 
 # Unicode arrows for the 8 compass directions, counter-clockwise from "right".
 _ARROWS = ("→", "↗", "↑", "↖", "←", "↙", "↓", "↘")
 
-VALUE_COLORSCALE = "RdYlGn"
+VALUE_COLORSCALE = palette.VALUE_SCALE
 
 
 def cell_kind(label: str, meanings: Mapping[str, str] | None = None) -> tuple[str, str]:
@@ -126,20 +120,8 @@ def _under(title: str) -> dict:
             "yanchor": "bottom", "len": 0.6, "thickness": 14}
 
 
-def _luminance(rgb: str) -> float:
-    """Relative luminance (WCAG) of ``rgb(r, g, b)`` or ``#rrggbb``."""
-    if rgb.startswith("#"):
-        parts = [int(rgb[i:i + 2], 16) for i in (1, 3, 5)]
-    else:
-        parts = [float(v) for v in rgb[rgb.index("(") + 1:rgb.index(")")].split(",")[:3]]
-    lin = [(c / 255) / 12.92 if c / 255 <= 0.03928 else ((c / 255 + 0.055) / 1.055) ** 2.4 for c in parts]
-    return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
-
-
-def text_color(background: str) -> str:
-    """Black or white, whichever contrasts more with ``background`` (WCAG contrast ratio)."""
-    lum = _luminance(background)
-    return "black" if (lum + 0.05) / 0.05 >= 1.05 / (lum + 0.05) else "white"
+_luminance = palette.luminance
+text_color = palette.text_color
 
 
 def value_range(values: np.ndarray) -> tuple[float, float]:
@@ -222,7 +204,10 @@ def highlight(fig: go.Figure, layout: Layout, state: int | None, slice_index: in
         return
     r, c = (int(v) for v in layout.cells[int(state)])
     fig.add_shape(type="rect", x0=c - 0.5, x1=c + 0.5, y0=r - 0.5, y1=r + 0.5, xref=xref, yref=yref,
-                  line={"color": "#1f4fff", "width": 4}, fillcolor="rgba(0,0,0,0)", name="selected")
+                  line={"color": palette.role_color("selected"), "width": 5}, fillcolor=_CLEAR, name="selected")
+    # A white core inside the dark frame: the frame stays visible on the darkest and the palest cells alike.
+    fig.add_shape(type="rect", x0=c - 0.5, x1=c + 0.5, y0=r - 0.5, y1=r + 0.5, xref=xref, yref=yref,
+                  line={"color": palette.NEUTRAL["paper"], "width": 1.5}, fillcolor=_CLEAR, name="selected core")
 
 
 def _cell_layer(cells_rc: np.ndarray, text: Sequence[str], colors: Sequence[str], size: int, custom,
@@ -235,7 +220,7 @@ def _cell_layer(cells_rc: np.ndarray, text: Sequence[str], colors: Sequence[str]
     return go.Scatter(
         x=cells_rc[:, 1], y=cells_rc[:, 0], mode="markers+text", text=list(text),
         textfont={"size": size, "color": list(colors)}, textposition="middle center",
-        marker={"symbol": "square", "size": max(size * 2, 12), "color": "rgba(0,0,0,0)"},
+        marker={"symbol": "square", "size": max(size * 2, 12), "color": _CLEAR},
         customdata=custom, hovertext=list(hover), hovertemplate="%{hovertext}<extra></extra>",
         showlegend=False, name=name,
     )
@@ -313,14 +298,15 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
         fig.add_trace(
             go.Scatter(
                 x=[None], y=[None], mode="markers", name=f"{key if key != '.' else '·'}: {meaning}",
-                marker={"symbol": "square", "size": 14, "color": color, "line": {"width": 1, "color": "#555"}},
+                marker={"symbol": "square", "size": 14, "color": color,
+                        "line": {"width": 1, "color": palette.NEUTRAL["dim"]}},
                 showlegend=True, hoverinfo="skip",
             )
         )
     _grid_axes(fig, layout, cell)
     highlight(fig, layout, selected)
     fig.update_layout(
-        title=title, plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell),
+        title=title, plot_bgcolor=palette.NEUTRAL["paper"], margin=dict(_MARGIN), height=_height(rows, cell),
         legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom",
                 "font": {"size": MIN_FONT + 1}},
     )
@@ -366,7 +352,7 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
                          minlength=layout.shape[0] * layout.shape[1]).reshape(layout.shape)
     fig = go.Figure(
         go.Heatmap(
-            z=z, customdata=counts, colorscale="Viridis", colorbar=_under(value_label),
+            z=z, customdata=counts, colorscale=VALUE_COLORSCALE, colorbar=_under(value_label),
             xgap=1, ygap=1, name=title, hoverinfo="skip",
         )
     )
@@ -374,16 +360,17 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
     first = layout.slice_states(0)
     cells = layout.cells[first]
     hover = [f"({r},{c})<br>{value_label} {z[r, c]:.3g}<br>mean over {counts[r, c]} states" for r, c in cells]
-    fig.add_trace(_cell_layer(cells, [""] * first.size, ["black"] * first.size, MIN_FONT,
+    fig.add_trace(_cell_layer(cells, [""] * first.size, [palette.NEUTRAL["ink"]] * first.size, MIN_FONT,
                               [int(s) for s in first], "cells", hover))
     _grid_axes(fig, layout, cell)
     highlight(fig, layout, selected)
-    fig.update_layout(title=title, plot_bgcolor="white", margin=dict(_MARGIN), height=_height(layout.shape[0], cell))
+    fig.update_layout(title=title, plot_bgcolor=palette.NEUTRAL["paper"], margin=dict(_MARGIN),
+                      height=_height(layout.shape[0], cell))
     return fig
 
 
 TIED_NAME = "◆ tied: several actions equally good (the tie rule picked the arrow)"
-TIED_COLOR = "#6a3d9a"
+TIED_COLOR = palette.role_color("mark")
 
 
 def tied_states(tied: np.ndarray) -> np.ndarray:
@@ -404,7 +391,7 @@ def _tied_layer(fig: go.Figure, layout: Layout, tied: np.ndarray, states: np.nda
             x=cells[:, 1] + 0.32, y=cells[:, 0] - 0.32, mode="markers", name=TIED_NAME, legendgroup="tied",
             showlegend=first,
             marker={"symbol": "diamond", "size": max(7, int(0.2 * cell)), "color": TIED_COLOR,
-                    "line": {"color": "white", "width": 1}},
+                    "line": {"color": palette.NEUTRAL["paper"], "width": 1}},
             customdata=[int(s) for s in shown],
             hovertext=[f"state {s}: tied among " + ", ".join(names[a] for a in np.flatnonzero(tied[s]))
                        for s in shown],
@@ -509,7 +496,8 @@ def policy_figure(
         fig.add_trace(_cell_layer(np.column_stack([r_idx, c_idx]), shown, colors, glyph_font,
                                   [int(s) for s in states], f"{panel['title']} (cells)", hover), **where)
         if marked:
-            under = [value_colors([z[r, c]], low, high)[0] if np.isfinite(z[r, c]) else "#ffffff" for r, c in marked]
+            under = [value_colors([z[r, c]], low, high)[0] if np.isfinite(z[r, c]) else palette.EMPTY_CELL
+                     for r, c in marked]
             fig.add_trace(
                 go.Scatter(
                     x=[c - 0.3 for _, c in marked], y=[r - 0.28 for r, _ in marked],
@@ -531,7 +519,8 @@ def policy_figure(
     fig.update_annotations(font={"size": max(MIN_FONT + 2, min(18, int(0.35 * cell) + 8))})
     fig.update_layout(
         coloraxis={"colorscale": VALUE_COLORSCALE, "cmin": low, "cmax": high, "colorbar": _under(value_label)},
-        plot_bgcolor="white", margin=dict(_MARGIN), height=_height(rows, cell, count if stacked else 1),
+        plot_bgcolor=palette.NEUTRAL["paper"], margin=dict(_MARGIN),
+        height=_height(rows, cell, count if stacked else 1),
         # The only legend entry a policy map may have (the tied mark): top right, clear of the colour bar.
         legend={"orientation": "h", "yref": "container", "y": 0.995, "yanchor": "top", "x": 1, "xanchor": "right",
                 "font": {"size": MIN_FONT + 1}},

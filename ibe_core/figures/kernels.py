@@ -12,21 +12,29 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-# One colour per named distribution or policy, stable across pages.
-SERIES_COLORS: dict[str, str] = {
-    "source": "#1f77b4",
-    "target": "#d62728",
-    "vanilla": "#7f7f7f",
-    "estimate": "#2ca02c",
-    "constrained": "#2ca02c",
+from ibe_core.figures import palette
+
+# A series named after a role ("source Ps(·|s,a)", "constrained MLE") is drawn in the role's colour
+# (:data:`palette.ROLE_STYLES`), the same on every page; its first word names the role.
+SERIES_ROLES: dict[str, str] = {
+    "source": "source",
+    "target": "target",
+    "vanilla": "vanilla",
+    "estimate": "estimate",
+    "constrained": "estimate",
 }
-_PALETTE = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#ff7f0e", "#393b79", "#637939")
 
 
 def series_color(name: str, index: int = 0) -> str:
-    """Colour for a series: a fixed one for the named kinds, else a palette colour."""
-    key = name.split(" ")[0].lower()
-    return SERIES_COLORS.get(key, _PALETTE[index % len(_PALETTE)])
+    """Colour for a series: its role's for the named kinds, else the ``index``-th categorical colour."""
+    role = SERIES_ROLES.get(name.split(" ")[0].lower())
+    return palette.role_color(role) if role else palette.categorical(index)
+
+
+def series_marker(name: str, index: int = 0) -> dict:
+    """A bar's ``marker`` for a series: its role's colour and pattern, else a categorical colour."""
+    role = SERIES_ROLES.get(name.split(" ")[0].lower())
+    return palette.bar_marker(role) if role else {"color": palette.categorical(index)}
 
 
 def shown_states(dists: Mapping[str, np.ndarray], max_states: int = 24, min_mass: float = 1e-3) -> np.ndarray:
@@ -96,7 +104,7 @@ def distribution_bars(
         p = np.asarray(p, dtype=float)
         fig.add_trace(
             go.Bar(
-                x=x, y=p[keep], name=name, marker_color=series_color(name, i), customdata=full,
+                x=x, y=p[keep], name=name, marker=series_marker(name, i), customdata=full,
                 hovertemplate="next state %{customdata}<br>" + name + " probability %{y:.4f}<extra></extra>",
             )
         )
@@ -130,7 +138,7 @@ def tv_heatmap(
     fig = go.Figure(
         go.Heatmap(
             # A fixed scale from 0: equal gaps (the control problems) look equal, not like noise.
-            z=tv.T, x=list(state_labels), y=list(action_names), colorscale="Blues", zmin=0.0,
+            z=tv.T, x=list(state_labels), y=list(action_names), colorscale=palette.VALUE_SCALE, zmin=0.0,
             zmax=max(float(tv.max()), 1e-9), colorbar={"title": {"text": "TV"}, "tickformat": ".3f"},
             hovertemplate="state %{x}<br>action %{y}<br>TV %{z:.4f}<extra></extra>",
         )
@@ -166,7 +174,7 @@ def cramer_rao_figure(
         fig.add_trace(
             go.Bar(
                 x=axis_names(state_labels), y=c, name=f"{name} (trace {c.sum():.3g})",
-                marker_color=_PALETTE[i % len(_PALETTE)], customdata=list(state_labels),
+                marker_color=palette.categorical(i), customdata=list(state_labels),
                 hovertemplate="next state %{customdata}<br>variance bound %{y:.3g}<extra></extra>",
             )
         )
@@ -192,7 +200,7 @@ def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure
     fig = make_subplots(rows=1, cols=2, subplot_titles=["trace J (information)", "1 / trace J"])
     for i, (name, t) in enumerate(traces.items()):
         t = np.asarray(t, dtype=float)
-        color = _PALETTE[i % len(_PALETTE)]
+        color = palette.categorical(i)
         for col, y in ((1, t), (2, 1.0 / t)):
             fig.add_trace(
                 go.Scatter(
@@ -226,7 +234,7 @@ def value_bars(
     """
     values = np.asarray(values, dtype=float)
     if colors is None:
-        colors = [_PALETTE[i % len(_PALETTE)] for i in range(len(labels))]
+        colors = [palette.categorical(i) for i in range(len(labels))]
     fig = go.Figure(
         go.Bar(
             x=values, y=list(labels), orientation="h", name="value", marker_color=list(colors),
@@ -236,7 +244,8 @@ def value_bars(
     )
     if reference is not None:
         fig.add_vline(
-            x=float(reference), line_dash="dash", line_color="#d62728",
+            # The reference is the optimum on the true target: the target's colour, as on every curve.
+            x=float(reference), line_dash="dash", line_color=palette.role_color("target"),
             annotation_text=reference_label, annotation_position="top",
         )
     fig.update_layout(
@@ -261,11 +270,12 @@ def error_bound_bars(
     fig = go.Figure(
         [
             go.Bar(
-                x=list(labels), y=errors, name="evaluation error ‖V^π − V*‖∞", marker_color="#1f77b4",
+                x=list(labels), y=errors, name="evaluation error ‖V^π − V*‖∞", marker_color=palette.role_color("value"),
                 hovertemplate="%{x}<br>error %{y:.4g}<extra></extra>",
             ),
             go.Bar(
-                x=list(labels), y=bounds, name="bound 2γ·maxTV·span(R)/(1−γ)²", marker_color="#ff7f0e",
+                x=list(labels), y=bounds, name="bound 2γ·maxTV·span(R)/(1−γ)²",
+                marker_color=palette.role_color("bound"),
                 hovertemplate="%{x}<br>bound %{y:.4g}<extra></extra>",
             ),
         ]

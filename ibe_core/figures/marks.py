@@ -6,7 +6,9 @@ from collections.abc import Mapping
 
 import plotly.graph_objects as go
 
-MISSING_COLOR = "#666666"
+from ibe_core.figures import palette
+
+MISSING_COLOR = palette.NEUTRAL["dim"]
 
 
 def _axis_x(fig: go.Figure, axis: str, n: float) -> float:

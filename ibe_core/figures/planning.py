@@ -11,10 +11,10 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from ibe_core.figures import grid
+from ibe_core.figures import grid, palette
 from ibe_core.mdp import Layout
 
-MARK_COLOR = "#6a3d9a"
+MARK_COLOR = palette.role_color("mark")
 
 
 def mark_states(fig: go.Figure, layout: Layout, marked: np.ndarray, slice_index: int = 0, col: int = 1,
@@ -65,22 +65,25 @@ def residual_figure(residuals: np.ndarray, contraction: np.ndarray, n_changed: n
     """
     steps = np.arange(len(residuals))
     fig = make_subplots(specs=[[{"secondary_y": True}]])
-    fig.add_trace(go.Bar(x=steps, y=n_changed, name="states whose action changed", marker_color="#c7b8e0",
+    fig.add_trace(go.Bar(x=steps, y=n_changed, name="states whose action changed",
+                         marker_color=palette.translucent(MARK_COLOR, 0.35),
                          opacity=0.7), secondary_y=True)
     # Residuals can reach exactly 0 (a policy-iteration step that is already optimal): floor them for the log axis.
     floor = np.maximum(residuals, 1e-16)
     fig.add_trace(go.Scatter(x=steps, y=floor, mode="lines+markers", name="Bellman residual ‖TV_k − V_k‖∞",
-                             line={"color": "#1f77b4"}, marker={"size": 5}), secondary_y=False)
+                             line={"color": palette.role_color("value")}, marker={"size": 5}), secondary_y=False)
     if method == "vi":
         fig.add_trace(go.Scatter(x=steps, y=np.maximum(contraction, 1e-16), mode="lines", name="residual₀ · γᵏ",
-                                 line={"color": "#ff7f0e", "dash": "dash"}), secondary_y=False)
+                                 line={"color": palette.role_color("bound"), "dash": "dash"}), secondary_y=False)
     if tolerance is not None:
         fig.add_trace(go.Scatter(x=[0, max(len(steps) - 1, 1)], y=[tolerance, tolerance], mode="lines",
-                                 name="stop at tol (1 − γ)", line={"color": "#2ca02c", "dash": "dot"}),
+                                 name="stop at tol (1 − γ)",
+                                 line={"color": palette.role_color("reference"), "dash": "dot"}),
                       secondary_y=False)
-    fig.add_vline(x=k, line={"color": "#444", "width": 1})
+    fig.add_vline(x=k, line={"color": palette.NEUTRAL["dark"], "width": 1})
     fig.add_trace(go.Scatter(x=[k], y=[floor[k]], mode="markers", name=f"iteration {k}",
-                             marker={"size": 12, "color": "#d62728", "symbol": "circle-open", "line": {"width": 2}}),
+                             marker={"size": 12, "color": palette.role_color("selected"), "symbol": "circle-open",
+                                     "line": {"width": 2}}),
                   secondary_y=False)
     fig.update_yaxes(type="log", title_text="residual", exponentformat="power", secondary_y=False)
     top = int(np.max(n_changed)) if len(n_changed) else 0
@@ -96,7 +99,7 @@ def values_figure(values: np.ndarray, k: int, labels: Sequence[str] | None = Non
     """Iterate values per state as bars (for environments without a grid picture)."""
     v = np.asarray(values, dtype=float)
     names = list(labels) if labels is not None else [f"s{s}" for s in range(v.size)]
-    fig = go.Figure(go.Bar(x=names, y=v, marker_color="#1f77b4", name=f"V_{k}"))
+    fig = go.Figure(go.Bar(x=names, y=v, marker_color=palette.role_color("value"), name=f"V_{k}"))
     fig.update_layout(height=320, title=f"values after step {k}", margin={"l": 50, "r": 10, "t": 50, "b": 80},
                       xaxis={"showticklabels": v.size <= 40})
     return fig

@@ -12,7 +12,7 @@ import pandas as pd
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from ibe_core.figures import grid
+from ibe_core.figures import grid, palette
 from ibe_core.figures.kernels import axis_names
 from ibe_core.figures.planning import mark_states
 from ibe_core.mdp import Layout
@@ -27,11 +27,14 @@ def adversary_figure(view: Mapping) -> go.Figure:
     """
     x = axis_names(view["labels"])
     fig = make_subplots(specs=[[{"secondary_y": True}]])
-    fig.add_trace(go.Bar(x=x, y=view["nominal"], name="nominal row P̂(·|s,a)", marker_color="#1f77b4"))
-    fig.add_trace(go.Bar(x=x, y=view["worst"], name="worst case in the TV ball", marker_color="#d62728"))
-    fig.add_trace(go.Bar(x=x, y=-np.asarray(view["removed"]), name="mass taken away", marker_color="#f4a6a6"))
+    fig.add_trace(go.Bar(x=x, y=view["nominal"], name="nominal row P̂(·|s,a)",
+                         marker=palette.bar_marker("estimate")))
+    fig.add_trace(go.Bar(x=x, y=view["worst"], name="worst case in the TV ball",
+                         marker=palette.bar_marker("worst")))
+    fig.add_trace(go.Bar(x=x, y=-np.asarray(view["removed"]), name="mass taken away",
+                         marker_color=palette.translucent(palette.role_color("worst"), 0.4)))
     fig.add_trace(go.Scatter(x=x, y=view["values"], mode="lines+markers", name="V (robust value)",
-                             line={"color": "#333", "dash": "dot"}), secondary_y=True)
+                             line={"color": palette.role_color("value"), "dash": "dot"}), secondary_y=True)
     fig.update_yaxes(title_text="probability", secondary_y=False)
     fig.update_yaxes(title_text="V", showgrid=False, secondary_y=True)
     fig.update_layout(
@@ -69,12 +72,12 @@ def price_figure(rows: pd.DataFrame, tv_mean: float, tv_max: float, train_radius
                                  line={"color": part["color"].iloc[0], "dash": dash,
                                        "width": 3 if target else 2},
                                  marker={"size": 5, "symbol": "star" if target else "circle"}))
-    fig.add_vline(x=tv_mean, line={"color": "#888", "dash": "dot"}, annotation_text="mean TV(Ps, Pt)",
+    fig.add_vline(x=tv_mean, line={"color": palette.NEUTRAL["mid"], "dash": "dot"}, annotation_text="mean TV(Ps, Pt)",
                   annotation_position="top right")
-    fig.add_vline(x=tv_max, line={"color": "#bbb", "dash": "dot"}, annotation_text="max TV(Ps, Pt)",
+    fig.add_vline(x=tv_max, line={"color": palette.NEUTRAL["light"], "dash": "dot"}, annotation_text="max TV(Ps, Pt)",
                   annotation_position="bottom right")
     if train_radius is not None:
-        fig.add_vline(x=train_radius, line={"color": "#444", "width": 1})
+        fig.add_vline(x=train_radius, line={"color": palette.NEUTRAL["dark"], "width": 1})
     what = "robust target value at R" if column == "robust" else "target value (nominal)"
     axis = "training radius R′" if sets == ["tv"] else "training radius R′ (in each set's own divergence)"
     fig.update_layout(xaxis_title=axis, yaxis_title=what, height=420 + 20 * (len(sets) - 1),
@@ -92,12 +95,13 @@ def certificate_figure(table: pd.DataFrame) -> go.Figure:
     fig = go.Figure()
     fig.add_trace(go.Bar(x=x, y=table["certified lower bound"], name="certified lower bound",
                          marker={"color": list(table["color"]), "pattern": {"shape": "/"}}))
-    fig.add_trace(go.Bar(x=x, y=table["target value"], name="true target value", marker_color="#555"))
+    fig.add_trace(go.Bar(x=x, y=table["target value"], name="true target value",
+                         marker_color=palette.role_color("value")))
     broken = ~table["assumption holds"].astype(bool)
     if broken.any():
         fig.add_trace(go.Scatter(x=[v for v, b in zip(x, broken) if b], y=table["target value"][broken],
                                  mode="markers", name="radius misses Pt somewhere (no guarantee)",
-                                 marker={"symbol": "x", "size": 14, "color": "#d62728"}))
+                                 marker={"symbol": "x", "size": 14, "color": palette.role_color("mark")}))
     fig.update_layout(barmode="group", height=380, yaxis_title="state-average value",
                       margin={"l": 60, "r": 10, "t": 30, "b": 100}, legend={"orientation": "h", "y": -0.35})
     return fig

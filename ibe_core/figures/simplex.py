@@ -12,15 +12,22 @@ from collections.abc import Mapping
 import numpy as np
 import plotly.graph_objects as go
 
-REGION_COLOR = "rgba(31, 119, 180, 0.25)"
-REGION_LINE = "#1f77b4"
-LEVEL_COLOR = "#7f7f7f"
+from ibe_core.figures import palette
+
+# The feasible set is where the constrained estimate lives: the estimate's colour, translucent.
+REGION_COLOR = palette.translucent(palette.role_color("estimate"), 0.2)
+REGION_LINE = palette.role_color("estimate")
+LEVEL_COLOR = palette.role_color("reference")
+# point name -> its role (colour and marker from the palette, as in the bars beside the simplex)
+POINT_ROLES: dict[str, str] = {
+    "source Ps": "source",
+    "target Pt": "target",
+    "vanilla MLE": "vanilla",
+    "constrained MLE": "estimate",
+}
 # name -> (marker symbol, colour)
 POINT_STYLE: dict[str, tuple[str, str]] = {
-    "source Ps": ("square", "#ff7f0e"),
-    "target Pt": ("star", "#2ca02c"),
-    "vanilla MLE": ("x", "#d62728"),
-    "constrained MLE": ("diamond", "#1f77b4"),
+    name: (palette.role_style(role).symbol, palette.role_color(role)) for name, role in POINT_ROLES.items()
 }
 
 
@@ -59,7 +66,7 @@ def simplex_figure(view: Mapping, title: str = "") -> go.Figure:
     for name, point in view["points"].items():
         if point is None:
             continue
-        symbol, color = POINT_STYLE.get(name, ("circle", "#333"))
+        symbol, color = POINT_STYLE.get(name, ("circle", palette.NEUTRAL["dark"]))
         label = name if view["exact"].get(name) else f"{name} (projected)"
         hollow = name == "target Pt" and not view["inside"]
         if hollow:
@@ -67,7 +74,7 @@ def simplex_figure(view: Mapping, title: str = "") -> go.Figure:
             symbol += "-open"
         fig.add_trace(_ternary(point, mode="markers", name=label,
                                marker={"symbol": symbol, "size": 14 if name == "target Pt" else 11,
-                                       "color": color, "line": {"width": 1, "color": "#222"}},
+                                       "color": color, "line": {"width": 1, "color": palette.NEUTRAL["ink"]}},
                                hovertemplate=f"{name}<br>{labels[0]} %{{a:.3f}}<br>{labels[1]} %{{b:.3f}}<br>"
                                              f"{labels[2]} %{{c:.3f}}<extra></extra>"))
     axis = {"min": 0, "linewidth": 1, "ticks": "outside", "tickformat": ".1f"}
