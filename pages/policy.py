@@ -12,7 +12,7 @@ st.title("🎯 Policy")
 st.markdown(
     "Plan on the estimated kernel P̂, then deploy the policy in the **true target** world. Each arrow is "
     "the action the policy takes in that cell; the colour is the policy's value there on the target "
-    "(green good, red bad). Beside it: the best possible policy (planned on the true target) and the "
+    "(yellow high, dark purple low). Beside it: the best possible policy (planned on the true target) and the "
     "policy planned on the source alone. The score of a policy is its state-average target value:"
 )
 st.latex(r"\pi_{\hat P}(s)=\arg\max_a\Big[R(s,a)+\gamma\sum_{s'}\hat P(s'\mid s,a)\,V_{\hat P}(s')\Big],"

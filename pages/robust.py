@@ -99,7 +99,7 @@ with right:
                 "(see how the TV guarantees carry over above).")
 st.caption(
     "Left: higher is better; the dashed line is the best any policy can do on the target ball. Right: the "
-    "gap to that optimum in the worst state (blue) never exceeds the theorem's guarantee (orange), which is "
+    "gap to that optimum in the worst state (dark grey) never exceeds the theorem's guarantee (orange), which is "
     "a worst case and therefore loose. The over-conservative DRO has no such bound: its radius is not R′."
 )
 if abs(r_train - r_eval) > 1e-12 and uncertainty == "tv" and not data_driven:
