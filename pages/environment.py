@@ -4,6 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.figures.text import number
 from ui import cache, charts, clicks, downloads, sidebar, snippets, uploads
 from ui.figures import grid, kernels
 
@@ -48,7 +49,7 @@ cols[0].metric("states |S|", view["n_states"])
 cols[1].metric("actions |A|", view["n_actions"])
 cols[2].metric("discount γ", f"{view['gamma']:.3g}")
 cols[3].metric("mean TV(Ps, Pt)", f"{view['mean_tv']:.3f}")
-cols[4].metric("rewards", f"{view['reward_min']:g} … {view['reward_max']:g}")
+cols[4].metric("rewards", f"{number(view['reward_min'], 'g')} … {number(view['reward_max'], 'g')}")
 snippets.reproduce("environment", cfg)
 if view["changes"]:
     st.markdown("**What changed physically** (source → target): " + "; ".join(view["changes"]) + ".")
@@ -85,7 +86,7 @@ with st.container():
         ),
         key="env_kernel",
     )
-    st.caption(f"Reward R(s, a) = {rows['reward']:g}, the same in both worlds.")
+    st.caption(f"Reward R(s, a) = {number(rows['reward'], 'g')}, the same in both worlds.")
 
 if view["max_tv"] - view["min_tv"] <= FLAT_TV * max(view["max_tv"], 1e-12):
     st.info(f"Every state–action pair has the same gap here, TV(Ps, Pt) ≈ {view['mean_tv']:.3f} (from "

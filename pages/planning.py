@@ -6,6 +6,7 @@ import time
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.figures.text import number
 from ui import cache, charts, maths, sidebar, snippets
 from ui.figures import planning as planning_figures
 
@@ -66,7 +67,7 @@ def draw(step: int, tag: str = "") -> None:
         m[0].metric("iterations to certify", K, help="until ‖TV − V‖∞ ≤ tol (1 − γ), tol = 1e-8")
         m[1].metric(f"Bellman residual at k = {step}", f"{res['residuals'][step]:.2e}")
         m[2].metric("actions changed at this step", int(res["n_changed"][step]))
-        m[3].metric("average V_k", f"{res['values'][step].mean():.3f}")
+        m[3].metric("average V_k", number(res['values'][step].mean()))
     title = (f"{'sweep' if method == 'vi' else 'step'} {step}: V_k and its greedy actions"
              f" ({maths.KERNEL_LABELS[kernel]}, R′ = {radius:.2f})")
     if view["layout"] is None:

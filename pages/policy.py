@@ -4,6 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.figures.text import number, signed
 from ui import cache, charts, clicks, downloads, maths, query, sidebar, snippets
 from ui.figures import grid
 
@@ -40,8 +41,8 @@ cols = st.columns(len(labels) + 1)
 best = panels["Target-optimal"]["performance"]
 for col, label in zip(cols, labels):
     perf = panels[label]["performance"]
-    col.metric(label, f"{perf:.3f}",
-               delta=None if label == "Target-optimal" else f"{perf - best:+.3f} vs optimum")
+    col.metric(label, number(perf),
+               delta=None if label == "Target-optimal" else f"{signed(perf - best)} vs optimum")
 cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
                 help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")
 
@@ -87,7 +88,7 @@ else:
     chosen = query.markdown(view["state_labels"][picked])
     st.markdown(f"**Selected: {chosen}** (click a cell to choose another) — " + "; ".join(
         f"{label}: {query.markdown(view['action_names'][int(panels[label]['policy'][picked])])} "
-        f"{glyphs[int(panels[label]['policy'][picked])]}, value {float(panels[label]['values'][picked]):.3f}"
+        f"{glyphs[int(panels[label]['policy'][picked])]}, value {number(panels[label]['values'][picked])}"
         for label in labels))
     notes = [f"n = {cfg.n} target samples (seed {cfg.seed}); hover a cell for its state, action and value."]
     if view["meanings"]:
@@ -102,8 +103,7 @@ else:
     if any(tied.values()):
         notes.append("◆ marks a state whose best actions tie on the kernel planned on (within twice the planning "
                      "tolerance): its arrow is the solver's pick among them, and another pick is just as good "
-                     "there — though not necessarily on the target. Tied states: "
-                     + ", ".join(f"{label} {k}" for label, k in tied.items()) + ".")
+                     f"there — though not necessarily on the target. Tied states: {grid.tied_counts(tied)}.")
     notes.append("Change the budget n in the sidebar to see the estimator's policy approach the optimal one.")
     st.caption(" ".join(notes))
 

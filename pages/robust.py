@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import streamlit as st
 
+from ibe_core.figures.text import number, signed
 from ibe_core.service import policy as plans
 from ui import cache, charts, maths, pins, sidebar, snippets
 from ui.figures import kernels
@@ -65,9 +66,9 @@ if missing:
         st.stop()
 top = ours.loc[ours["value"].idxmax()]
 m = st.columns(3)
-m[0].metric("robust optimum on the target", f"{best['value']:.3f}")
-m[1].metric(f"best trained policy: {top['policy']}", f"{top['value']:.3f}",
-            delta=f"{top['value'] - best['value']:+.3f} vs optimum")
+m[0].metric("robust optimum on the target", number(best['value']))
+m[1].metric(f"best trained policy: {top['policy']}", number(top['value']),
+            delta=f"{signed(top['value'] - best['value'])} vs optimum")
 checked = ours.dropna(subset=["within_bound"])
 m[2].metric("evaluation error within bound",
             f"{int(checked['within_bound'].sum())} of {len(checked)}" if len(checked) else "—",

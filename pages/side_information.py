@@ -4,6 +4,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.figures.text import signed
 from ui import cache, charts, maths, sidebar, snippets
 from ui.figures import kernels
 
@@ -55,7 +56,7 @@ m[0].metric("true target inside the set?", "yes" if res["inside"] else "no")
 m[1].metric("samples of this pair", res["pair_samples"], help=f"out of n = {cfg.n} in all")
 m[2].metric("TV to target, vanilla", f"{res['tv_vanilla']:.3f}")
 m[3].metric("TV to target, constrained", f"{res['tv_constrained']:.3f}",
-            delta=f"{res['tv_constrained'] - res['tv_vanilla']:+.3f}", delta_color="inverse")
+            delta=signed(res['tv_constrained'] - res['tv_vanilla']), delta_color="inverse")
 snippets.reproduce("side_information", cfg, kind=kind, feature_map=feature_map, mode=mode, amount=amount, s=s, a=a)
 
 charts.show(

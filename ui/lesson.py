@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import streamlit as st
 
+from ibe_core.figures.text import number
 from ibe_core.service import lesson as questions
 from ui import cache, sidebar
 
@@ -87,7 +88,7 @@ def _reveal(i: int, guess: str) -> None:
         f"{'Right' if right else 'Not this time'}: the answer is **{res['answer']}**. {res['why']}")
     cols = st.columns(len(res["numbers"]))
     for col, (label, value) in zip(cols, res["numbers"].items()):
-        col.metric(label, f"{value:.3f}" if isinstance(value, float) else str(value))
+        col.metric(label, number(value) if isinstance(value, float) else str(value))
 
 
 def _teacher(i: int) -> None:

@@ -15,6 +15,7 @@ import pandas as pd
 import streamlit as st
 
 from ibe_core import service, theory
+from ibe_core.figures.text import number, signed
 from ibe_core.service import maths as views
 from ibe_core.service import policy as plans
 from ui import cache, charts
@@ -223,9 +224,9 @@ def adversary_section(cfg, view_env: dict, r_train: float, trained: bool = False
     with section_errors():
         res = adversary_view(cfg.env, cfg.params, cfg.n, cfg.seed, kernel, r_train, s, a, trained)
         m = st.columns(3)
-        m[0].metric("expected next value, nominal", f"{res['nominal_value']:.3f}")
-        m[1].metric("… in the worst case", f"{res['worst_value']:.3f}",
-                    delta=f"{res['worst_value'] - res['nominal_value']:+.3f}")
+        m[0].metric("expected next value, nominal", number(res['nominal_value']))
+        m[1].metric("… in the worst case", number(res['worst_value']),
+                    delta=signed(res['worst_value'] - res['nominal_value']))
         m[2].metric("mass moved", f"{res['moved']:.3f}", help=f"at most R′ = {r_train:.2f}")
         charts.show(robustness.adversary_figure(res), key="robust_adversary")
         st.caption("Next states are ordered by V, best first (the dotted line, right axis). Robust policy's "
@@ -316,8 +317,8 @@ def certificate_section(cfg, r_train: float, delta: float) -> None:
         m[0].metric("mean radius chosen (all policies)", f"{table['mean radius'].mean():.3f}")
         m[1].metric("coverage on this instance", f"{100 * table['coverage'].min():.0f} %",
                     help="The smallest, over the policies, share of pairs where TV(P̂, Pt) ≤ radius.")
-        m[2].metric(f"best certified lower bound: {best['policy']}", f"{best['certified lower bound']:.3f}",
-                    delta=f"true target value {best['target value']:.3f}", delta_color="off")
+        m[2].metric(f"best certified lower bound: {best['policy']}", number(best['certified lower bound']),
+                    delta=f"true target value {number(best['target value'])}", delta_color="off")
         charts.show(robustness.certificate_figure(table), key="robust_certificate")
         shown = table.drop(columns="color").copy()
         shown["coverage"] = [f"{100 * v:.1f} %" for v in shown["coverage"]]
@@ -344,9 +345,9 @@ def robust_plain_section(cfg, view_env: dict, r_train: float, r_eval: float, unc
     with section_errors():
         res = robust_vs_plain(cfg.env, cfg.params, cfg.n, cfg.seed, method, r_train, r_eval, uncertainty)
         m = st.columns(3)
-        m[0].metric("plain policy, robust target value", f"{res['plain']['performance']:.3f}")
-        m[1].metric("robust policy, robust target value", f"{res['robust']['performance']:.3f}",
-                    delta=f"{res['robust']['performance'] - res['plain']['performance']:+.3f}")
+        m[0].metric("plain policy, robust target value", number(res['plain']['performance']))
+        m[1].metric("robust policy, robust target value", number(res['robust']['performance']),
+                    delta=signed(res['robust']['performance'] - res['plain']['performance']))
         m[2].metric("states acting differently", res["differ"])
         if view_env["layout"] is None:
             st.info("This environment has no grid picture; the metrics above compare the two policies.")
@@ -418,8 +419,8 @@ def ab_policy_section(cfg, method: str, res: dict, view_env: dict) -> None:
         a_label, b_label = next(iter(a_res["panels"])), next(iter(res["panels"]))
         a_perf, b_perf = a_res["panels"][a_label]["performance"], res["panels"][b_label]["performance"]
         m = st.columns(4)
-        m[0].metric(f"A: {a_label}", f"{a_perf:.3f}")
-        m[1].metric(f"B: {b_label}", f"{b_perf:.3f}", delta=f"{b_perf - a_perf:+.3f} vs A")
+        m[0].metric(f"A: {a_label}", number(a_perf))
+        m[1].metric(f"B: {b_label}", number(b_perf), delta=f"{signed(b_perf - a_perf)} vs A")
         m[2].metric("A: same action as optimal", f"{100 * a_res['agreement']:.0f} %")
         m[3].metric("B: same action as optimal", f"{100 * res['agreement']:.0f} %",
                     delta=f"{100 * (res['agreement'] - a_res['agreement']):+.0f} pts vs A")
@@ -445,8 +446,8 @@ def ab_robust_section(cfg, r_train: float, r_eval: float, table, view_env: dict,
         merged["B − A"] = merged["value B"] - merged["value A"]
         best_a, best_b = a_table["value"].iloc[1:].max(), table["value"].iloc[1:].max()
         m = st.columns(2)
-        m[0].metric("A: best trained policy", f"{best_a:.3f}")
-        m[1].metric("B: best trained policy", f"{best_b:.3f}", delta=f"{best_b - best_a:+.3f} vs A")
+        m[0].metric("A: best trained policy", number(best_a))
+        m[1].metric("B: best trained policy", number(best_b), delta=f"{signed(best_b - best_a)} vs A")
         st.dataframe(merged, hide_index=True, key="ab_robust_table")
         a_res = robust_vs_plain(pinned["env"], pinned["params"], pinned["n"], pinned["seed"], pinned["method"],
                                 pinned["R_train"], pinned["R_eval"], a_set)

@@ -20,6 +20,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from ibe_core.figures import palette
+from ibe_core.figures.text import number
 from ibe_core.mdp import Layout
 
 # What each map character means to a visitor, and how it is painted (palette.CELL_COLORS).
@@ -156,11 +157,7 @@ def value_colors(values: np.ndarray, low: float, high: float, colorscale: str = 
 
 def tick_text(values: Sequence[float]) -> list[str]:
     """Short labels for physical axis values (3 significant digits, no ``-0``)."""
-    out = []
-    for v in values:
-        text = f"{float(v):.3g}"
-        out.append("0" if text in ("-0", "-0.0") else text)
-    return out
+    return [number(v, ".3g") for v in values]
 
 
 def _grid_axes(fig: go.Figure, layout: Layout, cell: int, row: int | None = None, col: int | None = None,
@@ -376,6 +373,14 @@ TIED_COLOR = palette.role_color("mark")
 def tied_states(tied: np.ndarray) -> np.ndarray:
     """States with more than one tied action, bool (S,), from a (S, A) tie mask."""
     return np.asarray(tied, dtype=bool).sum(axis=1) > 1
+
+
+def tied_counts(counts: Mapping[str, int]) -> str:
+    """``"Density IBE (local), n = 2000: 0; Target-optimal: 3"``: the number of tied states per map.
+
+    A colon after each label and semicolons between them: labels carry commas and numbers of their own.
+    """
+    return "; ".join(f"{label}: {int(k)}" for label, k in counts.items())
 
 
 def _tied_layer(fig: go.Figure, layout: Layout, tied: np.ndarray, states: np.ndarray, cell: int, where: dict,

@@ -13,6 +13,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from ibe_core.figures import palette
+from ibe_core.figures.text import number
 
 # A series named after a role ("source Ps(·|s,a)", "constrained MLE") is drawn in the role's colour
 # (:data:`palette.ROLE_STYLES`), the same on every page; its first word names the role.
@@ -238,7 +239,7 @@ def value_bars(
     fig = go.Figure(
         go.Bar(
             x=values, y=list(labels), orientation="h", name="value", marker_color=list(colors),
-            text=[f"{v:.3f}" for v in values], textposition="auto",
+            text=[number(v) for v in values], textposition="auto",
             hovertemplate="%{y}<br>%{x:.4f}<extra></extra>",
         )
     )
