@@ -1,6 +1,7 @@
 """Figure defects a lecture ran into: each test fails on the behaviour it replaced."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from ibe_core.figures import grid, kernels
@@ -29,3 +30,17 @@ def test_tied_counts_keep_each_count_with_its_label():
     text = grid.tied_counts({"Density IBE (local), n = 2000": 0, "Target-optimal": 3})
     assert text == "Density IBE (local), n = 2000: 0; Target-optimal: 3"
     assert "2000 0" not in text
+
+
+def test_fig11s_constant_gain_is_visible():
+    # Fig. 11's prior multiplies the trace by about 1.12 at every n: a sliver on log axes.
+    sizes = np.array([1.0, 10.0, 100.0, 1000.0])
+    without = 7.0 * sizes
+    fig = kernels.fim_figure(sizes, {"without prior": without, "with prior": 1.12 * without})
+    right = [t for t in fig.data if t.xaxis == "x2"]
+    gain = next(t for t in right if t.name == "with prior")
+    np.testing.assert_allclose(gain.y, 1.12)
+    axis = fig.layout.yaxis2
+    assert axis.type == "linear"
+    # The gain's line sits well clear of the baseline at 1 on the drawn range.
+    assert (1.12 - 1.0) / (axis.range[1] - axis.range[0]) > 0.3

@@ -155,12 +155,12 @@ def test_tv_heatmap_is_actions_by_states():
     assert list(fig.data[0].y) == ["l", "r"]
 
 
-def test_fim_figure_draws_trace_and_inverse():
+def test_fim_figure_draws_trace_and_its_gain():
     sizes = np.array([1, 10, 100])
     fig = kernels.fim_figure(sizes, {"without prior": np.array([2.0, 20.0, 200.0])})
     np.testing.assert_allclose(fig.data[0].y, [2, 20, 200])
-    np.testing.assert_allclose(fig.data[1].y, [0.5, 0.05, 0.005])
-    assert fig.layout.xaxis.type == "log" and fig.layout.yaxis2.type == "log"
+    np.testing.assert_allclose(fig.data[1].y, [1, 1, 1])  # the baseline over itself
+    assert fig.layout.xaxis.type == "log" and fig.layout.yaxis.type == "log"
 
 
 def test_value_and_bound_bars():

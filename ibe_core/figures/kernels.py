@@ -32,6 +32,9 @@ def series_color(name: str, index: int = 0) -> str:
     return palette.role_color(role) if role else palette.categorical(index)
 
 
+_SERIES_DASHES = ("solid", "dash", "dot", "dashdot")
+
+
 def series_marker(name: str, index: int = 0) -> dict:
     """A bar's ``marker`` for a series: its role's colour and pattern, else a categorical colour."""
     role = SERIES_ROLES.get(name.split(" ")[0].lower())
@@ -188,31 +191,48 @@ def cramer_rao_figure(
 
 
 def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure:
-    """Worst-case FIM trace vs sample size (left) and its inverse (right), log axes (Fig. 11).
+    """Worst-case FIM trace vs sample size (left, log axes) and each trace over the first one (right) (Fig. 11).
+
+    The trace grows like n for every prior, so on log axes a constant gain (×1.12 for Fig. 11's prior)
+    is a sliver between two lines that look the same; the right panel divides it out and draws the ratio
+    on a linear axis, where a constant gain is a flat line above 1.
 
     Parameters
     ----------
     sizes : ndarray of shape (K,)
         Sample sizes n.
     traces : mapping name -> ndarray of shape (K,)
-        Optimal values of the App. E.3 program, e.g. ``{"without prior": ..., "with prior": ...}``.
+        Optimal values of the App. E.3 program, e.g. ``{"without prior": ..., "with prior": ...}``; the
+        first is the baseline of the ratios.
     """
     sizes = np.asarray(sizes, dtype=float)
-    fig = make_subplots(rows=1, cols=2, subplot_titles=["trace J (information)", "1 / trace J"])
+    names = list(traces)
+    base = np.asarray(traces[names[0]], dtype=float) if names else np.ones_like(sizes)
+    fig = make_subplots(rows=1, cols=2, subplot_titles=[
+        "trace J (information)", f"gain: trace J ÷ trace J {names[0]}" if names else "gain"])
+    ratios = []
     for i, (name, t) in enumerate(traces.items()):
         t = np.asarray(t, dtype=float)
-        color = palette.categorical(i)
-        for col, y in ((1, t), (2, 1.0 / t)):
+        ratio = t / base
+        ratios.append(ratio)
+        # Dash as a second channel: the series are told apart without their colour.
+        line = {"color": palette.categorical(i), "dash": _SERIES_DASHES[i % len(_SERIES_DASHES)]}
+        for col, y, what in ((1, t, "trace J %{y:.4g}"), (2, ratio, "× %{y:.3f}")):
             fig.add_trace(
                 go.Scatter(
-                    x=sizes, y=y, name=name, mode="lines+markers", line={"color": color},
+                    x=sizes, y=y, name=name, mode="lines+markers", line=line,
                     legendgroup=name, showlegend=col == 1,
-                    hovertemplate="n = %{x}<br>%{y:.4g}<extra>" + name + "</extra>",
+                    hovertemplate="n = %{x}<br>" + what + "<extra>" + name + "</extra>",
                 ),
                 row=1, col=col,
             )
     fig.update_xaxes(type="log", title_text="sample size n")
-    fig.update_yaxes(type="log")
+    fig.update_yaxes(type="log", row=1, col=1)
+    # Linear, and wide enough around 1 that a gain of a few per cent is visible and labelled.
+    finite = np.concatenate([r[np.isfinite(r)] for r in ratios]) if ratios else np.ones(1)
+    low, high = min(1.0, float(finite.min())), max(1.0, float(finite.max()))
+    pad = max(0.05, 0.15 * (high - low))
+    fig.update_yaxes(type="linear", range=[low - pad, high + pad], tickformat=".2f", row=1, col=2)
     fig.update_layout(
         height=380, margin={"l": 60, "r": 10, "t": 50, "b": 50},
         legend={"orientation": "h", "y": -0.25, "x": 0, "xanchor": "left", "yanchor": "top"},
