@@ -71,6 +71,8 @@ elif view["layout"] is not None:
                     key="env_map", on_select=pick, selection_mode="points", columns=view["layout"].shape[1])
 else:
     st.info("This environment has no grid picture.")
+if view["terminal_note"]:  # gymnasium's users expect holes and goals to end an episode
+    st.caption(view["terminal_note"])
 with st.container():
     st.subheader("One pair: where does the agent go next?")
     c1, c2 = st.columns(2)

@@ -5,7 +5,7 @@ import streamlit as st
 
 from ibe_core import service
 from ibe_core.figures.text import number, signed
-from ui import cache, charts, clicks, downloads, maths, query, sidebar, snippets
+from ui import cache, charts, clicks, downloads, maths, query, sidebar, snippets, watch
 from ui.figures import grid
 
 sidebar.show("Policy")
@@ -107,4 +107,5 @@ else:
     notes.append("Change the budget n in the sidebar to see the estimator's policy approach the optimal one.")
     st.caption(" ".join(notes))
 
+watch.episode_section(cfg, view, method, res)
 maths.ab_policy_section(cfg, method, res, view)

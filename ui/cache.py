@@ -145,6 +145,22 @@ def policy_view(env, params, method, n, seed) -> dict:
 
 @_budgeted
 @_data
+def rollout_view(env, params, method, n, seed, plan, start, steps, episode_seed) -> dict:
+    # The plan is the page's own (cached) policy number ``plan``: walking it never plans again.
+    panels = list(policy_view(env, params, method, n, seed)["panels"].values())
+    if not 0 <= plan < len(panels):
+        raise ValueError(f"plan must be one of 0 to {len(panels) - 1}, got {plan!r}")
+    return service.rollout_view(env, params, panels[plan]["policy"], start, steps, episode_seed)
+
+
+@_budgeted
+@_data
+def pair_convergence(env, params, method, s, a, seed) -> dict:
+    return service.pair_convergence(env, params, method, s, a, seed)
+
+
+@_budgeted
+@_data
 def robust_training(env, params, n, seed, train_radius, uncertainty, delta) -> dict:
     # No defaults: st.cache_data keys on the arguments as passed, so every caller spells them all out
     # and shares one entry.

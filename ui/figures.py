@@ -26,6 +26,7 @@ from ibe_core.figures import grid as _grid
 from ibe_core.figures import kernels as _kernels
 from ibe_core.figures import planning as _planning
 from ibe_core.figures import robustness as _robustness
+from ibe_core.figures import rollout as _rollout
 from ibe_core.figures import simplex as _simplex
 
 #: Figures kept per builder; a figure is tens of kilobytes, so this bounds the cache to a few MB.
@@ -62,5 +63,6 @@ grid = SharedBuilders(_grid)
 kernels = SharedBuilders(_kernels)
 planning = SharedBuilders(_planning)
 robustness = SharedBuilders(_robustness)
+rollout = SharedBuilders(_rollout)
 simplex = SharedBuilders(_simplex)
 figure_for = shared(_figures.figure_for)

@@ -28,6 +28,8 @@ CRB_SIZES = (1, 10, 100, 1000, 10000)
 EST_SIZES = (1, 5, 10, 50, 100, 500, 1000, 5000, 10000)
 EXP_SIZES = (1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000)
 MAX_PARAM_INT = 2**31 - 1
+#: Steps of the Policy page's episode (frames of its animation).
+ROLL_STEPS = (5, 100)
 #: The largest iteration k a Planning link may name (the page shows at most the last one it computed).
 MAX_PLAN_ITER = 1_000_000
 #: Settings keys of the Side-information page's three corner pickers (their defaults depend on the pair).
@@ -81,6 +83,12 @@ def page_fields(view: Mapping, maps: list[str], figure: int | None) -> list[quer
         query.choice("compare", "policy_compare", ["auto", "side", "one", "stacked"]),
         query.integer("panel", "policy_panel", 0, 2),
         query.flag("vals", "policy_values"),
+        query.integer("eplan", "roll_plan", 0, 2),
+        query.choice("efrom", "roll_from", ["start", "selected"]),
+        query.integer("esteps", "roll_steps", *ROLL_STEPS),
+        query.integer("eseed", "roll_seed", 0, MAX_SEED),
+        query.choice("pest", "pair_method", estimators),
+        query.choice("pn", "pair_n", list(service.PAIR_SIZES)),
         query.flag("present", "present"),
         query.number("rtrain", "robust_train_radius", *RADIUS),
         query.number("reval", "robust_eval_radius", *RADIUS),

@@ -59,12 +59,20 @@ DEFAULTS: dict[str, object] = {
     "est_runs": 3,
     "crb_n": 100,
     "fim_mean_bound": service.FIM_MEAN_BOUND,
+    # ... and its scrubber over one pair's sample size (ui.watch).
+    "pair_method": "density_local",
+    "pair_n": 10,
     # Policy page.
     "policy_method": "density_local",
     "policy_slice": 0,
     "policy_compare": "auto",
     "policy_panel": 0,
     "policy_values": False,
+    # Its episode ("Watch one episode", ui.watch): which plan, from where, how long, its seed.
+    "roll_plan": 0,
+    "roll_from": "start",
+    "roll_steps": 30,
+    "roll_seed": 0,
     "present": False,
     # Robust page: the paper's experiments use R = R' = 0.1.
     "robust_train_radius": 0.1,

@@ -63,10 +63,12 @@ from ibe_core.service.environment import (
 )
 from ibe_core.service.estimation import (
     FIM_FIGURE,
+    PAIR_SIZES,
     TV_COLUMNS,
     TV_REFERENCE,
     cramer_rao_view,
     fim_view,
+    pair_convergence,
     tv_error_runs,
     tv_error_size,
     warm_up,
@@ -115,6 +117,7 @@ from ibe_core.service.policy import (
     robust_evaluation,
     robust_training,
     robust_view,
+    rollout_view,
 )
 from ibe_core.service.side_information import (
     ALL_FEATURES,
@@ -147,6 +150,7 @@ __all__ = [
     "MAX_SIZES",
     "ONE_HOT",
     "OVER_CONSERVATIVE",
+    "PAIR_SIZES",
     "Params",
     "Progress",
     "SIDE_INFO_MODES",
@@ -182,6 +186,7 @@ __all__ = [
     "kernel_rows",
     "method_color",
     "method_label",
+    "pair_convergence",
     "params_key",
     "parse_map",
     "policy_file",
@@ -194,6 +199,7 @@ __all__ = [
     "robust_evaluation",
     "robust_training",
     "robust_view",
+    "rollout_view",
     "side_info_view",
     "slice_names",
     "state_labels",

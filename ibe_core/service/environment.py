@@ -17,6 +17,19 @@ SLICE_NOTES: dict[str, str] = {
     "taxi": "passenger 1/3 = waiting at the pick-up P, 2/3 = riding in the taxi, 3/3 = delivered at the drop-off D",
 }
 
+#: What ends an episode in each world, where a visitor (used to gymnasium, where holes and goals end it)
+#: would guess wrong.  The paper's toy-text kernels (Table 3) give every cell the same kind of row.
+TERMINAL_NOTES: dict[str, str] = {
+    "frozen_lake": "Holes and the goal are not terminal here: as in the paper's Table 3 they have rows like any "
+                   "other cell, so an episode goes on from them (in gymnasium's FrozenLake it ends there). A move "
+                   "towards a hole costs −1, towards the prize pays +5 and towards the goal its goal reward.",
+    "cliff_walking": "The goal is not terminal here: as in the paper's Table 3 it has a row like any other cell, so "
+                     "an episode goes on from it (in gymnasium's CliffWalking it ends there). A move into the cliff "
+                     "costs −100 and sends the agent back to the start, as in gymnasium.",
+    "taxi": "Delivering the passenger does not end the episode here: as in the paper's Table 3 the delivered "
+            "states have rows like any other, so the taxi drives on (in gymnasium's Taxi it ends there).",
+}
+
 
 def env_names() -> list[str]:
     """The environments the dashboard offers: every registered one (``envs.names``), in its order."""
@@ -108,6 +121,25 @@ def action_names(prob: ShiftProblem) -> tuple[str, ...]:
     return tuple(f"a{a}" for a in range(prob.n_actions))
 
 
+def start_state(prob: ShiftProblem) -> int | None:
+    """The state of the layout's start cell ``S`` (the first state placed there), ``None`` without one."""
+    layout = prob.layout
+    if layout is None:
+        return None
+    drawn = (layout.cells >= 0).all(axis=1)  # (a state the map leaves out has no cell)
+    labels = np.asarray(layout.labels, dtype=object)[layout.cells[:, 0], layout.cells[:, 1]]
+    starts = np.flatnonzero((labels == "S") & drawn)
+    return int(starts[0]) if starts.size else None
+
+
+def terminal_note(env: str) -> str:
+    """What ends an episode in ``env``, where that needs saying (:data:`TERMINAL_NOTES`; empty otherwise).
+
+    The physics worlds say it themselves (their ``terminal`` state, ``envs.describe_shift``).
+    """
+    return TERMINAL_NOTES.get(env, "")
+
+
 def environment_view(env: str, params: Params) -> dict:
     """Everything the Environment page draws.
 
@@ -122,7 +154,9 @@ def environment_view(env: str, params: Params) -> dict:
         ``slices`` (list of str: names of the layout's slices, see :func:`slice_names`),
         ``slice_note`` (str: what the slices mean, where that needs saying),
         ``changes`` (list of str: what changed physically, ``envs.describe_shift``; empty but for
-        the physics worlds), ``name`` (str: the problem's name).
+        the physics worlds), ``name`` (str: the problem's name), ``start`` (int or None: the state of
+        the map's start cell, :func:`start_state`), ``terminal_note`` (str: what ends an episode,
+        where a visitor would guess wrong, :func:`terminal_note`).
     """
     prob = problem(env, params)
     tv = tv_per_pair(prob.source.P, prob.target.P)
@@ -145,6 +179,8 @@ def environment_view(env: str, params: Params) -> dict:
         "slice_note": SLICE_NOTES.get(env, ""),
         "changes": envs.describe_shift(prob) if is_physics(env) else [],
         "name": str(prob.name),
+        "start": start_state(prob),
+        "terminal_note": terminal_note(env),
     }
 
 

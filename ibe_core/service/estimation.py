@@ -12,8 +12,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from ibe_core import _numba, estimation, experiments, theory
-from ibe_core.checks import check_choice
+from ibe_core import _numba, estimation, experiments, sampling, side_info, theory
+from ibe_core.checks import check_choice, check_seed
 from ibe_core.experiments.figures import FIGURES, FIM_SECOND_MOMENT_BOUND
 from ibe_core.service.environment import state_labels
 from ibe_core.service.params import (
@@ -99,6 +99,49 @@ def tv_error_runs(
         raise ValueError("choose at least one estimator")
     runs = check_count(runs, "runs", 1, MAX_RUNS)
     return size_by_size(sizes, lambda n: size_run(env, params, methods, n, runs, seed), progress)
+
+
+#: The sample sizes of one pair the Estimation page's scrubber steps through.
+PAIR_SIZES = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000)
+
+
+def pair_convergence(env: str, params: Params, method: str, s: int, a: int, seed: int,
+                     sizes: Sequence[int] = PAIR_SIZES) -> dict:
+    """One pair's estimate as its samples grow: ``method`` and vanilla from the first ``n`` draws of Pt[s, a].
+
+    The draws are nested: ``max(sizes)`` next states are drawn from ``Pt[s, a]`` once (by inversion,
+    ``default_rng(seed)``) and size ``n`` uses the first ``n``, so moving from one size to the next
+    adds samples instead of drawing new ones.  Only pair ``(s, a)`` has samples; the estimators see
+    the whole problem (``method``'s oracle side information is the problem's).
+
+    Returns
+    -------
+    dict with ``sizes`` (ndarray (K,)), ``target``, ``source`` (ndarray (S,): the pair's rows),
+    ``counts`` (ndarray (K, S): the pair's counts at each size), ``estimates`` (dict method -> ndarray
+    (K, S), vanilla first), ``tv`` (dict method -> ndarray (K,): TV to the target row) and
+    ``tv_source`` (float: TV of the source row, the error of ignoring the samples).
+    """
+    prob = problem(env, params)
+    s, a = check_pair(prob, s, a)
+    method = check_choice(method, estimation.METHODS, "method")
+    sizes = check_sizes(sizes)
+    rng = np.random.default_rng(check_seed(seed, "sampling seed"))
+    Ps, Pt = prob.source.P, prob.target.P
+    F = sampling.cumulative_rows(Pt[s, a][None, None, :])
+    draws = sampling.inverse_cdf(F, np.zeros(sizes[-1], dtype=np.int64), rng.random(sizes[-1]))
+    counts = np.zeros((len(sizes), prob.n_states), dtype=np.int64)
+    estimates = {label: np.empty((len(sizes), prob.n_states)) for label in dict.fromkeys(("vanilla", method))}
+    infos = {m: None if m in estimation.VANILLA else side_info.oracle(m, Ps, Pt, features=prob.features)
+             for m in estimates}
+    pair_counts = np.zeros(Pt.shape, dtype=np.int64)
+    for k, n in enumerate(sizes):
+        counts[k] = np.bincount(draws[:n], minlength=prob.n_states)
+        pair_counts[s, a] = counts[k]
+        for m, info in infos.items():
+            estimates[m][k] = estimation.estimate_with(m, pair_counts, Ps, info)[s, a]
+    tv = {m: 0.5 * np.abs(rows - Pt[s, a]).sum(axis=1) for m, rows in estimates.items()}
+    return {"sizes": np.array(sizes), "target": Pt[s, a].copy(), "source": Ps[s, a].copy(), "counts": counts,
+            "estimates": estimates, "tv": tv, "tv_source": float(0.5 * np.abs(Ps[s, a] - Pt[s, a]).sum())}
 
 
 def cramer_rao_view(env: str, params: Params, s: int, a: int, n: int, max_states: int = 24) -> dict:

@@ -12,10 +12,10 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pandas as pd
 
-from ibe_core import baselines, estimation, experiments, planning, side_info, theory
+from ibe_core import baselines, estimation, experiments, planning, sampling, side_info, theory
 from ibe_core import radius as radius_lib
 from ibe_core._uncertainty import chi2_divergence, kl_divergence
-from ibe_core.checks import check_choice
+from ibe_core.checks import check_choice, check_seed
 from ibe_core.mdp import ShiftProblem
 from ibe_core.service.params import Params, check_tv_radius, method_color, method_label, problem, target_counts
 from ibe_core.theory import tv_per_pair
@@ -83,6 +83,39 @@ def policy_view(env: str, params: Params, method: str, n: int, seed: int,
         "tv_error": float(tv_per_pair(P_hat, prob.target.P).mean()),
         "agreement": float(np.mean(first["policy"] == best["policy"])),
     }
+
+
+def rollout_view(env: str, params: Params, policy: np.ndarray, start: int, steps: int, seed: int) -> dict:
+    """The Policy page's episode: ``policy`` walked in the source and in the target, same start, same draws.
+
+    Both episodes are :func:`ibe_core.sampling.rollout` with ``default_rng(seed)``: common random
+    numbers, so they part only where the two kernels send the agent differently.
+
+    Parameters
+    ----------
+    policy : int ndarray of shape (S,)
+    start : int in [0, S)
+    steps : int in [1, MAX_ROLLOUT_STEPS]
+    seed : int, the episode's seed
+
+    Returns
+    -------
+    dict with
+        ``episodes`` : {"source": ..., "target": ...}, each {``states`` (steps + 1,) int,
+        ``actions`` (steps,) int, ``rewards`` (steps,), ``total`` float: the rewards' sum,
+        ``discounted`` float: ``sum_t gamma^t r_t``};
+        ``parted`` : int or None, the first step ``t`` with different states (None if never).
+    """
+    prob = problem(env, params)
+    rng_seed = check_seed(seed, "episode seed")
+    episodes = {}
+    for world, mdp in (("source", prob.source), ("target", prob.target)):
+        ep = sampling.rollout(mdp.P, prob.R, policy, start, steps, np.random.default_rng(rng_seed))
+        episodes[world] = {"states": ep.states, "actions": ep.actions, "rewards": ep.rewards,
+                           "total": float(ep.rewards.sum()),
+                           "discounted": float(np.dot(prob.gamma ** np.arange(len(ep)), ep.rewards))}
+    apart = np.flatnonzero(episodes["source"]["states"] != episodes["target"]["states"])
+    return {"episodes": episodes, "parted": int(apart[0]) if apart.size else None}
 
 
 DRO = experiments.method_info("dro").label

@@ -1,0 +1,204 @@
+"""One episode in motion: the same plan walked in two worlds side by side, one animation frame per step.
+
+Pure plotly (no Streamlit).  The input is :func:`ibe_core.service.rollout_view`'s
+episodes, walked from the same start with the same uniform draws
+(:func:`ibe_core.sampling.rollout`), so wherever the two walks part, the kernels
+moved the agent differently.
+
+On a world with a grid each panel is the map (:func:`ibe_core.figures.grid.map_figure`'s
+drawing) with the agent and its trail; without one, a trace of the state index
+against time.  Frame ``t`` (``t = 0 .. T``) shows the walks up to step ``t``; a
+play / pause pair and a step slider drive the frames.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+from ibe_core.figures import grid
+from ibe_core.figures.kernels import series_color
+from ibe_core.mdp import Layout
+
+#: Milliseconds a frame stays on screen while playing.
+FRAME_MS = 350
+#: Moves drawn behind the agent on a map (its tail).
+TAIL = 6
+_AGENT_SIZE = 22
+# px between the plot area and the controls (room for the x axis' ticks and title), and what the controls
+# and the legend under them take
+_CONTROLS_GAP = 45
+_BOTTOM = 190
+
+
+def _color(world: str, index: int) -> str:
+    # the colours the kernel pictures give the source and the target
+    return series_color(world, index)
+
+
+def _controls(steps: int, below: float) -> dict:
+    """The play / pause buttons and the step slider under the plot, frames named ``"0" .. str(steps)``.
+
+    ``below``: how far under the plot area they start, as a fraction of its height (paper coordinates).
+    """
+    still = {"frame": {"duration": 0, "redraw": True}, "mode": "immediate", "transition": {"duration": 0}}
+    play = {"frame": {"duration": FRAME_MS, "redraw": True}, "fromcurrent": True, "transition": {"duration": 0}}
+    return {
+        "updatemenus": [{
+            "type": "buttons", "direction": "left", "showactive": False, "x": 0, "xanchor": "left",
+            "y": -below, "yanchor": "top", "pad": {"t": 30},
+            "buttons": [{"label": "▶ play", "method": "animate", "args": [None, play]},
+                        {"label": "❚❚ pause", "method": "animate", "args": [[None], still]}],
+        }],
+        "sliders": [{
+            "active": 0, "x": 0.22, "len": 0.78, "y": -below, "yanchor": "top", "pad": {"t": 10},
+            "currentvalue": {"prefix": "step ", "font": {"size": 13}},
+            "steps": [{"label": str(t), "method": "animate", "args": [[str(t)], still]} for t in range(steps + 1)],
+        }],
+    }
+
+
+def _walk(name: str, index: int, ep: Mapping, t: int, xy, hover, where: dict, tail: int | None) -> dict:
+    """One episode at step ``t`` as plain trace properties: its last ``tail`` moves (all if ``None``), and
+    at their end the agent (a large marker) labelled with the reward collected so far.
+
+    (One trace per episode, plain arrays and no per-frame layout: plotly validates every property of
+    every frame, and a layout per frame costs more than the traces.  On a map a short tail keeps a
+    frame's size the same whatever ``t``.)
+    """
+    t0 = 0 if tail is None else max(t - tail, 0)
+    states = np.asarray(ep["states"][t0: t + 1])
+    x, y = xy(states, index, t0)
+    color = _color(name, index)
+    behind = states.size - 1
+    return {
+        "type": "scatter", "x": x, "y": y, "mode": "lines+markers+text", "name": f"in the {name}",
+        "line": {"color": color, "width": 3}, "showlegend": False,
+        "marker": {"size": np.array([7] * behind + [_AGENT_SIZE]), "color": color, "opacity": 0.9,
+                   "line": {"color": "white", "width": 2}},
+        "text": [""] * behind + [f"{float(np.sum(ep['rewards'][:t])):+.2f}"], "textposition": "top center",
+        "textfont": {"color": "#222222", "size": 13},
+        "hovertext": [hover(int(s), ep, t0 + k) for k, s in enumerate(states)],
+        "hovertemplate": "%{hovertext}<extra></extra>", **where,
+    }
+
+
+def _hover(state_labels: Sequence[str], action_names: Sequence[str]):
+    def text(s: int, ep: Mapping, t: int) -> str:
+        if t == 0:
+            return f"start: {state_labels[s]}"
+        return (f"step {t}: {state_labels[s]}<br>after {action_names[int(ep['actions'][t - 1])]}, reward "
+                f"{float(ep['rewards'][t - 1]):.3g}; so far {float(np.sum(ep['rewards'][:t])):+.3g}")
+    return text
+
+
+def episode_figure(
+    episodes: Mapping[str, Mapping[str, np.ndarray]],
+    layout: Layout | None,
+    state_labels: Sequence[str],
+    action_names: Sequence[str],
+    meanings: Mapping[str, str] | None = None,
+    width: float = grid.NOMINAL_WIDTH,
+) -> go.Figure:
+    """The episodes animated, one panel per episode on a grid, one shared trace without.
+
+    Parameters
+    ----------
+    episodes : mapping name -> {``states`` (T + 1,) int, ``actions`` (T,) int, ``rewards`` (T,)}
+        E.g. ``{"source": ..., "target": ...}``, all of the same length ``T``.
+    layout : Layout or None
+        Where states sit on the grid (the agent is drawn in its state's cell); ``None``: state index vs step.
+    state_labels : sequence of S str
+    action_names : sequence of A str
+    meanings : mapping character -> meaning, optional
+        The environment's alphabet, for the map's legend.
+    width : float
+        Width in px the figure is drawn for.
+
+    Returns
+    -------
+    plotly Figure with ``T + 1`` frames named ``"0" .. "T"``; frame ``t`` holds one trace per episode
+    (on a map its last :data:`TAIL` moves up to step ``t``, on a time trace all of them; the agent a
+    large marker at ``states[t]`` labelled with the reward so far); the figure's data is the drawing
+    under them and frame 0; play / pause buttons and a step slider.
+    """
+    if not episodes:
+        raise ValueError("episode_figure needs at least one episode")
+    lengths = {len(ep["actions"]) for ep in episodes.values()}
+    if len(lengths) != 1:
+        raise ValueError(f"the episodes must have the same number of steps, got {sorted(lengths)}")
+    steps = lengths.pop()
+    hover = _hover(state_labels, action_names)
+    tail = None  # a time trace keeps its whole past
+    if layout is None:
+        base, xy = _trace_base(episodes, len(state_labels))
+        axes = [{}] * len(episodes)
+    else:
+        tail = TAIL
+        base, xy = _grid_base(episodes, layout, meanings, width)
+        axes = [{"xaxis": f"x{i + 1 if i else ''}", "yaxis": f"y{i + 1 if i else ''}"} for i in range(len(episodes))]
+    first = len(base.data)
+    spec = base.to_plotly_json()
+
+    def walks(t: int) -> list[dict]:
+        return [_walk(name, i, ep, t, xy, hover, axes[i], tail) for i, (name, ep) in enumerate(episodes.items())]
+
+    margin = base.layout.margin
+    below = _CONTROLS_GAP / max(base.layout.height - margin.t - margin.b, 1)
+    spec["data"] = list(spec["data"]) + walks(0)
+    spec["frames"] = [{"name": str(t), "data": walks(t), "traces": list(range(first, first + len(episodes)))}
+                      for t in range(steps + 1)]
+    spec["layout"].update(_controls(steps, below))
+    return go.Figure(spec)  # validated once, as a whole
+
+
+def _grid_base(episodes, layout: Layout, meanings, width: float):
+    """One map per episode (the map's cells, characters and legend), axes as on every grid picture."""
+    count = len(episodes)
+    cell = grid.cell_size(layout.shape, width, across=count, colorbar=False)
+    fig = make_subplots(rows=1, cols=count, subplot_titles=[f"in the {name}" for name in episodes],
+                        horizontal_spacing=0.04)
+    base = grid.map_figure(layout, meanings=meanings, width=width / count)
+    for col in range(1, count + 1):
+        for trace in base.data:
+            if trace.showlegend and col > 1:
+                continue  # one legend for the kinds of cell
+            fig.add_trace(trace, row=1, col=col)
+        anchor = f"x{col if col > 1 else ''}"
+        grid._grid_axes(fig, layout, cell, row=1, col=col, anchor=anchor)  # the axes every grid picture has
+        if col > 1:
+            fig.update_yaxes(title_text="", row=1, col=col)
+    # several states may share a cell (hidden dimensions): the agent stands in its state's cell; a state the
+    # map leaves out (a physics world's terminal state) has none, and there the agent leaves the map
+    cells = layout.cells.astype(float)
+    cells[(layout.cells < 0).any(axis=1)] = np.nan
+
+    def xy(states: np.ndarray, _i: int, _t0: int):
+        return cells[states, 1], cells[states, 0]
+
+    fig.update_layout(plot_bgcolor="white", height=layout.shape[0] * cell + 100 + _BOTTOM,
+                      margin={"l": 70, "r": 20, "t": 60, "b": _BOTTOM},
+                      legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom"})
+    return fig, xy
+
+
+def _trace_base(episodes, n_states: int):
+    """A state-index-vs-step axis for every episode (offset a little so equal steps stay visible)."""
+    fig = go.Figure()
+    count = len(episodes)
+    offsets = np.linspace(-0.12, 0.12, count) if count > 1 else np.zeros(1)
+
+    def xy(states: np.ndarray, i: int, t0: int):
+        return np.arange(t0, t0 + states.size, dtype=float), states.astype(float) + offsets[i]
+
+    steps = len(next(iter(episodes.values()))["actions"])
+    for i, name in enumerate(episodes):  # legend entries (the walks themselves carry none)
+        fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines+markers", name=f"in the {name}",
+                                 line={"color": _color(name, i), "width": 3}, hoverinfo="skip"))
+    fig.update_layout(xaxis={"title": "step t", "range": [-0.5, steps + 0.5]},
+                      yaxis={"title": "state index", "range": [-0.5, n_states - 0.5]},
+                      plot_bgcolor="white", height=340 + _BOTTOM, margin={"l": 70, "r": 20, "t": 60, "b": _BOTTOM},
+                      legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom"})
+    return fig, xy
