@@ -85,6 +85,15 @@ def _check_grid_shape(shape) -> tuple[int, int]:
     return tuple(check_positive_int(v, "layout shape entry", MAX_STATES) for v in shape)
 
 
+#: The cell of a state the pictures leave out (``Layout.cells[s] = OFF_GRID``).
+OFF_GRID = (-1, -1)
+
+
+def _off_grid(cells: np.ndarray) -> np.ndarray:
+    """Which rows of ``cells`` (shape (S, 2)) are :data:`OFF_GRID`, bool (S,)."""
+    return (np.asarray(cells) == np.asarray(OFF_GRID)).all(axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class Layout:
     """How to draw the states of an environment on a 2-D grid.
@@ -96,7 +105,9 @@ class Layout:
     cells : ndarray of shape (S, 2), int
         ``cells[s] = (row, col)`` of state ``s``.  Several states may share a
         cell (Taxi's passenger status, the hidden dimensions of a control
-        problem); the app then aggregates or slices them.
+        problem); the app then aggregates or slices them.  :data:`OFF_GRID`
+        ``(-1, -1)`` marks a state the pictures leave out (a physics world's
+        absorbing terminal state, which has no position in the state space).
     labels : ndarray of shape (n_rows, n_cols), str
         One character per cell (``S F H P G`` style, ``""`` where none).
     action_names : tuple of str, length A
@@ -129,8 +140,9 @@ class Layout:
         cells = as_index_array(np.asarray(self.cells).reshape(-1), "layout cells").reshape(np.shape(self.cells))
         if cells.ndim != 2 or cells.shape[1] != 2:
             raise ValueError(f"layout cells must have shape (S, 2), got {cells.shape}")
-        if (cells < 0).any() or (cells[:, 0] >= rows).any() or (cells[:, 1] >= cols).any():
-            raise ValueError(f"layout cells must lie inside the {rows}x{cols} grid")
+        placed = cells[~_off_grid(cells)]
+        if (placed < 0).any() or (placed[:, 0] >= rows).any() or (placed[:, 1] >= cols).any():
+            raise ValueError(f"layout cells must lie inside the {rows}x{cols} grid (or be {OFF_GRID}: not drawn)")
         labels = np.asarray(self.labels, dtype=object)
         if labels.shape != (rows, cols):
             raise ValueError(f"layout labels must have shape {(rows, cols)}, got {labels.shape}")
@@ -148,6 +160,11 @@ class Layout:
     def n_states(self) -> int:
         return self.cells.shape[0]
 
+    @property
+    def drawn(self) -> np.ndarray:
+        """Whether each state has a cell, bool (S,) (``False`` for :data:`OFF_GRID` states)."""
+        return ~_off_grid(self.cells)
+
     # Several states may share a cell.  Slice ``k`` holds, in every cell, the
     # ``k``-th state placed there in state order.  For the paper's environments
     # the state index is a mixed-radix number whose fastest digits are the
@@ -159,20 +176,24 @@ class Layout:
         Returns
         -------
         ndarray of shape (S,), int
-            ``ranks[s] = k`` when ``s`` is the ``k``-th state placed on its cell.
+            ``ranks[s] = k`` when ``s`` is the ``k``-th state placed on its cell;
+            -1 for a state off the grid (in no slice).
         """
-        cell_id = self.cells[:, 0] * self.shape[1] + self.cells[:, 1]
+        drawn = self.drawn
+        # Off-grid states share the id -1, below every cell's: they never shift a drawn state's rank.
+        cell_id = np.where(drawn, self.cells[:, 0] * self.shape[1] + self.cells[:, 1], -1)
         order = np.argsort(cell_id, kind="stable")
         sorted_ids = cell_id[order]
         # Position within each run of equal cell ids = index minus the run's first index.
         first = np.searchsorted(sorted_ids, sorted_ids, side="left")
         ranks = np.empty_like(cell_id)
         ranks[order] = np.arange(cell_id.size) - first
+        ranks[~drawn] = -1
         return ranks
 
     def n_slices(self) -> int:
         """How many states share the most crowded cell (1 for a plain grid)."""
-        return int(self.slice_ranks().max()) + 1
+        return max(int(self.slice_ranks().max()), 0) + 1
 
     def slice_states(self, slice_index: int) -> np.ndarray:
         """States of slice ``slice_index`` (one per cell at most), as an int array."""
@@ -191,6 +212,9 @@ class Layout:
         ranks = self.slice_ranks()
         names = []
         for s, (r, c) in enumerate(self.cells):
+            if ranks[s] < 0:
+                names.append(f"s{s} (not drawn)")
+                continue
             label = str(self.labels[r, c])
             text = f"s{s} ({r},{c})" + (f" {label}" if label else "")
             if multi:

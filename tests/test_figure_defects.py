@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ibe_core import envs, mdp
 from ibe_core.figures import grid, kernels
 from ibe_core.figures.text import number, signed
 
@@ -44,3 +45,55 @@ def test_fig11s_constant_gain_is_visible():
     assert axis.type == "linear"
     # The gain's line sits well clear of the baseline at 1 on the drawn range.
     assert (1.12 - 1.0) / (axis.range[1] - axis.range[0]) > 0.3
+
+
+PHYSICS = [name for name in envs.names() if name.endswith("_physics")]
+
+
+@pytest.fixture(scope="module", params=PHYSICS)
+def physics_layout(request):
+    return envs.make(request.param).layout
+
+
+def test_physics_axes_are_labelled_with_bin_centres(physics_layout):
+    # The axis titles name physical quantities ("pole angle (rad)"): the ticks must be their values, not bin numbers.
+    assert physics_layout.axis_ticks is not None
+    fig = grid.value_map(physics_layout, np.zeros(physics_layout.n_states), "v", "v")
+    rows = grid.tick_text(physics_layout.axis_ticks[0])
+    assert list(fig.layout.yaxis.ticktext) == [rows[k] for k in fig.layout.yaxis.tickvals]
+    assert list(fig.layout.yaxis.ticktext)[:2] != ["0", "1"]
+
+
+def test_a_terminal_state_is_not_drawn_as_a_row():
+    prob = envs.make("cart_pole_physics")
+    layout = prob.layout
+    terminal = layout.n_states - 1
+    assert not layout.drawn[terminal] and layout.drawn[:terminal].all()
+    assert layout.shape[0] == len(layout.axis_ticks[0])  # every row is a bin of the row dimension
+    values = np.zeros(layout.n_states)
+    values[terminal] = 1e6  # it would show in any cell it were averaged into
+    assert np.nanmax(grid.cell_means(layout, values)) == 0.0
+    fig = grid.policy_figure(layout, [{"title": "p", "values": values, "policy": np.zeros(layout.n_states, int)}])
+    assert np.asarray(fig.data[0].z, dtype=float).shape == layout.shape
+    assert terminal not in [s for t in fig.data if t.type == "scatter" for s in (t.customdata if t.mode == "markers+text" else ())]
+    assert all(terminal not in layout.slice_states(k) for k in range(layout.n_slices()))
+
+
+def test_every_action_has_its_own_glyph():
+    for name in envs.names():
+        layout = envs.make(name).layout
+        glyphs = grid.action_glyphs(layout)
+        assert len(set(glyphs)) == len(glyphs), (name, glyphs)
+    assert grid.action_glyphs(envs.make("pendulum_physics").layout) == ["-1", "-½", "0", "+½", "+1"]
+    clash = mdp.Layout((1, 1), np.zeros((1, 2), int), np.full((1, 1), ""), ("push 1", "pull 1"), np.zeros((2, 2)))
+    assert grid.action_glyphs(clash) == ["a0", "a1"]
+
+
+def test_only_the_off_grid_marker_may_leave_the_grid():
+    arrows = np.zeros((1, 2))
+    mdp.Layout((1, 2), [[0, 0], list(mdp.OFF_GRID)], np.full((1, 2), ""), ("stay",), arrows)
+    with pytest.raises(ValueError, match="inside the 1x2 grid"):
+        mdp.Layout((1, 2), [[0, 0], [-1, 0]], np.full((1, 2), ""), ("stay",), arrows)
+    layout = mdp.Layout((1, 2), [[0, 0], [-1, -1], [0, 0]], np.full((1, 2), ""), ("stay",), arrows)
+    assert list(layout.slice_ranks()) == [0, -1, 1] and layout.n_slices() == 2
+    assert layout.state_labels()[1] == "s1 (not drawn)"

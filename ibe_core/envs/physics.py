@@ -63,8 +63,8 @@ Features and layout
 Features are the cell centres scaled to [0, 1] by each dimension's range,
 plus, for families with a terminal state, a ``terminal`` indicator (the
 terminal state has 0 in every coordinate and 1 there).  The layout draws two
-chosen dimensions as the grid; the terminal state sits alone in an extra
-bottom row.
+chosen dimensions as the grid, labelled with their bin centres; the terminal
+state is not drawn (``mdp.OFF_GRID``).
 """
 from __future__ import annotations
 
@@ -83,7 +83,7 @@ from ibe_core import limits
 from ibe_core.checks import check_gamma
 from ibe_core.envs.control import Dimension
 from ibe_core.envs.params import check_seed
-from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
+from ibe_core.mdp import OFF_GRID, Layout, ShiftProblem, TabularMDP
 
 #: Largest number of states (cells + terminal) of a physics problem with dense kernels: the dense
 #: (S, A, S) kernels of the estimators and planners stay below a few tens of megabytes.
@@ -534,13 +534,16 @@ def features(spec: PhysicsSpec, cfg: Config) -> tuple[np.ndarray, tuple[str, ...
 
 
 def layout(spec: PhysicsSpec, cfg: Config) -> Layout:
-    """Two chosen dimensions as the grid; the terminal state alone in an extra bottom row."""
+    """Two chosen dimensions as the grid, ticks at their bin centres; the terminal state is not drawn.
+
+    The terminal state has no position in the state space (it is "the episode is over"), so it gets
+    :data:`ibe_core.mdp.OFF_GRID` rather than a row of its own that the axis would call an angle.
+    """
     row_dim, col_dim = spec.layout_dims
     idx = cell_coordinates(cfg.dims)[:, [row_dim, col_dim]]
     rows, cols = cfg.dims[row_dim].bins, cfg.dims[col_dim].bins
     if spec.terminal:
-        idx = np.vstack([idx, [[rows, 0]]])
-        rows += 1
+        idx = np.vstack([idx, [OFF_GRID]])
     return Layout(
         shape=(rows, cols),
         cells=idx,
@@ -548,6 +551,7 @@ def layout(spec: PhysicsSpec, cfg: Config) -> Layout:
         action_names=spec.action_names,
         action_arrows=np.zeros((len(spec.action_names), 2)),
         axis_names=(cfg.dims[row_dim].name, cfg.dims[col_dim].name),
+        axis_ticks=(tuple(cfg.dims[row_dim].centres), tuple(cfg.dims[col_dim].centres)),
     )
 
 

@@ -51,12 +51,23 @@ def cell_kind(label: str, meanings: Mapping[str, str] | None = None) -> tuple[st
     return meaning, color
 
 
+_FRACTIONS = {1: "1", 2: "½", 3: "⅓", 4: "¼", 5: "⅕", 8: "⅛"}
+# A share of the largest value: "-max", "+max/2" (the physics worlds' torques).
+_SHARE = re.compile(r"(?<![\w/])([+-]?)max(?:/(\d+))?\b")
+
+
 def short_name(name: str) -> str:
     """A cell-sized label for an action that is not a move.
 
-    The signed number in the name if there is one (``torque -2`` -> ``-2``),
-    else the initials of its words (``pick-up`` -> ``PU``).
+    A share of the maximum as a signed fraction (``torque -max/2`` -> ``-½``,
+    ``torque +max`` -> ``+1``), else the signed number in the name if there
+    is one (``torque -2`` -> ``-2``), else the initials of its words
+    (``pick-up`` -> ``PU``).
     """
+    share = _SHARE.search(name)
+    if share:
+        k = int(share.group(2) or 1)
+        return share.group(1) + _FRACTIONS.get(k, f"1/{k}")
     number = re.search(r"[+-]?\d+(\.\d+)?", name)
     if number:
         return number.group(0)
@@ -65,7 +76,12 @@ def short_name(name: str) -> str:
 
 
 def action_glyphs(layout: Layout) -> list[str]:
-    """One short glyph per action: an arrow for a move, :func:`short_name` otherwise."""
+    """One short glyph per action: an arrow for a move, :func:`short_name` otherwise; never two alike.
+
+    Should two actions still get the same glyph (two names with the same number or initials), every
+    glyph of that clash becomes the action's index, ``a0``, ``a3``: a map must never let one glyph
+    stand for two actions.
+    """
     glyphs = []
     for name, (d_row, d_col) in zip(layout.action_names, layout.action_arrows):
         if d_row == 0 and d_col == 0:
@@ -74,7 +90,8 @@ def action_glyphs(layout: Layout) -> list[str]:
         # Screen "up" is a negative row step, hence -d_row.
         angle = np.arctan2(-d_row, d_col)
         glyphs.append(_ARROWS[int(np.round(angle / (np.pi / 4))) % 8])
-    return glyphs
+    clashes = {g for g in glyphs if glyphs.count(g) > 1}
+    return [f"a{a}" if g in clashes else g for a, g in enumerate(glyphs)]
 
 
 def glyph_legend(layout: Layout) -> str:
@@ -246,14 +263,16 @@ def map_figure(layout: Layout, title: str = "Map", meanings: Mapping[str, str] |
     rows, cols = layout.shape
     cell = cell_size(layout.shape, width, colorbar=False)
     occupied = np.zeros((rows, cols), dtype=bool)
-    occupied[layout.cells[:, 0], layout.cells[:, 1]] = True
+    placed = np.flatnonzero(layout.drawn)  # an off-grid state (a terminal one) has no cell to paint
+    occupied[layout.cells[placed, 0], layout.cells[placed, 1]] = True
     labels = np.asarray(layout.labels, dtype=object)
     kinds: list[str] = []
     codes = np.full((rows, cols), np.nan)
     hover = np.empty((rows, cols), dtype=object)
     ranks_states: dict[tuple[int, int], list[int]] = {}
-    for s, (r, c) in enumerate(layout.cells):
-        ranks_states.setdefault((int(r), int(c)), []).append(s)
+    for s in placed:
+        r, c = layout.cells[s]
+        ranks_states.setdefault((int(r), int(c)), []).append(int(s))
     for r in range(rows):
         for c in range(cols):
             label = str(labels[r, c])
@@ -324,15 +343,23 @@ def cell_means(layout: Layout, values: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray of shape (n_rows, n_cols); ``nan`` where a cell holds no state.
+    ndarray of shape (n_rows, n_cols); ``nan`` where a cell holds no state.  Off-grid states
+    (:data:`ibe_core.mdp.OFF_GRID`) count in no cell.
     """
     rows, cols = layout.shape
-    cell_id = layout.cells[:, 0] * cols + layout.cells[:, 1]
-    total = np.bincount(cell_id, weights=np.asarray(values, dtype=float), minlength=rows * cols)
+    placed = layout.drawn
+    cell_id = _cell_ids(layout)
+    total = np.bincount(cell_id, weights=np.asarray(values, dtype=float)[placed], minlength=rows * cols)
     count = np.bincount(cell_id, minlength=rows * cols)
     with np.errstate(invalid="ignore", divide="ignore"):
         means = np.where(count > 0, total / np.maximum(count, 1), np.nan)
     return means.reshape(rows, cols)
+
+
+def _cell_ids(layout: Layout) -> np.ndarray:
+    """``row * n_cols + col`` of every drawn state's cell (off-grid states left out), int."""
+    cells = layout.cells[layout.drawn]
+    return cells[:, 0] * layout.shape[1] + cells[:, 1]
 
 
 def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
@@ -345,8 +372,7 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
     """
     z = cell_means(layout, values)
     cell = cell_size(layout.shape, width)
-    counts = np.bincount(layout.cells[:, 0] * layout.shape[1] + layout.cells[:, 1],
-                         minlength=layout.shape[0] * layout.shape[1]).reshape(layout.shape)
+    counts = np.bincount(_cell_ids(layout), minlength=layout.shape[0] * layout.shape[1]).reshape(layout.shape)
     fig = go.Figure(
         go.Heatmap(
             z=z, customdata=counts, colorscale=VALUE_COLORSCALE, colorbar=_under(value_label),
