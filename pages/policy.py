@@ -80,8 +80,20 @@ else:
         show_values=values,
         selected=st.session_state["pair_state"],
     )
-    charts.show(fig, key="policy_grid", on_select=clicks.select_state("policy_grid", view["n_states"]),
-                selection_mode="points", columns=view["layout"].shape[1])
+    # Side by side on a wide screen; on a phone (the sidebar's PHONE_CSS) the same maps stacked, drawn
+    # for a phone's width: the server cannot know the screen, the browser picks one of the two.
+    side = compare != "stacked" and len(shown) > 1
+    with st.container(key="wide_only_policy" if side else None):
+        charts.show(fig, key="policy_grid", on_select=clicks.select_state("policy_grid", view["n_states"]),
+                    selection_mode="points", columns=view["layout"].shape[1])
+    if side:
+        phone = grid.policy_figure(view["layout"], [{"title": label, **panels[label]} for label in shown],
+                                   slice_index=slice_index, meanings=view["meanings"], stacked=True,
+                                   show_values=values, selected=st.session_state["pair_state"],
+                                   width=sidebar.PHONE_WIDTH)
+        with st.container(key="phone_only_policy"):
+            charts.show(phone, key="policy_grid_phone", selection_mode="points", columns=view["layout"].shape[1],
+                        on_select=clicks.select_state("policy_grid_phone", view["n_states"]))
     picked = st.session_state["pair_state"]
     glyphs = grid.action_glyphs(view["layout"])
     # (state labels and action names may come from an uploaded file: shown literally)
