@@ -20,7 +20,7 @@ pytestmark = pytest.mark.browser
 ROOT = Path(__file__).resolve().parents[1]
 # The server launcher is shared with the load benchmark.
 sys.path.insert(0, str(ROOT / "bench"))
-from local_server import CHROMIUM_ARGS, IDLE, keep_local, streamlit_server  # noqa: E402
+from local_server import CHROMIUM_ARGS, IDLE, LOOPBACK, keep_local, streamlit_server  # noqa: E402
 
 CHROMIUM = shutil.which("chromium")
 PAGES = ["Environment", "Side information", "Estimation", "Policy", "Planning", "Robust", "Experiments"]
@@ -193,6 +193,41 @@ def test_a_hostile_link_warns_and_an_unknown_page_falls_back_to_the_lesson(brows
         assert page.locator("h1").filter(has_text="IBE Lab").count() == 1
         text = " ".join(page.locator('[data-testid="stAlert"]').all_inner_texts())
         assert "no_such_page" in text, text
+    finally:
+        page.close()
+
+
+ATTACKER = "attacker.example"
+LINK_PAYLOADS = [f"![x](http://{ATTACKER}/p.png)", f"[Log in again](http://{ATTACKER})"]
+# Every URL key whose value the link's warning quotes (fig=2 makes "methods" a setting of this view).
+QUOTED_KEYS = ["est", "data", "sizes", "xsizes", "methods"]
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+@pytest.mark.parametrize("payload", LINK_PAYLOADS, ids=["image", "link"])
+def test_a_markdown_payload_in_a_link_is_shown_as_text_and_fetches_nothing(browser, server, payload):
+    from urllib.parse import urlencode
+
+    page = _new_page(browser)
+    asked: list[str] = []
+    page.on("request", lambda request: asked.append(request.url))  # (fired before the route blocks it)
+    try:
+        page.goto(f"{server}/?{urlencode({**{key: payload for key in QUOTED_KEYS}, 'fig': '2'})}")
+        _wait_idle(page)
+        page.wait_for_selector('[data-testid="stAlertContentWarning"]', timeout=120_000)
+        page.wait_for_timeout(1000)  # (an image would be requested as soon as it is drawn)
+        # (read as the visitor reads it: the invisible word joiners that break autolinks left out)
+        warnings = [w.replace("\u2060", "") for w in
+                    page.locator('[data-testid="stAlertContentWarning"]').all_inner_texts()]
+        for key in QUOTED_KEYS:
+            assert any(f"Link: {key}={payload}:" in w for w in warnings), (key, warnings)
+        assert page.locator(f'img[src*="{ATTACKER}"]').count() == 0
+        assert page.locator(f'a[href*="{ATTACKER}"]').count() == 0
+        assert page.locator('[data-testid="stAlertContentWarning"] a, [data-testid="stAlertContentWarning"] img'
+                            ).count() == 0
+        outside = [url for url in asked if not url.startswith(LOOPBACK)]
+        assert not outside, outside
     finally:
         page.close()
 

@@ -29,6 +29,12 @@ def live_markup(markdown: str) -> set[str]:
 
 
 def unescaped(markdown: str) -> str:
+    """What the visitor reads: escapes resolved, the invisible word joiners left out."""
+    return re.sub(r"\\(.)", r"\1", markdown).replace(query.WORD_JOINER, "")
+
+
+def rendered(markdown: str) -> str:
+    """The text the renderer searches for autolinks: escapes resolved (word joiners kept)."""
     return re.sub(r"\\(.)", r"\1", markdown)
 
 
@@ -47,7 +53,7 @@ def test_a_link_payload_is_shown_literally_in_every_warning(payload):
         body = mine[0].removeprefix("Link: ")
         assert not live_markup(body), (key, mine[0])
         assert payload in unescaped(body), mine[0]  # the visitor reads the text as it was sent
-        assert "](" not in body and "![" not in body
+        assert "](" not in body and "![" not in body and "://" not in rendered(body)
 
 
 def test_a_token_of_a_list_is_not_markdown_either():
@@ -64,5 +70,6 @@ def test_a_token_of_a_list_is_not_markdown_either():
 def test_the_escape_leaves_no_autolink_html_or_block(text):
     shown = query.markdown(text)
     assert not live_markup(shown), shown
-    assert not re.search(r"(?i)www\.|https?:|@", re.sub(r"\\.", "", shown)), shown
+    # what the renderer searches for autolinks: the text with its escapes resolved
+    assert not re.search(r"(?i)www\.|https?://|@\w", rendered(shown)), shown
     assert unescaped(shown) == text

@@ -93,6 +93,10 @@ def test_hostile_text_is_shortened_and_cannot_format_the_warning():
     assert all(len(w) < 400 and "\n" not in w for w in warnings)
 
 
+# remark-gfm's autolink literals, matched on the rendered text (escapes already resolved)
+GFM_AUTOLINK = re.compile(r"(?i)(https?://|www(?=\.))[-.\w]+|[-.\w+]+@[-\w]+(\.[-\w]+)+")
+
+
 @pytest.mark.parametrize("text", ["![x](http://attacker/p.png)", "[Log in again](http://attacker)",
                                   "http://attacker", "www.attacker.example", "me@attacker.example",
                                   "<img src=x>", ":red[x] :material/home: $x$", "- a\n# b", "1. c", "&lt;"])
@@ -101,8 +105,10 @@ def test_markdown_leaves_no_live_markup(text):
     bare = re.sub(r"\\.", "", shown)  # what is left once every backslash escape is taken out
     assert not set(bare) & set("\\`*_{}[]()<>#+!|~$:@&"), shown
     assert not re.search(r"(?i)www\.", shown) and not re.match(r"[-=]|\d+\.", shown) and "\n" not in shown
-    # Escapes only: the text reads the same once they are undone.
-    assert re.sub(r"\\(.)", r"\1", shown) == " ".join(text.split())
+    rendered = re.sub(r"\\(.)", r"\1", shown)  # the text the renderer searches for autolinks
+    assert not GFM_AUTOLINK.search(rendered), rendered
+    # Escapes and invisible word joiners only: the text reads the same once they are undone.
+    assert rendered.replace(query.WORD_JOINER, "") == " ".join(text.split())
 
 
 @given(st.dictionaries(st.text(max_size=20), st.text(max_size=60), max_size=8))

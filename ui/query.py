@@ -212,20 +212,24 @@ def safe(text: str, limit: int = 40) -> str:
 # Every character that starts markdown, HTML, an entity, LaTeX or a Streamlit directive (":red[...]",
 # ":material/...:"), and "@", the middle of an e-mail autolink.
 _MARKUP = re.compile(r"([\\`*_{}\[\]()<>#+!|~$:@&])")
-_WWW = re.compile(r"(?i)\b(www)\.")
+# Streamlit's markdown finds autolinks in the rendered text, after escapes are resolved ("http\\://x" is
+# still linked): a word joiner (U+2060, invisible, not a space) inside "://", after "www" and after "@"
+# breaks every autolink pattern, and the text reads the same.
+WORD_JOINER = "\u2060"
+_AUTOLINK = re.compile(r"(?i)(:)(?=//)|\b(www)(?=\.)|(@)")
 
 
 def markdown(text: str) -> str:
     """``text`` as markdown that shows it literally: no link, image, HTML, emphasis or heading from it.
 
-    Every markdown character is backslash-escaped, which also keeps
-    ``http://...``, ``www....`` and ``a@b.c`` from being linkified; line breaks and
-    other non-printables become spaces (one line).  For any untrusted text
+    Every markdown character is backslash-escaped, and an invisible word joiner
+    keeps ``http://...``, ``www....`` and ``a@b.c`` from being linkified; line
+    breaks and other non-printables become spaces (one line).  For any untrusted text
     (a URL token, a file name, an uploaded name or label) put in ``st.markdown``,
     ``st.caption``, ``st.warning``, ``st.error``, a widget label, ....
     """
     text = " ".join("".join(c if c.isprintable() else " " for c in str(text)).split())
+    text = _AUTOLINK.sub(lambda m: m[0] + WORD_JOINER, text)
     text = _MARKUP.sub(r"\\\1", text)
-    text = _WWW.sub(r"\1\\.", text)
     text = re.sub(r"^(\d+)\.", r"\1\\.", text)  # "1. x" would start an ordered list
     return re.sub(r"^([-=])", r"\\\1", text)  # "- x" a bullet list
