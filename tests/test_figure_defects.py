@@ -1,6 +1,8 @@
 """Figure defects a lecture ran into: each test fails on the behaviour it replaced."""
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -97,3 +99,48 @@ def test_only_the_off_grid_marker_may_leave_the_grid():
     layout = mdp.Layout((1, 2), [[0, 0], [-1, -1], [0, 0]], np.full((1, 2), ""), ("stay",), arrows)
     assert list(layout.slice_ranks()) == [0, -1, 1] and layout.n_slices() == 2
     assert layout.state_labels()[1] == "s1 (not drawn)"
+
+
+def horizontal_colorbars(fig) -> list:
+    bars = [t.colorbar for t in fig.data if getattr(t, "colorbar", None) is not None and t.showscale is not False]
+    if fig.layout.coloraxis.colorbar is not None:
+        bars.append(fig.layout.coloraxis.colorbar)
+    return [b for b in bars if b.orientation == "h"]
+
+
+def value_maps() -> list:
+    lake = envs.make("frozen_lake").layout
+    S = lake.n_states
+    pend = envs.make("pendulum").layout
+    return [grid.policy_figure(lake, [{"title": "a", "values": np.linspace(-1, 5, S), "policy": np.zeros(S, int)}]),
+            grid.value_map(pend, np.linspace(0, 1, pend.n_states), "reward", "reward R(s)")]
+
+
+def test_horizontal_colour_bars_put_their_title_below_the_ticks():
+    # plotly.js draws side="top" across a horizontal bar; the browser test below measures it.
+    for fig in value_maps():
+        bars = horizontal_colorbars(fig)
+        assert bars and all(b.title.side == "bottom" for b in bars)
+
+
+@pytest.mark.browser
+def test_a_colour_bar_title_does_not_cover_its_bar_in_chromium(tmp_path):
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("Debian chromium is not installed")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, headless=True, args=["--no-sandbox"])
+        try:
+            for k, fig in enumerate(value_maps()):
+                path = tmp_path / f"map{k}.html"
+                fig.write_html(path, include_plotlyjs=True)
+                page = browser.new_page(viewport={"width": 900, "height": 900})
+                page.goto(path.as_uri())
+                page.wait_for_selector(".colorbar .cbtitle text")
+                title = page.locator(".colorbar .cbtitle text").bounding_box()
+                bar = page.locator(".colorbar .cbfill").bounding_box()
+                assert title["y"] >= bar["y"] + bar["height"] or title["y"] + title["height"] <= bar["y"], (title, bar)
+                page.close()
+        finally:
+            browser.close()

@@ -365,11 +365,26 @@ def _setting(cfg, **extra) -> dict:
     return {"env": cfg.env, "params": cfg.params, "n": cfg.n, "seed": cfg.seed, **extra}
 
 
+#: How a pinned setting's entries are named in its caption, and how their values read (labels, not keys).
+_SETTING_WORDS = {
+    "method": ("estimator", service.method_label),
+    "set": ("set", lambda v: plans.UNCERTAINTY_LABELS.get(v, v)),
+    "R_train": ("R′", "{:g}".format),
+    "R_eval": ("R", "{:g}".format),
+    "delta": ("δ", "{:g}".format),
+}
+
+
 def _describe(setting: dict) -> str:
-    extra = ", ".join(f"{k} = {v}" for k, v in setting.items()
-                      if k not in ("env", "params", "n", "seed") and v is not None)
-    head = f"{setting['env'].replace('_', ' ')}, n = {setting['n']}, seed {setting['seed']}"
-    return f"{head}, {extra}" if extra else head
+    """A pinned setting in the page's words: ``Frozen Lake, n = 500, seed 0, estimator = Density IBE (local)``."""
+    parts = []
+    for key, value in setting.items():
+        if key in ("env", "params", "n", "seed") or value is None:
+            continue
+        name, show = _SETTING_WORDS.get(key, (key, str))
+        parts.append(f"{name} = {show(value)}")
+    head = f"{service.env_title(setting['env'])}, n = {setting['n']}, seed {setting['seed']}"
+    return ", ".join([head, *parts])
 
 
 def _pin(state_key: str, setting: dict | None) -> None:

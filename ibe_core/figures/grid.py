@@ -134,7 +134,8 @@ def _height(rows: int, cell: int, stacked: int = 1) -> int:
 
 def _under(title: str) -> dict:
     """A horizontal colour bar at the bottom of the figure, under the x axis."""
-    return {"title": {"text": title, "side": "top"}, "orientation": "h", "yref": "container", "y": 0.01,
+    # The title under the tick labels: plotly.js draws a "top" title of a horizontal bar across the bar itself.
+    return {"title": {"text": title, "side": "bottom"}, "orientation": "h", "yref": "container", "y": 0.01,
             "yanchor": "bottom", "len": 0.6, "thickness": 14}
 
 
