@@ -8,6 +8,7 @@ from test_app import array, assert_fine, figure, start
 
 from ibe_core import envs, planning, sampling, service
 from ibe_core.figures import rollout
+from ibe_core.figures.text import number
 
 
 @pytest.fixture(autouse=True)
@@ -38,8 +39,11 @@ def test_the_episode_figure_has_a_frame_per_step_and_the_agent_where_the_episode
         frame = fig.frames[t]
         for trace, world in zip(frame.data, ("source", "target")):
             r, c = prob.layout.cells[episodes[world]["states"][t]]
-            assert (trace.x[-1], trace.y[-1]) == (c, r)  # the agent stands in its state's cell
-            assert trace.text[-1] == f"{episodes[world]['rewards'][:t].sum():+.2f}"
+            if r < 0:  # a state the map leaves out (a physics world's terminal state): off the map
+                assert np.isnan(trace.x[-1]) and np.isnan(trace.y[-1])
+            else:  # the agent stands in its state's cell
+                assert (trace.x[-1], trace.y[-1]) == (c, r)
+            assert trace.text[-1] == number(episodes[world]["rewards"][:t].sum(), "+.2f")
         assert frame.data[1].xaxis == "x2"  # the target walks in the second panel
 
 

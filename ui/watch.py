@@ -12,6 +12,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ibe_core import service
+from ibe_core.figures.text import number, signed
 from ui import cache, charts, links, maths, sidebar
 from ui.figures import kernels, rollout
 
@@ -47,9 +48,9 @@ def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -
         out = cache.rollout_view(cfg.env, cfg.params, method, cfg.n, cfg.seed, plan, start, steps, int(seed))
         episodes = out["episodes"]
         m = st.columns(3)
-        m[0].metric("reward collected in the source", f"{episodes['source']['total']:.2f}")
-        m[1].metric("… in the target", f"{episodes['target']['total']:.2f}",
-                    delta=f"{episodes['target']['total'] - episodes['source']['total']:+.2f}")
+        m[0].metric("reward collected in the source", number(episodes["source"]["total"], ".2f"))
+        m[1].metric("… in the target", number(episodes["target"]["total"], ".2f"),
+                    delta=signed(episodes["target"]["total"] - episodes["source"]["total"], "+.2f"))
         m[2].metric("the walks part at step", "never" if out["parted"] is None else out["parted"])
         fig = rollout.episode_figure(episodes, view["layout"], view["state_labels"], view["action_names"],
                                      meanings=view["meanings"])

@@ -18,8 +18,8 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from ibe_core.figures import grid
-from ibe_core.figures.kernels import series_color
+from ibe_core.figures import grid, palette
+from ibe_core.figures.text import number
 from ibe_core.mdp import Layout
 
 #: Milliseconds a frame stays on screen while playing.
@@ -34,8 +34,9 @@ _BOTTOM = 190
 
 
 def _color(world: str, index: int) -> str:
-    # the colours the kernel pictures give the source and the target
-    return series_color(world, index)
+    """The role's colour for "source" and "target" (as on every page), else the ``index``-th categorical one."""
+    role = world.split(" ")[0].lower()
+    return palette.role_color(role) if role in palette.ROLE_STYLES else palette.categorical(index)
 
 
 def _controls(steps: int, below: float) -> dict:
@@ -78,8 +79,8 @@ def _walk(name: str, index: int, ep: Mapping, t: int, xy, hover, where: dict, ta
         "line": {"color": color, "width": 3}, "showlegend": False,
         "marker": {"size": np.array([7] * behind + [_AGENT_SIZE]), "color": color, "opacity": 0.9,
                    "line": {"color": "white", "width": 2}},
-        "text": [""] * behind + [f"{float(np.sum(ep['rewards'][:t])):+.2f}"], "textposition": "top center",
-        "textfont": {"color": "#222222", "size": 13},
+        "text": [""] * behind + [number(np.sum(ep["rewards"][:t]), "+.2f")], "textposition": "top center",
+        "textfont": {"color": palette.NEUTRAL["ink"], "size": 13},
         "hovertext": [hover(int(s), ep, t0 + k) for k, s in enumerate(states)],
         "hovertemplate": "%{hovertext}<extra></extra>", **where,
     }
@@ -90,7 +91,7 @@ def _hover(state_labels: Sequence[str], action_names: Sequence[str]):
         if t == 0:
             return f"start: {state_labels[s]}"
         return (f"step {t}: {state_labels[s]}<br>after {action_names[int(ep['actions'][t - 1])]}, reward "
-                f"{float(ep['rewards'][t - 1]):.3g}; so far {float(np.sum(ep['rewards'][:t])):+.3g}")
+                f"{number(ep['rewards'][t - 1], '.3g')}; so far {number(np.sum(ep['rewards'][:t]), '+.3g')}")
     return text
 
 
