@@ -78,7 +78,7 @@ def _walk(name: str, index: int, ep: Mapping, t: int, xy, hover, where: dict, ta
         "type": "scatter", "x": x, "y": y, "mode": "lines+markers+text", "name": f"in the {name}",
         "line": {"color": color, "width": 3}, "showlegend": False,
         "marker": {"size": np.array([7] * behind + [_AGENT_SIZE]), "color": color, "opacity": 0.9,
-                   "line": {"color": "white", "width": 2}},
+                   "line": {"color": palette.NEUTRAL["paper"], "width": 2}},
         "text": [""] * behind + [number(np.sum(ep["rewards"][:t]), "+.2f")], "textposition": "top center",
         "textfont": {"color": palette.NEUTRAL["ink"], "size": 13},
         "hovertext": [hover(int(s), ep, t0 + k) for k, s in enumerate(states)],
@@ -179,7 +179,7 @@ def _grid_base(episodes, layout: Layout, meanings, width: float):
     def xy(states: np.ndarray, _i: int, _t0: int):
         return cells[states, 1], cells[states, 0]
 
-    fig.update_layout(plot_bgcolor="white", height=layout.shape[0] * cell + 100 + _BOTTOM,
+    fig.update_layout(plot_bgcolor=palette.NEUTRAL["paper"], height=layout.shape[0] * cell + 100 + _BOTTOM,
                       margin={"l": 70, "r": 20, "t": 60, "b": _BOTTOM},
                       legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom"})
     return fig, xy
@@ -200,6 +200,7 @@ def _trace_base(episodes, n_states: int):
                                  line={"color": _color(name, i), "width": 3}, hoverinfo="skip"))
     fig.update_layout(xaxis={"title": "step t", "range": [-0.5, steps + 0.5]},
                       yaxis={"title": "state index", "range": [-0.5, n_states - 0.5]},
-                      plot_bgcolor="white", height=340 + _BOTTOM, margin={"l": 70, "r": 20, "t": 60, "b": _BOTTOM},
+                      plot_bgcolor=palette.NEUTRAL["paper"], height=340 + _BOTTOM,
+                      margin={"l": 70, "r": 20, "t": 60, "b": _BOTTOM},
                       legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom"})
     return fig, xy
