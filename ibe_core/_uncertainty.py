@@ -94,6 +94,25 @@ _CANCELLATION = 1e-8
 _FAR = 0.01
 #: Names of the divergence balls implemented here.
 DIVERGENCES = ("kl", "chi2")
+#: Value spans outside this range are solved on ``V`` mapped to [0, 1] (see :func:`_unit_values`).
+_SPAN_RANGE = (1e-50, 1e50)
+
+
+def _unit_values(V: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """``(U, v0, span)`` with ``V = v0 + span * U``; ``U = V`` unless ``V``'s span is extreme.
+
+    Both worst cases are affine-equivariant in ``V``: for ``span > 0`` the
+    minimiser ``q`` is the same for ``v0 + span * U`` as for ``U``, and
+    ``sigma`` maps as ``v0 + span * sigma(U)``.  Squares and tilts of values
+    near the accepted 1e200 overflow (and of values near 1e-200 underflow),
+    so such a ``V`` is solved on ``U = (V - min V) / span``, which lies in
+    [0, 1]; other values are used as they are, bit for bit.
+    """
+    v0 = float(V.min())
+    span = float(V.max()) - v0
+    if span == 0.0 or _SPAN_RANGE[0] <= span <= _SPAN_RANGE[1]:
+        return V, 0.0, 1.0
+    return (V - v0) / span, v0, span
 
 
 def _rowdot(X: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -486,13 +505,15 @@ class KLWorstCase:
 
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every pair, shape (N,)."""
+        V, v0, span = _unit_values(V)
         sigma, _, self._u = kl_tilts(self.P2, V, self.rho, self._u, self.full)
-        return sigma
+        return sigma if span == 1.0 else v0 + span * sigma
 
     sigma = sweep
 
     def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The worst-case rows ``q`` (len(rows), S) for ``V``."""
+        V = _unit_values(V)[0]
         P2 = self.P2[rows]
         if self._u is None:
             self._u = np.full(self.P2.shape[0], np.nan)  # nan: no guess yet
@@ -525,6 +546,9 @@ class Chi2WorstCase:
 
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every pair, shape (N,)."""
+        U, v0, span = _unit_values(V)
+        if U is not V:
+            return v0 + span * self.sweep(U)
         w = self._window(V, np.arange(self.P2.shape[0]))
         if w is None:  # V constant: every ball gives V's value
             return self.P2 @ V
@@ -539,6 +563,7 @@ class Chi2WorstCase:
 
     def worst_rows(self, V: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The worst-case rows ``q`` (len(rows), S) for ``V``: ``q ∝ p (1 + kappa (mu - y))_+`` on the active set."""
+        V = _unit_values(V)[0]
         P2 = self.P2[rows]
         w = self._window(V, rows)
         if w is None:
@@ -683,15 +708,17 @@ class SupportWorstCase:
 
     def sweep(self, V: np.ndarray) -> np.ndarray:
         """``sigma`` of every row, shape (N,)."""
+        V, v0, span = _unit_values(V)
         out = np.empty(self.P2.shape[0])
         for rows, _, p, cols in self.groups:
             out[rows] = self._solve(V, rows, p, cols, False)[0]
-        return out
+        return out if span == 1.0 else v0 + span * out
 
     sigma = sweep
 
     def worst_rows(self, V: np.ndarray, rows: np.ndarray):
         """The worst-case rows ``q`` of the pairs ``rows``: CSR (len(rows), S) on their supports."""
+        V = _unit_values(V)[0]
         wanted = np.zeros(self.P2.shape[0], dtype=bool)
         wanted[rows] = True
         data = np.zeros(self.P2.nnz)

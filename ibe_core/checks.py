@@ -57,7 +57,7 @@ def show(value) -> str:
         if len(text) > _REPR_DIGITS:
             return f"an integer of {len(text.lstrip('-'))} digits"
         return text
-    text = repr(value)
+    text = " ".join(repr(value).split())  # one line: an array's or a sparse matrix's repr spans several
     return text if len(text) <= 60 else text[:57] + "..."
 
 
@@ -69,11 +69,14 @@ def _is_real(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
-def _scalar(value):
+def as_scalar(value):
     """A 0-d array as the numpy scalar it holds (``np.array(0.9)`` is the number 0.9); anything else as is."""
     if isinstance(value, np.ndarray) and value.ndim == 0:
         return value[()]
     return value
+
+
+_scalar = as_scalar
 
 
 def _interval(low, high, low_open: bool = False, high_open: bool = False, integer: bool = False) -> str:
@@ -207,7 +210,7 @@ def check_choice(value, allowed, name: str) -> str:
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(f"Unknown {name} {value!r}; allowed: {', '.join(map(str, allowed))}")
+        raise ValueError(f"Unknown {name} {show(value)}; allowed: {', '.join(map(str, allowed))}")
     return value
 
 
@@ -312,6 +315,8 @@ def as_float_array(x, name: str, ndim: int | None = None, finite: bool = True) -
     """
     if isinstance(x, np.ndarray):
         check_entries(x.shape, name)
+    elif type(x).__module__.startswith("scipy.sparse"):
+        raise ValueError(f"{name} is a scipy.sparse matrix; this function needs a dense array")
     try:
         raw = np.asarray(x)
     except (TypeError, ValueError) as exc:
@@ -489,6 +494,8 @@ def check_counts(counts, shape: tuple[int, int, int] | None = None) -> np.ndarra
     c = as_float_array(counts, "counts", ndim=3)
     if shape is not None and c.shape != tuple(shape):
         raise ValueError(f"counts has shape {c.shape}; expected {tuple(shape)} to match the kernel")
+    if shape is None and (c.shape[0] != c.shape[2] or 0 in c.shape):
+        raise ValueError(f"counts has shape {c.shape}; counts must have shape (S, A, S) with S, A >= 1")
     if (c < 0).any():
         s, a, t = (int(i) for i in np.argwhere(c < 0)[0])
         raise ValueError(f"counts[{s}, {a}, {t}] = {c[s, a, t]:g}; counts must be nonnegative")

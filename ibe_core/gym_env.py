@@ -24,7 +24,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ibe_core.checks import check_gamma, check_kernel, check_rewards
+from ibe_core.checks import as_float_array, check_gamma, check_kernel, check_rewards, show
 
 ENV_ID = "ibe_lab/Tabular-v0"
 
@@ -62,7 +62,7 @@ class TabularEnv(gymnasium.Env):
         self.gamma = check_gamma(gamma)
         self.initial = _initial(initial, S)
         if render_mode not in (None, "ansi"):
-            raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}")
+            raise ValueError(f"render_mode must be None or 'ansi', got {show(render_mode)}")
         self.render_mode = render_mode
         self.observation_space = spaces.Discrete(S)
         self.action_space = spaces.Discrete(A)
@@ -78,7 +78,7 @@ class TabularEnv(gymnasium.Env):
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         if not self.action_space.contains(action):
-            raise ValueError(f"action {action!r} is outside Discrete({self.action_space.n})")
+            raise ValueError(f"action {show(action)} is outside Discrete({self.action_space.n})")
         s, a = self.state, int(action)
         cdf = self._cdf[s, a]
         # inverse CDF; the clip guards against a last cumulative sum a hair below 1
@@ -96,16 +96,22 @@ def _initial(initial, S: int) -> np.ndarray:
     """The start distribution, shape ``(S,)``."""
     if initial is None:
         return np.full(S, 1.0 / S)
-    arr = np.asarray(initial)
+    try:
+        arr = np.asarray(initial)
+    except (TypeError, ValueError):  # (ragged lists)
+        arr = np.asarray(None)
     if arr.ndim == 0:
         if not np.issubdtype(arr.dtype, np.integer) or not 0 <= int(arr) < S:
-            raise ValueError(f"initial = {initial!r}; a start state must be an integer in [0, {S})")
+            raise ValueError(f"initial = {show(initial)}; a start state must be an integer in [0, {S})")
         out = np.zeros(S)
         out[int(arr)] = 1.0
         return out
-    p = np.asarray(initial, dtype=np.float64)
-    if p.shape != (S,) or not np.isfinite(p).all() or (p < 0).any() or abs(p.sum() - 1.0) > 1e-9:
-        raise ValueError(f"initial must be a start state or a probability vector of shape ({S},)")
+    if arr.shape != (S,):
+        raise ValueError(f"initial has shape {arr.shape}; a start distribution must have shape ({S},)")
+    p = as_float_array(arr, "initial", ndim=1)  # (refuses text, objects, complex parts, NaN and inf in one line)
+    if (p < 0).any() or abs(p.sum() - 1.0) > 1e-9:
+        raise ValueError(f"initial must be a start state or a probability vector of shape ({S},): nonnegative, "
+                         "summing to 1")
     return p
 
 

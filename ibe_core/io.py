@@ -62,9 +62,10 @@ from ibe_core.checks import (
     check_counts,
     check_gamma,
     check_kernel,
+    check_positive_int,
     check_rewards,
 )
-from ibe_core.limits import MAX_FEATURES
+from ibe_core.limits import MAX_FEATURES, MAX_FILE_BYTES, MAX_SPARSE_STATES
 from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
 from ibe_core.sampling import Transitions, counts_from_transitions
 
@@ -124,6 +125,7 @@ def _read_path(path, what: str, max_bytes: int) -> bytes:
 
 def _read_bytes(source, what: str, max_bytes: int) -> bytes:
     """All bytes of a path or a binary/text buffer, refusing more than ``max_bytes``."""
+    max_bytes = check_positive_int(max_bytes, "max_bytes", MAX_FILE_BYTES)
     if isinstance(source, (str, os.PathLike)):
         data = _read_path(source, what, max_bytes)
     elif isinstance(source, (bytes, bytearray, memoryview)):
@@ -167,7 +169,17 @@ def save_problem(prob: ShiftProblem, path) -> None:
     if prob.source.sparse:  # (np.savez would pickle the matrices, which load_problem rightly refuses)
         raise ValueError("prob holds sparse CSR kernels; a problem file stores dense (S, A, S) arrays "
                          "(convert with ibe_core.kernels.to_dense, or build the world without sparse=True)")
-    np.savez_compressed(path, **_problem_arrays(prob))
+    if isinstance(path, (str, os.PathLike)):
+        name = os.fspath(path)
+        if not name or os.path.isdir(name):
+            raise ValueError(f"path must name a file to write, got {name!r}")
+    elif not hasattr(path, "write") or isinstance(path, io.TextIOBase):
+        raise ValueError(f"path must be a file path or a binary buffer, got {type(path).__name__}")
+    try:
+        np.savez_compressed(path, **_problem_arrays(prob))
+    except OSError as exc:
+        raise ValueError(f"cannot write the problem file to path {_short(str(path))}: "
+                         f"{exc.strerror or _first_line(exc)}") from None
 
 
 def problem_bytes(prob: ShiftProblem) -> bytes:
@@ -528,7 +540,7 @@ def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX
         too many or too long lines -- naming the line and column.
     """
     n_states, n_actions = _whole_count(n_states, "n_states"), _whole_count(n_actions, "n_actions")
-    max_lines = _whole_count(max_lines, "max_lines")
+    max_lines = check_positive_int(max_lines, "max_lines", MAX_TRANSITIONS)
     data = _read_bytes(source, "transitions file", max_bytes)
     bounds = _check_lines(data, max_lines)
     uppers = (n_states, n_actions, n_states)
@@ -555,10 +567,11 @@ def read_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX
 
 
 def _whole_count(value, name: str) -> int:
-    """A positive whole number given as an int (a float, bool or NaN would make every range check lie)."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
+    """A number of states or actions: a whole number (a float, bool or NaN would make every range check lie).
+
+    At most the states of a sparse kernel and :data:`~ibe_core.limits.MAX_ACTIONS` actions.
+    """
+    return check_positive_int(value, name, MAX_SPARSE_STATES if name == "n_states" else MAX_ACTIONS)
 
 
 def load_transitions(source, n_states: int, n_actions: int, max_bytes: int = MAX_BYTES,
@@ -630,6 +643,19 @@ def _text_cell(value) -> str:
     return csv_cell(re.sub(r"[\r\n]+", " ", str(value)))
 
 
+def _labels(labels, name: str) -> list[str] | None:
+    """``None``, or a sequence of texts as a list (one text is not a sequence of labels here)."""
+    if labels is None:
+        return None
+    if isinstance(labels, (str, bytes)) or not isinstance(labels, (Sequence, np.ndarray)):
+        raise ValueError(f"{name} must be a list of texts, got {type(labels).__name__}")
+    items = list(labels)
+    bad = [x for x in items if not isinstance(x, str)]
+    if bad:
+        raise ValueError(f"{name} must be a list of texts, got an entry of type {type(bad[0]).__name__}")
+    return items
+
+
 def policy_csv(policy, state_labels: Sequence[str] | None = None, action_names: Sequence[str] | None = None) -> str:
     """A deterministic policy as CSV: ``state,action`` plus ``state_label`` / ``action_name`` when given.
 
@@ -638,10 +664,11 @@ def policy_csv(policy, state_labels: Sequence[str] | None = None, action_names: 
     pi = np.asarray(policy)
     if pi.ndim != 1 or not np.issubdtype(pi.dtype, np.integer) or (pi < 0).any():
         raise ValueError("policy must be a one-dimensional array of nonnegative integer actions")
+    state_labels, action_names = _labels(state_labels, "state_labels"), _labels(action_names, "action_names")
     if state_labels is not None and len(state_labels) != pi.shape[0]:
-        raise ValueError(f"{len(state_labels)} state labels for {pi.shape[0]} states")
+        raise ValueError(f"state_labels has {len(state_labels)} labels for {pi.shape[0]} states")
     if action_names is not None and pi.size and pi.max() >= len(action_names):
-        raise ValueError(f"policy uses action {int(pi.max())} but only {len(action_names)} action names were given")
+        raise ValueError(f"policy uses action {int(pi.max())} but action_names has only {len(action_names)} names")
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     header = ["state", "action"]

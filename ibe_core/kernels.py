@@ -183,12 +183,32 @@ def _canonical(P, name: str, floats: bool = True):
         raise ValueError(f"{name} has an invalid CSR structure (indptr); build it with scipy.sparse.csr_array")
     if indices.size and (indices.min() < 0 or indices.max() >= S):
         raise ValueError(f"{name} has a column index outside [0, {S}); build it with scipy.sparse.csr_array")
-    if data.dtype != np.float64 and (floats or data.dtype.kind not in "iu"):
+    if data is not P.data or (data.dtype != np.float64 and (floats or data.dtype.kind not in "iu")):
         P = type(P)((np.asarray(data, dtype=np.float64), indices, indptr), shape=P.shape, copy=False)
-    if not P.has_canonical_format:
+    # (scipy's has_canonical_format is a flag anyone may set: it is checked on the indices, not trusted)
+    if not P.has_canonical_format or not _sorted_unique(indptr, indices):
         P = P.copy()
+        P.has_sorted_indices = False
+        P.has_canonical_format = False
         P.sum_duplicates()  # sorts the indices of every row, summing repeated ones
     return P
+
+
+def _sorted_unique(indptr: np.ndarray, indices: np.ndarray, chunk: int = 2**22) -> bool:
+    """Whether the column indices of every row strictly increase (sorted, no repeats).
+
+    Checked in chunks of ``chunk`` entries, so the temporaries stay a few MB whatever the matrix.
+    """
+    n = indices.size
+    for lo in range(0, n - 1, chunk):
+        hi = min(lo + chunk, n - 1)  # compares entries lo..hi
+        rising = indices[lo + 1:hi + 1] > indices[lo:hi]
+        # an entry that starts a row (position k = indptr[r] in lo+1..hi) may be below the one before it
+        first = indptr[np.searchsorted(indptr, lo + 1):np.searchsorted(indptr, hi, side="right")]
+        rising[first - lo - 1] = True
+        if not rising.all():
+            return False
+    return True
 
 
 def check_kernel_pair(P, Q, names: tuple[str, str] = ("Ps", "Pt")):

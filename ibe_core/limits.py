@@ -35,6 +35,8 @@ MAX_NONZEROS = MAX_ARRAY_BYTES // 16
 #: States of a sparse kernel; its size is capped by :data:`MAX_NONZEROS`, not by ``S * A * S``.
 MAX_SPARSE_STATES = 10**7
 
+#: Largest file :mod:`ibe_core.io` reads (``max_bytes``): a problem of two 1 GiB kernels fits, with room.
+MAX_FILE_BYTES = 2**32
 #: Transitions in one sample.
 MAX_SAMPLES = 10**7
 #: Steps of one episode drawn by ``sampling.rollout`` (a Python loop of one row search per step: about

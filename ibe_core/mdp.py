@@ -12,6 +12,7 @@ from ibe_core.checks import (
     check_gamma,
     check_positive_int,
     check_rewards,
+    show,
 )
 from ibe_core.kernels import check_kernel, describe_kind, freeze, is_sparse, shape_of
 from ibe_core.limits import MAX_STATES
@@ -76,12 +77,12 @@ class TabularMDP:
 
 def _check_names(names, field: str) -> None:
     if isinstance(names, str) or not isinstance(names, (tuple, list)) or not all(isinstance(n, str) for n in names):
-        raise ValueError(f"{field} must be a tuple of strings, got {names!r}")
+        raise ValueError(f"{field} must be a tuple of strings, got {show(names)}")
 
 
 def _check_grid_shape(shape) -> tuple[int, int]:
     if isinstance(shape, str) or not isinstance(shape, (tuple, list)) or len(shape) != 2:
-        raise ValueError(f"layout shape must be a pair (n_rows, n_cols), got {shape!r}")
+        raise ValueError(f"layout shape must be a pair (n_rows, n_cols), got {show(shape)}")
     return tuple(check_positive_int(v, "layout shape entry", MAX_STATES) for v in shape)
 
 

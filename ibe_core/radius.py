@@ -61,20 +61,15 @@ import numbers
 
 import numpy as np
 
-from ibe_core.checks import as_float_array, check_choice, check_counts, check_kernel
+from ibe_core.checks import as_float_array, check_choice, check_counts, check_kernel, check_real, show
 from ibe_core.side_info import Density, Distance, check_side_info
 
 METHODS = ("weissman", "bernstein")
 
 
 def check_delta(delta) -> float:
-    """A failure probability strictly between 0 and 1."""
-    if isinstance(delta, bool) or not isinstance(delta, numbers.Real):
-        raise ValueError(f"delta must be a real number in (0, 1), got {delta!r}")
-    delta = float(delta)
-    if not (0.0 < delta < 1.0):
-        raise ValueError(f"delta = {delta}; the failure probability must lie strictly between 0 and 1")
-    return delta
+    """A failure probability strictly between 0 and 1 (a numpy scalar or 0-d array is the number it holds)."""
+    return check_real(delta, "delta", 0.0, 1.0, low_open=True, high_open=True)
 
 
 def _check_bound(value, shape: tuple[int, int], name: str) -> np.ndarray:
@@ -88,17 +83,27 @@ def _check_bound(value, shape: tuple[int, int], name: str) -> np.ndarray:
     return np.minimum(arr, 1.0)
 
 
-def _weissman_l1(n: np.ndarray, k: int, d: float) -> np.ndarray:
-    """L1 deviation bound for ``n`` (array, > 0) draws over ``k`` outcomes at confidence ``1 - d``."""
+def _log_over(x: float, delta: float, m: int) -> float:
+    """``log(x / d)`` with ``d = delta / m``, in logs when ``d`` is too small to divide by (it may underflow)."""
+    d = delta / m
+    if d >= 1e-300:
+        return float(np.log(x / d))
+    return float(np.log(x) + np.log(m) - np.log(delta))
+
+
+def _weissman_l1(n: np.ndarray, k: int, delta: float, m: int) -> np.ndarray:
+    """L1 deviation bound for ``n`` (array, > 0) draws over ``k`` outcomes at confidence ``1 - delta / m``."""
     if k == 1:
         return np.zeros_like(n)
     log_count = k * np.log(2.0) + np.log1p(-(2.0 ** (1 - k)))  # log(2^k - 2), no overflow
-    return np.sqrt(2.0 * (log_count - np.log(d)) / n)
+    d = delta / m
+    log_1_d = -np.log(d) if d >= 1e-300 else _log_over(1.0, delta, m)
+    return np.sqrt(2.0 * (log_count + log_1_d) / n)
 
 
-def _bernstein_l1(counts: np.ndarray, n: np.ndarray, d: float) -> np.ndarray:
-    """Summed empirical-Bernstein deviations of all ``S`` coordinates (pairs with ``n >= 2``)."""
-    log_term = np.log(4.0 * counts.shape[-1] / d)
+def _bernstein_l1(counts: np.ndarray, n: np.ndarray, delta: float, m: int) -> np.ndarray:
+    """Summed empirical-Bernstein deviations of all ``S`` coordinates (pairs with ``n >= 2``), ``d = delta / m``."""
+    log_term = _log_over(4.0 * counts.shape[-1], delta, m)
     p_hat = counts / n[..., None]
     v = n[..., None] * p_hat * (1.0 - p_hat) / (n[..., None] - 1.0)
     per = np.sqrt(2.0 * v * log_term / n[..., None]) + 7.0 * log_term / (3.0 * (n[..., None] - 1.0))
@@ -139,20 +144,19 @@ def concentration(counts, delta, method: str = "weissman", unsampled=1.0, n_outc
     m = int(sampled.sum())
     if m == 0:
         return rho
-    d = delta / m
-    if method == "weissman":
-        l1 = _weissman_l1(n[sampled], k, d)
+    if method == "weissman":  # (each of the m sampled pairs at d = delta / m)
+        l1 = _weissman_l1(n[sampled], k, delta, m)
     else:
         l1 = np.full(m, 2.0)
         two = n[sampled] >= 2
-        l1[two] = _bernstein_l1(c[sampled][two], n[sampled][two], d)
+        l1[two] = _bernstein_l1(c[sampled][two], n[sampled][two], delta, m)
     rho[sampled] = np.minimum(0.5 * l1, 1.0)
     return rho
 
 
 def _check_outcomes(k, S: int) -> int:
     if isinstance(k, bool) or not isinstance(k, numbers.Integral) or not (1 <= k <= S):
-        raise ValueError(f"n_outcomes = {k!r}; it must be an integer in [1, S] = [1, {S}]")
+        raise ValueError(f"n_outcomes = {show(k)}; it must be an integer in [1, S] = [1, {S}]")
     return int(k)
 
 

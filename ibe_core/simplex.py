@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ibe_core import side_info as si
-from ibe_core.checks import ROW_SUM_TOL, as_float_array, check_kernel
+from ibe_core.checks import ROW_SUM_TOL, as_float_array, as_scalar, check_kernel, show
 
 # Side information is checked to this tolerance elsewhere (side_info.contains).
 _TOL = 1e-9
@@ -131,10 +131,10 @@ def _check_states(states, n_states: int) -> tuple[int, int, int]:
     try:
         items = list(states)
     except TypeError:
-        raise ValueError(f"states must be three next-state indices, got {states!r}") from None
+        raise ValueError(f"states must be three next-state indices, got {show(states)}") from None
     ok = len(items) == 3 and all(isinstance(t, numbers.Integral) and not isinstance(t, bool) for t in items)
     if not ok:
-        raise ValueError(f"states must be three next-state indices, got {states!r}")
+        raise ValueError(f"states must be three next-state indices, got {show(states)}")
     items = [int(t) for t in items]
     bad = [t for t in items if not 0 <= t < n_states]
     if bad:
@@ -270,9 +270,10 @@ def _pair_bound(info: si.SideInfo, Ps: np.ndarray, s: int, a: int):
 
 
 def _check_pair(s, a, n_states: int, n_actions: int) -> tuple[int, int]:
+    s, a = as_scalar(s), as_scalar(a)
     for value, name, size in ((s, "state s", n_states), (a, "action a", n_actions)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value < size:
-            raise ValueError(f"{name} = {value!r}; it must be a whole number in [0, {size - 1}]")
+            raise ValueError(f"{name} = {show(value)}; it must be a whole number in [0, {size - 1}]")
     return int(s), int(a)
 
 
@@ -400,8 +401,9 @@ def loglik_levels(counts_row, states, drops=DEFAULT_DROPS, n_rays: int = 180) ->
     drops = as_float_array(drops, "drops", ndim=1)
     if drops.size == 0 or (drops <= 0).any():
         raise ValueError("drops must be one or more positive numbers (log-likelihood below the maximum)")
+    n_rays = as_scalar(n_rays)
     if isinstance(n_rays, bool) or not isinstance(n_rays, numbers.Integral) or not 8 <= n_rays <= _MAX_RAYS:
-        raise ValueError(f"n_rays = {n_rays!r}; it must be a whole number in [8, {_MAX_RAYS}]")
+        raise ValueError(f"n_rays = {show(n_rays)}; it must be a whole number in [8, {_MAX_RAYS}]")
     x_star = n / n.sum()
     angles = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
     xy = np.stack([np.cos(angles), np.sin(angles)], axis=1)

@@ -643,9 +643,10 @@ def lower_bound(policy, P_hat, R, gamma, radius, Pt=None, tol: float = 1e-10) ->
     values = planning.evaluate(policy, P_hat, R, gamma, radius=radius, tol=tol) - tol
     assumption = target = None
     if Pt is not None:
+        P_hat, Pt = check_kernel_pair(P_hat, Pt, ("P_hat", "Pt"))  # (P_hat passed above: a refusal names Pt)
         S, A = shape_of(P_hat)
         rho = np.broadcast_to(np.asarray(radius, dtype=float), (S, A))
-        assumption = bool((tv_per_pair(Pt, P_hat) <= rho + 1e-12).all())
+        assumption = bool((tv_per_pair_trusted(Pt, P_hat) <= rho + 1e-12).all())
         target = planning.evaluate(policy, Pt, R, gamma)
     return LowerBound(values, float(values.mean()), assumption, target)
 

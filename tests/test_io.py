@@ -334,7 +334,7 @@ def test_a_large_csv_is_read_in_chunks_and_an_error_deep_inside_is_located():
 
 @pytest.mark.parametrize("n_states", [float("nan"), 2.5, True, 0, "3"])
 def test_transition_sizes_must_be_positive_integers(n_states):
-    with pytest.raises(ValueError, match="n_states must be a positive integer"):
+    with pytest.raises(ValueError, match=r"n_states must be a whole number in \[1, 10,000,000\], got "):
         io.read_transitions(b"s,a,s_next\n0,0,0\n", n_states, 2)
 
 

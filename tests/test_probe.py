@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import io
 import itertools
 import re
 import warnings
@@ -34,14 +35,17 @@ from ibe_core import (
     envs,
     estimation,
     experiments,
+    gym_env,
     kernels,
     planning,
+    radius,
     sampling,
     service,
     side_info,
     simplex,
     theory,
 )
+from ibe_core import io as ibe_io
 from ibe_core.baselines import FQIConfig, QLearningConfig
 from ibe_core.mdp import Layout, ShiftProblem, TabularMDP
 from ibe_core.sampling import Transitions
@@ -70,6 +74,8 @@ MDP_S, MDP_T = TabularMDP(PS, R, 0.9), TabularMDP(PT, R, 0.9)
 ROWS_DF = pd.DataFrame({"env": ["e"] * 2, "method": ["vanilla"] * 2, "setting": ["nonrobust"] * 2, "n": [5, 5],
                         "run": [0, 1], "seed": [0, 0], "tv_error": [0.1, 0.2], "performance": [1.0, 2.0]})
 HUGE = 10**400
+CSV = b"s,a,s_next\n0,0,1\n1,1,2\n"
+PROB = envs.make("frozen_lake")
 
 
 def _big(shape) -> np.ndarray:
@@ -87,6 +93,7 @@ _ARRAY = [
     ("huge int", lambda g: _object_with(g, HUGE)),
     ("extra axis", lambda g: np.asarray(g)[..., None]),
     ("empty", lambda g: np.zeros((0,) * np.ndim(g))),
+    ("booleans", lambda g: np.ones(np.shape(g), dtype=bool)),
 ]
 
 
@@ -118,6 +125,8 @@ KINDS: dict[str, list] = {
         ("sparse nan", lambda g: sp.csr_array(_rows(_with(g, np.nan)))),
         ("sparse negative", lambda g: sp.csr_array(_rows(_with(g, -0.5)))),
         ("sparse wrong shape", lambda g: sp.csr_array(_rows(g)[1:])),
+        ("sparse complex", lambda g: sp.csr_array(_rows(g) + 0.5j)),
+        ("sparse booleans", lambda g: sp.csr_array(_rows(g) > 0)),
     ],
     "kernel shape": [
         ("not square", lambda g: np.full((S, A, S + 1), 1 / (S + 1))),
@@ -153,6 +162,7 @@ KINDS: dict[str, list] = {
         ("fraction", lambda g: _with(g, 0.5)),
         ("wrong shape", lambda g: np.ones((S + 1, A, S + 1))),
         ("past 2^53", lambda g: _with(g, 5e307)),
+        ("sparse", lambda g: sp.csr_array(_rows(g))),
     ],
     "policy": [
         ("text", lambda g: np.array(["a"] * S)),
@@ -176,25 +186,29 @@ KINDS: dict[str, list] = {
     "radius": [
         ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -0.1),
         ("text", lambda g: "0.5"), ("complex", lambda g: 0.1 + 1j), ("huge int", lambda g: HUGE),
-        ("wrong shape", lambda g: np.zeros((S + 1, A))), ("None", lambda g: None),
+        ("wrong shape", lambda g: np.zeros((S + 1, A))), ("None", lambda g: None), ("bool", lambda g: True),
+        ("booleans", lambda g: np.ones((S, A), dtype=bool)),
     ],
     "scalar radius": [
         ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -0.1), ("above 1", lambda g: 1.5),
         ("text", lambda g: "0.5"), ("huge int", lambda g: HUGE), ("array", lambda g: np.zeros(2)), ("None", lambda g: None),
+        ("bool", lambda g: True), ("array bool", lambda g: np.array(True)),
     ],
     "gamma": [
         ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -0.1), ("one", lambda g: 1.0),
         ("huge int", lambda g: HUGE), ("text", lambda g: "0.9"), ("bool", lambda g: True), ("None", lambda g: None),
-        ("complex", lambda g: 0.5 + 0j),
+        ("complex", lambda g: 0.5 + 0j), ("array bool", lambda g: np.array(True)), ("numpy bool", lambda g: np.bool_(False)),
     ],
     "positive int": [
         ("zero", lambda g: 0), ("negative", lambda g: -1), ("fraction", lambda g: 2.5), ("bool", lambda g: True),
         ("text", lambda g: "3"), ("None", lambda g: None), ("huge int", lambda g: HUGE),
-        ("uint64 max", lambda g: np.uint64(2**64 - 1)),
+        ("uint64 max", lambda g: np.uint64(2**64 - 1)), ("array bool", lambda g: np.array(True)),
+        ("nan", lambda g: np.nan), ("array", lambda g: np.array([3])),
     ],
     "budget": [
         ("negative", lambda g: -1), ("past 10^7", lambda g: 10**7 + 1), ("huge int", lambda g: HUGE),
         ("fraction", lambda g: 2.5), ("text", lambda g: "10"), ("None", lambda g: None), ("nan", lambda g: np.nan),
+        ("bool", lambda g: True), ("array bool", lambda g: np.array(True)),
     ],
     "seed": [
         ("negative", lambda g: -1), ("past 2^63", lambda g: 2**70), ("fraction", lambda g: 1.5), ("bool", lambda g: True),
@@ -203,11 +217,12 @@ KINDS: dict[str, list] = {
     "factor": [
         ("nan", lambda g: np.nan), ("inf", lambda g: np.inf), ("negative", lambda g: -1.0), ("text", lambda g: "0.5"),
         ("huge int", lambda g: HUGE), ("None", lambda g: None), ("past 1e150", lambda g: 1e300),
+        ("bool", lambda g: True), ("array bool", lambda g: np.array(True)),
     ],
     "draws": [
         ("zero", lambda g: 0), ("negative", lambda g: -1.0), ("nan", lambda g: np.nan), ("inf", lambda g: np.inf),
         ("subnormal", lambda g: 1e-320), ("overflowing", lambda g: 1e308), ("huge int", lambda g: HUGE),
-        ("text", lambda g: "many"),
+        ("text", lambda g: "many"), ("bool", lambda g: True),
     ],
     "rng": [("int", lambda g: 0), ("None", lambda g: None), ("legacy", lambda g: np.random.RandomState(0))],
     "choice": [
@@ -234,7 +249,8 @@ KINDS: dict[str, list] = {
     "layout": [("text", lambda g: "x"), ("int", lambda g: 5)],
     "strings": [("int", lambda g: 5), ("text", lambda g: "ab")],
     "frame": [("int", lambda g: 5), ("empty", lambda g: pd.DataFrame())],
-    "level": [("zero", lambda g: 0.0), ("one", lambda g: 1.0), ("nan", lambda g: np.nan), ("text", lambda g: "0.9")],
+    "level": [("zero", lambda g: 0.0), ("one", lambda g: 1.0), ("nan", lambda g: np.nan), ("text", lambda g: "0.9"),
+              ("bool", lambda g: True)],
 }
 
 
@@ -396,6 +412,36 @@ SPECS = [
          {"Ps": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}, {"Ps": "P"}),
     Spec(baselines.target_optimal_policy, {"Pt": PT, "R": R, "gamma": 0.9},
          {"Pt": "kernel", "R": "rewards", "gamma": "gamma", "radius": "radius"}, {"Pt": "P"}),
+    # radius
+    Spec(radius.check_delta, {"delta": 0.05}, {"delta": "probability"}),
+    Spec(radius.concentration, {"counts": COUNTS, "delta": 0.05},
+         {"counts": "counts alone", "delta": "probability", "method": "choice", "unsampled": "radius",
+          "n_outcomes": "outcomes"}),
+    Spec(radius.side_bound, {"info": DIST, "Ps": PS, "P_hat": PT}, {"info": "info", "Ps": "kernel", "P_hat": "kernel"},
+         {"info": "side information"}),
+    Spec(radius.ibe, {"counts": COUNTS, "P_hat": PT, "Ps": PS, "info": DIST, "delta": 0.05},
+         {"counts": "counts", "P_hat": "kernel", "Ps": "kernel", "info": "info", "delta": "probability",
+          "method": "choice"}, {"info": "side information"}),
+    Spec(radius.data_bound, {"counts": COUNTS, "P_hat": PT, "delta": 0.05},
+         {"counts": "counts", "P_hat": "kernel", "delta": "probability", "method": "choice"}),
+    # io
+    Spec(ibe_io.load_problem, {"source": ibe_io.problem_bytes(PROB)}, {"source": "file", "max_bytes": "positive int"},
+         {"source": "problem file"}),
+    Spec(ibe_io.save_problem, {"prob": PROB, "path": io.BytesIO()}, {"prob": "problem", "path": "out path"}),
+    Spec(ibe_io.problem_bytes, {"prob": PROB}, {"prob": "problem"}),
+    *[Spec(fn, {"source": CSV, "n_states": S, "n_actions": A},
+           {"source": "file", "n_states": "positive int", "n_actions": "positive int", "max_bytes": "positive int",
+            "max_lines": "positive int"}, {"source": "transitions file"})
+      for fn in (ibe_io.read_transitions, ibe_io.load_transitions)],
+    Spec(ibe_io.transitions_csv, {"tr": TR}, {"tr": "transitions record"}),
+    Spec(ibe_io.estimate_bytes, {"P_hat": PT, "method": "distance", "counts": COUNTS},
+         {"P_hat": "kernel", "method": "text", "counts": "counts"}),
+    Spec(ibe_io.policy_csv, {"policy": np.array([0, 1, 0]), "state_labels": ["a", "b", "c"],
+                             "action_names": ["l", "r"]},
+         {"policy": "action list", "state_labels": "labels", "action_names": "labels"}),
+    # gym_env
+    Spec(gym_env.TabularEnv, {"P": PT, "R": R}, {"P": "kernel", "R": "rewards", "gamma": "gamma",
+                                                  "initial": "start", "render_mode": "choice"}),
     # experiments
     Spec(_sweep, {}, {"env": "choice", "methods": "names", "sample_sizes": "sizes", "runs": "positive int",
                       "setting": "names", "radius": "scalar radius", "seed": "seed", "env_params": "mapping",
@@ -436,6 +482,28 @@ SPECS = [
          {"counts_row": "vector", "n_rays": "positive int"}, {"counts_row": "counts|states"}),
 ]
 KINDS["whole"] = [k for k in KINDS["positive int"] if k[0] != "zero"] + [("negative", lambda g: -1)]
+KINDS["probability"] = [k for k in KINDS["gamma"] if k[0] != "one"] + [("zero", lambda g: 0.0), ("one", lambda g: 1.0),
+                                                                     ("array", lambda g: np.full(2, 0.05))]
+KINDS["file"] = [("int", lambda g: 5), ("None", lambda g: None), ("list", lambda g: [g]),
+                 ("directory", lambda g: "."), ("missing file", lambda g: "no/such/file"), ("device", lambda g: "/dev/zero")]
+KINDS["counts alone"] = [k for k in KINDS["counts"] if k[0] != "wrong shape"] + [
+    ("not square", lambda g: np.ones((S, A, S + 1)))]
+KINDS["outcomes"] = [k for k in KINDS["positive int"] if k[0] != "None"] + [("past S", lambda g: S + 1)]
+KINDS["transitions record"] = [k for k in KINDS["transitions"] if k[0] != "out of range"]
+KINDS["out path"] = [("int", lambda g: 5), ("None", lambda g: None), ("empty", lambda g: ""),
+                     ("directory", lambda g: "."), ("under /proc", lambda g: "/proc/ibe_probe.npz"),
+                     ("text buffer", lambda g: io.StringIO())]
+KINDS["problem"] = [("int", lambda g: 5), ("text", lambda g: "frozen_lake"), ("mdp", lambda g: MDP_S)]
+KINDS["text"] = [("int", lambda g: 5), ("None", lambda g: None), ("bytes", lambda g: b"x")]
+KINDS["labels"] = [("int", lambda g: 5), ("text", lambda g: "ab"), ("too few", lambda g: list(g)[:1]),
+                   ("objects", lambda g: [None] * len(g))]
+KINDS["action list"] = [k for k in KINDS["policy"] if k[0] not in ("out of range", "wrong length", "not stochastic")] + [
+    ("booleans", lambda g: np.array([True, False, True])), ("negative", lambda g: np.array([0, -1, 0])),
+    ("out of range", lambda g: np.array([0, 5, 0])), ("two-dimensional", lambda g: np.zeros((S, 1), dtype=int))]
+KINDS["start"] = [("nan", lambda g: np.array([np.nan, 0.5, 0.5])), ("complex", lambda g: np.array([0.5 + 1j, 0.5, 0])),
+                  ("text", lambda g: "abc"), ("out of range", lambda g: S), ("bool", lambda g: True),
+                  ("wrong length", lambda g: np.full(S + 1, 1 / (S + 1))), ("not summing to 1", lambda g: np.ones(S)),
+                  ("objects", lambda g: [None] * S), ("ragged", lambda g: [[0.5], [0.5, 0]])]
 KINDS["int-like"] = [("int", lambda g: 5), ("dict", lambda g: {"fqi": 1})]
 
 #: Public names that take no user input, or are documented to trust already-checked arrays.
@@ -483,9 +551,11 @@ EXEMPT = {
     "simplex.Region": "a result record",
     "simplex.Slice": "a result record built by make_slice",
     "simplex.LevelSets": "a result record",
+    "io.csv_cell": "takes any value (text that would start a formula is quoted, anything else returned as is)",
+    "gym_env.register": "takes no arguments",
 }
 PROBED_MODULES = ("mdp", "envs", "kernels", "sampling", "side_info", "estimation", "planning", "theory", "baselines",
-                  "experiments", "simplex")
+                  "experiments", "simplex", "radius", "io", "gym_env")
 
 
 def _cases():
@@ -558,6 +628,34 @@ def test_every_public_function_is_probed():
 def test_the_good_arguments_are_accepted():
     for spec in SPECS:
         spec.fn(**spec.good)
+
+
+#: Kinds of scalar arguments: a numpy scalar or a 0-d array holding a good value is that value.
+SCALAR_KINDS = ("gamma", "positive int", "whole", "budget", "seed", "factor", "draws", "level", "probability",
+                "scalar radius", "radius", "outcomes")
+
+
+def _numpy_forms(value) -> list:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return []
+    scalar = np.int64(value) if isinstance(value, int) else np.float64(value)
+    return [scalar, np.array(value)]
+
+
+def test_numpy_scalars_and_zero_dimensional_arrays_are_the_numbers_they_hold():
+    problems = []
+    for spec in SPECS:
+        for arg, kind in spec.kinds.items():
+            if kind not in SCALAR_KINDS:
+                continue
+            for form in _numpy_forms(spec.good.get(arg, _default(spec.fn, arg))):
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("error")
+                        spec.fn(**{**spec.good, arg: form})
+                except Exception as exc:  # noqa: BLE001 -- every refusal is a finding here
+                    problems.append(f"{spec.id}({arg}={form!r}): {type(exc).__name__}: {exc}")
+    assert not problems, "\n".join(problems)
 
 
 # --------------------------------------------------------------------------- specific rows
@@ -648,6 +746,22 @@ ROWS = [
      r"uploaded problem is no longer on the server"),
     (lambda: service.transitions_from_counts(-COUNTS), ValueError, r"counts must be nonnegative whole numbers"),
     (lambda: service.transitions_from_counts(COUNTS[0]), ValueError, r"counts"),
+    # raw errors and wrong names of the boundary probe (issue 22), now one line naming the field
+    (lambda: radius.concentration(COUNTS, 10**400), ValueError, r"^delta must be a number in \(0, 1\), got an integer"),
+    (lambda: gym_env.TabularEnv(PT, R, initial=[0.5 + 1j, 0.5, 0.0]), ValueError,
+     r"^initial\[0\] is \(0.5\+1j\); entries must be real"),
+    (lambda: theory.lower_bound(np.zeros(S, int), PS, R, 0.9, 0.1, Pt=np.full((S, A, S), np.nan)), ValueError,
+     r"^Pt\[0, 0, 0\] is nan"),
+    (lambda: ibe_io.read_transitions(CSV, np.nan, A), ValueError, r"^n_states must be a whole number in \[1, "),
+    (lambda: ibe_io.read_transitions(CSV, S, A, max_bytes="64"), ValueError, r"^max_bytes must be a whole number"),
+    (lambda: ibe_io.save_problem(PROB, "/proc/ibe_probe.npz"), ValueError, r"^cannot write the problem file to path"),
+    (lambda: kernels.check_kernel(sp.csr_array(_rows(PT)) * (1 + 0.5j)), ValueError,
+     r"^P row 0 \(s=0, a=0\), column 0 is .*; entries must be real"),
+    (lambda: radius.concentration(sp.csr_array(_rows(COUNTS)), 0.05), ValueError,
+     r"^counts is a scipy.sparse matrix; this function needs a dense array$"),
+    # a value whose repr spans lines is shown on one
+    (lambda: planning.solve(PT, R, np.eye(2)), ValueError, r"^gamma must be a number in \[0, 1\), got array\(\[\[1\., 0\.\], \[0\., 1\.\]\]\)$"),
+    (lambda: planning.solve(PT, R, sp.csr_array(np.eye(2))), ValueError, r"^gamma must be a number in \[0, 1\), got <Compressed"),
 ]
 
 
@@ -671,6 +785,89 @@ def test_accepted_extremes_give_finite_results():
         assert np.isfinite(theory.cramer_rao_diagonal([0.5, 0.5, 0.0], 1e-150, np.array([[1e150], [-1e150], [0]]))).all()
         assert np.isfinite(theory.constrained_crb([0.5, 0.5], 1e150, np.array([[1e150], [1.0]]))).all()
         assert np.isfinite(theory.fim_trace(1e150, [0.4], support=[0.0, 0.5, 1.0]))
+
+
+@pytest.mark.parametrize("uncertainty", ["kl", "chi2"])
+@pytest.mark.parametrize("sparse", [False, True], ids=["dense", "sparse"])
+def test_divergence_worst_cases_at_the_value_limits_are_the_unit_ones_rescaled(uncertainty, sparse):
+    """Both worst cases are affine-equivariant in V: at |V| up to 1e200 they are those of V mapped to [0, 1]."""
+    P = kernels.to_sparse(PT) if sparse else PT
+    unit = np.array([1.0, 0.0, 0.5])
+    sigma_unit = planning.q_values(P, np.zeros((S, A)), 0.5, unit, 0.3, uncertainty) / 0.5
+    Q_unit = kernels.to_dense(planning.worst_case(P, unit, 0.3, uncertainty))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for low, span in [(-1e160, 2e160), (-1e200, 2e200), (0.0, 1e-300), (-5e-301, 1e-300)]:
+            sigma = planning.q_values(P, np.zeros((S, A)), 0.5, low + span * unit, 0.3, uncertainty) / 0.5
+            np.testing.assert_allclose((sigma - low) / span, sigma_unit, rtol=0, atol=1e-9)
+            Q = kernels.to_dense(planning.worst_case(P, low + span * unit, 0.3, uncertainty))
+            np.testing.assert_allclose(Q, Q_unit, rtol=0, atol=1e-9)
+        V_big, _ = planning.solve(P, np.array([[1e150, -1e150]] * S), 0.9, radius=0.3, uncertainty=uncertainty,
+                                  tol=1e140)
+        assert np.isfinite(V_big).all()
+
+
+@pytest.mark.parametrize("sparse", [False, True], ids=["dense", "sparse"])
+def test_a_count_of_2_53_is_estimated_like_any_other(sparse):
+    """Counts up to 2**53 are accepted: every estimator returns distributions (density local summed them exactly)."""
+    counts = COUNTS.copy()
+    counts[0, 0, 0] = 2.0**53
+    Ps, Pt = (kernels.to_sparse(PS), kernels.to_sparse(PT)) if sparse else (PS, PT)
+    c = sp.csr_array(_rows(counts)) if sparse else counts
+    for kind in ("distance", "density_global", "density_local", "moment"):
+        if sparse and kind == "moment":
+            continue
+        info = side_info.oracle(kind, Ps, Pt, **({"features": PHI} if kind == "moment" else {}))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            P_hat = estimation.estimate(c, Ps, info)
+        np.testing.assert_allclose(kernels.to_dense(P_hat).sum(axis=2), 1.0, atol=1e-12)
+        assert side_info.contains(info, Ps, P_hat, tol=1e-9).all(), kind
+
+
+def _stale(M, swap: bool = True):
+    """A CSR whose ``has_canonical_format`` flag says sorted and unique while row 0 is not."""
+    indices, data = M.indices.copy(), M.data.copy()
+    if swap:  # unsorted
+        indices[[0, 1]], data[[0, 1]] = indices[[1, 0]], data[[1, 0]]
+    else:  # a repeated column (its two entries add up)
+        indices[1] = indices[0]
+    out = sp.csr_array((data, indices, M.indptr.copy()), shape=M.shape)
+    out.has_canonical_format = True
+    return out
+
+
+def test_a_stale_canonical_flag_is_not_trusted():
+    Ps, Pt = kernels.to_sparse(PS), kernels.to_sparse(PT)
+    checked = kernels.check_kernel(_stale(Ps))
+    assert (np.diff(checked.indices[: checked.indptr[1]]) > 0).all()
+    np.testing.assert_array_equal(kernels.to_dense(checked), PS)
+    merged = kernels.check_kernel(_stale(Ps, swap=False))  # two entries of row 0 in one column: their sum
+    assert merged.nnz == Ps.nnz - 1 and merged[[0]].toarray()[0, 0] == pytest.approx(Ps.data[0] + Ps.data[1])
+    info = side_info.oracle("density_local", Ps, Pt)
+    counts = sp.csr_array(_rows(COUNTS))
+    reference = estimation.estimate(counts, Ps, info).toarray()
+    np.testing.assert_array_equal(estimation.estimate(counts, _stale(Ps), info).toarray(), reference)
+    np.testing.assert_array_equal(estimation.estimate(counts, Ps, side_info.Density(_stale(info.B))).toarray(),
+                                  reference)
+
+
+def test_complex_sparse_data_with_no_imaginary_part_is_real():
+    checked = kernels.check_kernel(sp.csr_array(_rows(PT)).astype(np.complex128))
+    assert checked.dtype == np.float64
+    counts = kernels.check_counts(sp.csr_array(_rows(COUNTS)).astype(np.complex128), kernels.to_sparse(PT))
+    assert counts.dtype == np.float64
+
+
+def test_failure_probabilities_and_tolerances_down_to_the_smallest_float():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for method in ("weissman", "bernstein"):
+            rho = radius.concentration(COUNTS, 5e-324, method)
+            assert ((rho > 0) & (rho <= 1)).all()
+        assert radius.concentration(COUNTS, np.array(0.05))[0, 0] == radius.concentration(COUNTS, 0.05)[0, 0]
+        result = planning.solve(PT, R, 0.9, tol=5e-324)
+        np.testing.assert_allclose(result.values, planning.solve(PT, R, 0.9).values, atol=1e-7)
 
 
 def test_a_zero_dimensional_array_is_the_number_it_holds():

@@ -110,10 +110,11 @@ def test_lower_bound_holds_whenever_its_assumption_holds():
 @pytest.mark.parametrize(
     ("call", "match"),
     [
-        (lambda c: radius.concentration(c, 0.0), r"delta = 0.0; .* strictly between 0 and 1"),
-        (lambda c: radius.concentration(c, 1.0), r"delta = 1.0; .* strictly between 0 and 1"),
-        (lambda c: radius.concentration(c, float("nan")), r"strictly between 0 and 1"),
-        (lambda c: radius.concentration(c, "0.1"), r"delta must be a real number"),
+        (lambda c: radius.concentration(c, 0.0), r"^delta must be a number in \(0, 1\), got 0.0$"),
+        (lambda c: radius.concentration(c, 1.0), r"^delta must be a number in \(0, 1\), got 1.0$"),
+        (lambda c: radius.concentration(c, float("nan")), r"delta must be a number in \(0, 1\), got nan"),
+        (lambda c: radius.concentration(c, "0.1"), r"delta must be a number in \(0, 1\), got '0.1'"),
+        (lambda c: radius.concentration(c, 10**400), r"delta must be a number in \(0, 1\), got an integer of 401"),
         (lambda c: radius.concentration(c, 0.1, method="hoeffding"), r"Unknown method 'hoeffding'; allowed: weissman"),
         (lambda c: radius.concentration(c, 0.1, unsampled=-0.5), r"unsampled has a negative entry"),
         (lambda c: radius.concentration(c, 0.1, unsampled=np.nan), r"unsampled.* must be finite"),

@@ -74,21 +74,24 @@ def _water_fill(n: np.ndarray, c: np.ndarray) -> np.ndarray:
     np.divide(n, c, out=ratio, where=n > 0)
     order = np.argsort(-ratio, axis=1, kind="stable")
     r_sorted = np.take_along_axis(ratio, order, axis=1)
-    N = n.sum(axis=1, keepdims=True)
-    N_k = np.cumsum(np.take_along_axis(n, order, axis=1), axis=1)
+    # the counts after the k-th largest ratio, summed from the end (not N - N_k: with a count near 2**53,
+    # N and N_k round differently and their difference can be 0 while counts remain)
+    tail = np.cumsum(np.take_along_axis(n, order, axis=1)[:, ::-1], axis=1)[:, ::-1]
+    after = np.zeros_like(tail)
+    after[:, :-1] = tail[:, 1:]
     C_k = np.cumsum(np.take_along_axis(np.where(n > 0, c, 0.0), order, axis=1), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        level = C_k + (N - N_k) / r_sorted
+        level = C_k + after / r_sorted
     # h(ν) = Σ min(c, n/ν) is nonincreasing in ν, so its value at the k-th
     # largest ratio grows with k; capped = the k largest with h(ρ_(k)) <= 1.
     k = np.where(r_sorted > 0, level <= 1.0, False).sum(axis=1)
     rows = np.arange(n.shape[0])
     last = np.maximum(k - 1, 0)
-    N_cap = np.where(k > 0, N_k[rows, last], 0.0)
+    N_rest = np.where(k > 0, after[rows, last], tail[:, 0])
     C_cap = np.where(k > 0, C_k[rows, last], 0.0)
     # with every observed state capped (caps summing to 1 up to rounding) no state is left for ν
     nu = np.full(n.shape[0], np.inf)
-    np.divide(N[:, 0] - N_cap, 1.0 - C_cap, out=nu, where=(1.0 - C_cap) > 0)
+    np.divide(N_rest, 1.0 - C_cap, out=nu, where=(1.0 - C_cap) > 0)
     capped = np.empty(n.shape, dtype=bool)
     np.put_along_axis(capped, order, np.arange(n.shape[1])[None, :] < k[:, None], axis=1)
     return np.where(capped, c, n / nu[:, None])

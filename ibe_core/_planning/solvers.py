@@ -336,7 +336,8 @@ def _evaluate_partially(model, pi: np.ndarray, V: np.ndarray, target: float, exa
             return V, k, 0
         if exact and previous is not None and k >= 3:
             rate = change / previous  # previous > target > 0
-            if rate >= 1.0 or math.log(target / change) / math.log(rate) > solve_sweeps(model.S):
+            # (a target that underflowed to 0 -- tol near 5e-324 -- is never reached by sweeping)
+            if rate >= 1.0 or target <= 0.0 or math.log(target / change) / math.log(rate) > solve_sweeps(model.S):
                 onehot = np.zeros((model.S, model.A))
                 onehot[np.arange(model.S), pi] = 1.0
                 # the dense solve: a sparse one rounds differently, and the loop's path (so its

@@ -80,7 +80,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ibe_core import limits
-from ibe_core.checks import check_gamma
+from ibe_core.checks import check_gamma, show
 from ibe_core.envs.control import Dimension
 from ibe_core.envs.params import check_seed
 from ibe_core.mdp import OFF_GRID, Layout, ShiftProblem, TabularMDP
@@ -214,7 +214,7 @@ OPTIONS: dict[str, object] = {"sparse": False}
 def _positive(value, name: str, unit: str = "") -> float:
     """A positive finite real number (a physical constant, a bound)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a positive finite number{f' ({unit})' if unit else ''}, got {value!r}")
+        raise ValueError(f"{name} must be a positive finite number{f' ({unit})' if unit else ''}, got {show(value)}")
     if value <= 0:
         raise ValueError(f"{name} = {value}; it must be a positive finite number{f' ({unit})' if unit else ''}")
     return float(value)
@@ -222,7 +222,7 @@ def _positive(value, name: str, unit: str = "") -> float:
 
 def _count(value, name: str, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {show(value)}")
     if not low <= value <= high:
         raise ValueError(f"{name} = {value}; it must be an integer in [{low}, {high}]")
     return int(value)
@@ -230,13 +230,13 @@ def _count(value, name: str, low: int, high: int) -> int:
 
 def _flag(value, name: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
+        raise ValueError(f"{name} must be True or False, got {show(value)}")
     return bool(value)
 
 
 def _nonnegative(value, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        raise ValueError(f"{name} must be a finite number >= 0, got {show(value)}")
     return float(value)
 
 

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from ibe_core import envs, estimation, sampling, side_info
-from ibe_core.checks import check_kernel, check_rng
+from ibe_core.checks import check_kernel, check_rng, show
 
 DEFAULT_SMOOTHING = 1e-3
 
@@ -66,7 +66,7 @@ def _check_candidates(candidates, shape) -> dict:
 
 def _check_folds(folds, n: int) -> int:
     if isinstance(folds, bool) or not isinstance(folds, numbers.Integral) or folds < 2:
-        raise ValueError(f"folds = {folds!r}; it must be an integer >= 2")
+        raise ValueError(f"folds = {show(folds)}; it must be an integer >= 2")
     if folds > n:
         raise ValueError(f"folds = {folds} but there are only {n} transitions; folds must be at most the sample size")
     return int(folds)
@@ -74,7 +74,7 @@ def _check_folds(folds, n: int) -> int:
 
 def _check_smoothing(smoothing) -> float:
     if isinstance(smoothing, bool) or not isinstance(smoothing, numbers.Real) or not (0.0 < smoothing < 1.0):
-        raise ValueError(f"smoothing = {smoothing!r}; it must lie strictly between 0 and 1")
+        raise ValueError(f"smoothing = {show(smoothing)}; it must lie strictly between 0 and 1")
     return float(smoothing)
 
 

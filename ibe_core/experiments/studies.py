@@ -53,7 +53,7 @@ import numpy as np
 import pandas as pd
 
 from ibe_core import checks, estimation, planning, side_info, theory
-from ibe_core.checks import check_choice
+from ibe_core.checks import check_choice, show
 from ibe_core.experiments.cache import CellCache, cell_key, source_fingerprint
 from ibe_core.experiments.cells import METRICS, SweepConfig, mean_tv, tv_errors
 from ibe_core.experiments.engine import (
@@ -106,7 +106,7 @@ def check_grid(study: str, grid) -> tuple:
     if grid is None:
         return GRIDS[study]
     if isinstance(grid, (str, bytes)) or not isinstance(grid, Sequence) or len(grid) == 0:
-        raise ValueError(f"grid of study {study!r} must be a non-empty list, got {grid!r}")
+        raise ValueError(f"grid of study {study!r} must be a non-empty list, got {show(grid)}")
     if len(grid) > 50:
         raise ValueError(f"grid of study {study!r} has {len(grid)} values; at most 50 are supported")
     values = tuple(dict.fromkeys(grid))
@@ -118,7 +118,7 @@ def check_grid(study: str, grid) -> tuple:
     out = []
     for v in values:
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not low <= v <= high:
-            raise ValueError(f"{what} {v!r} in the grid of study {study!r} must be a number in [{low:g}, {high:g}]")
+            raise ValueError(f"{what} {show(v)} in the grid of study {study!r} must be a number in [{low:g}, {high:g}]")
         out.append(float(v))
     return tuple(out)
 

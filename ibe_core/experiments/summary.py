@@ -6,6 +6,7 @@ import numbers
 import numpy as np
 import pandas as pd
 
+from ibe_core.checks import as_scalar, show
 from ibe_core.experiments.cells import METRICS
 
 GROUP = ("env", "method", "setting", "n")
@@ -55,8 +56,9 @@ def summarize(rows: pd.DataFrame, metrics=None, level: float = 0.95) -> pd.DataF
         a group with no value is dropped.  With a single run the interval is
         undefined (``ci_*`` NaN); identical runs give a zero-width interval.
     """
-    if isinstance(level, bool) or not isinstance(level, numbers.Real) or not (0.0 < level < 1.0):
-        raise ValueError(f"level = {level!r}; a confidence level must lie strictly between 0 and 1")
+    level = as_scalar(level)
+    if isinstance(level, (bool, np.bool_)) or not isinstance(level, numbers.Real) or not (0.0 < level < 1.0):
+        raise ValueError(f"level = {show(level)}; a confidence level must lie strictly between 0 and 1")
     _check_rows(rows)
     if metrics is None:
         metrics = [m for m in METRICS if m in rows.columns]
