@@ -35,6 +35,8 @@ NOT_VIEWS = {
 }
 #: Charts with a key carry a click selection, which becomes ``pair_state`` (carried).
 CHART = "UnknownElement"
+#: Keyed containers are layout, not settings (the Policy page's wide and phone twins of its maps).
+CONTAINER = "Block"
 
 # (page, settings preset before the run) — the default view and the states that unfold more controls.
 WALK = [
@@ -100,7 +102,7 @@ def test_every_keyed_widget_of_every_page_is_carried_by_the_link(page, state):
     at = open_page(page, **state)
     found = keyed_widgets(at)
     keys = carried(at.session_state["env"], at.session_state["exp_figure"])
-    missing = {k: t for k, t in found.items() if k not in keys and not not_a_view(k) and t != CHART}
+    missing = {k: t for k, t in found.items() if k not in keys and not not_a_view(k) and t not in (CHART, CONTAINER)}
     assert not missing, f"widgets on {page} that no link carries: {missing}"
 
 
