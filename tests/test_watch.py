@@ -132,3 +132,21 @@ def test_the_estimation_scrubber_follows_its_slider():
         np.testing.assert_allclose(array(estimate["y"]), res["estimates"]["density_local"][k], atol=1e-12)
         shown = {m.label: m.value for m in at.metric}
         assert shown["TV to the target, vanilla"] == f"{res['tv']['vanilla'][k]:.3f}"
+
+
+def test_the_episode_and_the_scrubber_travel_in_the_link():
+    from test_links_views import from_link, query
+
+    at = start("policy")
+    at.slider(key="roll_steps").set_value(12).run()
+    at.number_input(key="roll_seed").set_value(3).run()
+    at.radio(key="roll_plan").set_value(1).run()
+    at.radio(key="roll_from").set_value("selected").run()
+    assert_fine(at)
+    params = query(at)
+    assert params == {"esteps": "12", "eseed": "3", "eplan": "1", "efrom": "selected"}
+    again = from_link("policy", params)  # a reload is a new session on the same address
+    assert figure(again, "policy_rollout")["frames"] == figure(at, "policy_rollout")["frames"]
+    est = from_link("estimation", {"pn": "100", "pest": "distance", "sizes": "10", "runs": "1"})
+    assert est.session_state["pair_n"] == 100 and est.session_state["pair_method"] == "distance"
+    assert figure(est, "est_pair_bars")["layout"]["title"]["text"].startswith("n = 100 samples")
