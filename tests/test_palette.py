@@ -238,3 +238,14 @@ def test_role_figures_draw_their_roles():
     assert colors[:2] == [palette.role_color("estimate"), palette.role_color("worst")]
     band = curves.band_color(palette.role_color("estimate"))
     assert band.startswith("rgba(0, 114, 178,")
+
+
+def test_marks_stand_out_on_every_colour_of_the_value_scale():
+    # Rings ("changed", "different action") and tie diamonds are drawn over value-map cells of any value.
+    import plotly.colors as pcolors
+
+    cells = {f"value {t:.2f}": c for t, c in zip(np.linspace(0, 1, 21),
+                                                  pcolors.sample_colorscale(palette.VALUE_SCALE, 21))}
+    mark = palette.role_color("mark")
+    close = [f"{name} {c}: {distance(mark, c)[0]:.1f}" for name, c in cells.items() if distance(mark, c)[0] < THRESHOLD]
+    assert not close, close

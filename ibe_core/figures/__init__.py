@@ -4,7 +4,10 @@
 - :mod:`.grid`    -- maps, greedy-action arrows over value heat maps;
 - :mod:`.kernels` -- next-state laws, TV gaps, Cramér–Rao diagonals, FIM traces, value bars;
 - :mod:`.curves`  -- the paper's curves: mean and 95 % band per method vs n, error vs bound;
-- :mod:`.paper`   -- :func:`figure_for`, the plot of each paper figure.
+- :mod:`.paper`   -- :func:`figure_for`, the plot of each paper figure;
+- :mod:`.planning`, :mod:`.robustness`, :mod:`.simplex`, :mod:`.rollout`, :mod:`.marks` -- the pages' other
+  pictures;
+- :mod:`.text`    -- numbers as printed (a rounded zero without a sign).
 
 The builders are imported on first use: the method registry reads :mod:`.palette` (plain data)
 without loading plotly, and without the cycle registry -> figures -> curves -> registry.
@@ -14,7 +17,8 @@ from __future__ import annotations
 import importlib
 
 __all__ = ["curves", "figure_for", "grid", "kernels", "palette", "paper"]
-_MODULES = {"curves", "grid", "kernels", "palette", "paper", "planning", "robustness", "simplex", "marks"}
+_MODULES = {"curves", "grid", "kernels", "marks", "palette", "paper", "planning", "robustness", "rollout", "simplex",
+            "text"}
 
 
 def __getattr__(name: str):
