@@ -60,6 +60,8 @@ def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -
         if view["layout"] is not None and len(view["slices"]) > 1:
             notes.append("Several states share a cell here (the dimensions the map does not draw): the agent stands "
                          "in its state's cell; hover it for the state.")
+        if not service.is_physics(cfg.env):
+            notes.append("A line across the map is a jump: the paper's kernels give every state a small chance.")
         if view["layout"] is not None and service.is_physics(cfg.env):
             notes.append("The absorbing terminal state (the episode's end in gymnasium) has no cell: an agent that "
                          "reaches it leaves the map and stays there.")

@@ -29,7 +29,7 @@ TAIL = 6
 _AGENT_SIZE = 22
 # px between the plot area and the controls (room for the x axis' ticks and title), and what the controls
 # and the legend under them take
-_CONTROLS_GAP = 45
+_CONTROLS_GAP = 62
 _BOTTOM = 190
 
 
@@ -162,9 +162,10 @@ def _grid_base(episodes, layout: Layout, meanings, width: float):
     fig = make_subplots(rows=1, cols=count, subplot_titles=[f"in the {name}" for name in episodes],
                         horizontal_spacing=0.04)
     base = grid.map_figure(layout, meanings=meanings, width=width / count)
+    legend = grid.has_labels(layout)  # (a control grid's cells are all of one kind: no legend)
     for col in range(1, count + 1):
         for trace in base.data:
-            if trace.showlegend and col > 1:
+            if trace.showlegend and (col > 1 or not legend):
                 continue  # one legend for the kinds of cell
             fig.add_trace(trace, row=1, col=col)
         anchor = f"x{col if col > 1 else ''}"
