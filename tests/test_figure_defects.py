@@ -144,3 +144,13 @@ def test_a_colour_bar_title_does_not_cover_its_bar_in_chromium(tmp_path):
                 page.close()
         finally:
             browser.close()
+
+
+def test_values_printed_in_cells_have_no_negative_zero():
+    layout = mdp.Layout((1, 2), [[0, 0], [0, 1]], np.full((1, 2), ""), ("stay",), np.zeros((1, 2)))
+    # -0.0 is what a plan's first sweep can hold (a negative reward times a zero value)
+    panel = {"title": "x", "values": np.array([-0.0, -0.0004]), "policy": np.zeros(2, int)}
+    fig = grid.policy_figure(layout, [panel], show_values=True)
+    glyphs = next(t for t in fig.data if t.type == "scatter" and t.mode == "markers+text")
+    assert [text.split("<br>")[1] for text in glyphs.text] == ["0", "-0.0004"]
+    assert glyphs.hovertext[1].endswith("value on target 0.000")

@@ -383,7 +383,8 @@ def value_map(layout: Layout, values: np.ndarray, title: str, value_label: str,
     # A click on a cell selects the first of its states (slice 0), which is also the one framed.
     first = layout.slice_states(0)
     cells = layout.cells[first]
-    hover = [f"({r},{c})<br>{value_label} {z[r, c]:.3g}<br>mean over {counts[r, c]} states" for r, c in cells]
+    hover = [f"({r},{c})<br>{value_label} {number(z[r, c], '.3g')}<br>mean over {counts[r, c]} states"
+             for r, c in cells]
     fig.add_trace(_cell_layer(cells, [""] * first.size, [palette.NEUTRAL["ink"]] * first.size, MIN_FONT,
                               [int(s) for s in first], "cells", hover))
     _grid_axes(fig, layout, cell)
@@ -521,9 +522,9 @@ def policy_figure(
         )
         shown = [glyphs[a] for a in policy[states]]
         if show_values:
-            shown = [f"{g}<br>{v:.3g}" for g, v in zip(shown, values[states])]
+            shown = [f"{g}<br>{number(v, '.3g')}" for g, v in zip(shown, values[states])]
         colors = [text_color(c) for c in value_colors(values[states], low, high)]
-        hover = [f"state {s} ({r},{c}), {custom[r, c, 2]}<br>action {custom[r, c, 1]}<br>{value_label} {v:.3f}"
+        hover = [f"state {s} ({r},{c}), {custom[r, c, 2]}<br>action {custom[r, c, 1]}<br>{value_label} {number(v)}"
                  for s, r, c, v in zip(states, r_idx, c_idx, values[states])]
         fig.add_trace(_cell_layer(np.column_stack([r_idx, c_idx]), shown, colors, glyph_font,
                                   [int(s) for s in states], f"{panel['title']} (cells)", hover), **where)
