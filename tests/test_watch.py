@@ -150,3 +150,9 @@ def test_the_episode_and_the_scrubber_travel_in_the_link():
     est = from_link("estimation", {"pn": "100", "pest": "distance", "sizes": "10", "runs": "1"})
     assert est.session_state["pair_n"] == 100 and est.session_state["pair_method"] == "distance"
     assert figure(est, "est_pair_bars")["layout"]["title"]["text"].startswith("n = 100 samples")
+
+
+def test_the_start_state_is_the_maps_start_cell():
+    starts = {env: service.environment_view(env, service.default_params(env))["start"]
+              for env in ("frozen_lake", "cliff_walking", "taxi", "cart_pole_physics")}
+    assert starts == {"frozen_lake": 0, "cliff_walking": 36, "taxi": None, "cart_pole_physics": None}
