@@ -43,6 +43,7 @@ from ibe_core.checks import (
     check_positive_int,
     check_rewards,
     check_rng,
+    show,
 )
 from ibe_core.kernels import check_kernel, is_sparse, segment_cumsum, shape_of
 from ibe_core.limits import MAX_ACTIONS, MAX_ROLLOUT_STEPS, MAX_SAMPLES, MAX_SPARSE_STATES, MAX_STATES
@@ -204,7 +205,7 @@ def sample_transitions(P, n, rng, per_pair: bool = False) -> Transitions:
     rng = check_rng(rng)
     S, A = shape_of(P)
     if not isinstance(per_pair, (bool, np.bool_)):
-        raise ValueError(f"per_pair must be True or False, got {per_pair!r}")
+        raise ValueError(f"per_pair must be True or False, got {show(per_pair)}")
     if per_pair:
         if S * A * n > MAX_SAMPLES:
             raise ValueError(
@@ -241,7 +242,7 @@ def counts_from_transitions(tr: Transitions, n_states: int, n_actions: int, spar
     if not isinstance(tr, Transitions):
         raise ValueError(f"tr must be a sampling.Transitions, got {type(tr).__name__}")
     if not isinstance(sparse, (bool, np.bool_)):
-        raise ValueError(f"sparse must be True or False, got {sparse!r}")
+        raise ValueError(f"sparse must be True or False, got {show(sparse)}")
     S = check_positive_int(n_states, "n_states", MAX_SPARSE_STATES if sparse else MAX_STATES)
     A = check_positive_int(n_actions, "n_actions", MAX_ACTIONS)
     if not sparse:

@@ -12,6 +12,12 @@ Two tables:
 - ``ROWS``: specific inputs with the exception type and message fragment
   they must produce (the size and magnitude limits, silent coercions, ...).
 
+Besides: a numpy scalar or 0-d array holding a good value of a scalar kind
+(``SCALAR_KINDS``) is accepted as that value, and a few accepted extremes
+(values near 1e200 in the KL and chi-square balls, counts of 2**53, CSR
+matrices with a stale canonical flag, complex sparse data with no imaginary
+part, the smallest float as a tolerance) give proper answers.
+
 Every call is on tiny problems, or refused before any work, so the module
 runs in a few seconds.
 """
@@ -306,12 +312,12 @@ SPECS = [
     Spec(Transitions, {"s": [0], "a": [0], "s_next": [0]}, {"s": "indices", "s_next": "indices"},
          {"s": "Transitions.s", "s_next": "Transitions.s_next"}),
     Spec(sampling.check_sample_size, {"n": 5}, {"n": "budget"}),
-    Spec(sampling.sample_transitions, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng"}),
-    Spec(sampling.sample_counts, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng"}),
+    *[Spec(fn, {"P": PT, "n": 5, "rng": RNG}, {"P": "kernel", "n": "budget", "rng": "rng", "per_pair": "flag"})
+      for fn in (sampling.sample_transitions, sampling.sample_counts)],
     Spec(sampling.rollout, {"P": PT, "R": R, "policy": np.zeros(S, dtype=int), "start": 0, "steps": 3, "rng": RNG},
          {"P": "kernel", "R": "rewards", "policy": "policy", "start": "whole", "steps": "positive int", "rng": "rng"}),
     Spec(sampling.counts_from_transitions, {"tr": TR, "n_states": S, "n_actions": A},
-         {"tr": "transitions", "n_states": "positive int", "n_actions": "positive int"}),
+         {"tr": "transitions", "n_states": "positive int", "n_actions": "positive int", "sparse": "flag"}),
     # side information
     Spec(side_info.Distance, {"d": np.ones((S, A))}, {"d": "bounds"}),
     Spec(side_info.Density, {"B": np.ones((S, A))}, {"B": "bounds"}),
@@ -490,6 +496,8 @@ KINDS["counts alone"] = [k for k in KINDS["counts"] if k[0] != "wrong shape"] + 
     ("not square", lambda g: np.ones((S, A, S + 1)))]
 KINDS["outcomes"] = [k for k in KINDS["positive int"] if k[0] != "None"] + [("past S", lambda g: S + 1)]
 KINDS["transitions record"] = [k for k in KINDS["transitions"] if k[0] != "out of range"]
+KINDS["flag"] = [("int", lambda g: 1), ("text", lambda g: "yes"), ("None", lambda g: None),
+                 ("matrix", lambda g: np.zeros((2, 2)))]
 KINDS["out path"] = [("int", lambda g: 5), ("None", lambda g: None), ("empty", lambda g: ""),
                      ("directory", lambda g: "."), ("under /proc", lambda g: "/proc/ibe_probe.npz"),
                      ("text buffer", lambda g: io.StringIO())]
