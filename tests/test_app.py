@@ -717,8 +717,9 @@ def test_presentation_mode_enlarges_text_thickens_lines_and_draws_fewer_curves()
     assert_fine(at)
     big = figure(at, "exp_curves")
     assert big["layout"]["font"]["size"] >= 20 > plain["layout"].get("font", {}).get("size", 12)
+    # data curves only: the confidence bands (filled, no outline) are left as they are
     widths = [t["line"]["width"] for t in big["data"] if t.get("mode") in ("lines", "lines+markers")
-              and "width" in t.get("line", {})]
+              and "width" in t.get("line", {}) and not t.get("fill")]
     assert widths and min(widths) >= 4
     curves = lambda fig: {t.get("name") for t in fig["data"] if t.get("mode") == "lines+markers"}  # noqa: E731
     assert len(curves(big)) < len(curves(plain))
