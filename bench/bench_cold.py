@@ -122,14 +122,23 @@ def browser_visit(python: Path, clone_dir: Path, page: str, chromium: str) -> di
             url = f"http://127.0.0.1:{port}/" + ("" if page == "lesson" else page)
             _open_when_up(tab, url)
             tab.wait_for_selector(IDLE, timeout=VISIT_TIMEOUT_S * 1000)
-            tab.wait_for_selector('[data-testid="stMainBlockContainer"] [data-testid="stElementContainer"]',
-                                  timeout=VISIT_TIMEOUT_S * 1000)
+            # (the first element may be an invisible one, a style or a hidden container: wait for any shown)
+            tab.locator('[data-testid="stMainBlockContainer"] [data-testid="stElementContainer"]:visible').first \
+                .wait_for(timeout=VISIT_TIMEOUT_S * 1000)
             seconds = time.perf_counter() - start
             errors = tab.locator('[data-testid="stException"]').count()
             browser.close()
         return {"seconds": seconds, "error": f"{errors} exception box(es)" if errors else None}
     finally:
         _stop_group(proc)
+
+
+def _measured(visit, *args) -> dict:
+    """``visit(*args)``, or its failure as the row's error (one failed visit does not end the run)."""
+    try:
+        return visit(*args)
+    except Exception as exc:  # noqa: BLE001 - any failure of the browser or the page is a result here
+        return {"seconds": float("nan"), "error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:120]}"}
 
 
 def _open_when_up(tab, url: str) -> None:
@@ -168,10 +177,11 @@ def main(argv=None) -> None:
         rows = []
         for page in args.pages:
             row = {"page": page, "apptest": apptest_visit(python, clone_dir, page)}
-            if not args.no_browser and chromium:
-                row["browser"] = browser_visit(python, clone_dir, page, chromium)
-            rows.append(row)
             print(json.dumps(row), flush=True)
+            if not args.no_browser and chromium:
+                row["browser"] = _measured(browser_visit, python, clone_dir, page, chromium)
+                print(json.dumps(row), flush=True)
+            rows.append(row)
     _print_table(rows, args.ref, args.markdown)
 
 
