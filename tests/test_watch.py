@@ -37,14 +37,17 @@ def test_the_episode_figure_has_a_frame_per_step_and_the_agent_where_the_episode
     assert [b.label for b in fig.layout.updatemenus[0].buttons] == ["▶ play", "❚❚ pause"]
     for t in (0, 5, 12):
         frame = fig.frames[t]
-        for trace, world in zip(frame.data, ("source", "target")):
+        assert len(frame.data) == 4 and list(frame.traces) == list(range(len(fig.data) - 4, len(fig.data)))
+        for k, world in enumerate(("source", "target")):
+            tail, agent = frame.data[2 * k], frame.data[2 * k + 1]
             r, c = prob.layout.cells[episodes[world]["states"][t]]
             if r < 0:  # a state the map leaves out (a physics world's terminal state): off the map
-                assert np.isnan(trace.x[-1]) and np.isnan(trace.y[-1])
-            else:  # the agent stands in its state's cell
-                assert (trace.x[-1], trace.y[-1]) == (c, r)
-            assert trace.text[-1] == number(episodes[world]["rewards"][:t].sum(), "+.2f")
-        assert frame.data[1].xaxis == "x2"  # the target walks in the second panel
+                assert np.isnan(agent.x[0]) and np.isnan(agent.y[0])
+            else:  # the agent stands in its state's cell, at the end of its tail
+                assert (agent.x[0], agent.y[0]) == (c, r) == (tail.x[-1], tail.y[-1])
+            assert len(tail.x) == min(t, rollout.TAIL) + 1
+            assert agent.text[0] == number(episodes[world]["rewards"][:t].sum(), "+.2f")
+    assert fig.data[-1].xaxis == "x2" and fig.data[-1].marker.size == rollout._AGENT_SIZE  # the target's agent
 
 
 def test_without_a_grid_the_episode_is_a_state_trace_with_its_whole_past():
@@ -106,7 +109,7 @@ def test_the_policy_page_animates_one_episode_with_a_frame_per_step():
                                next(iter(res["panels"].values()))["policy"], 0, 12, 0)
     layout = service.problem("frozen_lake", service.default_params("frozen_lake")).layout
     for t in (0, 6, 12):
-        for trace, world in zip(spec["frames"][t]["data"], ("source", "target")):
+        for trace, world in zip(spec["frames"][t]["data"][1::2], ("source", "target")):  # the agents
             r, c = layout.cells[out["episodes"][world]["states"][t]]
             assert (array(trace["x"])[-1], array(trace["y"])[-1]) == (c, r)
     at.number_input(key="roll_seed").set_value(4).run()

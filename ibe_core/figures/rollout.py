@@ -6,9 +6,10 @@ episodes, walked from the same start with the same uniform draws
 moved the agent differently.
 
 On a world with a grid each panel is the map (:func:`ibe_core.figures.grid.map_figure`'s
-drawing) with the agent and its trail; without one, a trace of the state index
-against time.  Frame ``t`` (``t = 0 .. T``) shows the walks up to step ``t``; a
-play / pause pair and a step slider drive the frames.
+drawing, its cells as shapes so that no frame redraws them) with the agent and its
+last moves; without one, a trace of the state index against time.  Frame ``t``
+(``t = 0 .. T``) shows the walks up to step ``t``; a play / pause pair and a step
+slider drive the frames.
 """
 from __future__ import annotations
 
@@ -44,8 +45,8 @@ def _controls(steps: int, below: float) -> dict:
 
     ``below``: how far under the plot area they start, as a fraction of its height (paper coordinates).
     """
-    still = {"frame": {"duration": 0, "redraw": True}, "mode": "immediate", "transition": {"duration": 0}}
-    play = {"frame": {"duration": FRAME_MS, "redraw": True}, "fromcurrent": True, "transition": {"duration": 0}}
+    still = {"frame": {"duration": 0, "redraw": False}, "mode": "immediate", "transition": {"duration": 0}}
+    play = {"frame": {"duration": FRAME_MS, "redraw": False}, "fromcurrent": True, "transition": {"duration": 0}}
     return {
         "updatemenus": [{
             "type": "buttons", "direction": "left", "showactive": False, "x": 0, "xanchor": "left",
@@ -61,29 +62,31 @@ def _controls(steps: int, below: float) -> dict:
     }
 
 
-def _walk(name: str, index: int, ep: Mapping, t: int, xy, hover, where: dict, tail: int | None) -> dict:
-    """One episode at step ``t`` as plain trace properties: its last ``tail`` moves (all if ``None``), and
-    at their end the agent (a large marker) labelled with the reward collected so far.
+def _walk(index: int, ep: Mapping, t: int, xy, hover, tail: int | None) -> list[dict]:
+    """What moves at step ``t``: the episode's last ``tail`` moves (all if ``None``), and the agent at their
+    end labelled with the reward collected so far -- two traces' positions and texts, nothing else.
 
-    (One trace per episode, plain arrays and no per-frame layout: plotly validates every property of
-    every frame, and a layout per frame costs more than the traces.  On a map a short tail keeps a
-    frame's size the same whatever ``t``.)
+    (A frame carries only what changes, as plain arrays, and no layout: plotly validates every property
+    of every frame, and plotly.js keeps the styles the figure's own traces set, presentation mode's
+    thicker lines included.  On a map a short tail keeps a frame's size the same whatever ``t``.)
     """
     t0 = 0 if tail is None else max(t - tail, 0)
     states = np.asarray(ep["states"][t0: t + 1])
     x, y = xy(states, index, t0)
+    return [{"type": "scatter", "x": x, "y": y},
+            {"type": "scatter", "x": x[-1:], "y": y[-1:], "text": [number(np.sum(ep["rewards"][:t]), "+.2f")],
+             "hovertext": [hover(int(states[-1]), ep, t)]}]
+
+
+def _styles(name: str, index: int, where: dict) -> list[dict]:
+    """How the two moving traces of an episode are drawn (see :func:`_walk`): its tail, its agent."""
     color = _color(name, index)
-    behind = states.size - 1
-    return {
-        "type": "scatter", "x": x, "y": y, "mode": "lines+markers+text", "name": f"in the {name}",
-        "line": {"color": color, "width": 3}, "showlegend": False,
-        "marker": {"size": np.array([7] * behind + [_AGENT_SIZE]), "color": color, "opacity": 0.9,
-                   "line": {"color": palette.NEUTRAL["paper"], "width": 2}},
-        "text": [""] * behind + [number(np.sum(ep["rewards"][:t]), "+.2f")], "textposition": "top center",
-        "textfont": {"color": palette.NEUTRAL["ink"], "size": 13},
-        "hovertext": [hover(int(s), ep, t0 + k) for k, s in enumerate(states)],
-        "hovertemplate": "%{hovertext}<extra></extra>", **where,
-    }
+    return [{"mode": "lines+markers", "name": f"in the {name}: last moves", "line": {"color": color, "width": 3},
+             "marker": {"size": 7, "color": color}, "hoverinfo": "skip", "showlegend": False, **where},
+            {"mode": "markers+text", "name": f"in the {name}",
+             "marker": {"size": _AGENT_SIZE, "color": color, "line": {"color": palette.NEUTRAL["paper"], "width": 2}},
+             "textposition": "top center", "textfont": {"color": palette.NEUTRAL["ink"], "size": 13},
+             "hovertemplate": "%{hovertext}<extra></extra>", "showlegend": False, **where}]
 
 
 def _hover(state_labels: Sequence[str], action_names: Sequence[str]):
@@ -120,10 +123,10 @@ def episode_figure(
 
     Returns
     -------
-    plotly Figure with ``T + 1`` frames named ``"0" .. "T"``; frame ``t`` holds one trace per episode
-    (on a map its last :data:`TAIL` moves up to step ``t``, on a time trace all of them; the agent a
-    large marker at ``states[t]`` labelled with the reward so far); the figure's data is the drawing
-    under them and frame 0; play / pause buttons and a step slider.
+    plotly Figure with ``T + 1`` frames named ``"0" .. "T"``; frame ``t`` moves two traces per episode:
+    its moves up to step ``t`` (on a map the last :data:`TAIL`, on a time trace all) and the agent, a
+    large marker at ``states[t]`` labelled with the reward so far.  The figure's data is the drawing
+    under them and frame 0, with play / pause buttons and a step slider.
     """
     if not episodes:
         raise ValueError("episode_figure needs at least one episode")
@@ -144,13 +147,14 @@ def episode_figure(
     spec = base.to_plotly_json()
 
     def walks(t: int) -> list[dict]:
-        return [_walk(name, i, ep, t, xy, hover, axes[i], tail) for i, (name, ep) in enumerate(episodes.items())]
+        return [trace for i, ep in enumerate(episodes.values()) for trace in _walk(i, ep, t, xy, hover, tail)]
 
+    styles = [style for i, name in enumerate(episodes) for style in _styles(name, i, axes[i])]
     margin = base.layout.margin
     below = _CONTROLS_GAP / max(base.layout.height - margin.t - margin.b, 1)
-    spec["data"] = list(spec["data"]) + walks(0)
-    spec["frames"] = [{"name": str(t), "data": walks(t), "traces": list(range(first, first + len(episodes)))}
-                      for t in range(steps + 1)]
+    spec["data"] = list(spec["data"]) + [{**moving, **style} for moving, style in zip(walks(0), styles)]
+    moving = list(range(first, first + len(styles)))
+    spec["frames"] = [{"name": str(t), "data": walks(t), "traces": moving} for t in range(steps + 1)]
     spec["layout"].update(_controls(steps, below))
     return go.Figure(spec)  # validated once, as a whole
 
@@ -162,10 +166,15 @@ def _grid_base(episodes, layout: Layout, meanings, width: float):
     fig = make_subplots(rows=1, cols=count, subplot_titles=[f"in the {name}" for name in episodes],
                         horizontal_spacing=0.04)
     base = grid.map_figure(layout, meanings=meanings, width=width / count)
-    legend = grid.has_labels(layout)  # (a control grid's cells are all of one kind: no legend)
+    labelled = grid.has_labels(layout)  # (a control grid's cells are all of one kind: no legend, no shapes)
+    shapes = []
     for col in range(1, count + 1):
         for trace in base.data:
-            if trace.showlegend and (col > 1 or not legend):
+            if trace.type == "heatmap":
+                if labelled:
+                    shapes += _cells_as_shapes(trace, f"x{col if col > 1 else ''}", f"y{col if col > 1 else ''}")
+                continue
+            if trace.showlegend and (col > 1 or not labelled):
                 continue  # one legend for the kinds of cell
             fig.add_trace(trace, row=1, col=col)
         anchor = f"x{col if col > 1 else ''}"
@@ -180,10 +189,25 @@ def _grid_base(episodes, layout: Layout, meanings, width: float):
     def xy(states: np.ndarray, _i: int, _t0: int):
         return cells[states, 1], cells[states, 0]
 
-    fig.update_layout(plot_bgcolor=palette.NEUTRAL["paper"], height=layout.shape[0] * cell + 100 + _BOTTOM,
+    background = palette.NEUTRAL["paper"] if labelled else palette.CELL_COLORS["."]
+    fig.update_layout(shapes=shapes, plot_bgcolor=background, height=layout.shape[0] * cell + 100 + _BOTTOM,
                       margin={"l": 70, "r": 20, "t": 60, "b": _BOTTOM},
                       legend={"orientation": "h", "yref": "container", "y": 0.01, "yanchor": "bottom"})
     return fig, xy
+
+
+def _cells_as_shapes(heatmap, xref: str, yref: str) -> list[dict]:
+    """:func:`ibe_core.figures.grid.map_figure`'s heat map of cell kinds as one rectangle per drawn cell.
+
+    (plotly.js drops a heat map from an animation that does not redraw every frame, and one that does
+    redraws the heat map each frame, which flickers; layout shapes stay put.)  The heat map's ``z`` holds
+    each cell's kind ``k`` and its colour scale paints ``k`` with its entry ``2 k``.
+    """
+    z = np.asarray(heatmap.z, dtype=float)
+    colors = [heatmap.colorscale[2 * k][1] for k in range(len(heatmap.colorscale) // 2)]
+    return [{"type": "rect", "xref": xref, "yref": yref, "x0": c - 0.5, "x1": c + 0.5, "y0": r - 0.5, "y1": r + 0.5,
+             "fillcolor": colors[int(z[r, c])], "line": {"color": palette.NEUTRAL["paper"], "width": 2},
+             "layer": "below"} for r, c in np.argwhere(np.isfinite(z))]
 
 
 def _trace_base(episodes, n_states: int):
