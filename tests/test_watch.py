@@ -48,6 +48,11 @@ def test_the_episode_figure_has_a_frame_per_step_and_the_agent_where_the_episode
             assert len(tail.x) == min(t, rollout.TAIL) + 1
             assert agent.text[0] == number(episodes[world]["rewards"][:t].sum(), "+.2f")
     assert fig.data[-1].xaxis == "x2" and fig.data[-1].marker.size == rollout._AGENT_SIZE  # the target's agent
+    # no heat map (plotly.js drops or flickers one under an animation): a labelled map's cells are shapes
+    assert not any(trace.type == "heatmap" for trace in fig.data)
+    cells = len({tuple(rc) for rc in prob.layout.cells if rc[0] >= 0})
+    assert len(fig.layout.shapes) == (2 * cells if name == "frozen_lake" else len(fig.layout.shapes))
+    assert not fig.layout.updatemenus[0].buttons[0].args[1]["frame"]["redraw"]
 
 
 def test_without_a_grid_the_episode_is_a_state_trace_with_its_whole_past():

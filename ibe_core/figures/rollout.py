@@ -28,10 +28,12 @@ FRAME_MS = 350
 #: Moves drawn behind the agent on a map (its tail).
 TAIL = 6
 _AGENT_SIZE = 22
-# px between the plot area and the controls (room for the x axis' ticks and title), and what the controls
-# and the legend under them take
+# px between the plot area and the buttons (room for the x axis' ticks and title), from the buttons to the
+# slider under them (each on its own row, so that nothing overlaps on a phone), and the margin that holds
+# them and the legend
 _CONTROLS_GAP = 62
-_BOTTOM = 190
+_SLIDER_GAP = 40
+_BOTTOM = 250
 
 
 def _color(world: str, index: int) -> str:
@@ -40,23 +42,24 @@ def _color(world: str, index: int) -> str:
     return palette.role_color(role) if role in palette.ROLE_STYLES else palette.categorical(index)
 
 
-def _controls(steps: int, below: float) -> dict:
-    """The play / pause buttons and the step slider under the plot, frames named ``"0" .. str(steps)``.
+def _controls(steps: int, plot_height: float) -> dict:
+    """The play / pause buttons and, under them, the step slider; frames named ``"0" .. str(steps)``.
 
-    ``below``: how far under the plot area they start, as a fraction of its height (paper coordinates).
+    ``plot_height``: the plot area's height in px (the controls sit under it, in paper coordinates).
     """
     still = {"frame": {"duration": 0, "redraw": False}, "mode": "immediate", "transition": {"duration": 0}}
     play = {"frame": {"duration": FRAME_MS, "redraw": False}, "fromcurrent": True, "transition": {"duration": 0}}
+    below = _CONTROLS_GAP / max(plot_height, 1)
     return {
         "updatemenus": [{
             "type": "buttons", "direction": "left", "showactive": False, "x": 0, "xanchor": "left",
-            "y": -below, "yanchor": "top", "pad": {"t": 30},
+            "y": -below, "yanchor": "top",
             "buttons": [{"label": "▶ play", "method": "animate", "args": [None, play]},
                         {"label": "❚❚ pause", "method": "animate", "args": [[None], still]}],
         }],
         "sliders": [{
-            "active": 0, "x": 0.22, "len": 0.78, "y": -below, "yanchor": "top", "pad": {"t": 10},
-            "currentvalue": {"prefix": "step ", "font": {"size": 13}},
+            "active": 0, "x": 0, "len": 1, "y": -below - _SLIDER_GAP / max(plot_height, 1), "yanchor": "top",
+            "pad": {"t": 10, "l": 0}, "currentvalue": {"prefix": "step ", "font": {"size": 13}}, "font": {"size": 9},
             "steps": [{"label": str(t), "method": "animate", "args": [[str(t)], still]} for t in range(steps + 1)],
         }],
     }
@@ -151,11 +154,10 @@ def episode_figure(
 
     styles = [style for i, name in enumerate(episodes) for style in _styles(name, i, axes[i])]
     margin = base.layout.margin
-    below = _CONTROLS_GAP / max(base.layout.height - margin.t - margin.b, 1)
     spec["data"] = list(spec["data"]) + [{**moving, **style} for moving, style in zip(walks(0), styles)]
     moving = list(range(first, first + len(styles)))
     spec["frames"] = [{"name": str(t), "data": walks(t), "traces": moving} for t in range(steps + 1)]
-    spec["layout"].update(_controls(steps, below))
+    spec["layout"].update(_controls(steps, base.layout.height - margin.t - margin.b))
     return go.Figure(spec)  # validated once, as a whole
 
 
@@ -179,8 +181,8 @@ def _grid_base(episodes, layout: Layout, meanings, width: float):
             fig.add_trace(trace, row=1, col=col)
         anchor = f"x{col if col > 1 else ''}"
         grid._grid_axes(fig, layout, cell, row=1, col=col, anchor=anchor)  # the axes every grid picture has
-        if col > 1:
-            fig.update_yaxes(title_text="", row=1, col=col)
+        if col > 1:  # the same rows as the first panel's: their labels would crowd the gap between the panels
+            fig.update_yaxes(title_text="", showticklabels=False, row=1, col=col)
     # several states may share a cell (hidden dimensions): the agent stands in its state's cell; a state the
     # map leaves out (a physics world's terminal state) has none, and there the agent leaves the map
     cells = layout.cells.astype(float)
