@@ -30,22 +30,9 @@ def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -
         "is the shift, in motion. Press ▶ or drag the step slider."
     )
     labels = list(res["panels"])
-    sidebar.clamp("roll_plan", list(range(len(labels))))
-    c = st.columns([3, 2, 2, 1])
-    plan = c[0].radio("plan", list(range(len(labels))), key="roll_plan", format_func=labels.__getitem__,
-                      horizontal=True)
-    if view["start"] is not None:
-        where = c[1].radio("start from", list(STARTS), key="roll_from", format_func=STARTS.get, horizontal=True)
-    else:
-        where = "selected"
-        c[1].caption("Starts from the selected state (click a cell on a map above to choose another).")
-    steps = c[2].slider("steps", *links.ROLL_STEPS, key="roll_steps")
-    sidebar.refuse_out_of_range("roll_seed", "episode seed", *sidebar.SEED_BOUNDS, sidebar.DEFAULTS["roll_seed"])
-    seed = c[3].number_input("episode seed", key="roll_seed", step=1,
-                             help="Seeds the uniform draws both walks share; another seed, another episode.")
-    start = view["start"] if where == "start" else int(st.session_state["pair_state"])
+    plan, start, steps, seed = _episode_controls(view, labels)
     with maths.section_errors():
-        out = cache.rollout_view(cfg.env, cfg.params, method, cfg.n, cfg.seed, plan, start, steps, int(seed))
+        out = cache.rollout_view(cfg.env, cfg.params, method, cfg.n, cfg.seed, plan, start, steps, seed)
         episodes = out["episodes"]
         m = st.columns(3)
         m[0].metric("reward collected in the source", number(episodes["source"]["total"], ".2f"))
@@ -55,19 +42,47 @@ def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -
         fig = rollout.episode_figure(episodes, view["layout"], view["state_labels"], view["action_names"],
                                      meanings=view["meanings"])
         charts.show(fig, key="policy_rollout")
-        notes = [f"{labels[plan]} from {view['state_labels'][start]}, {steps} steps, episode seed {int(seed)}; the "
-                 "number beside the agent is the reward collected so far, the line its last moves."]
-        if view["layout"] is not None and len(view["slices"]) > 1:
-            notes.append("Several states share a cell here (the dimensions the map does not draw): the agent stands "
-                         "in its state's cell; hover it for the state.")
-        if not service.is_physics(cfg.env):
-            notes.append("A line across the map is a jump: the paper's kernels give every state a small chance.")
-        if view["layout"] is not None and service.is_physics(cfg.env):
-            notes.append("The absorbing terminal state (the episode's end in gymnasium) has no cell: an agent that "
-                         "reaches it leaves the map and stays there.")
-        if view["terminal_note"]:
-            notes.append(view["terminal_note"])
-        st.caption(" ".join(notes))
+        head = (f"{labels[plan]} from {view['state_labels'][start]}, {steps} steps, episode seed {seed}; the number "
+                "beside the agent is the reward collected so far")
+        st.caption(" ".join([head + (", the line its last moves." if view["layout"] is not None else "."),
+                             *_episode_notes(cfg.env, view)]))
+
+
+def _episode_controls(view: dict, labels: list[str]) -> tuple[int, int, int, int]:
+    """The episode's plan (index into ``labels``), start state, steps and seed, from its widgets."""
+    sidebar.clamp("roll_plan", list(range(len(labels))))
+    c = st.columns([3, 2, 2, 1])
+    plan = c[0].radio("plan", list(range(len(labels))), key="roll_plan", format_func=labels.__getitem__,
+                      horizontal=True)
+    if view["start"] is not None:
+        where = c[1].radio("start from", list(STARTS), key="roll_from", format_func=STARTS.get, horizontal=True)
+    else:  # no start cell (Taxi, the control worlds): the state the page has selected
+        where = "selected"
+        c[1].caption("Starts from the selected state (a click on a map above, or the state s of the "
+                     "Environment page).")
+    steps = c[2].slider("steps", *links.ROLL_STEPS, key="roll_steps")
+    sidebar.refuse_out_of_range("roll_seed", "episode seed", *sidebar.SEED_BOUNDS, sidebar.DEFAULTS["roll_seed"])
+    seed = c[3].number_input("episode seed", key="roll_seed", step=1,
+                             help="Seeds the uniform draws both walks share; another seed, another episode.")
+    start = view["start"] if where == "start" else int(st.session_state["pair_state"])
+    return int(plan), start, int(steps), int(seed)
+
+
+def _episode_notes(env: str, view: dict) -> list[str]:
+    """What a student needs to read the episode's picture right, for this world."""
+    notes = []
+    grid, physics = view["layout"] is not None, service.is_physics(env)
+    if grid and len(view["slices"]) > 1:
+        notes.append("Several states share a cell here (the dimensions the map does not draw): the agent stands "
+                     "in its state's cell; hover it for the state.")
+    if grid and not physics:
+        notes.append("A line across the map is a jump: the paper's kernels give every state a small chance.")
+    if grid and physics:
+        notes.append("The absorbing terminal state (the episode's end in gymnasium) has no cell: an agent that "
+                     "reaches it leaves the map and stays there.")
+    if view["terminal_note"]:
+        notes.append(view["terminal_note"])
+    return notes
 
 
 def pair_section(cfg: sidebar.Settings, view: dict, offered: list[str], s: int, a: int) -> None:
