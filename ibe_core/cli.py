@@ -270,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Run the sweeps the claims table needs (cached), evaluate each claim of "
                                      "the paper as code and write DIR/fidelity.md (--quick: the small grid, "
                                      "DIR/fidelity_quick.md).")
-    fid.add_argument("--quick", action="store_true", help="reduced sizes and runs (a few minutes of one core)")
+    fid.add_argument("--quick", action="store_true", help="reduced sizes and runs (under a minute of one core)")
     fid.add_argument("--out", default="docs", metavar="DIR", help="directory of the doc (default docs/)")
     fid.add_argument("--jobs", type=int, default=1, metavar="N",
                      help="worker processes (default 1; the rows do not depend on it)")

@@ -104,7 +104,7 @@ FULL = Plan("full", sizes=(1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000), runs
             per_pair_envs=("frozen_lake", "cliff_walking"),
             per_pair_sizes=(1, 5, 10, 50, 100, 150, 500, 1000, 5000, 10000),
             iwfqi_grid=(1, 3, 10), iwfqi_sizes=(10, 100, 1000, 5000), streams=20, table_sizes=(100, 1000))
-#: A few minutes of one core: the same claims on three sizes and three runs.
+#: Under a minute of one core (13 s here): the same claims on three sizes and three runs.
 QUICK = Plan("quick", sizes=(10, 100, 1000), runs=3, control_sizes=(10, 1000), control_runs=2,
              per_pair_envs=("frozen_lake",), per_pair_sizes=(10, 100, 1000), iwfqi_grid=(1, 10),
              iwfqi_sizes=(100, 1000), streams=3, table_sizes=(100, 1000))
