@@ -99,6 +99,6 @@ with right:
                f"without and with the prior E[x] ≤ c, E[x²] ≤ {service.FIM_SECOND_MOMENT_BOUND} (App. E.3; "
                f"c = {service.FIM_MEAN_BOUND} gives Fig. 11 of the command line). "
                "More information means a lower achievable variance.")
-watch.pair_section(cfg, view, offered, s, a)
+scrubber = watch.pair_section(cfg, view, offered, s, a)
 snippets.reproduce("estimation", cfg, methods=list(methods), sizes=sorted(sizes), runs=runs,
-                   fim_sizes=tuple(SIZE_CHOICES), mean_bound=c_1)
+                   fim_sizes=tuple(SIZE_CHOICES), mean_bound=c_1, **scrubber)

@@ -47,7 +47,6 @@ cols[-1].metric("same action as optimal", f"{100 * res['agreement']:.0f} %",
                 help=f"Average TV(P̂, Pt) of this estimate: {res['tv_error']:.3f}")
 
 downloads.estimate_and_policy(cfg, method)
-snippets.reproduce("policy", cfg, method=method)
 
 stalled = [label for label in labels if not panels[label]["converged"]]
 if stalled:
@@ -119,5 +118,6 @@ else:
     notes.append("Change the budget n in the sidebar to see the estimator's policy approach the optimal one.")
     st.caption(" ".join(notes))
 
-watch.episode_section(cfg, view, method, res)
+episode = watch.episode_section(cfg, view, method, res)
+snippets.reproduce("policy", cfg, method=method, **episode)
 maths.ab_policy_section(cfg, method, res, view)

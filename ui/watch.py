@@ -20,8 +20,11 @@ from ui.figures import kernels, rollout
 STARTS = {"start": "the map's start", "selected": "the selected state"}
 
 
-def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -> None:
-    """Policy page: one of the page's plans walked in the source and in the target, same start, same draws."""
+def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -> dict:
+    """Policy page: one of the page's plans walked in the source and in the target, same start, same draws.
+
+    Returns the episode's settings (``plan``, ``start``, ``steps``, ``episode_seed``), for the page's script.
+    """
     st.subheader("Watch one episode")
     st.markdown(
         "The same plan, walked from the same start in the source and in the target with **the same random "
@@ -31,6 +34,7 @@ def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -
     )
     labels = list(res["panels"])
     plan, start, steps, seed = _episode_controls(view, labels)
+    settings = {"plan": plan, "start": start, "steps": steps, "episode_seed": seed}
     with maths.section_errors():
         out = cache.rollout_view(cfg.env, cfg.params, method, cfg.n, cfg.seed, plan, start, steps, seed)
         episodes = out["episodes"]
@@ -46,6 +50,7 @@ def episode_section(cfg: sidebar.Settings, view: dict, method: str, res: dict) -
                 "beside the agent is the reward collected so far")
         st.caption(" ".join([head + (", the line its last moves." if view["layout"] is not None else "."),
                              *_episode_notes(cfg.env, view)]))
+    return settings
 
 
 def _episode_controls(view: dict, labels: list[str]) -> tuple[int, int, int, int]:
@@ -85,8 +90,11 @@ def _episode_notes(env: str, view: dict) -> list[str]:
     return notes
 
 
-def pair_section(cfg: sidebar.Settings, view: dict, offered: list[str], s: int, a: int) -> None:
-    """Estimation page: the pair's next-state law at a chosen n, the chosen estimator and vanilla beside the target."""
+def pair_section(cfg: sidebar.Settings, view: dict, offered: list[str], s: int, a: int) -> dict:
+    """Estimation page: the pair's next-state law at a chosen n, the chosen estimator and vanilla beside the target.
+
+    Returns the scrubber's settings (``pair_method``, ``s``, ``a``, ``pair_n``), for the page's script.
+    """
     st.subheader("One pair's estimate as its samples grow")
     st.markdown(
         "Draw n next states from the target row Pt(·|s, a) of the pair above, one after another, and estimate "
@@ -99,6 +107,7 @@ def pair_section(cfg: sidebar.Settings, view: dict, offered: list[str], s: int, 
     c1, c2 = st.columns([1, 3])
     method = c1.selectbox("estimator", options, key="pair_method", format_func=service.method_label)
     n = c2.select_slider("samples n of this pair (the first n draws)", list(service.PAIR_SIZES), key="pair_n")
+    settings = {"pair_method": method, "s": s, "a": a, "pair_n": n}
     with maths.section_errors():
         res = cache.pair_convergence(cfg.env, cfg.params, method, s, a, cfg.seed)
         k = list(res["sizes"]).index(n)
@@ -114,3 +123,4 @@ def pair_section(cfg: sidebar.Settings, view: dict, offered: list[str], s: int, 
         st.caption(f"The draws are nested: n = {n} uses the first {n} of the same {res['sizes'][-1]:,} draws "
                    f"(sampling seed {cfg.seed}), so a larger n adds samples. Only this pair has samples here, unlike "
                    "the curves above, which spread n over every pair.")
+    return settings

@@ -42,18 +42,31 @@ print(f"samples of this pair: {res['pair_samples']}")
 print(f"TV to target, vanilla: {res['tv_vanilla']:.3f}")
 print(f"TV to target, constrained: {res['tv_constrained']:.3f}")
 """),
-    "estimation": Recipe("Estimation", ("methods", "sizes", "runs", "fim_sizes", "mean_bound"), """\
+    "estimation": Recipe("Estimation", ("methods", "sizes", "runs", "fim_sizes", "mean_bound", "pair_method", "s",
+                                         "a", "pair_n"), """\
 rows = service.tv_error_runs(env, params, methods, sizes, runs, seed)
 print(rows.groupby(["method", "n"])["tv_error"].mean().unstack().round(4))  # the curves' means
 fim = service.fim_view(fim_sizes, mean_bound)
 print(f"information gained from the prior: × {fim['gain']:.2f}")
+# one pair's estimate from its first pair_n draws (the scrubber)
+pair = service.pair_convergence(env, params, pair_method, s, a, seed)
+k = list(pair["sizes"]).index(pair_n)
+print(f"TV to the target, {service.method_label(pair_method)}: {pair['tv'][pair_method][k]:.3f}")
+print(f"TV to the target, vanilla: {pair['tv']['vanilla'][k]:.3f}")
+print(f"TV of the source row (no samples): {pair['tv_source']:.3f}")
 """),
-    "policy": Recipe("Policy", ("method",), """\
+    "policy": Recipe("Policy", ("method", "plan", "start", "steps", "episode_seed"), """\
 view = service.policy_view(env, params, method, n, seed)
 for label, panel in view["panels"].items():
     print(f"{label}: {panel['performance']:.3f}")
 print(f"same action as optimal: {100 * view['agreement']:.0f} %")
-"""),
+# one episode of plan number `plan`, in the source and in the target, with the same draws
+walk = service.rollout_view(env, params, list(view["panels"].values())[plan]["policy"], start, steps, episode_seed)
+source, target = walk["episodes"]["source"]["total"], walk["episodes"]["target"]["total"]
+print(f"reward collected in the source: {number(source, '.2f')}")
+print(f"… in the target: {number(target, '.2f')}")
+print(f"the walks part at step: {'never' if walk['parted'] is None else walk['parted']}")
+""", imports="from ibe_core.figures.text import number"),
     "planning": Recipe("Planning", ("kernel", "radius", "algorithm", "k"), """\
 res = maths.trace_view(env, params, n, seed, kernel, radius, algorithm)
 K = len(res["residuals"])
@@ -112,13 +125,13 @@ def snippet(page: str, env: str, params: Params, n: int, seed: int, controls: Ma
     if page not in RECIPES:
         raise ValueError(f"Unknown page {page!r}; choose one of {', '.join(RECIPES)}")
     recipe = RECIPES[page]
+    own, uploaded = split_transitions(tuple(params))
+    if env == UPLOADED or uploaded is not None:  # (whatever the controls: no script can name the file)
+        raise ValueError("this view uses uploaded data, which a script cannot name: load the same file with "
+                         "ibe_core.io and call the service with it")
     missing = [name for name in recipe.controls if name not in controls]
     if missing:
         raise ValueError(f"the {recipe.title} snippet needs the control(s) {', '.join(missing)}")
-    own, uploaded = split_transitions(tuple(params))
-    if env == UPLOADED or uploaded is not None:
-        raise ValueError("this view uses uploaded data, which a script cannot name: load the same file with "
-                         "ibe_core.io and call the service with it")
     shared = {"env": env, "params": None, "n": int(n), "seed": int(seed)}
     lines = [f'"""IBE Lab, {recipe.title} page: prints the numbers the page shows for these settings."""',
              "from ibe_core import service", *([recipe.imports] if recipe.imports else []),
