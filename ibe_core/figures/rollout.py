@@ -89,7 +89,8 @@ def _styles(name: str, index: int, where: dict) -> list[dict]:
             {"mode": "markers+text", "name": f"in the {name}",
              "marker": {"size": _AGENT_SIZE, "color": color, "line": {"color": palette.NEUTRAL["paper"], "width": 2}},
              "textposition": "top center", "textfont": {"color": palette.NEUTRAL["ink"], "size": 13},
-             "hovertemplate": "%{hovertext}<extra></extra>", "showlegend": False, **where}]
+             "hovertemplate": "%{hovertext}<extra></extra>", "showlegend": False,
+             "cliponaxis": False, **where}]  # (the label of an agent on the top row stands above the plot)
 
 
 def _hover(state_labels: Sequence[str], action_names: Sequence[str]):
