@@ -18,7 +18,7 @@ from streamlit.testing.v1 import AppTest
 
 from ibe_core import envs, io
 from ibe_core.service import uploads as service_uploads
-from ui import uploads
+from ui import query, uploads
 
 ROOT = Path(__file__).resolve().parents[1]
 APP = str(ROOT / "app.py")
@@ -169,7 +169,7 @@ def test_a_crafted_file_with_a_markdown_name_is_one_literal_error_line():
     (shown,) = [e.value for e in at.error]
     assert "compression method 99" in shown and "\n" not in shown
     assert not set(re.sub(r"\\.", "", shown.removeprefix("Not used — "))) & set("[]()!<>:")
-    assert name in re.sub(r"\\(.)", r"\1", shown)
+    assert name in re.sub(r"\\(.)", r"\1", shown).replace(query.WORD_JOINER, "")  # (as the visitor reads it)
     assert uploads.PROBLEM not in at.session_state
 
 
