@@ -19,6 +19,12 @@ measures
 Before every visit the clone's ``__pycache__`` folders are removed, so each
 page is the first thing a fresh install does; each visit runs in its own
 process group, stopped afterwards (with any compilation it started).
+
+``--warm [--envs frozen_lake cart_pole_physics ...]`` measures instead the
+first visit of a fresh server with the compiled code on disk (after
+``python -m ibe_core warm``), per page and world: from the page's request to
+its script finished and widgets drawn, the server already up (its start is
+not counted), the page being the server's first.
 """
 from __future__ import annotations
 
@@ -102,11 +108,16 @@ def apptest_visit(python: Path, clone_dir: Path, page: str) -> dict:
     return json.loads(lines[-1]) if lines else {"seconds": float("nan"), "error": "no result"}
 
 
-def browser_visit(python: Path, clone_dir: Path, page: str, chromium: str) -> dict:
-    """Seconds from ``streamlit run`` to ``page`` idle with its widgets drawn, the page being the first request."""
+def browser_visit(python: Path, clone_dir: Path, page: str, chromium: str, env: str | None = None) -> dict:
+    """Seconds to ``page`` idle with its widgets drawn, the page being the server's first request.
+
+    Cold (``env`` None): from ``streamlit run`` on empty caches.  Warm (``env`` a world's name):
+    the compiled code on disk, the clock started once the server answers its health check.
+    """
     from playwright.sync_api import sync_playwright
 
-    _empty_caches(clone_dir)
+    if env is None:
+        _empty_caches(clone_dir)
     port = free_port()
     start = time.perf_counter()
     proc = subprocess.Popen([str(python), "-m", "streamlit", "run", "app.py", "--server.headless", "true",
@@ -120,6 +131,10 @@ def browser_visit(python: Path, clone_dir: Path, page: str, chromium: str) -> di
             tab = browser.new_page(viewport={"width": 1400, "height": 900})
             tab.route("**/*", keep_local)
             url = f"http://127.0.0.1:{port}/" + ("" if page == "lesson" else page)
+            if env is not None:
+                _wait_healthy(f"http://127.0.0.1:{port}")
+                start = time.perf_counter()
+                url += f"?env={env}"
             _open_when_up(tab, url)
             tab.wait_for_selector(IDLE, timeout=VISIT_TIMEOUT_S * 1000)
             # (the first element may be an invisible one, a style or a hidden container: wait for any shown)
@@ -139,6 +154,46 @@ def _measured(visit, *args) -> dict:
         return visit(*args)
     except Exception as exc:  # noqa: BLE001 - any failure of the browser or the page is a result here
         return {"seconds": float("nan"), "error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:120]}"}
+
+
+def _wait_healthy(base: str) -> None:
+    import urllib.request
+
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            with urllib.request.urlopen(f"{base}/_stcore/health", timeout=5) as answer:
+                if answer.status == 200:
+                    return
+        except OSError:
+            pass
+        if time.monotonic() > deadline:
+            raise TimeoutError("the server did not answer its health check in 120 s")
+        time.sleep(0.2)
+
+
+def warm_visits(python: Path, clone_dir: Path, pages, envs, chromium: str) -> list[dict]:
+    """Each page on each world, a fresh server per visit, the compiled code built ahead."""
+    subprocess.run([str(python), "-m", "ibe_core", "warm", "--quiet"], cwd=clone_dir, env=_clean_env(), check=True)
+    rows = []
+    for env in envs:
+        for page in pages:
+            row = {"page": page, "env": env, "browser": _measured(browser_visit, python, clone_dir, page, chromium,
+                                                                  env)}
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    return rows
+
+
+def _print_warm_table(rows: list[dict], ref: str) -> None:
+    envs = list(dict.fromkeys(r["env"] for r in rows))
+    pages = list(dict.fromkeys(r["page"] for r in rows))
+    cell = {(r["page"], r["env"]): r["browser"] for r in rows}
+    print(f"\nFirst visit of a fresh server, compiled code on disk, Chromium (`{ref}`), seconds:\n")
+    print("| page | " + " | ".join(envs) + " |\n|---|" + "---:|" * len(envs))
+    for page in pages:
+        texts = [f"{cell[page, e]['seconds']:.1f}" + (" (error)" if cell[page, e]["error"] else "") for e in envs]
+        print(f"| {page} | " + " | ".join(texts) + " |")
 
 
 def _open_when_up(tab, url: str) -> None:
@@ -166,6 +221,10 @@ def main(argv=None) -> None:
     parser.add_argument("--no-install", action="store_true", help="skip (a); run with this interpreter")
     parser.add_argument("--no-browser", action="store_true", help="skip (c)")
     parser.add_argument("--markdown", action="store_true", help="print a markdown table")
+    parser.add_argument("--warm", action="store_true",
+                        help="first visits of a fresh server with the compiled code on disk, per world")
+    parser.add_argument("--envs", nargs="+", default=["frozen_lake", "cliff_walking", "taxi", "cart_pole",
+                                                      "cart_pole_physics", "pendulum_physics"])
     args = parser.parse_args(argv)
     chromium = shutil.which("chromium")
     with tempfile.TemporaryDirectory(prefix="ibe-cold-") as tmp:
@@ -174,6 +233,11 @@ def main(argv=None) -> None:
         python, seconds = (Path(sys.executable), None) if args.no_install else install(clone_dir, where)
         if seconds is not None:
             print(f"(a) pip install -r requirements.txt into a new venv: {seconds:.1f} s", flush=True)
+        if args.warm:
+            if not chromium:
+                raise SystemExit("--warm needs Debian's chromium (apt-get install -y chromium)")
+            _print_warm_table(warm_visits(python, clone_dir, args.pages, args.envs, chromium), args.ref)
+            return
         rows = []
         for page in args.pages:
             row = {"page": page, "apptest": apptest_visit(python, clone_dir, page)}
