@@ -49,3 +49,41 @@ def _figure_in_html(html: str) -> dict:
 def figure_in_html():
     """Read back the figure of a plotly HTML page: ``figure_in_html(text) -> {"data", "layout"}``."""
     return _figure_in_html
+
+
+# --------------------------------------------------------------------------- headless Chromium
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's Chromium driven by Playwright, one per test module; skips, saying why, where either is missing."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    chromium_path = shutil.which("chromium")
+    if chromium_path is None:
+        pytest.skip("Debian chromium is not installed (apt-get install -y chromium); the browser test needs it")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from local_server import CHROMIUM_ARGS
+
+    with sync_api.sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=chromium_path, headless=True, args=CHROMIUM_ARGS)
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+@pytest.fixture(scope="module")
+def server():
+    """The address of a fresh ``streamlit run app.py`` on a loopback port, one per test module."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from local_server import streamlit_server
+
+    with streamlit_server() as (url, _pid):
+        yield url

@@ -8,7 +8,6 @@ saves one screenshot per page to a temporary folder (printed with ``-s``).
 from __future__ import annotations
 
 import re
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -20,30 +19,11 @@ pytestmark = pytest.mark.browser
 ROOT = Path(__file__).resolve().parents[1]
 # The server launcher is shared with the load benchmark.
 sys.path.insert(0, str(ROOT / "bench"))
-from local_server import CHROMIUM_ARGS, IDLE, LOOPBACK, keep_local, streamlit_server  # noqa: E402
+from local_server import IDLE, LOOPBACK, keep_local, streamlit_server  # noqa: E402
 
-CHROMIUM = shutil.which("chromium")
 PAGES = ["Environment", "Side information", "Estimation", "Policy", "Planning", "Robust", "Experiments"]
 # URL path of each page (folder mode: the file name) and its title; "" is the lesson.
 DEEP_LINKS = [("", "IBE Lab")] + [(title.lower().replace(" ", "_"), title) for title in PAGES]
-@pytest.fixture(scope="module")
-def browser():
-    if CHROMIUM is None:
-        pytest.skip("Debian chromium is not installed (apt-get install -y chromium); the browser test needs it")
-    sync_api = pytest.importorskip("playwright.sync_api",
-                                   reason="playwright is not installed (pip install playwright)")
-    with sync_api.sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
-        try:
-            yield chromium
-        finally:
-            chromium.close()
-
-
-@pytest.fixture(scope="module")
-def server():
-    with streamlit_server() as (url, _pid):
-        yield url
 
 
 def _new_page(browser, width: int = 1400, height: int = 1000):

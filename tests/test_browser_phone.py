@@ -6,7 +6,6 @@ that a 390-px screen gets the stacked one and a 1400-px screen the other.
 """
 from __future__ import annotations
 
-import shutil
 import sys
 from pathlib import Path
 
@@ -16,9 +15,8 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
-from local_server import CHROMIUM_ARGS, IDLE, keep_local, streamlit_server  # noqa: E402
+from local_server import IDLE, keep_local  # noqa: E402
 
-CHROMIUM = shutil.which("chromium")
 PHONE = {"width": 390, "height": 844}
 PATHS = ["", "environment", "side_information", "estimation", "policy", "planning", "robust", "experiments"]
 
@@ -45,25 +43,6 @@ OVERLAPS = """() => {
   }
   return out;
 }"""
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if CHROMIUM is None:
-        pytest.skip("Debian chromium is not installed (apt-get install -y chromium); the browser test needs it")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-    with sync_api.sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
-        try:
-            yield chromium
-        finally:
-            chromium.close()
-
-
-@pytest.fixture(scope="module")
-def server():
-    with streamlit_server() as (url, _pid):
-        yield url
 
 
 def open_page(browser, url: str, path: str, viewport: dict):
