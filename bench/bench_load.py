@@ -1,6 +1,7 @@
 """Load on the dashboard server: N concurrent headless Chromium sessions touring every page.
 
-Run: ``python bench/bench_load.py [--env taxi] [--sessions 1 5 10 20] [--soak-rounds 5]``.
+Run: ``python bench/bench_load.py [--env taxi] [--sessions 1 5 10 20] [--soak-rounds 5]``, or
+``python bench/bench_load.py --hostile`` (below).
 
 Starts ``streamlit run app.py`` on a free loopback port and drives Debian's
 ``chromium`` through Playwright (every non-loopback request is blocked).  A
@@ -21,21 +22,38 @@ Every session visits the same settings, so the warm numbers show what the
 server spends on a visit that computes nothing new: the script runs, the
 figures and their serialisation.  The machine is shared and has 2 cores:
 timings are noisy, compare ratios within one run.
+
+``--hostile`` measures what one visitor's uploads cost everyone else.  After
+the cold tour, ``--hostile-sessions`` ordinary sessions tour the app
+``--hostile-rounds`` times calm and as many times while one more session
+uploads (calm and hostile tours alternate, so a change in the machine's other
+load falls on both), every ``--hostile-every`` seconds, the worst file the
+limits allow, a new one each time (so no cache helps): by turns a transitions CSV of the largest size the
+app takes (64 MB, 10^6 transitions of Taxi, each line padded by an ignored
+column) in the sidebar, and a problem ``.npz`` as large as a page computes on
+(1,200 states x 2 actions = 2,400 pairs, 256 random features, 46 MB, not
+compressible) on the Environment page, whose page then draws it.  Printed:
+the ordinary sessions' p50 / p95 calm and during, their ratio (goal: p95
+during <= 1.5 x calm), the uploads done and how long each took to be
+accepted, and the server's peak RSS sampled every 0.5 s against
+:func:`rss_budget_mb`.
 """
 from __future__ import annotations
 
 import argparse
 import asyncio
 import contextlib
+import io
 import os
 import shutil
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from local_server import CHROMIUM_ARGS, IDLE, keep_local, streamlit_server
+from local_server import CHROMIUM_ARGS, IDLE, ROOT, keep_local, streamlit_server
 
 PAGES = ["Environment", "Side information", "Estimation", "Policy", "Robust", "Planning", "Experiments"]
 STEP_TIMEOUT_MS = 240_000
@@ -217,6 +235,182 @@ async def main_async(args) -> int:
     return 1 if failures else 0
 
 
+# --------------------------------------------------------------------------- hostile visitor
+#: Uploads the service keeps (ibe_core.service.uploads.MAX_KEPT of each kind) and the largest file (MB).
+UPLOAD_MB = 64
+
+
+def rss_budget_mb(calm_rss: float) -> float:
+    """The server's memory budget under uploads: the calm server, plus every upload it may keep.
+
+    The service keeps the validated arrays of at most ``MAX_KEPT`` problems and ``MAX_KEPT`` count
+    tensors (each at most 64 MB), and the uploading session holds the bytes of its current problem
+    and transitions (64 MB each at most).
+    """
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from ibe_core.service.uploads import MAX_KEPT, MAX_UPLOAD_MB
+
+    return calm_rss + (MAX_KEPT + 2) * MAX_UPLOAD_MB
+
+
+def hostile_files(folder: Path, count: int) -> list[tuple[str, Path]]:
+    """``count`` distinct worst-case uploads, alternating ``("csv", path)`` and ``("npz", path)``."""
+    import numpy as np
+
+    files = []
+    for k in range(count):
+        rng = np.random.default_rng(1000 + k)
+        if k % 2 == 0:
+            n, size = 10**6, UPLOAD_MB * 2**20
+            s, a, s_next = rng.integers(108, size=n), rng.integers(6, size=n), rng.integers(108, size=n)
+            body = np.char.add(np.char.add(np.char.add(s.astype(str), ","), np.char.add(a.astype(str), ",")),
+                               s_next.astype(str))
+            head = b"s,a,s_next,pad\n"
+            plain = len(head) + int(np.char.str_len(body).sum()) + 2 * n  # each line's ",", "\n"
+            pad = (size - 1 - plain) // n  # ignored column: every line padded to fill the 64 MB
+            text = head + b"".join(f"{line},{'x' * pad}\n".encode() for line in body.tolist())
+            path = folder / f"hostile_{k}.csv"
+            path.write_bytes(text)
+            files.append(("csv", path))
+        else:
+            S, A, M = 1200, 2, 256
+            Ps, Pt = rng.random((S, A, S)), rng.random((S, A, S))
+            buf = io.BytesIO()
+            np.savez(buf, P_source=Ps / Ps.sum(axis=2, keepdims=True), P_target=Pt / Pt.sum(axis=2, keepdims=True),
+                     R=rng.random((S, A)), gamma=np.array(0.9), features=rng.random((S, M)),
+                     name=np.array(f"hostile {k}"))
+            path = folder / f"hostile_{k}.npz"
+            path.write_bytes(buf.getvalue())
+            files.append(("npz", path))
+    return files
+
+
+async def _upload(page, selector: str, path: Path) -> float:
+    """Put one file into an uploader and wait until the app has taken it in (or refused it)."""
+    t0 = time.perf_counter()
+    await page.locator(selector).first.set_input_files(str(path))
+    await _idle(page)
+    return time.perf_counter() - t0
+
+
+async def hostile(browser, url: str, files: list[tuple[str, Path]], every: float, stop: asyncio.Event,
+                  log: list[tuple[str, float, str]]) -> None:
+    """One visitor uploading ``files`` in turn, one every ``every`` seconds, until ``stop`` is set."""
+    context = await browser.new_context(viewport={"width": 1280, "height": 900})
+    context.set_default_timeout(STEP_TIMEOUT_MS)
+    # Streamlit's uploader counts a MB as 10**6 bytes except on Windows, where it is 2**20 bytes, as the
+    # server's limit is: a Windows browser sends the largest file the server takes.
+    await context.add_init_script("Object.defineProperty(navigator, 'platform', {get: () => 'Win32'})")
+    try:
+        page = await context.new_page()
+        await page.route("**/*", keep_local)
+        k = 0
+        while not stop.is_set():
+            kind, path = files[k % len(files)]
+            k += 1
+            t_next = time.perf_counter() + every
+            try:
+                if kind == "csv":  # the sidebar's transitions uploader, checked against Taxi
+                    await page.goto(f"{url}/?env=taxi")
+                    await _idle(page)
+                    took = await _upload(page, '[data-testid="stSidebar"] input[type="file"]', path)
+                else:  # the Environment page's problem uploader; the page then draws the problem
+                    link = page.locator('[data-testid="stSidebar"] [data-testid="stPageLink"]')
+                    await link.filter(has_text="Environment").first.click()
+                    await _idle(page)
+                    took = await _upload(page, '[data-testid="stMain"] input[type="file"]', path)
+                area = '[data-testid="stSidebar"]' if kind == "csv" else '[data-testid="stMain"]'
+                text = await page.locator(area).inner_text()
+                refused = next((line for line in text.splitlines() if "Error:" in line or "Not used" in line), None)
+                log.append((kind, took, f"refused: {refused[:80]}" if refused else "accepted"))
+            except Exception as exc:  # noqa: BLE001 -- a failed upload is reported, the run goes on
+                log.append((kind, float("nan"), f"{type(exc).__name__}: {str(exc).splitlines()[0][:120]}"))
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stop.wait(), max(0.0, t_next - time.perf_counter()))
+    finally:
+        await context.close()
+
+
+async def _sample_rss(pid: int, stop: asyncio.Event, peak: list[float]) -> None:
+    while not stop.is_set():
+        peak[0] = max(peak[0], rss_mb(pid))
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(stop.wait(), 0.5)
+
+
+async def _tours(browser, url: str, env: str, n: int, rounds: int) -> list[TourResult]:
+    results: list[TourResult] = []
+    for _ in range(rounds):
+        results += await asyncio.gather(*(tour(browser, url, env) for _ in range(n)))
+    return results
+
+
+async def hostile_async(args) -> int:
+    from playwright.async_api import async_playwright
+
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        print("Debian chromium is not installed (apt-get install -y chromium)", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="ibe_hostile_") as tmp:
+        files = hostile_files(Path(tmp), args.hostile_files)
+        sizes = ", ".join(f"{kind} {path.stat().st_size / 2**20:.1f} MB" for kind, path in files[:2])
+        with streamlit_server() as (url, pid):
+            async with async_playwright() as p:
+                browser = await p.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
+                try:
+                    n, rounds = args.hostile_sessions, args.hostile_rounds
+                    print(f"IBE Lab hostile-visitor bench: {args.env}, {n} ordinary sessions x {rounds} tours, "
+                          f"one upload every {args.hostile_every:g} s ({sizes}), server pid {pid}, "
+                          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+                    c0 = cpu_seconds(pid)
+                    bad, _ = _report("cold tour (1 session)", await round_of(browser, url, args.env, 1, pid),
+                                     cpu_seconds(pid) - c0)
+                    # calm and hostile rounds alternate, so a change in the machine's other load falls
+                    # on both alike
+                    calm, during, log, cpu = [], [], [], [0.0, 0.0]
+                    calm_peak, peak = [rss_mb(pid)], [rss_mb(pid)]
+                    for k in range(rounds):
+                        stop = asyncio.Event()
+                        sampler = asyncio.create_task(_sample_rss(pid, stop, calm_peak if k == 0 else peak))
+                        c0 = cpu_seconds(pid)
+                        calm += await _tours(browser, url, args.env, n, 1)
+                        cpu[0] += cpu_seconds(pid) - c0
+                        stop.set()
+                        await sampler
+                        stop = asyncio.Event()
+                        sampler = asyncio.create_task(_sample_rss(pid, stop, peak))
+                        uploader = asyncio.create_task(hostile(browser, url, files, args.hostile_every, stop, log))
+                        c0 = cpu_seconds(pid)
+                        during += await _tours(browser, url, args.env, n, 1)
+                        cpu[1] += cpu_seconds(pid) - c0
+                        stop.set()
+                        await asyncio.gather(sampler, uploader)
+                    calm_bad, _ = _report(f"calm, N = {n}", calm, cpu[0])
+                    during_bad, _ = _report(f"during uploads, N = {n}", during, cpu[1])
+                    calm_rss = calm_peak[0]  # (the first calm round, before any upload; later ones hold uploads)
+                    print(f"    load average at the end {os.getloadavg()[0]:.1f}")
+                finally:
+                    await browser.close()
+    p95 = [_pct([t for r in results for t in r.ready], 95) for results in (calm, during)]
+    ratio = p95[1] / p95[0]
+    budget = rss_budget_mb(calm_rss)
+    for kind in ("csv", "npz"):
+        took = [t for k, t, _ in log if k == kind and t == t]
+        states = sorted({what for k, _, what in log if k == kind})
+        if took:
+            print(f"uploads {kind}: {len(took)}, accepted in p50 {statistics.median(took):.1f} s, "
+                  f"max {max(took):.1f} s ({', '.join(states)})")
+    print(f"ordinary sessions' p95: calm {p95[0]:.2f} s, during uploads {p95[1]:.2f} s, ratio {ratio:.2f} "
+          f"(goal <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'})")
+    print(f"server RSS peak: calm, before any upload {calm_rss:.0f} MB; with uploads {peak[0]:.0f} MB; "
+          f"budget {budget:.0f} MB ({'within' if peak[0] <= budget else 'OVER'})")
+    failures = bad + calm_bad + during_bad
+    print(f"errors + exceptions of the ordinary sessions: {failures} (target 0)")
+    return 1 if failures or ratio > 1.5 or peak[0] > budget else 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="taxi")
@@ -225,7 +419,19 @@ def main(argv=None) -> int:
     parser.add_argument("--soak-sessions", type=int, default=5)
     parser.add_argument("--settle", type=float, default=SESSION_TTL_S + 10,
                         help="seconds to wait before reading the server's memory (default: past the session TTL)")
+    parser.add_argument("--hostile", action="store_true",
+                        help="measure ordinary sessions calm and while one visitor uploads worst-case files")
+    parser.add_argument("--hostile-sessions", type=int, default=10)
+    parser.add_argument("--hostile-rounds", type=int, default=2, help="tours of each ordinary session per phase")
+    parser.add_argument("--hostile-every", type=float, default=5.0, help="seconds between two uploads")
+    parser.add_argument("--hostile-files", type=int, default=20, help="distinct files uploaded in turn")
     args = parser.parse_args(argv)
+    if args.hostile:
+        if not 1 <= args.hostile_sessions <= MAX_SESSIONS or not 1 <= args.hostile_rounds <= 10:
+            parser.error(f"--hostile-sessions must be between 1 and {MAX_SESSIONS}, --hostile-rounds 1 to 10")
+        if not 2 <= args.hostile_files <= 40 or not args.hostile_every > 0:
+            parser.error("--hostile-files must be between 2 and 40 and --hostile-every positive")
+        return asyncio.run(hostile_async(args))
     if any(not 1 <= n <= MAX_SESSIONS for n in [*args.sessions, args.soak_sessions]):
         parser.error(f"sessions must be between 1 and {MAX_SESSIONS}")
     if not 0 <= args.soak_rounds <= 50:
