@@ -120,11 +120,14 @@ def warm_in_background() -> threading.Thread | None:
     filled numba's disk cache, a thread loads the code here (about a second)
     and the deferral ends.  Calls in between take the numpy twins, which the
     tests hold to the compiled paths' answers.  Returns the thread, or
-    ``None`` if there is nothing to compile, everything is loaded already, or
-    it has started already.
+    ``None`` if there is nothing to compile (numba missing or off, or the
+    machine code already on disk: :func:`compiled_on_disk`), everything is
+    loaded already, or it has started already.
     """
     global _deferring
     if _warmed or disabled() or importlib.util.find_spec("numba") is None:  # (find_spec: numba not imported)
+        return None
+    if compiled_on_disk():  # loading takes a second at first use: nothing worth a child process
         return None
     with _lock:
         if _deferring:
@@ -145,6 +148,29 @@ def _load_after_child() -> None:
         warm_all()
     finally:
         _deferring = False
+
+
+def compiled_on_disk() -> bool:
+    """Whether numba's cache beside the sources holds every family, newer than its source.
+
+    Then a first use loads the machine code (0.2-0.7 s a family) instead of
+    compiling it.  ``False`` where the cache lives under ``NUMBA_CACHE_DIR``
+    (its layout there is numba's own) or any family has no index yet.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR", ""):
+        return False
+    for name in FAMILIES:
+        source = os.path.join(_PROJECT_ROOT, *name.split(".")) + ".py"
+        stem = os.path.splitext(os.path.basename(source))[0]
+        folder = os.path.join(os.path.dirname(source), "__pycache__")
+        try:
+            built = os.path.getmtime(source)
+            indexes = [e for e in os.scandir(folder) if e.name.startswith(stem + ".") and e.name.endswith(".nbi")]
+        except OSError:
+            return False
+        if not indexes or min(e.stat().st_mtime for e in indexes) < built:
+            return False
+    return True
 
 
 def _lower_priority() -> None:  # pragma: no cover - runs in the child

@@ -139,6 +139,7 @@ def test_nothing_is_deferred_once_warmed(monkeypatch):
 def test_a_server_defers_until_the_child_has_compiled():
     code = ("from ibe_core import _numba\n"
             "from ibe_core._ibe import moment_jit\n"
+            "_numba.compiled_on_disk = lambda: False  # (this checkout's cache is on disk: defer all the same)\n"
             "thread = _numba.warm_in_background()\n"
             "assert _numba.deferring() and not moment_jit.ready()\n"
             "thread.join(600)\n"
@@ -174,3 +175,35 @@ def test_warm_with_the_compiled_paths_off(monkeypatch, capsys):
     monkeypatch.setenv("IBE_LAB_NO_JIT", "1")
     assert cli.main(["warm"]) == 0
     assert "nothing to compile" in capsys.readouterr().err
+
+
+def _fake_tree(root):
+    """Sources and numba indexes of every family under ``root``; returns the index paths."""
+    indexes = []
+    for name in _numba.FAMILIES:
+        source = root.joinpath(*name.split(".")).with_suffix(".py")
+        source.parent.mkdir(parents=True, exist_ok=True)
+        source.write_text("")
+        index = source.parent / "__pycache__" / f"{source.stem}.kernel-1.py311.nbi"
+        index.parent.mkdir(exist_ok=True)
+        index.write_text("")
+        os.utime(source, (1_000, 1_000))
+        indexes.append(index)
+    return indexes
+
+
+def test_the_machine_code_on_disk_is_loaded_not_deferred(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(_numba, "_PROJECT_ROOT", str(tmp_path))
+    monkeypatch.setattr(_numba, "_warmed", False)
+    indexes = _fake_tree(tmp_path)
+    assert _numba.compiled_on_disk()
+    assert _numba.warm_in_background() is None and not _numba.deferring()
+    os.utime(indexes[0], (10, 10))  # an index older than its source: numba would compile again
+    assert not _numba.compiled_on_disk()
+    indexes[1].unlink()
+    os.utime(indexes[0], None)
+    assert not _numba.compiled_on_disk()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    indexes[1].write_text("")
+    assert not _numba.compiled_on_disk()  # (numba's own layout there: not guessed)
