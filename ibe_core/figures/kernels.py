@@ -191,10 +191,10 @@ def cramer_rao_figure(
 
 
 def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure:
-    """Worst-case FIM trace vs sample size (left, log axes) and each trace over the first one (right) (Fig. 11).
+    """Worst-case FIM trace vs sample size (top, log axes) and each trace over the first one (below) (Fig. 11).
 
     The trace grows like n for every prior, so on log axes a constant gain (×1.12 for Fig. 11's prior)
-    is a sliver between two lines that look the same; the right panel divides it out and draws the ratio
+    is a sliver between two lines that look the same; the lower panel divides it out and draws the ratio
     on a linear axis, where a constant gain is a flat line above 1.
 
     Parameters
@@ -208,7 +208,8 @@ def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure
     sizes = np.asarray(sizes, dtype=float)
     names = list(traces)
     base = np.asarray(traces[names[0]], dtype=float) if names else np.ones_like(sizes)
-    fig = make_subplots(rows=1, cols=2, subplot_titles=[
+    # One above the other: two titles side by side collide on a phone's width.
+    fig = make_subplots(rows=2, cols=1, vertical_spacing=0.2, subplot_titles=[
         "trace J (information)", f"gain: trace J ÷ trace J {names[0]}" if names else "gain"])
     ratios = []
     for i, (name, t) in enumerate(traces.items()):
@@ -217,14 +218,14 @@ def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure
         ratios.append(ratio)
         # Dash as a second channel: the series are told apart without their colour.
         line = {"color": palette.categorical(i), "dash": _SERIES_DASHES[i % len(_SERIES_DASHES)]}
-        for col, y, what in ((1, t, "trace J %{y:.4g}"), (2, ratio, "× %{y:.3f}")):
+        for row, y, what in ((1, t, "trace J %{y:.4g}"), (2, ratio, "× %{y:.3f}")):
             fig.add_trace(
                 go.Scatter(
                     x=sizes, y=y, name=name, mode="lines+markers", line=line,
-                    legendgroup=name, showlegend=col == 1,
+                    legendgroup=name, showlegend=row == 1,
                     hovertemplate="n = %{x}<br>" + what + "<extra>" + name + "</extra>",
                 ),
-                row=1, col=col,
+                row=row, col=1,
             )
     fig.update_xaxes(type="log", title_text="sample size n")
     fig.update_yaxes(type="log", row=1, col=1)
@@ -232,10 +233,10 @@ def fim_figure(sizes: np.ndarray, traces: Mapping[str, np.ndarray]) -> go.Figure
     finite = np.concatenate([r[np.isfinite(r)] for r in ratios]) if ratios else np.ones(1)
     low, high = min(1.0, float(finite.min())), max(1.0, float(finite.max()))
     pad = max(0.05, 0.15 * (high - low))
-    fig.update_yaxes(type="linear", range=[low - pad, high + pad], tickformat=".2f", row=1, col=2)
+    fig.update_yaxes(type="linear", range=[low - pad, high + pad], tickformat=".2f", row=2, col=1)
     fig.update_layout(
-        height=380, margin={"l": 60, "r": 10, "t": 50, "b": 50},
-        legend={"orientation": "h", "y": -0.25, "x": 0, "xanchor": "left", "yanchor": "top"},
+        height=620, margin={"l": 60, "r": 10, "t": 50, "b": 50},
+        legend={"orientation": "h", "y": -0.15, "x": 0, "xanchor": "left", "yanchor": "top"},
     )
     return fig
 
