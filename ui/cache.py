@@ -23,8 +23,8 @@ from ui import query
 
 _data = st.cache_data(show_spinner=False, max_entries=256)
 
-# numba compiles for minutes on a fresh install and loads in a second after: the server builds it in
-# another process and loads it in the background; pages take the numpy twins until then
+# numba compiles for minutes on a fresh install and loads in a second after: on a fresh install the server
+# builds it in another process and pages take the numpy twins until it is loaded
 service.warm_up()
 
 #: The most state-action pairs a page estimates, plans or sweeps on: a little above the largest

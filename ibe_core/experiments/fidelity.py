@@ -176,45 +176,33 @@ def gather(plan: Plan, cache_dir=None, n_jobs: int = 1, progress: Callable[[str]
     """Run every sweep of ``plan`` (cached cells are read) and the exact computations."""
     say = progress or (lambda _text: None)
     common = {"cache_dir": cache_dir, "n_jobs": n_jobs}
-    frames = []
-    for env in plan.toy_envs:
-        say(f"toy text {env}")
-        frames.append(_sweep(env, SWEEP_METHODS, plan.sizes, plan.runs, plan, common,
-                             setting=["nonrobust", "robust"]))
-    toy = pd.concat(frames, ignore_index=True)
-    frames = []
-    for env in plan.per_pair_envs:
-        say(f"per-pair sampling {env}")
-        frames.append(_sweep(env, ("vanilla", *IBE), plan.per_pair_sizes, plan.runs, plan, common,
-                             config=SweepConfig(sampling="per-pair"), metrics=("tv_error", "max_tv")))
-    per_pair = pd.concat(frames, ignore_index=True)
-    frames = []
-    for env in plan.toy_envs:
-        say(f"IWFQI source sizes {env}")
-        frames.append(study_rows("iwfqi-source", env, methods=["iwfqi", "iwfqi_select"],
-                                 sample_sizes=list(plan.iwfqi_sizes), runs=plan.runs, seed=plan.seed,
-                                 grid=list(plan.iwfqi_grid), **common))
-    iwfqi = pd.concat(frames, ignore_index=True)
-    frames = []
-    for env in (*plan.toy_envs, *plan.control_envs):
-        say(f"tie streams {env}")
-        for s in range(plan.streams):
-            rows = sweep(env, ["dro_conservative", "source_optimal"], sample_sizes=[1], runs=1,
-                         setting=["nonrobust", "robust"], radius=plan.radius, seed=s,
-                         config=SweepConfig(ties="random"), **common)
-            frames.append(rows.assign(stream=s))
-    streams = pd.concat(frames, ignore_index=True)
-    frames = []
-    for env in TRAINING_ENVS:
-        say(f"training errors {env}")
-        frames.append(training_errors(env, plan.sizes, plan.runs, plan.radius, plan.seed))
-    training = pd.concat(frames, ignore_index=True)
-    frames = []
-    for env in plan.control_envs:
-        say(f"classic control {env}")
-        frames.append(_sweep(env, SWEEP_METHODS, plan.control_sizes, plan.control_runs, plan, common,
-                             setting=["nonrobust", "robust"]))
-    control = pd.concat(frames, ignore_index=True)
+
+    def each(label: str, envs, rows: Callable[[str], pd.DataFrame]) -> pd.DataFrame:
+        frames = []
+        for env in envs:
+            say(f"{label} {env}")
+            frames.append(rows(env))
+        return pd.concat(frames, ignore_index=True)
+
+    def tie_streams(env: str) -> pd.DataFrame:
+        return pd.concat([sweep(env, ["dro_conservative", "source_optimal"], sample_sizes=[1], runs=1,
+                                setting=["nonrobust", "robust"], radius=plan.radius, seed=s,
+                                config=SweepConfig(ties="random"), **common).assign(stream=s)
+                          for s in range(plan.streams)], ignore_index=True)
+
+    toy = each("toy text", plan.toy_envs, lambda env: _sweep(env, SWEEP_METHODS, plan.sizes, plan.runs, plan, common,
+                                                             setting=["nonrobust", "robust"]))
+    per_pair = each("per-pair sampling", plan.per_pair_envs, lambda env: _sweep(
+        env, ("vanilla", *IBE), plan.per_pair_sizes, plan.runs, plan, common,
+        config=SweepConfig(sampling="per-pair"), metrics=("tv_error", "max_tv")))
+    iwfqi = each("IWFQI source sizes", plan.toy_envs, lambda env: study_rows(
+        "iwfqi-source", env, methods=["iwfqi", "iwfqi_select"], sample_sizes=list(plan.iwfqi_sizes),
+        runs=plan.runs, seed=plan.seed, grid=list(plan.iwfqi_grid), **common))
+    streams = each("tie streams", (*plan.toy_envs, *plan.control_envs), tie_streams)
+    training = each("training errors", TRAINING_ENVS,
+                    lambda env: training_errors(env, plan.sizes, plan.runs, plan.radius, plan.seed))
+    control = each("classic control", plan.control_envs, lambda env: _sweep(
+        env, SWEEP_METHODS, plan.control_sizes, plan.control_runs, plan, common, setting=["nonrobust", "robust"]))
     return Data(plan, toy, control, per_pair, iwfqi, streams, training)
 
 
